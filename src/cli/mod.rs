@@ -1,0 +1,88 @@
+//! The `agdrp` command line (clap). `main.rs` only calls [`main`].
+
+mod simulate;
+
+use crate::sim::Scenario;
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use std::path::Path;
+
+/// AoI-guaranteed dynamic route planning for connected vehicles.
+#[derive(Debug, Parser)]
+#[command(name = "agdrp", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a scenario through the simulator with an analytic router and scheduler.
+    Simulate(simulate::SimulateArgs),
+    /// List the built-in scenarios, routers and schedulers.
+    List,
+}
+
+/// Scenarios compiled into the binary, usable by name anywhere a scenario file is expected.
+pub const BUILTIN_SCENARIOS: [(&str, &str); 5] = [
+    ("paper", include_str!("../../scenarios/paper.toml")),
+    ("paper-1ms", include_str!("../../scenarios/paper-1ms.toml")),
+    ("tiny", include_str!("../../scenarios/tiny.toml")),
+    ("congested", include_str!("../../scenarios/congested.toml")),
+    ("city-20x20", include_str!("../../scenarios/city-20x20.toml")),
+];
+
+/// Loads a scenario from a path, or by built-in name when no such file exists.
+pub fn load_scenario(spec: &str) -> anyhow::Result<Scenario> {
+    let path = Path::new(spec);
+    if path.exists() {
+        return Scenario::load(path).with_context(|| format!("scenario {spec}"));
+    }
+    match BUILTIN_SCENARIOS.iter().find(|(n, _)| *n == spec) {
+        Some((_, text)) => Scenario::from_toml(text, Path::new("."))
+            .with_context(|| format!("built-in scenario {spec}")),
+        None => anyhow::bail!(
+            "scenario {spec:?}: no such file, and not a built-in name (built-in: {})",
+            BUILTIN_SCENARIOS.map(|(n, _)| n).join(", ")
+        ),
+    }
+}
+
+/// Runs the CLI; returns the process exit status on success.
+pub fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Simulate(args) => simulate::run(args),
+        Command::List => {
+            println!("scenarios:  {}", BUILTIN_SCENARIOS.map(|(n, _)| n).join(", "));
+            println!("routers:    {}", crate::policy::ROUTERS.join(", "));
+            println!("schedulers: {}", crate::policy::SCHEDULERS.join(", "));
+            Ok(())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_builtin_scenario_parses_and_builds_its_network() {
+        for (name, _) in BUILTIN_SCENARIOS {
+            let s = load_scenario(name).unwrap();
+            s.build_network().unwrap();
+        }
+    }
+
+    #[test]
+    fn an_unknown_scenario_lists_the_builtin_names() {
+        let e = load_scenario("no-such-scenario").unwrap_err().to_string();
+        assert!(e.contains("paper") && e.contains("tiny"), "{e}");
+    }
+
+    #[test]
+    fn the_cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
+    }
+}

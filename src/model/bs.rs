@@ -1,0 +1,299 @@
+//! What the base station knows: the last report of every CV, its AoI, and its link estimates.
+//!
+//! The BS never sees the truth. [`BsView`] is fed by reports — from the simulator's granted
+//! CVs, or from real vehicles through the server — and answers every question a policy may ask:
+//! a CV's AoI and last reported position, the flow F̂ it believes is on each link (stale CVs
+//! counted where they last reported), and Ĉ, T̂ and the link AoI via the scenario's
+//! [`Estimator`]. All per-link aggregates are maintained incrementally in O(1) per report.
+
+use super::aoi;
+use super::ids::{IntersectionId, LinkId, VehicleId};
+use super::network::Network;
+use super::rng::counter_normal;
+use super::traffic::{Bpr, EstimateInput, Estimator, LinkEstimate};
+
+/// Where a CV is (or was, in a report).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Position {
+    /// Standing at an intersection (at its origin, or waiting for a next hop).
+    At(IntersectionId),
+    /// On a link, `offset_m` metres from its start.
+    On { link: LinkId, offset_m: f64 },
+}
+
+/// The BS's record of one CV.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BsVehicle {
+    pub origin: IntersectionId,
+    pub destination: IntersectionId,
+    /// Last reported position.
+    pub reported: Position,
+    /// AoI counts from this slot (see [`aoi`]).
+    pub since: i64,
+    /// Still in the cell (not arrived or detached).
+    pub active: bool,
+    /// The next intersection the BS last told this CV to take.
+    pub next_hop: Option<IntersectionId>,
+}
+
+/// Static parameters of the BS estimator.
+#[derive(Clone, Copy, Debug)]
+pub struct BsConfig {
+    pub estimator: Estimator,
+    pub bpr: Bpr,
+    pub slot_s: f64,
+    /// Keys the per-(link, slot) capacity noise.
+    pub noise_seed: u64,
+}
+
+/// The BS's knowledge of the cell at the current slot.
+#[derive(Clone, Debug)]
+pub struct BsView {
+    cfg: BsConfig,
+    slot: u64,
+    vehicles: Vec<BsVehicle>,
+    link_flow: Vec<u32>,
+    link_since_sum: Vec<i64>,
+    on_links: u64,
+    on_links_since_sum: i64,
+    active: u64,
+    active_since_sum: i64,
+    num_roads: usize,
+}
+
+const NOISE_STREAM: u64 = 0xC0FF_EE;
+
+impl BsView {
+    /// An empty cell over `network` at slot 0.
+    pub fn new(network: &Network, cfg: BsConfig) -> Self {
+        BsView {
+            cfg,
+            slot: 0,
+            vehicles: Vec::new(),
+            link_flow: vec![0; network.num_links()],
+            link_since_sum: vec![0; network.num_links()],
+            on_links: 0,
+            on_links_since_sum: 0,
+            active: 0,
+            active_since_sum: 0,
+            num_roads: network.num_roads(),
+        }
+    }
+
+    pub fn config(&self) -> &BsConfig {
+        &self.cfg
+    }
+    /// The current slot t.
+    pub fn slot(&self) -> u64 {
+        self.slot
+    }
+    /// Every CV ever attached, by id (inactive ones included).
+    pub fn vehicles(&self) -> &[BsVehicle] {
+        &self.vehicles
+    }
+    pub fn vehicle(&self, v: VehicleId) -> &BsVehicle {
+        &self.vehicles[v.index()]
+    }
+    /// CVs still in the cell.
+    pub fn active_count(&self) -> usize {
+        self.active as usize
+    }
+
+    /// Registers a CV standing at `origin` with initial AoI `a0` slots; returns its id.
+    pub fn attach(&mut self, origin: IntersectionId, destination: IntersectionId, a0: u64) -> VehicleId {
+        let since = aoi::since_initial(self.slot, a0);
+        self.vehicles.push(BsVehicle {
+            origin,
+            destination,
+            reported: Position::At(origin),
+            since,
+            active: true,
+            next_hop: None,
+        });
+        self.active += 1;
+        self.active_since_sum += since;
+        VehicleId::from_index(self.vehicles.len() - 1)
+    }
+
+    /// Removes a CV from the cell (arrival or detach); a no-op if already gone.
+    pub fn detach(&mut self, v: VehicleId) {
+        let veh = &self.vehicles[v.index()];
+        if !veh.active {
+            return;
+        }
+        let (since, pos) = (veh.since, veh.reported);
+        self.unplace(pos, since);
+        self.active -= 1;
+        self.active_since_sum -= since;
+        self.vehicles[v.index()].active = false;
+    }
+
+    /// A report from `v` received in the current slot: its position becomes `pos` and its AoI
+    /// is 0 from the next slot on (eq. 1). Reports from inactive CVs are ignored.
+    pub fn report(&mut self, v: VehicleId, pos: Position) {
+        let veh = &self.vehicles[v.index()];
+        if !veh.active {
+            return;
+        }
+        let (old_since, old_pos) = (veh.since, veh.reported);
+        let since = aoi::since_after_grant(self.slot);
+        self.unplace(old_pos, old_since);
+        self.place(pos, since);
+        self.active_since_sum += since - old_since;
+        let veh = &mut self.vehicles[v.index()];
+        veh.since = since;
+        veh.reported = pos;
+    }
+
+    /// Records the next hop the BS told `v`.
+    pub fn set_next_hop(&mut self, v: VehicleId, m: IntersectionId) {
+        self.vehicles[v.index()].next_hop = Some(m);
+    }
+
+    fn place(&mut self, pos: Position, since: i64) {
+        if let Position::On { link, .. } = pos {
+            self.link_flow[link.index()] += 1;
+            self.link_since_sum[link.index()] += since;
+            self.on_links += 1;
+            self.on_links_since_sum += since;
+        }
+    }
+
+    fn unplace(&mut self, pos: Position, since: i64) {
+        if let Position::On { link, .. } = pos {
+            self.link_flow[link.index()] -= 1;
+            self.link_since_sum[link.index()] -= since;
+            self.on_links -= 1;
+            self.on_links_since_sum -= since;
+        }
+    }
+
+    /// Moves the clock to the next slot.
+    pub fn advance(&mut self) {
+        self.slot += 1;
+    }
+
+    /// A CV's AoI in slots.
+    #[inline]
+    pub fn aoi(&self, v: VehicleId) -> u64 {
+        aoi::age(self.slot, self.vehicles[v.index()].since)
+    }
+
+    /// Mean AoI over active CVs, in slots (0 when none).
+    pub fn mean_aoi_slots(&self) -> f64 {
+        if self.active == 0 {
+            return 0.0;
+        }
+        (self.active as i64 * self.slot as i64 - self.active_since_sum) as f64 / self.active as f64
+    }
+
+    /// F̂ of a link.
+    #[inline]
+    pub fn flow(&self, l: LinkId) -> u32 {
+        self.link_flow[l.index()]
+    }
+
+    /// The link AoI the BS sees: Σ AoI of the CVs it places on `l` (eq. 2, slots).
+    #[inline]
+    pub fn link_aoi_slots(&self, l: LinkId) -> f64 {
+        let i = l.index();
+        (self.link_flow[i] as i64 * self.slot as i64 - self.link_since_sum[i]) as f64
+    }
+
+    /// Mean over roads of the BS's road AoI, in slots.
+    pub fn mean_road_aoi_slots(&self) -> f64 {
+        let total = self.on_links as i64 * self.slot as i64 - self.on_links_since_sum;
+        total as f64 / self.num_roads.max(1) as f64
+    }
+
+    /// The BS's estimate of link `l` at the current slot.
+    pub fn estimate(&self, network: &Network, l: LinkId) -> LinkEstimate {
+        self.estimate_with(network, l, self.mean_road_aoi_slots())
+    }
+
+    fn estimate_with(&self, network: &Network, l: LinkId, mean_road_aoi: f64) -> LinkEstimate {
+        let link = network.link(l);
+        let z = if self.cfg.estimator.is_noisy() && self.link_flow[l.index()] > 0 {
+            counter_normal(self.cfg.noise_seed, NOISE_STREAM, l.0 as u64, self.slot)
+        } else {
+            0.0
+        };
+        self.cfg.estimator.estimate(
+            &self.cfg.bpr,
+            &EstimateInput {
+                free_flow_s: link.free_flow_s,
+                capacity: link.capacity,
+                flow_hat: self.link_flow[l.index()] as f64,
+                aoi_sum_slots: self.link_aoi_slots(l),
+                slot_s: self.cfg.slot_s,
+                mean_road_aoi_slots: mean_road_aoi,
+                z,
+            },
+        )
+    }
+
+    /// Estimates of every link, written into `out` (reused to avoid allocation).
+    pub fn estimate_all(&self, network: &Network, out: &mut Vec<LinkEstimate>) {
+        let m = self.mean_road_aoi_slots();
+        out.clear();
+        out.extend((0..network.num_links()).map(|i| self.estimate_with(network, LinkId::from_index(i), m)));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::network::GridSpec;
+
+    fn view() -> (Network, BsView) {
+        let net = Network::grid(GridSpec::default()).unwrap();
+        let cfg = BsConfig {
+            estimator: Estimator::Noisy { kappa: 0.5, capacity_floor: 0.5 },
+            bpr: Bpr::default(),
+            slot_s: 0.1,
+            noise_seed: 1,
+        };
+        let bs = BsView::new(&net, cfg);
+        (net, bs)
+    }
+
+    #[test]
+    fn a_report_resets_aoi_from_the_next_slot_and_moves_the_flow() {
+        let (net, mut bs) = view();
+        let v = bs.attach(IntersectionId(0), IntersectionId(5), 5);
+        assert_eq!(bs.aoi(v), 5);
+        let l = net.outgoing(IntersectionId(0))[0];
+        bs.report(v, Position::On { link: l, offset_m: 3.0 });
+        assert_eq!(bs.flow(l), 1);
+        bs.advance();
+        assert_eq!(bs.aoi(v), 0);
+        bs.advance();
+        bs.advance();
+        assert_eq!(bs.aoi(v), 2);
+        assert_eq!(bs.link_aoi_slots(l), 2.0);
+        assert_eq!(bs.mean_aoi_slots(), 2.0);
+        let l2 = net.outgoing(IntersectionId(1))[0];
+        bs.report(v, Position::On { link: l2, offset_m: 0.0 });
+        assert_eq!((bs.flow(l), bs.flow(l2)), (0, 1));
+        bs.detach(v);
+        assert_eq!((bs.flow(l2), bs.active_count()), (0, 0));
+        assert_eq!(bs.mean_aoi_slots(), 0.0);
+    }
+
+    #[test]
+    fn estimates_do_not_depend_on_whether_they_were_asked_before() {
+        let (net, mut bs) = view();
+        let v = bs.attach(IntersectionId(0), IntersectionId(5), 5);
+        let l = net.outgoing(IntersectionId(0))[0];
+        bs.report(v, Position::On { link: l, offset_m: 0.0 });
+        for _ in 0..30 {
+            bs.advance();
+        }
+        let a = bs.estimate(&net, l);
+        let mut all = Vec::new();
+        bs.estimate_all(&net, &mut all);
+        assert_eq!(a, all[l.index()]);
+        assert_eq!(a, bs.estimate(&net, l));
+        assert!(a.travel_time_std_s > 0.0);
+    }
+}

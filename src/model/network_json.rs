@@ -1,0 +1,138 @@
+//! The JSON road-network format, so users can bring their own road graphs.
+//!
+//! ```json
+//! {
+//!   "intersections": [ {"id": "A", "x_m": 0, "y_m": 0}, {"id": "B", "x_m": 250, "y_m": 0} ],
+//!   "roads": [ {"id": "A-B", "from": "A", "to": "B", "length_m": 250,
+//!               "free_flow_s": 18.0, "capacity": 4} ]
+//! }
+//! ```
+//! Every road is bidirectional (two directed links). `free_flow_s` defaults to
+//! `length_m / free_flow_mps` and `capacity` to the scenario's default capacity. Unknown fields
+//! are rejected, and every error names the offending element (see `docs/NETWORK_FORMAT.md`).
+
+use super::network::{Intersection, Network, NetworkError, RoadSpec};
+use super::ids::IntersectionId;
+use serde::Deserialize;
+use std::collections::HashMap;
+use thiserror::Error;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileNetwork {
+    intersections: Vec<FileIntersection>,
+    roads: Vec<FileRoad>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileIntersection {
+    id: String,
+    x_m: f64,
+    y_m: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileRoad {
+    id: String,
+    from: String,
+    to: String,
+    length_m: f64,
+    free_flow_s: Option<f64>,
+    capacity: Option<f64>,
+}
+
+/// Why a network file could not be loaded.
+#[derive(Debug, Error)]
+pub enum NetworkFileError {
+    #[error("malformed network JSON: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error(transparent)]
+    Invalid(#[from] NetworkError),
+}
+
+/// Defaults for fields a file may omit.
+#[derive(Clone, Copy, Debug)]
+pub struct NetworkDefaults {
+    pub free_flow_mps: f64,
+    pub capacity: f64,
+}
+
+/// Parses and validates a JSON network.
+pub fn parse_network_json(text: &str, defaults: NetworkDefaults) -> Result<Network, NetworkFileError> {
+    let file: FileNetwork = serde_json::from_str(text)?;
+    let mut index: HashMap<&str, IntersectionId> = HashMap::new();
+    let mut nodes = Vec::with_capacity(file.intersections.len());
+    for (i, n) in file.intersections.iter().enumerate() {
+        if index.insert(n.id.as_str(), IntersectionId::from_index(i)).is_some() {
+            return Err(NetworkError::DuplicateIntersection(n.id.clone()).into());
+        }
+        nodes.push(Intersection { name: n.id.clone(), x_m: n.x_m, y_m: n.y_m });
+    }
+    let mut roads = Vec::with_capacity(file.roads.len());
+    for r in &file.roads {
+        let end = |name: &str| {
+            index.get(name).copied().ok_or_else(|| NetworkError::UnknownIntersection {
+                road: r.id.clone(),
+                intersection: name.to_string(),
+            })
+        };
+        roads.push(RoadSpec {
+            name: r.id.clone(),
+            a: end(&r.from)?,
+            b: end(&r.to)?,
+            length_m: r.length_m,
+            free_flow_s: r.free_flow_s.unwrap_or(r.length_m / defaults.free_flow_mps),
+            capacity: r.capacity.unwrap_or(defaults.capacity),
+        });
+    }
+    Ok(Network::new(nodes, roads)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const D: NetworkDefaults = NetworkDefaults { free_flow_mps: 13.9, capacity: 4.0 };
+
+    #[test]
+    fn a_small_file_network_loads_with_defaults() {
+        let net = parse_network_json(
+            r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"B","x_m":250,"y_m":0},
+                {"id":"C","x_m":250,"y_m":433}],
+               "roads":[{"id":"AB","from":"A","to":"B","length_m":250},
+                        {"id":"BC","from":"B","to":"C","length_m":433,"capacity":2}]}"#,
+            D,
+        )
+        .unwrap();
+        assert_eq!(net.num_links(), 4);
+        assert!((net.links()[0].free_flow_s - 250.0 / 13.9).abs() < 1e-9);
+        assert_eq!(net.links()[2].capacity, 2.0);
+    }
+
+    #[test]
+    fn file_errors_name_the_offending_element() {
+        let cases = [
+            (r#"{"intersections":[],"roads":[]}"#, "no intersections"),
+            (r#"{"intersections":[{"id":"A","x_m":0,"y_m":0}],"roads":[],"extra":1}"#, "extra"),
+            (
+                r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"A","x_m":1,"y_m":0}],"roads":[]}"#,
+                "\"A\"",
+            ),
+            (
+                r#"{"intersections":[{"id":"A","x_m":0,"y_m":0}],"roads":[{"id":"r","from":"A","to":"Z","length_m":1}]}"#,
+                "\"Z\"",
+            ),
+            (
+                r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"B","x_m":1,"y_m":0}],"roads":[{"id":"r9","from":"A","to":"B","length_m":0}]}"#,
+                "\"r9\"",
+            ),
+            (r#"{"intersections": [ {"id": "A""#, "malformed"),
+        ];
+        for (text, needle) in cases {
+            let msg = parse_network_json(text, D).unwrap_err().to_string();
+            assert!(msg.contains(needle), "{msg:?} should mention {needle:?}");
+        }
+    }
+}

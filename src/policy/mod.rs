@@ -1,0 +1,199 @@
+//! The one decision interface shared by the simulator and the server.
+//!
+//! Both build an [`Observation`] — what the BS knows at a slot, never the truth (the `oracle`
+//! reference router is the one exception, and only the simulator can feed it) — and call a
+//! [`Policy`], which answers an [`Action`]: a next intersection for each CV waiting at an
+//! intersection, and RB grants for the slot. Analytic policies are a [`Router`] combined with a
+//! [`Scheduler`] ([`Composite`]); learned policies implement [`Policy`] directly.
+
+pub mod routers;
+pub mod schedulers;
+
+use crate::model::{BsView, Grant, IntersectionId, LinkId, Network, VehicleId};
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// A CV standing at an intersection that needs its next hop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Decision {
+    pub vehicle: VehicleId,
+    pub at: IntersectionId,
+    pub destination: IntersectionId,
+}
+
+/// "Go from your intersection to `next`" (must be adjacent).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NextHop {
+    pub vehicle: VehicleId,
+    pub next: IntersectionId,
+}
+
+/// A policy's answer for one slot. Buffers are reused across slots by [`Policy::act_into`].
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Action {
+    pub next_hops: Vec<NextHop>,
+    pub grants: Vec<Grant>,
+}
+
+impl Action {
+    pub fn clear(&mut self) {
+        self.next_hops.clear();
+        self.grants.clear();
+    }
+}
+
+/// The true link state, for the `oracle` reference only (the simulator can provide it; the
+/// server never does).
+#[derive(Clone, Copy, Debug)]
+pub struct Truth<'a> {
+    /// True BPR travel time of each link for the nominal vehicle (seconds).
+    pub link_travel_time_s: &'a [f64],
+}
+
+/// What the BS knows at one slot.
+#[derive(Clone, Copy, Debug)]
+pub struct Observation<'a> {
+    pub network: &'a Network,
+    pub bs: &'a BsView,
+    /// RBs available this slot (N).
+    pub rbs: usize,
+    /// CVs waiting at an intersection for a next hop.
+    pub decisions: &'a [Decision],
+    pub truth: Option<Truth<'a>>,
+}
+
+impl Observation<'_> {
+    /// Current slot t.
+    pub fn slot(&self) -> u64 {
+        self.bs.slot()
+    }
+}
+
+/// Why a policy could not act.
+#[derive(Debug, Error, PartialEq)]
+pub enum PolicyError {
+    #[error("policy {0} needs the true link state, which only the simulator provides")]
+    NeedsTruth(String),
+    #[error("policy {policy} failed: {reason}")]
+    Failed { policy: String, reason: String },
+}
+
+/// Anything that decides next hops and RB grants.
+pub trait Policy: Send {
+    /// A short, stable name (reported in metrics and summaries).
+    fn name(&self) -> String;
+    /// Whether the policy reads [`Observation::truth`].
+    fn needs_truth(&self) -> bool {
+        false
+    }
+    /// Called at the start of an episode.
+    fn reset(&mut self, _seed: u64) {}
+    /// Writes the action for `obs` into `action` (cleared first), reusing its buffers.
+    fn act_into(&mut self, obs: &Observation<'_>, action: &mut Action) -> Result<(), PolicyError>;
+    /// Convenience form of [`Policy::act_into`].
+    fn act(&mut self, obs: &Observation<'_>) -> Result<Action, PolicyError> {
+        let mut a = Action::default();
+        self.act_into(obs, &mut a)?;
+        Ok(a)
+    }
+}
+
+/// Picks next hops for the waiting CVs.
+pub trait Router: Send {
+    fn name(&self) -> &'static str;
+    fn needs_truth(&self) -> bool {
+        false
+    }
+    fn route(&mut self, obs: &Observation<'_>, out: &mut Vec<NextHop>) -> Result<(), PolicyError>;
+}
+
+/// Grants RBs for the slot (must satisfy C1/C2).
+pub trait Scheduler: Send {
+    fn name(&self) -> &'static str;
+    fn reset(&mut self, _seed: u64) {}
+    fn schedule(&mut self, obs: &Observation<'_>, out: &mut Vec<Grant>);
+}
+
+/// An analytic policy: any router with any scheduler.
+pub struct Composite {
+    pub router: Box<dyn Router>,
+    pub scheduler: Box<dyn Scheduler>,
+}
+
+impl Policy for Composite {
+    fn name(&self) -> String {
+        format!("{}+{}", self.router.name(), self.scheduler.name())
+    }
+    fn needs_truth(&self) -> bool {
+        self.router.needs_truth()
+    }
+    fn reset(&mut self, seed: u64) {
+        self.scheduler.reset(seed);
+    }
+    fn act_into(&mut self, obs: &Observation<'_>, action: &mut Action) -> Result<(), PolicyError> {
+        action.clear();
+        if !obs.decisions.is_empty() {
+            self.router.route(obs, &mut action.next_hops)?;
+        }
+        self.scheduler.schedule(obs, &mut action.grants);
+        Ok(())
+    }
+}
+
+/// Names of the analytic routers, in table order.
+pub const ROUTERS: [&str; 4] = ["shortest-free-flow", "travel-time", "aoi-aware", "oracle"];
+/// Names of the schedulers, in table order.
+pub const SCHEDULERS: [&str; 3] = ["round-robin", "max-age-first", "random"];
+
+/// An unknown policy name.
+#[derive(Debug, Error, PartialEq)]
+#[error("unknown {kind} {name:?} (known: {known})")]
+pub struct UnknownName {
+    pub kind: &'static str,
+    pub name: String,
+    pub known: String,
+}
+
+/// Parameters the analytic routers take from the scenario.
+#[derive(Clone, Copy, Debug)]
+pub struct RouterParams {
+    /// λ of `aoi-aware`.
+    pub aoi_penalty: f64,
+}
+
+/// Builds a router by name for `network`.
+pub fn router_by_name(name: &str, network: &Network, p: RouterParams) -> Result<Box<dyn Router>, UnknownName> {
+    use routers::*;
+    Ok(match name {
+        "shortest-free-flow" => Box::new(ShortestFreeFlow::new(network)),
+        "travel-time" => Box::new(Dijkstra::travel_time()),
+        "aoi-aware" => Box::new(Dijkstra::aoi_aware(p.aoi_penalty)),
+        "oracle" => Box::new(Dijkstra::oracle()),
+        _ => {
+            return Err(UnknownName { kind: "router", name: name.into(), known: ROUTERS.join(", ") })
+        }
+    })
+}
+
+/// Builds a scheduler by name.
+pub fn scheduler_by_name(name: &str, seed: u64) -> Result<Box<dyn Scheduler>, UnknownName> {
+    use schedulers::*;
+    Ok(match name {
+        "round-robin" => Box::new(RoundRobin::default()),
+        "max-age-first" => Box::new(MaxAgeFirst::default()),
+        "random" => Box::new(RandomScheduler::new(seed)),
+        _ => {
+            return Err(UnknownName { kind: "scheduler", name: name.into(), known: SCHEDULERS.join(", ") })
+        }
+    })
+}
+
+/// Builds `router + scheduler`.
+pub fn analytic(router: &str, scheduler: &str, network: &Network, p: RouterParams, seed: u64) -> Result<Composite, UnknownName> {
+    Ok(Composite { router: router_by_name(router, network, p)?, scheduler: scheduler_by_name(scheduler, seed)? })
+}
+
+/// The link a next hop takes, if `next` is adjacent to `at`.
+pub fn hop_link(network: &Network, at: IntersectionId, next: IntersectionId) -> Option<LinkId> {
+    network.link_between(at, next)
+}

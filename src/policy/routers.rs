@@ -1,0 +1,146 @@
+//! Routers that need no training.
+//!
+//! - `shortest-free-flow`: static shortest path by free-flow time (ignores the BS's estimates).
+//! - `travel-time`: Dijkstra on the BS's T̂, re-planned at every intersection (the paper's
+//!   travel-time-only baseline, analytic form).
+//! - `aoi-aware`: Dijkstra on `T̂_l · (1 + λ · A_l·slot_s / ft_l)`, with A_l the link AoI the BS
+//!   sees (eq. 2: Σ of the ages of the CVs it places on l). The penalty is dimensionless — the
+//!   summed unseen time of the link's CVs relative to the link's free-flow time — so it is zero
+//!   on fresh or empty links, grows linearly with link AoI, and is comparable across link lengths.
+//!   λ is `policy.aoi_penalty` in the scenario.
+//! - `oracle`: Dijkstra on the true T_l, the full-information reference (simulator only).
+
+use super::{NextHop, Observation, PolicyError, Router};
+use crate::model::routing::{best_next_link, free_flow_table, Dijkstra as Sp};
+use crate::model::{IntersectionId, LinkEstimate, Network};
+
+/// Static shortest free-flow path.
+#[derive(Clone, Debug)]
+pub struct ShortestFreeFlow {
+    table: Vec<f64>,
+    cost: Vec<f64>,
+    m: usize,
+}
+
+impl ShortestFreeFlow {
+    pub fn new(network: &Network) -> Self {
+        ShortestFreeFlow {
+            table: free_flow_table(network),
+            cost: network.links().iter().map(|l| l.free_flow_s).collect(),
+            m: network.num_intersections(),
+        }
+    }
+}
+
+impl Router for ShortestFreeFlow {
+    fn name(&self) -> &'static str {
+        "shortest-free-flow"
+    }
+    fn route(&mut self, obs: &Observation<'_>, out: &mut Vec<NextHop>) -> Result<(), PolicyError> {
+        for d in obs.decisions {
+            let dist = &self.table[d.destination.index() * self.m..][..self.m];
+            if let Some(l) = best_next_link(obs.network, d.at, &self.cost, dist) {
+                out.push(NextHop { vehicle: d.vehicle, next: obs.network.link(l).to });
+            }
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum CostKind {
+    Estimate,
+    AoiAware(f64),
+    Truth,
+}
+
+/// Dijkstra re-planned at each intersection on a per-slot link cost.
+#[derive(Clone, Debug)]
+pub struct Dijkstra {
+    kind: CostKind,
+    sp: Sp,
+    estimates: Vec<LinkEstimate>,
+    cost: Vec<f64>,
+    /// Cache of cost-to-destination per destination within one slot.
+    dist_cache: Vec<(IntersectionId, Vec<f64>)>,
+}
+
+impl Dijkstra {
+    fn with(kind: CostKind) -> Self {
+        Dijkstra { kind, sp: Sp::default(), estimates: Vec::new(), cost: Vec::new(), dist_cache: Vec::new() }
+    }
+    /// Dijkstra on T̂.
+    pub fn travel_time() -> Self {
+        Self::with(CostKind::Estimate)
+    }
+    /// Dijkstra on T̂ with the AoI penalty λ.
+    pub fn aoi_aware(lambda: f64) -> Self {
+        Self::with(CostKind::AoiAware(lambda))
+    }
+    /// Dijkstra on the true travel times.
+    pub fn oracle() -> Self {
+        Self::with(CostKind::Truth)
+    }
+
+    fn fill_costs(&mut self, obs: &Observation<'_>) -> Result<(), PolicyError> {
+        let net = obs.network;
+        self.cost.clear();
+        match self.kind {
+            CostKind::Truth => {
+                let truth = obs.truth.ok_or_else(|| PolicyError::NeedsTruth("oracle".into()))?;
+                self.cost.extend_from_slice(truth.link_travel_time_s);
+            }
+            CostKind::Estimate => {
+                obs.bs.estimate_all(net, &mut self.estimates);
+                self.cost.extend(self.estimates.iter().map(|e| e.travel_time_s));
+            }
+            CostKind::AoiAware(lambda) => {
+                obs.bs.estimate_all(net, &mut self.estimates);
+                let slot_s = obs.bs.config().slot_s;
+                self.cost.extend(self.estimates.iter().zip(net.links()).map(|(e, l)| {
+                    e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
+                }));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Router for Dijkstra {
+    fn name(&self) -> &'static str {
+        match self.kind {
+            CostKind::Estimate => "travel-time",
+            CostKind::AoiAware(_) => "aoi-aware",
+            CostKind::Truth => "oracle",
+        }
+    }
+    fn needs_truth(&self) -> bool {
+        self.kind == CostKind::Truth
+    }
+    fn route(&mut self, obs: &Observation<'_>, out: &mut Vec<NextHop>) -> Result<(), PolicyError> {
+        self.fill_costs(obs)?;
+        let net = obs.network;
+        let mut used = 0;
+        for d in obs.decisions {
+            let pos = match self.dist_cache[..used].iter().position(|(dest, _)| *dest == d.destination) {
+                Some(p) => p,
+                None => {
+                    let dist = self.sp.costs_to(net, d.destination, &self.cost);
+                    if used == self.dist_cache.len() {
+                        self.dist_cache.push((d.destination, Vec::new()));
+                    }
+                    let slot = &mut self.dist_cache[used];
+                    slot.0 = d.destination;
+                    slot.1.clear();
+                    slot.1.extend_from_slice(dist);
+                    used += 1;
+                    used - 1
+                }
+            };
+            if let Some(l) = best_next_link(net, d.at, &self.cost, &self.dist_cache[pos].1) {
+                out.push(NextHop { vehicle: d.vehicle, next: net.link(l).to });
+            }
+        }
+        Ok(())
+    }
+}

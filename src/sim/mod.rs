@@ -1,0 +1,12 @@
+//! The offline simulator: scenarios, the environment, metrics and episode runner.
+//! Pure: no tokio, tonic, axum, sqlx or tch.
+
+pub mod env;
+pub mod metrics;
+pub mod runner;
+pub mod scenario;
+
+pub use env::{ActionError, Environment, StepInfo, StepResult};
+pub use metrics::{EpisodeMetrics, TraceRow};
+pub use runner::{run_episode, RunError, RunSummary};
+pub use scenario::{Scenario, ScenarioError};
