@@ -9,7 +9,9 @@ use std::hint::black_box;
 
 fn bench_scenario(c: &mut Criterion, name: &str, router: &str, scheduler: &str) {
     let scenario = load_scenario(name).expect("built-in scenario");
-    let params = RouterParams { aoi_penalty: scenario.policy.aoi_penalty };
+    let params = RouterParams {
+        aoi_penalty: scenario.policy.aoi_penalty,
+    };
     let seed = scenario.seed;
     let mut env = Environment::new(scenario).expect("environment");
     let mut policy = analytic(router, scheduler, env.network(), params, seed).expect("policy");
@@ -22,7 +24,9 @@ fn bench_scenario(c: &mut Criterion, name: &str, router: &str, scheduler: &str) 
                 env.reset(seed);
                 policy.reset(seed);
             }
-            policy.act_into(&env.observation(), &mut action).expect("act");
+            policy
+                .act_into(&env.observation(), &mut action)
+                .expect("act");
             black_box(env.step(&action).expect("step").reward)
         })
     });

@@ -29,7 +29,10 @@ pub const BUILTIN_SCENARIOS: [(&str, &str); 5] = [
     ("paper-1ms", include_str!("../../scenarios/paper-1ms.toml")),
     ("tiny", include_str!("../../scenarios/tiny.toml")),
     ("congested", include_str!("../../scenarios/congested.toml")),
-    ("city-20x20", include_str!("../../scenarios/city-20x20.toml")),
+    (
+        "city-20x20",
+        include_str!("../../scenarios/city-20x20.toml"),
+    ),
 ];
 
 /// Loads a scenario from a path, or by built-in name when no such file exists.
@@ -54,7 +57,10 @@ pub fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::List => {
-            println!("scenarios:  {}", BUILTIN_SCENARIOS.map(|(n, _)| n).join(", "));
+            println!(
+                "scenarios:  {}",
+                BUILTIN_SCENARIOS.map(|(n, _)| n).join(", ")
+            );
             println!("routers:    {}", crate::policy::ROUTERS.join(", "));
             println!("schedulers: {}", crate::policy::SCHEDULERS.join(", "));
             Ok(())

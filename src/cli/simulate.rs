@@ -42,7 +42,9 @@ pub struct SimulateArgs {
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.scenario)?;
     let seed = args.seed.unwrap_or(scenario.seed);
-    let params = RouterParams { aoi_penalty: scenario.policy.aoi_penalty };
+    let params = RouterParams {
+        aoi_penalty: scenario.policy.aoi_penalty,
+    };
     let mut env = Environment::new(scenario).context("building the environment")?;
     if args.compare {
         return compare(&mut env, seed, args.seeds, params, args.json);
@@ -51,7 +53,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let mut policy = analytic(&args.router, &args.scheduler, env.network(), params, seed)?;
     let summary = run_episode(&mut env, &mut policy, seed)?;
     if let Some(path) = &args.trace {
-        let f = std::fs::File::create(path).with_context(|| format!("creating trace {}", path.display()))?;
+        let f = std::fs::File::create(path)
+            .with_context(|| format!("creating trace {}", path.display()))?;
         let rows = env.trace().unwrap_or_default();
         write_trace_csv(rows, env.scenario().slot_ms, std::io::BufWriter::new(f))
             .with_context(|| format!("writing trace {}", path.display()))?;
@@ -66,15 +69,43 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
 
 fn print_summary(s: &RunSummary) {
     let m = &s.metrics;
-    println!("scenario {}  policy {}  seed {}", s.scenario, s.policy, s.seed);
-    println!("  vehicles            {:>10}   arrived {} ({:.1}%)", m.vehicles, m.arrived, 100.0 * m.arrival_rate);
-    println!("  steps               {:>10}   ({} ms slots, {:.1} s simulated)", m.steps, m.slot_ms, m.steps as f64 * m.slot_ms / 1000.0);
-    println!("  mean AoI            {:>10.3} slots = {:.1} ms   (bound {:.3} slots)", m.mean_aoi_slots, m.mean_aoi_ms, m.aoi_bound_slots);
-    println!("  road travel time    {:>10.2} s   (mean over {} roads traversed)", m.mean_road_travel_time_s, m.roads_traversed);
-    println!("  vehicle travel time {:>10.2} s", m.mean_vehicle_travel_time_s);
-    println!("  reward              {:>10.4} per step  ({:.1} total)", m.mean_reward, m.total_reward);
+    println!(
+        "scenario {}  policy {}  seed {}",
+        s.scenario, s.policy, s.seed
+    );
+    println!(
+        "  vehicles            {:>10}   arrived {} ({:.1}%)",
+        m.vehicles,
+        m.arrived,
+        100.0 * m.arrival_rate
+    );
+    println!(
+        "  steps               {:>10}   ({} ms slots, {:.1} s simulated)",
+        m.steps,
+        m.slot_ms,
+        m.steps as f64 * m.slot_ms / 1000.0
+    );
+    println!(
+        "  mean AoI            {:>10.3} slots = {:.1} ms   (bound {:.3} slots)",
+        m.mean_aoi_slots, m.mean_aoi_ms, m.aoi_bound_slots
+    );
+    println!(
+        "  road travel time    {:>10.2} s   (mean over {} roads traversed)",
+        m.mean_road_travel_time_s, m.roads_traversed
+    );
+    println!(
+        "  vehicle travel time {:>10.2} s",
+        m.mean_vehicle_travel_time_s
+    );
+    println!(
+        "  reward              {:>10.4} per step  ({:.1} total)",
+        m.mean_reward, m.total_reward
+    );
     println!("  RB utilisation      {:>10.1}%", 100.0 * m.rb_utilisation);
-    println!("  speed               {:>10.0} steps/s  ({:.3} s wall)", s.steps_per_s, s.wall_s);
+    println!(
+        "  speed               {:>10.0} steps/s  ({:.3} s wall)",
+        s.steps_per_s, s.wall_s
+    );
 }
 
 #[derive(serde::Serialize)]
@@ -94,7 +125,13 @@ struct CompareRow {
     steps_per_s: f64,
 }
 
-fn compare(env: &mut Environment, seed: u64, n: u64, params: RouterParams, json: bool) -> anyhow::Result<()> {
+fn compare(
+    env: &mut Environment,
+    seed: u64,
+    n: u64,
+    params: RouterParams,
+    json: bool,
+) -> anyhow::Result<()> {
     let seeds: Vec<u64> = (seed..seed + n).collect();
     let mut rows = Vec::new();
     for router in ROUTERS {
@@ -104,7 +141,8 @@ fn compare(env: &mut Environment, seed: u64, n: u64, params: RouterParams, json:
                 let mut p = analytic(router, scheduler, env.network(), params, s)?;
                 runs.push(run_episode(env, &mut p, s)?);
             }
-            let col = |f: fn(&RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
+            let col =
+                |f: fn(&RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
             let aoi = col(|r| r.metrics.mean_aoi_slots);
             let road = col(|r| r.metrics.mean_road_travel_time_s);
             let veh = col(|r| r.metrics.mean_vehicle_travel_time_s);
@@ -139,11 +177,32 @@ fn compare(env: &mut Environment, seed: u64, n: u64, params: RouterParams, json:
         return Ok(());
     }
     let mut o = std::io::stdout().lock();
-    writeln!(o, "scenario {} — {} CVs, {} RBs, {} ms slots, seeds {}..={}; mean ± 95% CI over seeds",
-        sc.name, sc.fleet.vehicles, sc.radio.rbs, sc.slot_ms, seeds[0], seeds[seeds.len() - 1])?;
-    writeln!(o, "AoI bound (V/N − 1)/2 = {:.3} slots\n", sc.aoi_bound_slots())?;
-    writeln!(o, "{:<19} {:<14} {:>16} {:>17} {:>19} {:>8} {:>17}",
-        "router", "scheduler", "AoI (slots)", "road TT (s)", "vehicle TT (s)", "arrived", "reward/step")?;
+    writeln!(
+        o,
+        "scenario {} — {} CVs, {} RBs, {} ms slots, seeds {}..={}; mean ± 95% CI over seeds",
+        sc.name,
+        sc.fleet.vehicles,
+        sc.radio.rbs,
+        sc.slot_ms,
+        seeds[0],
+        seeds[seeds.len() - 1]
+    )?;
+    writeln!(
+        o,
+        "AoI bound (V/N − 1)/2 = {:.3} slots\n",
+        sc.aoi_bound_slots()
+    )?;
+    writeln!(
+        o,
+        "{:<19} {:<14} {:>16} {:>17} {:>19} {:>8} {:>17}",
+        "router",
+        "scheduler",
+        "AoI (slots)",
+        "road TT (s)",
+        "vehicle TT (s)",
+        "arrived",
+        "reward/step"
+    )?;
     for r in &rows {
         writeln!(o, "{:<19} {:<14} {:>8.3} ± {:<5.3} {:>8.2} ± {:<6.2} {:>9.2} ± {:<7.2} {:>7.1}% {:>8.4} ± {:<6.4}",
             r.router, r.scheduler, r.mean_aoi_slots, nan0(r.mean_aoi_slots_ci95), r.mean_road_travel_time_s,
@@ -155,11 +214,19 @@ fn compare(env: &mut Environment, seed: u64, n: u64, params: RouterParams, json:
         .filter(|r| r.router != "oracle")
         .max_by(|a, b| a.mean_reward.total_cmp(&b.mean_reward));
     if let Some(b) = best {
-        writeln!(o, "\nbest deployable analytic policy by reward: {} + {}", b.router, b.scheduler)?;
+        writeln!(
+            o,
+            "\nbest deployable analytic policy by reward: {} + {}",
+            b.router, b.scheduler
+        )?;
     }
     Ok(())
 }
 
 fn nan0(x: f64) -> f64 {
-    if x.is_finite() { x } else { 0.0 }
+    if x.is_finite() {
+        x
+    } else {
+        0.0
+    }
 }

@@ -61,7 +61,7 @@ pub struct BsView {
     num_roads: usize,
 }
 
-const NOISE_STREAM: u64 = 0xC0FF_EE;
+const NOISE_STREAM: u64 = 0x00C0_FFEE;
 
 impl BsView {
     /// An empty cell over `network` at slot 0.
@@ -100,7 +100,12 @@ impl BsView {
     }
 
     /// Registers a CV standing at `origin` with initial AoI `a0` slots; returns its id.
-    pub fn attach(&mut self, origin: IntersectionId, destination: IntersectionId, a0: u64) -> VehicleId {
+    pub fn attach(
+        &mut self,
+        origin: IntersectionId,
+        destination: IntersectionId,
+        a0: u64,
+    ) -> VehicleId {
         let since = aoi::since_initial(self.slot, a0);
         self.vehicles.push(BsVehicle {
             origin,
@@ -236,7 +241,9 @@ impl BsView {
     pub fn estimate_all(&self, network: &Network, out: &mut Vec<LinkEstimate>) {
         let m = self.mean_road_aoi_slots();
         out.clear();
-        out.extend((0..network.num_links()).map(|i| self.estimate_with(network, LinkId::from_index(i), m)));
+        out.extend(
+            (0..network.num_links()).map(|i| self.estimate_with(network, LinkId::from_index(i), m)),
+        );
     }
 }
 
@@ -248,7 +255,10 @@ mod tests {
     fn view() -> (Network, BsView) {
         let net = Network::grid(GridSpec::default()).unwrap();
         let cfg = BsConfig {
-            estimator: Estimator::Noisy { kappa: 0.5, capacity_floor: 0.5 },
+            estimator: Estimator::Noisy {
+                kappa: 0.5,
+                capacity_floor: 0.5,
+            },
             bpr: Bpr::default(),
             slot_s: 0.1,
             noise_seed: 1,
@@ -263,7 +273,13 @@ mod tests {
         let v = bs.attach(IntersectionId(0), IntersectionId(5), 5);
         assert_eq!(bs.aoi(v), 5);
         let l = net.outgoing(IntersectionId(0))[0];
-        bs.report(v, Position::On { link: l, offset_m: 3.0 });
+        bs.report(
+            v,
+            Position::On {
+                link: l,
+                offset_m: 3.0,
+            },
+        );
         assert_eq!(bs.flow(l), 1);
         bs.advance();
         assert_eq!(bs.aoi(v), 0);
@@ -273,7 +289,13 @@ mod tests {
         assert_eq!(bs.link_aoi_slots(l), 2.0);
         assert_eq!(bs.mean_aoi_slots(), 2.0);
         let l2 = net.outgoing(IntersectionId(1))[0];
-        bs.report(v, Position::On { link: l2, offset_m: 0.0 });
+        bs.report(
+            v,
+            Position::On {
+                link: l2,
+                offset_m: 0.0,
+            },
+        );
         assert_eq!((bs.flow(l), bs.flow(l2)), (0, 1));
         bs.detach(v);
         assert_eq!((bs.flow(l2), bs.active_count()), (0, 0));
@@ -285,7 +307,13 @@ mod tests {
         let (net, mut bs) = view();
         let v = bs.attach(IntersectionId(0), IntersectionId(5), 5);
         let l = net.outgoing(IntersectionId(0))[0];
-        bs.report(v, Position::On { link: l, offset_m: 0.0 });
+        bs.report(
+            v,
+            Position::On {
+                link: l,
+                offset_m: 0.0,
+            },
+        );
         for _ in 0..30 {
             bs.advance();
         }

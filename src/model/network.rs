@@ -117,7 +117,10 @@ impl Default for GridSpec {
 
 impl Network {
     /// Builds and validates a network from intersections and road specs.
-    pub fn new(intersections: Vec<Intersection>, roads: Vec<RoadSpec>) -> Result<Self, NetworkError> {
+    pub fn new(
+        intersections: Vec<Intersection>,
+        roads: Vec<RoadSpec>,
+    ) -> Result<Self, NetworkError> {
         if intersections.is_empty() {
             return Err(NetworkError::Empty);
         }
@@ -233,7 +236,12 @@ impl Network {
     /// Intersection `(r, c)` is named `"r{r}c{c}"` and sits at `(c·block_x, r·block_y)`.
     pub fn grid(spec: GridSpec) -> Result<Self, NetworkError> {
         let GridSpec {
-            rows, cols, block_x_m, block_y_m, free_flow_mps, capacity,
+            rows,
+            cols,
+            block_x_m,
+            block_y_m,
+            free_flow_mps,
+            capacity,
         } = spec;
         if rows * cols < 2 || !(block_x_m > 0.0 && block_y_m > 0.0 && free_flow_mps > 0.0) {
             return Err(NetworkError::BadGrid { rows, cols });
@@ -328,7 +336,12 @@ impl Network {
     /// Axis-aligned bounding box (min_x, min_y, max_x, max_y).
     pub fn bounds(&self) -> (f64, f64, f64, f64) {
         self.intersections.iter().fold(
-            (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY),
+            (
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ),
             |(a, b, c, d), i| (a.min(i.x_m), b.min(i.y_m), c.max(i.x_m), d.max(i.y_m)),
         )
     }
@@ -365,7 +378,11 @@ mod tests {
     }
 
     fn node(name: &str, x: f64, y: f64) -> Intersection {
-        Intersection { name: name.into(), x_m: x, y_m: y }
+        Intersection {
+            name: name.into(),
+            x_m: x,
+            y_m: y,
+        }
     }
     fn road(name: &str, a: u32, b: u32, len: f64) -> RoadSpec {
         RoadSpec {
@@ -381,7 +398,11 @@ mod tests {
     #[test]
     fn a_disconnected_network_names_the_unreachable_intersection() {
         let err = Network::new(
-            vec![node("a", 0.0, 0.0), node("b", 1.0, 0.0), node("c", 5.0, 5.0)],
+            vec![
+                node("a", 0.0, 0.0),
+                node("b", 1.0, 0.0),
+                node("c", 5.0, 5.0),
+            ],
             vec![road("ab", 0, 1, 100.0)],
         )
         .unwrap_err();
@@ -398,13 +419,20 @@ mod tests {
         let e = Network::new(nodes(), vec![road("aa", 0, 0, 1.0)]).unwrap_err();
         assert_eq!(e, NetworkError::SelfLoop("aa".into()));
         let e = Network::new(vec![node("a", 0.0, 0.0), node("a", 1.0, 0.0)], vec![]);
-        assert_eq!(e.unwrap_err(), NetworkError::DuplicateIntersection("a".into()));
+        assert_eq!(
+            e.unwrap_err(),
+            NetworkError::DuplicateIntersection("a".into())
+        );
     }
 
     #[test]
     fn two_roads_in_one_compass_direction_are_a_clash() {
         let e = Network::new(
-            vec![node("a", 0.0, 0.0), node("b", 10.0, 1.0), node("c", 10.0, -1.0)],
+            vec![
+                node("a", 0.0, 0.0),
+                node("b", 10.0, 1.0),
+                node("c", 10.0, -1.0),
+            ],
             vec![road("ab", 0, 1, 10.0), road("ac", 0, 2, 10.0)],
         )
         .unwrap_err();

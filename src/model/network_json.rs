@@ -11,8 +11,8 @@
 //! `length_m / free_flow_mps` and `capacity` to the scenario's default capacity. Unknown fields
 //! are rejected, and every error names the offending element (see `docs/NETWORK_FORMAT.md`).
 
-use super::network::{Intersection, Network, NetworkError, RoadSpec};
 use super::ids::IntersectionId;
+use super::network::{Intersection, Network, NetworkError, RoadSpec};
 use serde::Deserialize;
 use std::collections::HashMap;
 use thiserror::Error;
@@ -47,7 +47,7 @@ struct FileRoad {
 #[derive(Debug, Error)]
 pub enum NetworkFileError {
     #[error("malformed network JSON: {0}")]
-    Json(#[from] serde_json::Error),
+    Json(serde_json::Error),
     #[error(transparent)]
     Invalid(#[from] NetworkError),
 }
@@ -60,23 +60,36 @@ pub struct NetworkDefaults {
 }
 
 /// Parses and validates a JSON network.
-pub fn parse_network_json(text: &str, defaults: NetworkDefaults) -> Result<Network, NetworkFileError> {
-    let file: FileNetwork = serde_json::from_str(text)?;
+pub fn parse_network_json(
+    text: &str,
+    defaults: NetworkDefaults,
+) -> Result<Network, NetworkFileError> {
+    let file: FileNetwork = serde_json::from_str(text).map_err(NetworkFileError::Json)?;
     let mut index: HashMap<&str, IntersectionId> = HashMap::new();
     let mut nodes = Vec::with_capacity(file.intersections.len());
     for (i, n) in file.intersections.iter().enumerate() {
-        if index.insert(n.id.as_str(), IntersectionId::from_index(i)).is_some() {
+        if index
+            .insert(n.id.as_str(), IntersectionId::from_index(i))
+            .is_some()
+        {
             return Err(NetworkError::DuplicateIntersection(n.id.clone()).into());
         }
-        nodes.push(Intersection { name: n.id.clone(), x_m: n.x_m, y_m: n.y_m });
+        nodes.push(Intersection {
+            name: n.id.clone(),
+            x_m: n.x_m,
+            y_m: n.y_m,
+        });
     }
     let mut roads = Vec::with_capacity(file.roads.len());
     for r in &file.roads {
         let end = |name: &str| {
-            index.get(name).copied().ok_or_else(|| NetworkError::UnknownIntersection {
-                road: r.id.clone(),
-                intersection: name.to_string(),
-            })
+            index
+                .get(name)
+                .copied()
+                .ok_or_else(|| NetworkError::UnknownIntersection {
+                    road: r.id.clone(),
+                    intersection: name.to_string(),
+                })
         };
         roads.push(RoadSpec {
             name: r.id.clone(),
@@ -94,7 +107,10 @@ pub fn parse_network_json(text: &str, defaults: NetworkDefaults) -> Result<Netwo
 mod tests {
     use super::*;
 
-    const D: NetworkDefaults = NetworkDefaults { free_flow_mps: 13.9, capacity: 4.0 };
+    const D: NetworkDefaults = NetworkDefaults {
+        free_flow_mps: 13.9,
+        capacity: 4.0,
+    };
 
     #[test]
     fn a_small_file_network_loads_with_defaults() {
@@ -115,7 +131,10 @@ mod tests {
     fn file_errors_name_the_offending_element() {
         let cases = [
             (r#"{"intersections":[],"roads":[]}"#, "no intersections"),
-            (r#"{"intersections":[{"id":"A","x_m":0,"y_m":0}],"roads":[],"extra":1}"#, "extra"),
+            (
+                r#"{"intersections":[{"id":"A","x_m":0,"y_m":0}],"roads":[],"extra":1}"#,
+                "extra",
+            ),
             (
                 r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"A","x_m":1,"y_m":0}],"roads":[]}"#,
                 "\"A\"",

@@ -57,7 +57,8 @@ impl GrantChecker {
             self.epoch = 1;
         }
         self.rb_seen.resize(rbs.max(self.rb_seen.len()), 0);
-        self.vehicle_seen.resize(vehicles.max(self.vehicle_seen.len()), 0);
+        self.vehicle_seen
+            .resize(vehicles.max(self.vehicle_seen.len()), 0);
         for g in grants {
             if g.rb.index() >= rbs {
                 return Err(GrantError::UnknownRb { rb: g.rb, rbs });
@@ -71,7 +72,9 @@ impl GrantChecker {
             if std::mem::replace(&mut self.rb_seen[g.rb.index()], self.epoch) == self.epoch {
                 return Err(GrantError::RbTwice(g.rb));
             }
-            if std::mem::replace(&mut self.vehicle_seen[g.vehicle.index()], self.epoch) == self.epoch {
+            if std::mem::replace(&mut self.vehicle_seen[g.vehicle.index()], self.epoch)
+                == self.epoch
+            {
                 return Err(GrantError::VehicleTwice(g.vehicle));
             }
         }
@@ -84,13 +87,21 @@ impl GrantChecker {
 /// NaN scores rank lowest. Ties go to the lower vehicle, then the lower RB.
 pub fn greedy_matching(scores: &[f64], eligible: &[bool], rbs: usize, out: &mut Vec<Grant>) {
     let vehicles = eligible.len();
-    assert_eq!(scores.len(), vehicles * rbs, "score matrix must be vehicles × rbs");
+    assert_eq!(
+        scores.len(),
+        vehicles * rbs,
+        "score matrix must be vehicles × rbs"
+    );
     out.clear();
     let mut pairs: Vec<(f64, u32, u32)> = Vec::with_capacity(vehicles * rbs);
     for v in (0..vehicles).filter(|&v| eligible[v]) {
         for n in 0..rbs {
             let s = scores[v * rbs + n];
-            pairs.push((if s.is_nan() { f64::NEG_INFINITY } else { s }, v as u32, n as u32));
+            pairs.push((
+                if s.is_nan() { f64::NEG_INFINITY } else { s },
+                v as u32,
+                n as u32,
+            ));
         }
     }
     pairs.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
@@ -103,7 +114,10 @@ pub fn greedy_matching(scores: &[f64], eligible: &[bool], rbs: usize, out: &mut 
         if !v_used[v as usize] && !rb_used[n as usize] {
             v_used[v as usize] = true;
             rb_used[n as usize] = true;
-            out.push(Grant { vehicle: VehicleId(v), rb: RbId(n) });
+            out.push(Grant {
+                vehicle: VehicleId(v),
+                rb: RbId(n),
+            });
         }
     }
 }
@@ -113,10 +127,16 @@ pub fn greedy_matching(scores: &[f64], eligible: &[bool], rbs: usize, out: &mut 
 pub fn greedy_by_priority(priority: &[f64], eligible: &[bool], rbs: usize, out: &mut Vec<Grant>) {
     assert_eq!(priority.len(), eligible.len());
     out.clear();
-    let mut idx: Vec<u32> = (0..priority.len() as u32).filter(|&v| eligible[v as usize]).collect();
+    let mut idx: Vec<u32> = (0..priority.len() as u32)
+        .filter(|&v| eligible[v as usize])
+        .collect();
     let key = |v: u32| {
         let p = priority[v as usize];
-        if p.is_nan() { f64::NEG_INFINITY } else { p }
+        if p.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            p
+        }
     };
     let k = rbs.min(idx.len());
     if k < idx.len() && k > 0 {
@@ -124,7 +144,10 @@ pub fn greedy_by_priority(priority: &[f64], eligible: &[bool], rbs: usize, out: 
     }
     let top = &mut idx[..k];
     top.sort_by(|&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
-    out.extend(top.iter().enumerate().map(|(n, &v)| Grant { vehicle: VehicleId(v), rb: RbId::from_index(n) }));
+    out.extend(top.iter().enumerate().map(|(n, &v)| Grant {
+        vehicle: VehicleId(v),
+        rb: RbId::from_index(n),
+    }));
 }
 
 #[cfg(test)]
@@ -173,14 +196,32 @@ mod tests {
 
     #[test]
     fn the_checker_names_each_violation() {
-        let g = |v, n| Grant { vehicle: VehicleId(v), rb: RbId(n) };
+        let g = |v, n| Grant {
+            vehicle: VehicleId(v),
+            rb: RbId(n),
+        };
         let mut c = GrantChecker::default();
         let ok = |_: VehicleId| true;
-        assert_eq!(c.check(&[g(0, 0), g(1, 0)], 2, 3, ok), Err(GrantError::RbTwice(RbId(0))));
-        assert_eq!(c.check(&[g(0, 0), g(0, 1)], 2, 3, ok), Err(GrantError::VehicleTwice(VehicleId(0))));
-        assert!(matches!(c.check(&[g(0, 5)], 2, 3, ok), Err(GrantError::UnknownRb { .. })));
-        assert_eq!(c.check(&[g(9, 0)], 2, 3, ok), Err(GrantError::UnknownVehicle(VehicleId(9))));
-        assert_eq!(c.check(&[g(1, 0)], 2, 3, |v| v.0 != 1), Err(GrantError::InactiveVehicle(VehicleId(1))));
+        assert_eq!(
+            c.check(&[g(0, 0), g(1, 0)], 2, 3, ok),
+            Err(GrantError::RbTwice(RbId(0)))
+        );
+        assert_eq!(
+            c.check(&[g(0, 0), g(0, 1)], 2, 3, ok),
+            Err(GrantError::VehicleTwice(VehicleId(0)))
+        );
+        assert!(matches!(
+            c.check(&[g(0, 5)], 2, 3, ok),
+            Err(GrantError::UnknownRb { .. })
+        ));
+        assert_eq!(
+            c.check(&[g(9, 0)], 2, 3, ok),
+            Err(GrantError::UnknownVehicle(VehicleId(9)))
+        );
+        assert_eq!(
+            c.check(&[g(1, 0)], 2, 3, |v| v.0 != 1),
+            Err(GrantError::InactiveVehicle(VehicleId(1)))
+        );
         assert_eq!(c.check(&[g(0, 0), g(1, 1)], 2, 3, ok), Ok(()));
     }
 }

@@ -61,7 +61,12 @@ impl Dijkstra {
 }
 
 /// The best out-link of `at` given costs-to-destination `dist` and link costs.
-pub fn best_next_link(net: &Network, at: IntersectionId, cost: &[f64], dist: &[f64]) -> Option<LinkId> {
+pub fn best_next_link(
+    net: &Network,
+    at: IntersectionId,
+    cost: &[f64],
+    dist: &[f64],
+) -> Option<LinkId> {
     let mut best: Option<(f64, LinkId)> = None;
     for &l in net.outgoing(at) {
         let c = cost[l.index()] + dist[net.link(l).to.index()];
@@ -91,7 +96,15 @@ mod tests {
     use proptest::prelude::*;
 
     fn brute_force(net: &Network, from: IntersectionId, to: IntersectionId, cost: &[f64]) -> f64 {
-        fn go(net: &Network, at: IntersectionId, to: IntersectionId, cost: &[f64], seen: &mut Vec<bool>, acc: f64, best: &mut f64) {
+        fn go(
+            net: &Network,
+            at: IntersectionId,
+            to: IntersectionId,
+            cost: &[f64],
+            seen: &mut Vec<bool>,
+            acc: f64,
+            best: &mut f64,
+        ) {
             if at == to {
                 *best = best.min(acc);
                 return;
@@ -144,7 +157,7 @@ mod tests {
         let net = Network::grid(GridSpec::default()).unwrap();
         let t = free_flow_table(&net);
         let m = net.num_intersections();
-        assert_eq!(t[15], (3.0 * 433.0 + 3.0 * 250.0) / 13.9);
+        assert!((t[15] - (3.0 * 433.0 + 3.0 * 250.0) / 13.9).abs() < 1e-9);
         for a in 0..m {
             for b in 0..m {
                 assert!((t[a * m + b] - t[b * m + a]).abs() < 1e-9);

@@ -22,7 +22,10 @@ pub struct Bpr {
 
 impl Default for Bpr {
     fn default() -> Self {
-        Bpr { alpha: 0.15, beta: 4.0 }
+        Bpr {
+            alpha: 0.15,
+            beta: 4.0,
+        }
     }
 }
 
@@ -114,14 +117,20 @@ impl Estimator {
             0.0
         };
         let (capacity, travel_time_s, travel_time_std_s) = match *self {
-            Estimator::Noisy { kappa, capacity_floor } => {
+            Estimator::Noisy {
+                kappa,
+                capacity_floor,
+            } => {
                 let sigma = kappa * mean_aoi_s;
                 let c = (i.capacity + sigma * i.z).max(capacity_floor);
                 let t = bpr.travel_time(i.free_flow_s, i.flow_hat, c);
                 let std = (bpr.d_time_d_capacity(i.free_flow_s, i.flow_hat, c) * sigma).abs();
                 (c, t, std)
             }
-            Estimator::PaperCode { delta_m, aoi_max_slots } => {
+            Estimator::PaperCode {
+                delta_m,
+                aoi_max_slots,
+            } => {
                 let c = i.capacity
                     - i.flow_hat
                     - delta_m * (i.mean_road_aoi_slots / aoi_max_slots).floor();
@@ -171,7 +180,10 @@ mod tests {
         let b = Bpr::default();
         assert!((b.travel_time(18.0, 4.0, 4.0) - 18.0 * 1.15).abs() < 1e-12);
         assert_eq!(b.travel_time(18.0, 0.0, 4.0), 18.0);
-        let general = Bpr { alpha: 0.15, beta: 4.000_000_1 };
+        let general = Bpr {
+            alpha: 0.15,
+            beta: 4.000_000_1,
+        };
         assert!((general.factor(2.0, 4.0) - b.factor(2.0, 4.0)).abs() < 1e-6);
     }
 
@@ -196,7 +208,10 @@ mod tests {
 
     #[test]
     fn fresh_information_gives_the_exact_capacity() {
-        let e = Estimator::Noisy { kappa: 0.5, capacity_floor: 0.5 };
+        let e = Estimator::Noisy {
+            kappa: 0.5,
+            capacity_floor: 0.5,
+        };
         let est = e.estimate(&Bpr::default(), &input(2.0, 0.0, 3.0));
         assert_eq!(est.capacity, 4.0);
         assert_eq!(est.travel_time_std_s, 0.0);
@@ -207,7 +222,10 @@ mod tests {
 
     #[test]
     fn the_paper_code_estimator_matches_its_published_form() {
-        let e = Estimator::PaperCode { delta_m: 2.0, aoi_max_slots: 10.0 };
+        let e = Estimator::PaperCode {
+            delta_m: 2.0,
+            aoi_max_slots: 10.0,
+        };
         let mut i = input(1.0, 0.0, 0.0);
         i.mean_road_aoi_slots = 12.0; // floor(1.2) = 1 → est_cap = 4 − 1 − 2 = 1
         let est = e.estimate(&Bpr::default(), &i);

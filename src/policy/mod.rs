@@ -162,7 +162,11 @@ pub struct RouterParams {
 }
 
 /// Builds a router by name for `network`.
-pub fn router_by_name(name: &str, network: &Network, p: RouterParams) -> Result<Box<dyn Router>, UnknownName> {
+pub fn router_by_name(
+    name: &str,
+    network: &Network,
+    p: RouterParams,
+) -> Result<Box<dyn Router>, UnknownName> {
     use routers::*;
     Ok(match name {
         "shortest-free-flow" => Box::new(ShortestFreeFlow::new(network)),
@@ -170,7 +174,11 @@ pub fn router_by_name(name: &str, network: &Network, p: RouterParams) -> Result<
         "aoi-aware" => Box::new(Dijkstra::aoi_aware(p.aoi_penalty)),
         "oracle" => Box::new(Dijkstra::oracle()),
         _ => {
-            return Err(UnknownName { kind: "router", name: name.into(), known: ROUTERS.join(", ") })
+            return Err(UnknownName {
+                kind: "router",
+                name: name.into(),
+                known: ROUTERS.join(", "),
+            })
         }
     })
 }
@@ -183,14 +191,27 @@ pub fn scheduler_by_name(name: &str, seed: u64) -> Result<Box<dyn Scheduler>, Un
         "max-age-first" => Box::new(MaxAgeFirst::default()),
         "random" => Box::new(RandomScheduler::new(seed)),
         _ => {
-            return Err(UnknownName { kind: "scheduler", name: name.into(), known: SCHEDULERS.join(", ") })
+            return Err(UnknownName {
+                kind: "scheduler",
+                name: name.into(),
+                known: SCHEDULERS.join(", "),
+            })
         }
     })
 }
 
 /// Builds `router + scheduler`.
-pub fn analytic(router: &str, scheduler: &str, network: &Network, p: RouterParams, seed: u64) -> Result<Composite, UnknownName> {
-    Ok(Composite { router: router_by_name(router, network, p)?, scheduler: scheduler_by_name(scheduler, seed)? })
+pub fn analytic(
+    router: &str,
+    scheduler: &str,
+    network: &Network,
+    p: RouterParams,
+    seed: u64,
+) -> Result<Composite, UnknownName> {
+    Ok(Composite {
+        router: router_by_name(router, network, p)?,
+        scheduler: scheduler_by_name(scheduler, seed)?,
+    })
 }
 
 /// The link a next hop takes, if `next` is adjacent to `at`.

@@ -40,7 +40,10 @@ impl Router for ShortestFreeFlow {
         for d in obs.decisions {
             let dist = &self.table[d.destination.index() * self.m..][..self.m];
             if let Some(l) = best_next_link(obs.network, d.at, &self.cost, dist) {
-                out.push(NextHop { vehicle: d.vehicle, next: obs.network.link(l).to });
+                out.push(NextHop {
+                    vehicle: d.vehicle,
+                    next: obs.network.link(l).to,
+                });
             }
         }
         Ok(())
@@ -67,7 +70,13 @@ pub struct Dijkstra {
 
 impl Dijkstra {
     fn with(kind: CostKind) -> Self {
-        Dijkstra { kind, sp: Sp::default(), estimates: Vec::new(), cost: Vec::new(), dist_cache: Vec::new() }
+        Dijkstra {
+            kind,
+            sp: Sp::default(),
+            estimates: Vec::new(),
+            cost: Vec::new(),
+            dist_cache: Vec::new(),
+        }
     }
     /// Dijkstra on T̂.
     pub fn travel_time() -> Self {
@@ -87,19 +96,23 @@ impl Dijkstra {
         self.cost.clear();
         match self.kind {
             CostKind::Truth => {
-                let truth = obs.truth.ok_or_else(|| PolicyError::NeedsTruth("oracle".into()))?;
+                let truth = obs
+                    .truth
+                    .ok_or_else(|| PolicyError::NeedsTruth("oracle".into()))?;
                 self.cost.extend_from_slice(truth.link_travel_time_s);
             }
             CostKind::Estimate => {
                 obs.bs.estimate_all(net, &mut self.estimates);
-                self.cost.extend(self.estimates.iter().map(|e| e.travel_time_s));
+                self.cost
+                    .extend(self.estimates.iter().map(|e| e.travel_time_s));
             }
             CostKind::AoiAware(lambda) => {
                 obs.bs.estimate_all(net, &mut self.estimates);
                 let slot_s = obs.bs.config().slot_s;
-                self.cost.extend(self.estimates.iter().zip(net.links()).map(|(e, l)| {
-                    e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
-                }));
+                self.cost
+                    .extend(self.estimates.iter().zip(net.links()).map(|(e, l)| {
+                        e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
+                    }));
             }
         }
         Ok(())
@@ -122,7 +135,10 @@ impl Router for Dijkstra {
         let net = obs.network;
         let mut used = 0;
         for d in obs.decisions {
-            let pos = match self.dist_cache[..used].iter().position(|(dest, _)| *dest == d.destination) {
+            let pos = match self.dist_cache[..used]
+                .iter()
+                .position(|(dest, _)| *dest == d.destination)
+            {
                 Some(p) => p,
                 None => {
                     let dist = self.sp.costs_to(net, d.destination, &self.cost);
@@ -138,7 +154,10 @@ impl Router for Dijkstra {
                 }
             };
             if let Some(l) = best_next_link(net, d.at, &self.cost, &self.dist_cache[pos].1) {
-                out.push(NextHop { vehicle: d.vehicle, next: net.link(l).to });
+                out.push(NextHop {
+                    vehicle: d.vehicle,
+                    next: net.link(l).to,
+                });
             }
         }
         Ok(())

@@ -31,7 +31,10 @@ impl Scheduler for RoundRobin {
             self.cursor = (v + 1) % total;
             scanned += 1;
             if vehicles[v].active {
-                out.push(Grant { vehicle: VehicleId::from_index(v), rb: RbId::from_index(out.len()) });
+                out.push(Grant {
+                    vehicle: VehicleId::from_index(v),
+                    rb: RbId::from_index(out.len()),
+                });
             }
         }
     }
@@ -67,13 +70,14 @@ impl Scheduler for MaxAgeFirst {
         }
         let top = &mut self.scratch[..k];
         top.sort_unstable_by(order);
-        out.extend(
-            top.iter()
-                .enumerate()
-                .map(|(n, &(_, v))| Grant { vehicle: VehicleId(v), rb: RbId::from_index(n) }),
-        );
+        out.extend(top.iter().enumerate().map(|(n, &(_, v))| Grant {
+            vehicle: VehicleId(v),
+            rb: RbId::from_index(n),
+        }));
     }
 }
+
+const SCHED_STREAM: u64 = 0x0005_C4ED;
 
 /// Grants RBs to a uniformly random set of active CVs each slot (seeded).
 #[derive(Clone, Debug)]
@@ -84,7 +88,10 @@ pub struct RandomScheduler {
 
 impl RandomScheduler {
     pub fn new(seed: u64) -> Self {
-        RandomScheduler { rng: Rng::new(seed, 0x5C4E_D), scratch: Vec::new() }
+        RandomScheduler {
+            rng: Rng::new(seed, SCHED_STREAM),
+            scratch: Vec::new(),
+        }
     }
 }
 
@@ -93,18 +100,26 @@ impl Scheduler for RandomScheduler {
         "random"
     }
     fn reset(&mut self, seed: u64) {
-        self.rng = Rng::new(seed, 0x5C4E_D);
+        self.rng = Rng::new(seed, SCHED_STREAM);
     }
     fn schedule(&mut self, obs: &Observation<'_>, out: &mut Vec<Grant>) {
         self.scratch.clear();
         self.scratch.extend(
-            obs.bs.vehicles().iter().enumerate().filter(|(_, v)| v.active).map(|(i, _)| i as u32),
+            obs.bs
+                .vehicles()
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.active)
+                .map(|(i, _)| i as u32),
         );
         let k = obs.rbs.min(self.scratch.len());
         for n in 0..k {
             let j = n + self.rng.below(self.scratch.len() - n);
             self.scratch.swap(n, j);
-            out.push(Grant { vehicle: VehicleId(self.scratch[n]), rb: RbId::from_index(n) });
+            out.push(Grant {
+                vehicle: VehicleId(self.scratch[n]),
+                rb: RbId::from_index(n),
+            });
         }
     }
 }

@@ -31,7 +31,11 @@ pub enum ActionError {
     #[error("vehicle {0} is not waiting at an intersection, so it cannot take a next hop")]
     NotWaiting(VehicleId),
     #[error("vehicle {vehicle} is at intersection {at}; {next} is not adjacent")]
-    NotAdjacent { vehicle: VehicleId, at: IntersectionId, next: IntersectionId },
+    NotAdjacent {
+        vehicle: VehicleId,
+        at: IntersectionId,
+        next: IntersectionId,
+    },
     #[error("vehicle {0} was given two next hops in one slot")]
     DuplicateHop(VehicleId),
     #[error("the episode is over; call reset")]
@@ -69,7 +73,7 @@ pub struct StepResult<'a> {
     pub info: StepInfo,
 }
 
-const FLEET_STREAM: u64 = 0xF1EE7;
+const FLEET_STREAM: u64 = 0x000F_1EE7;
 
 /// The simulator.
 pub struct Environment {
@@ -107,7 +111,9 @@ impl Environment {
     pub fn new(scenario: Scenario) -> Result<Self, super::scenario::ScenarioError> {
         let net = Arc::new(scenario.build_network()?);
         if net.num_intersections() < 2 {
-            return Err(super::scenario::ScenarioError::TooFewIntersections { vehicles: scenario.fleet.vehicles });
+            return Err(super::scenario::ScenarioError::TooFewIntersections {
+                vehicles: scenario.fleet.vehicles,
+            });
         }
         Ok(Self::with_network(scenario, net))
     }
@@ -115,7 +121,10 @@ impl Environment {
     /// Builds the environment on an already-built network.
     pub fn with_network(scenario: Scenario, net: Arc<Network>) -> Self {
         let links = net.num_links();
-        let time_scale_s = scenario.reward.time_scale_s.unwrap_or_else(|| net.mean_free_flow_s());
+        let time_scale_s = scenario
+            .reward
+            .time_scale_s
+            .unwrap_or_else(|| net.mean_free_flow_s());
         let aoi_scale_slots = scenario
             .reward
             .aoi_scale_slots
@@ -125,7 +134,11 @@ impl Environment {
             slot_s: scenario.slot_s(),
             time_scale_s,
             aoi_scale_slots,
-            link_vff: net.links().iter().map(|l| l.length_m / l.free_flow_s).collect(),
+            link_vff: net
+                .links()
+                .iter()
+                .map(|l| l.length_m / l.free_flow_s)
+                .collect(),
             seed: scenario.seed,
             veh: Vec::new(),
             moving: Vec::new(),
@@ -209,7 +222,11 @@ impl Environment {
                 departed: None,
                 active: true,
             });
-            self.decisions.push(Decision { vehicle: v, at: origin, destination });
+            self.decisions.push(Decision {
+                vehicle: v,
+                at: origin,
+                destination,
+            });
         }
         self.moving.clear();
         self.link_flow.iter_mut().for_each(|x| *x = 0);
@@ -233,7 +250,9 @@ impl Environment {
             bs: &self.bs,
             rbs: self.scenario.radio.rbs,
             decisions: &self.decisions,
-            truth: self.expose_truth.then_some(Truth { link_travel_time_s: &self.link_tt }),
+            truth: self.expose_truth.then_some(Truth {
+                link_travel_time_s: &self.link_tt,
+            }),
         }
     }
 
@@ -243,16 +262,26 @@ impl Environment {
         }
         let veh = &self.veh;
         self.checker
-            .check(&action.grants, self.scenario.radio.rbs, veh.len(), |v| veh[v.index()].active)?;
+            .check(&action.grants, self.scenario.radio.rbs, veh.len(), |v| {
+                veh[v.index()].active
+            })?;
         self.stamp += 1;
         for h in &action.next_hops {
             let i = h.vehicle.index();
             let at = match veh.get(i) {
-                Some(TrueVehicle { pos: Position::At(at), active: true, .. }) => *at,
+                Some(TrueVehicle {
+                    pos: Position::At(at),
+                    active: true,
+                    ..
+                }) => *at,
                 _ => return Err(ActionError::NotWaiting(h.vehicle)),
             };
             if self.net.link_between(at, h.next).is_none() {
-                return Err(ActionError::NotAdjacent { vehicle: h.vehicle, at, next: h.next });
+                return Err(ActionError::NotAdjacent {
+                    vehicle: h.vehicle,
+                    at,
+                    next: h.next,
+                });
             }
             if std::mem::replace(&mut self.hop_stamp[i], self.stamp) == self.stamp {
                 return Err(ActionError::DuplicateHop(h.vehicle));
@@ -296,10 +325,15 @@ impl Environment {
         // 2. next hops.
         for h in &action.next_hops {
             let v = h.vehicle;
-            let Position::At(at) = self.veh[v.index()].pos else { unreachable!("validated") };
+            let Position::At(at) = self.veh[v.index()].pos else {
+                unreachable!("validated")
+            };
             let l = self.net.link_between(at, h.next).expect("validated");
             let tv = &mut self.veh[v.index()];
-            tv.pos = Position::On { link: l, offset_m: 0.0 };
+            tv.pos = Position::On {
+                link: l,
+                offset_m: 0.0,
+            };
             tv.entered = t;
             tv.departed.get_or_insert(t);
             self.moving.push(v.0);
@@ -308,7 +342,8 @@ impl Environment {
             self.bs.set_next_hop(v, h.next);
             self.set_flow(l, 1);
         }
-        self.decisions.retain(|d| self.veh[d.vehicle.index()].pos == Position::At(d.at));
+        self.decisions
+            .retain(|d| self.veh[d.vehicle.index()].pos == Position::At(d.at));
         self.flush_flows();
 
         // 3. mobility.
@@ -316,13 +351,18 @@ impl Environment {
         let mut k = 0;
         while k < self.moving.len() {
             let vi = self.moving[k] as usize;
-            let Position::On { link, offset_m } = self.veh[vi].pos else { unreachable!("moving") };
+            let Position::On { link, offset_m } = self.veh[vi].pos else {
+                unreachable!("moving")
+            };
             let li = link.index();
             let speed = self.veh[vi].cruise_mps.min(self.link_vff[li]) / self.link_factor[li];
             let offset = offset_m + speed * slot_s;
             let l = self.net.link(link);
             if offset < l.length_m {
-                self.veh[vi].pos = Position::On { link, offset_m: offset };
+                self.veh[vi].pos = Position::On {
+                    link,
+                    offset_m: offset,
+                };
                 k += 1;
                 continue;
             }
@@ -332,7 +372,10 @@ impl Environment {
             self.on_link -= 1;
             let v = VehicleId::from_index(vi);
             self.on_link_since_sum -= self.bs.vehicle(v).since;
-            self.metrics.traversal(link.road().index(), (t + 1 - self.veh[vi].entered) as f64 * slot_s);
+            self.metrics.traversal(
+                link.road().index(),
+                (t + 1 - self.veh[vi].entered) as f64 * slot_s,
+            );
             let tv = &mut self.veh[vi];
             tv.pos = Position::At(to);
             if to == tv.destination {
@@ -342,7 +385,11 @@ impl Environment {
                 self.bs.detach(v);
                 arrived_now += 1;
             } else {
-                self.decisions.push(Decision { vehicle: v, at: to, destination: tv.destination });
+                self.decisions.push(Decision {
+                    vehicle: v,
+                    at: to,
+                    destination: tv.destination,
+                });
             }
         }
         self.flush_flows();
@@ -365,11 +412,19 @@ impl Environment {
         // 5. reward from the truth at t+1.
         let t1 = self.bs.slot() as i64;
         let mean_tt = self.tt_sum / self.net.num_links() as f64;
-        let mean_road_aoi = (self.on_link * t1 - self.on_link_since_sum) as f64 / self.net.num_roads() as f64;
+        let mean_road_aoi =
+            (self.on_link * t1 - self.on_link_since_sum) as f64 / self.net.num_roads() as f64;
         let r = &self.scenario.reward;
-        let reward = -r.w * mean_tt / self.time_scale_s - r.w_aoi * mean_road_aoi / self.aoi_scale_slots;
+        let reward =
+            -r.w * mean_tt / self.time_scale_s - r.w_aoi * mean_road_aoi / self.aoi_scale_slots;
 
-        self.metrics.step(aoi_before, active_before, reward, action.grants.len(), self.scenario.radio.rbs);
+        self.metrics.step(
+            aoi_before,
+            active_before,
+            reward,
+            action.grants.len(),
+            self.scenario.radio.rbs,
+        );
         let active = self.bs.active_count();
         if let Some(tr) = self.metrics.trace.as_mut() {
             tr.push(TraceRow {
@@ -394,12 +449,21 @@ impl Environment {
             mean_road_travel_time_s: mean_tt,
             mean_road_aoi_slots: mean_road_aoi,
         };
-        Ok(StepResult { observation: self.observation(), reward, done: self.done, info })
+        Ok(StepResult {
+            observation: self.observation(),
+            reward,
+            done: self.done,
+            info,
+        })
     }
 
     /// The episode's metrics so far.
     pub fn metrics(&self) -> EpisodeMetrics {
-        self.metrics.summarize(self.veh.len(), self.scenario.slot_ms, self.scenario.aoi_bound_slots())
+        self.metrics.summarize(
+            self.veh.len(),
+            self.scenario.slot_ms,
+            self.scenario.aoi_bound_slots(),
+        )
     }
 
     /// Per-road realised travel times so far (None where never traversed).
@@ -414,7 +478,10 @@ impl Environment {
 
     /// True positions of all CVs (for tests and invariant checks).
     pub fn true_positions(&self) -> impl Iterator<Item = (VehicleId, Position, bool)> + '_ {
-        self.veh.iter().enumerate().map(|(i, v)| (VehicleId::from_index(i), v.pos, v.active))
+        self.veh
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (VehicleId::from_index(i), v.pos, v.active))
     }
 
     /// True flow on each link.

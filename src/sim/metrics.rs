@@ -51,7 +51,14 @@ impl MetricsAccumulator {
     }
 
     /// Records one step: the mean AoI observed at its start, its reward and grants.
-    pub fn step(&mut self, mean_aoi_slots: f64, active: usize, reward: f64, grants: usize, rbs: usize) {
+    pub fn step(
+        &mut self,
+        mean_aoi_slots: f64,
+        active: usize,
+        reward: f64,
+        grants: usize,
+        rbs: usize,
+    ) {
         self.steps += 1;
         self.reward_sum += reward;
         if active > 0 {
@@ -90,7 +97,11 @@ impl MetricsAccumulator {
     /// The episode summary (timing fields are filled by the runner).
     pub fn summarize(&self, vehicles: usize, slot_ms: f64, aoi_bound_slots: f64) -> EpisodeMetrics {
         let per_road: Vec<f64> = self.road_travel_times_s().into_iter().flatten().collect();
-        let mean_aoi_slots = if self.aoi_slots > 0 { self.aoi_sum / self.aoi_slots as f64 } else { 0.0 };
+        let mean_aoi_slots = if self.aoi_slots > 0 {
+            self.aoi_sum / self.aoi_slots as f64
+        } else {
+            0.0
+        };
         EpisodeMetrics {
             vehicles,
             arrived: self.arrived,
@@ -108,8 +119,16 @@ impl MetricsAccumulator {
                 f64::NAN
             },
             total_reward: self.reward_sum,
-            mean_reward: if self.steps > 0 { self.reward_sum / self.steps as f64 } else { 0.0 },
-            rb_utilisation: if self.rb_capacity > 0 { self.grants as f64 / self.rb_capacity as f64 } else { 0.0 },
+            mean_reward: if self.steps > 0 {
+                self.reward_sum / self.steps as f64
+            } else {
+                0.0
+            },
+            rb_utilisation: if self.rb_capacity > 0 {
+                self.grants as f64 / self.rb_capacity as f64
+            } else {
+                0.0
+            },
         }
     }
 }
@@ -186,7 +205,10 @@ mod tests {
         assert_eq!(s.roads_traversed, 2);
         assert_eq!(s.mean_vehicle_travel_time_s, 100.0);
         assert_eq!(s.arrival_rate, 0.25);
-        assert_eq!(s.mean_aoi_slots, 1.0, "slots with no active CV are not averaged");
+        assert_eq!(
+            s.mean_aoi_slots, 1.0,
+            "slots with no active CV are not averaged"
+        );
         assert_eq!(s.mean_aoi_ms, 100.0);
         assert_eq!(s.mean_reward, -2.0);
         assert_eq!(s.rb_utilisation, 0.25);

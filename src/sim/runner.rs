@@ -13,7 +13,11 @@ pub enum RunError {
     #[error(transparent)]
     Policy(#[from] PolicyError),
     #[error("policy {policy} produced an invalid action at slot {slot}: {source}")]
-    Action { policy: String, slot: u64, source: ActionError },
+    Action {
+        policy: String,
+        slot: u64,
+        source: ActionError,
+    },
 }
 
 /// One episode's results with its identity and speed: the `simulate --json` object.
@@ -29,7 +33,11 @@ pub struct RunSummary {
 }
 
 /// Runs one episode from `reset(seed)` to done.
-pub fn run_episode(env: &mut Environment, policy: &mut dyn Policy, seed: u64) -> Result<RunSummary, RunError> {
+pub fn run_episode(
+    env: &mut Environment,
+    policy: &mut dyn Policy,
+    seed: u64,
+) -> Result<RunSummary, RunError> {
     env.set_expose_truth(policy.needs_truth());
     policy.reset(seed);
     env.reset(seed);
@@ -38,8 +46,11 @@ pub fn run_episode(env: &mut Environment, policy: &mut dyn Policy, seed: u64) ->
     while !env.is_done() {
         policy.act_into(&env.observation(), &mut action)?;
         let slot = env.slot();
-        env.step(&action)
-            .map_err(|source| RunError::Action { policy: policy.name(), slot, source })?;
+        env.step(&action).map_err(|source| RunError::Action {
+            policy: policy.name(),
+            slot,
+            source,
+        })?;
     }
     let wall_s = start.elapsed().as_secs_f64();
     let metrics = env.metrics();
@@ -47,7 +58,11 @@ pub fn run_episode(env: &mut Environment, policy: &mut dyn Policy, seed: u64) ->
         scenario: env.scenario().name.clone(),
         policy: policy.name(),
         seed,
-        steps_per_s: if wall_s > 0.0 { metrics.steps as f64 / wall_s } else { f64::INFINITY },
+        steps_per_s: if wall_s > 0.0 {
+            metrics.steps as f64 / wall_s
+        } else {
+            f64::INFINITY
+        },
         metrics,
         wall_s,
     })
@@ -71,9 +86,9 @@ pub fn mean_ci95(xs: &[f64]) -> (f64, f64) {
 /// Two-sided 95% Student-t quantile for `df` degrees of freedom.
 fn t95(df: usize) -> f64 {
     const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-        2.045, 2.042,
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
     ];
     if df == 0 {
         f64::NAN

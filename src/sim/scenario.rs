@@ -150,7 +150,12 @@ impl Default for NetworkSection {
 }
 impl Default for FleetSection {
     fn default() -> Self {
-        FleetSection { vehicles: 40, speed_min_mps: 5.0, speed_max_mps: 10.0, initial_aoi_slots: 5 }
+        FleetSection {
+            vehicles: 40,
+            speed_min_mps: 5.0,
+            speed_max_mps: 10.0,
+            initial_aoi_slots: 5,
+        }
     }
 }
 impl Default for RadioSection {
@@ -173,7 +178,12 @@ impl Default for TrafficSection {
 }
 impl Default for RewardSection {
     fn default() -> Self {
-        RewardSection { w: 1.0, w_aoi: 1.0, time_scale_s: None, aoi_scale_slots: None }
+        RewardSection {
+            w: 1.0,
+            w_aoi: 1.0,
+            time_scale_s: None,
+            aoi_scale_slots: None,
+        }
     }
 }
 impl Default for PolicySection {
@@ -185,27 +195,49 @@ impl Default for PolicySection {
 /// Why a scenario could not be used.
 #[derive(Debug, Error)]
 pub enum ScenarioError {
-    #[error("cannot read scenario {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    #[error("cannot read scenario {path}: {error}")]
+    Read {
+        path: PathBuf,
+        error: std::io::Error,
+    },
     #[error("malformed scenario: {0}")]
-    Toml(#[from] toml::de::Error),
+    Toml(toml::de::Error),
     #[error("invalid scenario: `{key}` = {value} is out of range (allowed: {allowed})")]
-    Invalid { key: &'static str, value: String, allowed: &'static str },
-    #[error("cannot read network file {path}: {source}")]
-    NetworkRead { path: PathBuf, source: std::io::Error },
-    #[error("network file {path}: {source}")]
-    NetworkFile { path: PathBuf, source: crate::model::network_json::NetworkFileError },
+    Invalid {
+        key: &'static str,
+        value: String,
+        allowed: &'static str,
+    },
+    #[error("cannot read network file {path}: {error}")]
+    NetworkRead {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("network file {path}: {error}")]
+    NetworkFile {
+        path: PathBuf,
+        error: crate::model::network_json::NetworkFileError,
+    },
     #[error("invalid network: {0}")]
-    Network(#[from] crate::model::NetworkError),
+    Network(crate::model::NetworkError),
     #[error("invalid scenario: fleet.vehicles = {vehicles} needs at least 2 intersections for distinct origin and destination")]
     TooFewIntersections { vehicles: usize },
 }
 
-fn check(ok: bool, key: &'static str, value: impl ToString, allowed: &'static str) -> Result<(), ScenarioError> {
+fn check(
+    ok: bool,
+    key: &'static str,
+    value: impl ToString,
+    allowed: &'static str,
+) -> Result<(), ScenarioError> {
     if ok {
         Ok(())
     } else {
-        Err(ScenarioError::Invalid { key, value: value.to_string(), allowed })
+        Err(ScenarioError::Invalid {
+            key,
+            value: value.to_string(),
+            allowed,
+        })
     }
 }
 
@@ -219,7 +251,7 @@ fn nonneg(x: f64) -> bool {
 impl Scenario {
     /// Parses and validates scenario text. Relative network files resolve against `base_dir`.
     pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, ScenarioError> {
-        let mut s: Scenario = toml::from_str(text)?;
+        let mut s: Scenario = toml::from_str(text).map_err(ScenarioError::Toml)?;
         if let Some(f) = &s.network.file {
             if f.is_relative() {
                 s.network.file = Some(base_dir.join(f));
@@ -231,43 +263,120 @@ impl Scenario {
 
     /// Reads, parses and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
         Scenario::from_toml(&text, path.parent().unwrap_or(Path::new(".")))
     }
 
     /// Checks every value against its allowed range; the error names the key.
     pub fn validate(&self) -> Result<(), ScenarioError> {
-        check(pos(self.slot_ms) && self.slot_ms <= 10_000.0, "slot_ms", self.slot_ms, "0 < slot_ms <= 10000")?;
-        check((1..=100_000_000).contains(&self.max_steps), "max_steps", self.max_steps, "1..=100000000")?;
+        check(
+            pos(self.slot_ms) && self.slot_ms <= 10_000.0,
+            "slot_ms",
+            self.slot_ms,
+            "0 < slot_ms <= 10000",
+        )?;
+        check(
+            (1..=100_000_000).contains(&self.max_steps),
+            "max_steps",
+            self.max_steps,
+            "1..=100000000",
+        )?;
         let n = &self.network;
         if n.file.is_none() {
-            check((1..=1000).contains(&n.rows), "network.rows", n.rows, "1..=1000")?;
-            check((1..=1000).contains(&n.cols), "network.cols", n.cols, "1..=1000")?;
-            check(n.rows * n.cols >= 2, "network.cols", n.cols, "rows × cols >= 2")?;
+            check(
+                (1..=1000).contains(&n.rows),
+                "network.rows",
+                n.rows,
+                "1..=1000",
+            )?;
+            check(
+                (1..=1000).contains(&n.cols),
+                "network.cols",
+                n.cols,
+                "1..=1000",
+            )?;
+            check(
+                n.rows * n.cols >= 2,
+                "network.cols",
+                n.cols,
+                "rows × cols >= 2",
+            )?;
             check(pos(n.block_x_m), "network.block_x_m", n.block_x_m, "> 0")?;
             check(pos(n.block_y_m), "network.block_y_m", n.block_y_m, "> 0")?;
         }
-        check(pos(n.free_flow_mps), "network.free_flow_mps", n.free_flow_mps, "> 0")?;
+        check(
+            pos(n.free_flow_mps),
+            "network.free_flow_mps",
+            n.free_flow_mps,
+            "> 0",
+        )?;
         check(pos(n.capacity), "network.capacity", n.capacity, "> 0")?;
         let f = &self.fleet;
-        check((1..=10_000_000).contains(&f.vehicles), "fleet.vehicles", f.vehicles, "1..=10000000")?;
-        check(pos(f.speed_min_mps), "fleet.speed_min_mps", f.speed_min_mps, "> 0")?;
+        check(
+            (1..=10_000_000).contains(&f.vehicles),
+            "fleet.vehicles",
+            f.vehicles,
+            "1..=10000000",
+        )?;
+        check(
+            pos(f.speed_min_mps),
+            "fleet.speed_min_mps",
+            f.speed_min_mps,
+            "> 0",
+        )?;
         check(
             f.speed_max_mps.is_finite() && f.speed_max_mps >= f.speed_min_mps,
             "fleet.speed_max_mps",
             f.speed_max_mps,
             ">= fleet.speed_min_mps",
         )?;
-        check(f.initial_aoi_slots <= 1_000_000, "fleet.initial_aoi_slots", f.initial_aoi_slots, "0..=1000000")?;
-        check((1..=1_000_000).contains(&self.radio.rbs), "radio.rbs", self.radio.rbs, "1..=1000000")?;
+        check(
+            f.initial_aoi_slots <= 1_000_000,
+            "fleet.initial_aoi_slots",
+            f.initial_aoi_slots,
+            "0..=1000000",
+        )?;
+        check(
+            (1..=1_000_000).contains(&self.radio.rbs),
+            "radio.rbs",
+            self.radio.rbs,
+            "1..=1000000",
+        )?;
         let t = &self.traffic;
-        check(nonneg(t.bpr_alpha), "traffic.bpr_alpha", t.bpr_alpha, ">= 0")?;
-        check(pos(t.bpr_beta) && t.bpr_beta <= 16.0, "traffic.bpr_beta", t.bpr_beta, "0 < beta <= 16")?;
+        check(
+            nonneg(t.bpr_alpha),
+            "traffic.bpr_alpha",
+            t.bpr_alpha,
+            ">= 0",
+        )?;
+        check(
+            pos(t.bpr_beta) && t.bpr_beta <= 16.0,
+            "traffic.bpr_beta",
+            t.bpr_beta,
+            "0 < beta <= 16",
+        )?;
         check(nonneg(t.kappa), "traffic.kappa", t.kappa, ">= 0")?;
-        check(pos(t.capacity_floor), "traffic.capacity_floor", t.capacity_floor, "> 0")?;
-        check(nonneg(t.paper_delta_m), "traffic.paper_delta_m", t.paper_delta_m, ">= 0")?;
-        check(pos(t.paper_aoi_max_slots), "traffic.paper_aoi_max_slots", t.paper_aoi_max_slots, "> 0")?;
+        check(
+            pos(t.capacity_floor),
+            "traffic.capacity_floor",
+            t.capacity_floor,
+            "> 0",
+        )?;
+        check(
+            nonneg(t.paper_delta_m),
+            "traffic.paper_delta_m",
+            t.paper_delta_m,
+            ">= 0",
+        )?;
+        check(
+            pos(t.paper_aoi_max_slots),
+            "traffic.paper_aoi_max_slots",
+            t.paper_aoi_max_slots,
+            "> 0",
+        )?;
         let r = &self.reward;
         check(nonneg(r.w), "reward.w", r.w, ">= 0")?;
         check(nonneg(r.w_aoi), "reward.w_aoi", r.w_aoi, ">= 0")?;
@@ -277,7 +386,12 @@ impl Scenario {
         if let Some(x) = r.aoi_scale_slots {
             check(pos(x), "reward.aoi_scale_slots", x, "> 0")?;
         }
-        check(nonneg(self.policy.aoi_penalty), "policy.aoi_penalty", self.policy.aoi_penalty, ">= 0")?;
+        check(
+            nonneg(self.policy.aoi_penalty),
+            "policy.aoi_penalty",
+            self.policy.aoi_penalty,
+            ">= 0",
+        )?;
         Ok(())
     }
 
@@ -286,11 +400,19 @@ impl Scenario {
         let n = &self.network;
         let net = match &n.file {
             Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .map_err(|source| ScenarioError::NetworkRead { path: path.clone(), source })?;
-                let d = NetworkDefaults { free_flow_mps: n.free_flow_mps, capacity: n.capacity };
-                parse_network_json(&text, d)
-                    .map_err(|source| ScenarioError::NetworkFile { path: path.clone(), source })?
+                let text =
+                    std::fs::read_to_string(path).map_err(|error| ScenarioError::NetworkRead {
+                        path: path.clone(),
+                        error,
+                    })?;
+                let d = NetworkDefaults {
+                    free_flow_mps: n.free_flow_mps,
+                    capacity: n.capacity,
+                };
+                parse_network_json(&text, d).map_err(|error| ScenarioError::NetworkFile {
+                    path: path.clone(),
+                    error,
+                })?
             }
             None => Network::grid(GridSpec {
                 rows: n.rows,
@@ -299,7 +421,8 @@ impl Scenario {
                 block_y_m: n.block_y_m,
                 free_flow_mps: n.free_flow_mps,
                 capacity: n.capacity,
-            })?,
+            })
+            .map_err(ScenarioError::Network)?,
         };
         Ok(net)
     }
@@ -310,13 +433,19 @@ impl Scenario {
     }
 
     pub fn bpr(&self) -> Bpr {
-        Bpr { alpha: self.traffic.bpr_alpha, beta: self.traffic.bpr_beta }
+        Bpr {
+            alpha: self.traffic.bpr_alpha,
+            beta: self.traffic.bpr_beta,
+        }
     }
 
     pub fn estimator(&self) -> Estimator {
         let t = &self.traffic;
         match t.estimator {
-            EstimatorName::Noisy => Estimator::Noisy { kappa: t.kappa, capacity_floor: t.capacity_floor },
+            EstimatorName::Noisy => Estimator::Noisy {
+                kappa: t.kappa,
+                capacity_floor: t.capacity_floor,
+            },
             EstimatorName::PaperCode => Estimator::PaperCode {
                 delta_m: t.paper_delta_m,
                 aoi_max_slots: t.paper_aoi_max_slots,
@@ -326,7 +455,12 @@ impl Scenario {
 
     /// The BS estimator configuration for an episode seed.
     pub fn bs_config(&self, seed: u64) -> BsConfig {
-        BsConfig { estimator: self.estimator(), bpr: self.bpr(), slot_s: self.slot_s(), noise_seed: seed }
+        BsConfig {
+            estimator: self.estimator(),
+            bpr: self.bpr(),
+            slot_s: self.slot_s(),
+            noise_seed: seed,
+        }
     }
 
     /// `(V/N − 1)/2` for this scenario's full fleet.
@@ -346,16 +480,23 @@ mod tests {
     #[test]
     fn an_empty_file_with_a_name_is_table_one() {
         let s = parse("name = \"t\"").unwrap();
-        assert_eq!((s.fleet.vehicles, s.radio.rbs, s.network.capacity), (40, 10, 4.0));
+        assert_eq!(
+            (s.fleet.vehicles, s.radio.rbs, s.network.capacity),
+            (40, 10, 4.0)
+        );
         assert_eq!(s.aoi_bound_slots(), 1.5);
         assert_eq!(s.build_network().unwrap().num_roads(), 24);
     }
 
     #[test]
     fn unknown_keys_are_named() {
-        let e = parse("name = \"t\"\n[fleet]\nvehicels = 3\n").unwrap_err().to_string();
+        let e = parse("name = \"t\"\n[fleet]\nvehicels = 3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("vehicels"), "{e}");
-        let e = parse("name = \"t\"\nsloot_ms = 3\n").unwrap_err().to_string();
+        let e = parse("name = \"t\"\nsloot_ms = 3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("sloot_ms"), "{e}");
     }
 
@@ -364,7 +505,10 @@ mod tests {
         let cases = [
             ("slot_ms = 0", "slot_ms"),
             ("[fleet]\nvehicles = 0", "fleet.vehicles"),
-            ("[fleet]\nspeed_min_mps = 10\nspeed_max_mps = 5", "fleet.speed_max_mps"),
+            (
+                "[fleet]\nspeed_min_mps = 10\nspeed_max_mps = 5",
+                "fleet.speed_max_mps",
+            ),
             ("[radio]\nrbs = 0", "radio.rbs"),
             ("[traffic]\nkappa = -1", "traffic.kappa"),
             ("[network]\nrows = 0", "network.rows"),
@@ -373,10 +517,14 @@ mod tests {
             ("[fleet]\nvehicles = \"forty\"", "vehicles"),
         ];
         for (body, key) in cases {
-            let e = parse(&format!("name = \"t\"\n{body}\n")).unwrap_err().to_string();
+            let e = parse(&format!("name = \"t\"\n{body}\n"))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(key), "{body:?}: {e}");
         }
-        let e = parse("name = \"t\"\n[radio]\nrbs = 0\n").unwrap_err().to_string();
+        let e = parse("name = \"t\"\n[radio]\nrbs = 0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("1..=1000000"), "{e}");
     }
 
