@@ -1,0 +1,45 @@
+# Developer entry points.  Every target that compiles Rust runs
+# scripts/bootstrap first: it provisions the torch==2.15.0 venv that tch links
+# against and writes the git-ignored .cargo/config.toml (LIBTORCH + rpath).
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DEFAULT_GOAL := build
+
+CARGO ?= cargo
+SCENARIO ?= scenarios/paper.toml
+
+# $(call section,Title): a visible header between the steps of a target.
+section = @printf '\n==== %s ====\n' "$(1)"
+
+.PHONY: all bootstrap build run test bench fmt clean
+
+all: build
+
+bootstrap:
+	@scripts/bootstrap
+
+build: bootstrap
+	$(CARGO) build --release
+
+run: build
+	./target/release/agdrp simulate --compare --scenario $(SCENARIO)
+
+test: bootstrap
+	$(call section,cargo fmt --all -- --check)
+	$(CARGO) fmt --all -- --check
+	$(call section,cargo clippy --all-targets -- -D warnings)
+	$(CARGO) clippy --all-targets -- -D warnings
+	$(call section,cargo test --all-targets)
+	$(CARGO) test --all-targets
+	$(call section,cargo test --doc)
+	$(CARGO) test --doc
+	$(call section,make test: all checks passed)
+
+bench: bootstrap
+	$(CARGO) bench --bench sim_step
+
+fmt:
+	$(CARGO) fmt --all
+
+clean:
+	$(CARGO) clean
