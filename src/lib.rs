@@ -9,6 +9,7 @@
 //! - [`policy`]: the one decision interface and the analytic policies;
 //! - [`cli`]: the command-line front end used by the `agdrp` binary.
 
+pub mod agent;
 pub mod cli;
 pub mod model;
 pub mod policy;

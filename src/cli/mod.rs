@@ -1,6 +1,8 @@
 //! The `agdrp` command line (clap). `main.rs` only calls [`main`].
 
+pub mod evaluate;
 mod simulate;
+pub mod train;
 
 use crate::sim::Scenario;
 use anyhow::Context;
@@ -19,6 +21,10 @@ pub struct Cli {
 pub enum Command {
     /// Run a scenario through the simulator with an analytic router and scheduler.
     Simulate(simulate::SimulateArgs),
+    /// Train a DDPG or SAC policy.
+    Train(train::TrainArgs),
+    /// Evaluate a policy over seeds.
+    Evaluate(evaluate::EvaluateArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -56,6 +62,8 @@ pub fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Evaluate(args) => evaluate::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

@@ -34,6 +34,10 @@ pub struct SimulateArgs {
     /// Run every router × scheduler on the same seeds and print one table.
     #[arg(long)]
     pub compare: bool,
+    /// A learned policy (`.safetensors` policy file or `.pt` TorchScript) instead of
+    /// --router/--scheduler.
+    #[arg(long, conflicts_with = "compare")]
+    pub policy: Option<String>,
     /// With --compare: the number of seeds (seed, seed+1, …).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub seeds: u64,
@@ -45,13 +49,28 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let params = RouterParams {
         aoi_penalty: scenario.policy.aoi_penalty,
     };
-    let mut env = Environment::new(scenario).context("building the environment")?;
+    let mut env = Environment::new(scenario.clone()).context("building the environment")?;
     if args.compare {
         return compare(&mut env, seed, args.seeds, params, args.json);
     }
     env.set_trace(args.trace.is_some());
-    let mut policy = analytic(&args.router, &args.scheduler, env.network(), params, seed)?;
-    let summary = run_episode(&mut env, &mut policy, seed)?;
+    let mut policy: Box<dyn crate::policy::Policy> = match &args.policy {
+        Some(spec) => {
+            let (p, note) = super::evaluate::load_policy(spec, &scenario, &env, "cpu")?;
+            if let Some(n) = note {
+                eprintln!("note: {n}");
+            }
+            p
+        }
+        None => Box::new(analytic(
+            &args.router,
+            &args.scheduler,
+            env.network(),
+            params,
+            seed,
+        )?),
+    };
+    let summary = run_episode(&mut env, policy.as_mut(), seed)?;
     if let Some(path) = &args.trace {
         let f = std::fs::File::create(path)
             .with_context(|| format!("creating trace {}", path.display()))?;

@@ -36,6 +36,20 @@ impl Rng {
         Rng { s }
     }
 
+    /// The full generator state, for checkpoints (restore with [`Rng::from_state`]).
+    pub fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    /// Restores a generator saved with [`Rng::state`]; the all-zero state (which xoshiro
+    /// cannot leave) is replaced by a seeded one.
+    pub fn from_state(s: [u64; 4]) -> Self {
+        if s == [0; 4] {
+            return Rng::new(0, 0);
+        }
+        Rng { s }
+    }
+
     /// Next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {

@@ -1,0 +1,204 @@
+//! Self-describing policy files: a trained actor plus everything needed to use it correctly.
+//!
+//! A policy file is a safetensors file whose tensors are the actor's weights (`actor.*`) and
+//! whose metadata key `agdrp` holds a JSON [`PolicyMeta`]: algorithm, encoding, sizes, the
+//! training scenario's name and SHA-256, objective, episodes, format version. Loading checks the
+//! format and version, the tensors against the declared sizes, and — for the central encoding,
+//! which is tied to one V, N and network — that the target scenario fits. The format is
+//! documented in `docs/POLICY_FORMAT.md`.
+
+use super::checkpoint::{read_arrays, write_arrays, CheckpointError};
+use super::config::Algo;
+use super::train::{EncodingKind, Objective};
+use super::NamedArray;
+use crate::model::Network;
+use crate::sim::Scenario;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// The value of the `format` field.
+pub const POLICY_FORMAT: &str = "agdrp-policy";
+/// The current format version; files of other versions are refused.
+pub const POLICY_VERSION: u32 = 1;
+
+/// How the actor's output is read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorKind {
+    /// DDPG: `tanh(MLP(s))`.
+    Deterministic,
+    /// SAC: `tanh(mean)` of the squashed Gaussian (the deterministic action).
+    SquashedGaussian,
+}
+
+/// What a policy file says about itself.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyMeta {
+    pub format: String,
+    pub version: u32,
+    pub agdrp_version: String,
+    pub algo: Algo,
+    pub actor: ActorKind,
+    pub encoding: EncodingKind,
+    pub objective: Objective,
+    pub obs_dim: usize,
+    pub act_dim: usize,
+    pub hidden: Vec<usize>,
+    pub scenario: String,
+    pub scenario_sha256: String,
+    pub vehicles: usize,
+    pub rbs: usize,
+    pub intersections: usize,
+    pub links: usize,
+    pub episodes: u64,
+}
+
+/// Why a policy file cannot be used.
+#[derive(Debug, Error)]
+pub enum PolicyFileError {
+    #[error(transparent)]
+    File(#[from] CheckpointError),
+    #[error("{path} is not an agdrp policy file: {reason}")]
+    NotAPolicy { path: PathBuf, reason: String },
+    #[error(
+        "{path}: policy format version {got} is not supported (this agdrp reads version {want})"
+    )]
+    Version { path: PathBuf, got: u32, want: u32 },
+    #[error("{path}: {reason}")]
+    Inconsistent { path: PathBuf, reason: String },
+    #[error("{path}: a central policy only fits the scenario shape it was trained on ({trained}); this scenario has {got}")]
+    DoesNotFit {
+        path: PathBuf,
+        trained: String,
+        got: String,
+    },
+}
+
+/// A loaded policy file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PolicyFile {
+    pub meta: PolicyMeta,
+    /// `actor.*` arrays, sorted by name.
+    pub arrays: Vec<NamedArray>,
+}
+
+fn shape_of(vehicles: usize, rbs: usize, net: &Network) -> String {
+    format!(
+        "V = {vehicles}, N = {rbs}, {} intersections, {} links",
+        net.num_intersections(),
+        net.num_links()
+    )
+}
+
+impl PolicyFile {
+    /// Writes the policy atomically.
+    pub fn save(&self, path: &Path) -> Result<(), PolicyFileError> {
+        let json = serde_json::to_string(&self.meta).expect("meta serialises");
+        let meta = BTreeMap::from([("agdrp".to_string(), json)]);
+        Ok(write_arrays(path, &self.arrays, &meta)?)
+    }
+
+    /// Reads and validates a policy file.
+    pub fn load(path: &Path) -> Result<Self, PolicyFileError> {
+        let (arrays, meta) = read_arrays(path)?;
+        let not = |reason: &str| PolicyFileError::NotAPolicy {
+            path: path.into(),
+            reason: reason.into(),
+        };
+        let json = meta
+            .get("agdrp")
+            .ok_or_else(|| not("no `agdrp` metadata"))?;
+        let value: serde_json::Value =
+            serde_json::from_str(json).map_err(|e| not(&format!("metadata is not JSON: {e}")))?;
+        if value.get("format").and_then(|f| f.as_str()) != Some(POLICY_FORMAT) {
+            return Err(not("metadata `format` is not \"agdrp-policy\""));
+        }
+        let version = value.get("version").and_then(|v| v.as_u64()).unwrap_or(0) as u32;
+        if version != POLICY_VERSION {
+            return Err(PolicyFileError::Version {
+                path: path.into(),
+                got: version,
+                want: POLICY_VERSION,
+            });
+        }
+        let meta: PolicyMeta =
+            serde_json::from_value(value).map_err(|e| not(&format!("bad metadata: {e}")))?;
+        let file = PolicyFile { meta, arrays };
+        file.check_shapes()
+            .map_err(|reason| PolicyFileError::Inconsistent {
+                path: path.into(),
+                reason,
+            })?;
+        Ok(file)
+    }
+
+    /// The MLP layer shapes the metadata implies must be present.
+    fn check_shapes(&self) -> Result<(), String> {
+        let m = &self.meta;
+        if m.hidden.is_empty() || m.obs_dim == 0 || m.act_dim == 0 {
+            return Err("metadata declares an empty network".into());
+        }
+        if self.arrays.is_empty() {
+            return Err("no actor tensors".into());
+        }
+        if let Some(a) = self.arrays.iter().find(|a| !a.name.starts_with("actor.")) {
+            return Err(format!("unexpected tensor {:?}", a.name));
+        }
+        if let Some(a) = self
+            .arrays
+            .iter()
+            .find(|a| a.data.iter().any(|x| !x.is_finite()))
+        {
+            return Err(format!("tensor {:?} holds non-finite values", a.name));
+        }
+        Ok(())
+    }
+
+    /// Whether the policy can act in `scenario` on `net`: `Err` if not (central policies are tied
+    /// to one shape), `Ok(Some(note))` if it can but was trained elsewhere, `Ok(None)` if at home.
+    pub fn fits(
+        &self,
+        path: &Path,
+        scenario: &Scenario,
+        scenario_sha256: &str,
+        net: &Network,
+    ) -> Result<Option<String>, PolicyFileError> {
+        let m = &self.meta;
+        if m.encoding == EncodingKind::Central {
+            let want = shape_of(m.vehicles, m.rbs, net);
+            let trained = format!(
+                "V = {}, N = {}, {} intersections, {} links",
+                m.vehicles, m.rbs, m.intersections, m.links
+            );
+            let got = shape_of(scenario.fleet.vehicles, scenario.radio.rbs, net);
+            if trained != want || got != trained {
+                return Err(PolicyFileError::DoesNotFit {
+                    path: path.into(),
+                    trained,
+                    got,
+                });
+            }
+        }
+        if m.scenario_sha256 != scenario_sha256 {
+            return Ok(Some(format!(
+                "policy was trained on scenario {:?} (sha256 {}…); evaluating on {:?}",
+                m.scenario,
+                &m.scenario_sha256[..m.scenario_sha256.len().min(12)],
+                scenario.name
+            )));
+        }
+        Ok(None)
+    }
+}
+
+/// SHA-256 (hex) of a scenario's canonical JSON form: identifies a training scenario whatever
+/// its file's comments or key order.
+pub fn scenario_sha256(s: &Scenario) -> String {
+    use sha2::Digest;
+    let json = serde_json::to_string(s).expect("scenario serialises");
+    let d = sha2::Sha256::digest(json.as_bytes());
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}

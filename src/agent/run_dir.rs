@@ -1,0 +1,270 @@
+//! A training run's directory: config, per-episode metrics, checkpoints and policy files.
+//!
+//! ```text
+//! DIR/config.json                 the TrainConfig (scenario and hyperparameters included)
+//! DIR/metrics.csv                 one row per episode
+//! DIR/checkpoint/                 the latest full checkpoint (replaced atomically):
+//!     agent.safetensors           Agent::state (weights, targets, optimiser moments, …)
+//!     replay.bin                  the replay buffer
+//!     trainer.json                episode counter, step counters, RNG and noise state
+//! DIR/policy.safetensors          the latest actor as a self-describing policy file
+//! DIR/policies/ep-NNNNNN.safetensors  the actor at each checkpoint
+//! ```
+//! `--resume DIR` restores the checkpoint and continues exactly as an uninterrupted run would.
+
+use super::checkpoint::{read_arrays, write_arrays, write_atomic, CheckpointError};
+use super::noise::NoiseProcess;
+use super::policy_file::{ActorKind, PolicyFile, PolicyMeta, POLICY_FORMAT, POLICY_VERSION};
+use super::replay::ReplayBuffer;
+use super::train::{EpisodeLog, TrainConfig, Trainer};
+use super::Algo;
+use crate::model::rng::Rng;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Why a run directory could not be written or resumed.
+#[derive(Debug, Error)]
+pub enum RunDirError {
+    #[error(transparent)]
+    File(#[from] CheckpointError),
+    #[error("{path}: {error}")]
+    Io {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Policy(#[from] super::policy_file::PolicyFileError),
+    #[error(transparent)]
+    Agent(#[from] super::AgentError),
+}
+
+fn io(path: &Path) -> impl Fn(std::io::Error) -> RunDirError + '_ {
+    move |error| RunDirError::Io {
+        path: path.into(),
+        error,
+    }
+}
+
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainerState {
+    episode: u64,
+    env_steps: u64,
+    updates: u64,
+    rng: [u64; 4],
+    noise: Vec<f32>,
+}
+
+/// Writes `config.json` for a new run (refusing to overwrite another run's).
+pub fn init(dir: &Path, cfg: &TrainConfig) -> Result<(), RunDirError> {
+    std::fs::create_dir_all(dir.join("policies")).map_err(io(dir))?;
+    let path = dir.join("config.json");
+    if path.exists() {
+        return Err(RunDirError::Invalid {
+            path,
+            reason:
+                "a run already exists here: use --resume to continue it, or choose another --out"
+                    .into(),
+        });
+    }
+    let json = serde_json::to_string_pretty(cfg).expect("config serialises");
+    write_atomic(&path, json.as_bytes())?;
+    Ok(())
+}
+
+/// Reads a run's `config.json`.
+pub fn read_config(dir: &Path) -> Result<TrainConfig, RunDirError> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text).map_err(|e| RunDirError::Invalid {
+        path,
+        reason: format!("bad config: {e}"),
+    })
+}
+
+/// Appends one episode to `metrics.csv` (writing the header for a new file).
+pub fn append_metrics(dir: &Path, log: &EpisodeLog) -> Result<(), RunDirError> {
+    let path = dir.join("metrics.csv");
+    let new = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .map_err(io(&path))?;
+    if new {
+        writeln!(f, "episode,seed,steps,total_reward,mean_reward,mean_aoi_slots,mean_vehicle_travel_time_s,mean_road_travel_time_s,arrived,updates,updates_per_s,critic_loss,actor_loss,alpha,wall_s").map_err(io(&path))?;
+    }
+    let l = log;
+    writeln!(
+        f,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        l.episode,
+        l.seed,
+        l.steps,
+        l.total_reward,
+        l.mean_reward,
+        l.mean_aoi_slots,
+        l.mean_vehicle_travel_time_s,
+        l.mean_road_travel_time_s,
+        l.arrived,
+        l.updates,
+        l.updates_per_s,
+        l.critic_loss,
+        l.actor_loss,
+        l.alpha,
+        l.wall_s
+    )
+    .map_err(io(&path))
+}
+
+/// Reads `metrics.csv` back (for plots and resume bookkeeping).
+pub fn read_metrics(dir: &Path) -> Result<Vec<EpisodeLog>, RunDirError> {
+    let path = dir.join("metrics.csv");
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    let mut out = Vec::new();
+    for (i, line) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let bad = || RunDirError::Invalid {
+            path: path.clone(),
+            reason: format!("line {}: malformed row", i + 1),
+        };
+        if f.len() != 15 {
+            return Err(bad());
+        }
+        let n = |k: usize| f[k].parse::<f64>().map_err(|_| bad());
+        out.push(EpisodeLog {
+            episode: n(0)? as u64,
+            seed: f[1].parse().map_err(|_| bad())?,
+            steps: n(2)? as u64,
+            total_reward: n(3)?,
+            mean_reward: n(4)?,
+            mean_aoi_slots: n(5)?,
+            mean_vehicle_travel_time_s: n(6)?,
+            mean_road_travel_time_s: n(7)?,
+            arrived: n(8)? as usize,
+            updates: n(9)? as u64,
+            updates_per_s: n(10)?,
+            critic_loss: n(11)?,
+            actor_loss: n(12)?,
+            alpha: n(13)?,
+            wall_s: n(14)?,
+        });
+    }
+    Ok(out)
+}
+
+/// The policy file for the trainer's current actor.
+pub fn policy_file(t: &Trainer) -> PolicyFile {
+    let cfg = &t.cfg;
+    let s = &cfg.scenario;
+    let net = t.env.network();
+    let (actor, hidden) = match cfg.agent.algo {
+        Algo::Ddpg => (
+            ActorKind::Deterministic,
+            cfg.agent.ddpg_actor_hidden.clone(),
+        ),
+        Algo::Sac => (
+            ActorKind::SquashedGaussian,
+            cfg.agent.sac_actor_hidden.clone(),
+        ),
+    };
+    PolicyFile {
+        meta: PolicyMeta {
+            format: POLICY_FORMAT.into(),
+            version: POLICY_VERSION,
+            agdrp_version: env!("CARGO_PKG_VERSION").into(),
+            algo: cfg.agent.algo,
+            actor,
+            encoding: cfg.encoding,
+            objective: cfg.objective,
+            obs_dim: t.agent.obs_dim(),
+            act_dim: t.agent.act_dim(),
+            hidden,
+            scenario: s.name.clone(),
+            scenario_sha256: cfg.scenario_sha256.clone(),
+            vehicles: s.fleet.vehicles,
+            rbs: s.radio.rbs,
+            intersections: net.num_intersections(),
+            links: net.num_links(),
+            episodes: t.episode,
+        },
+        arrays: t.agent.actor_state(),
+    }
+}
+
+/// Saves the full checkpoint and the policy files.
+pub fn save(dir: &Path, t: &Trainer) -> Result<(), RunDirError> {
+    let tmp = dir.join("checkpoint.tmp");
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    write_arrays(
+        &tmp.join("agent.safetensors"),
+        &t.agent.state(),
+        &BTreeMap::new(),
+    )?;
+    let replay_path = tmp.join("replay.bin");
+    let f = std::fs::File::create(&replay_path).map_err(io(&replay_path))?;
+    let mut w = std::io::BufWriter::new(f);
+    t.replay.save(&mut w).map_err(|e| RunDirError::Invalid {
+        path: replay_path.clone(),
+        reason: e.to_string(),
+    })?;
+    w.flush().map_err(io(&replay_path))?;
+    let state = TrainerState {
+        episode: t.episode,
+        env_steps: t.env_steps,
+        updates: t.updates,
+        rng: t.rng.state(),
+        noise: t.noise.state(),
+    };
+    write_atomic(
+        &tmp.join("trainer.json"),
+        serde_json::to_string(&state).expect("state").as_bytes(),
+    )?;
+    let live = dir.join("checkpoint");
+    let old = dir.join("checkpoint.old");
+    let _ = std::fs::remove_dir_all(&old);
+    if live.exists() {
+        std::fs::rename(&live, &old).map_err(io(&live))?;
+    }
+    std::fs::rename(&tmp, &live).map_err(io(&live))?;
+    let _ = std::fs::remove_dir_all(&old);
+    let pf = policy_file(t);
+    pf.save(&dir.join("policy.safetensors"))?;
+    pf.save(
+        &dir.join("policies")
+            .join(format!("ep-{:06}.safetensors", t.episode)),
+    )?;
+    Ok(())
+}
+
+/// Restores the checkpoint in `dir` into a trainer built from the same config.
+pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
+    let ck = dir.join("checkpoint");
+    let (arrays, _) = read_arrays(&ck.join("agent.safetensors"))?;
+    t.agent.load_state(&arrays)?;
+    let rp = ck.join("replay.bin");
+    let f = std::fs::File::open(&rp).map_err(io(&rp))?;
+    t.replay =
+        ReplayBuffer::load(std::io::BufReader::new(f)).map_err(|e| RunDirError::Invalid {
+            path: rp.clone(),
+            reason: e.to_string(),
+        })?;
+    let sp = ck.join("trainer.json");
+    let text = std::fs::read_to_string(&sp).map_err(io(&sp))?;
+    let s: TrainerState = serde_json::from_str(&text).map_err(|e| RunDirError::Invalid {
+        path: sp.clone(),
+        reason: e.to_string(),
+    })?;
+    t.episode = s.episode;
+    t.env_steps = s.env_steps;
+    t.updates = s.updates;
+    t.rng = Rng::from_state(s.rng);
+    t.noise = NoiseProcess::from_state(&t.cfg.agent.noise, t.agent.act_dim(), s.noise)?;
+    Ok(())
+}

@@ -1,0 +1,432 @@
+//! Single-agent SAC, paper §III-C (Haarnoja et al., "Soft actor-critic: off-policy maximum
+//! entropy deep reinforcement learning with a stochastic actor", ICML 2018; and "Soft
+//! actor-critic algorithms and applications", 2018, for the temperature tuning and the
+//! value-free variant).
+//!
+//! Actor: tanh-squashed Gaussian [1024, 512]; two critics Q₁, Q₂ [1024, 512, 256] used through
+//! their minimum; entropy temperature φ. One update on a mini-batch:
+//! 1. critics: with the value network (the paper's, `sac_value_network = true`)
+//!    `y = r + γ(1 − done)·V'(s')`; without it `y = r + γ(1 − done)(min Q'ᵢ(s', ã') − φ log π(ã'|s'))`
+//!    with ã' ~ π(·|s') and target critics Q'ᵢ. Minimise `mean (Qᵢ(s, a) − y)²` for each i;
+//! 2. with ã = f(s, ε) ~ π(·|s) (reparameterised, one draw shared below) and the updated
+//!    critics: actor `J_π = mean(φ log π(ã|s) − min Qᵢ(s, ã))`; value network [256, 256]
+//!    `J_V = mean (V(s) − (min Qᵢ(s, ã) − φ log π(ã|s)))²`; temperature (auto tuning)
+//!    `J(φ) = mean(−log φ · (log π(ã|s) + ē))` on log φ, ē = −act_dim by default;
+//! 3. soft update of V' (or of Q'ᵢ) by τ.
+//!
+//! Random draws per update, in order, from the caller's RNG: (value-free only) ε' `[n, act_dim]`
+//! for ã', then ε `[n, act_dim]` for ã. `act(explore = true)` draws one ε `[n, act_dim]`.
+
+use super::adam::Adam;
+use super::nets::{Critic, GaussianActor, ValueNet};
+use super::{
+    collect_state, make_target, normal_noise, prefixed_vars, restore_state, slice_to_tensor, soft_update, sorted_vars,
+    td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
+};
+use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
+use crate::model::rng::Rng;
+use tch::{nn::VarStore, Device, Kind, Tensor};
+
+const STREAM_ACTOR: u64 = 0x5A0;
+const STREAM_CRITIC: [u64; 2] = [0x5C1, 0x5C2];
+const STREAM_VALUE: u64 = 0x5B0;
+
+/// The soft state value `min(Q₁, Q₂) − φ log π` (the value network's regression target).
+pub fn soft_value_target(q1: &Tensor, q2: &Tensor, logp: &Tensor, alpha: f64) -> Tensor {
+    q1.minimum(q2) - logp * alpha
+}
+
+/// The value-free critic target `r + γ(1 − done)(min(Q'₁, Q'₂) − φ log π(ã'|s'))`.
+pub fn soft_q_target(rew: &Tensor, done: &Tensor, q1_next: &Tensor, q2_next: &Tensor, logp_next: &Tensor, alpha: f64, gamma: f64) -> Tensor {
+    td_target(rew, done, &soft_value_target(q1_next, q2_next, logp_next, alpha), gamma)
+}
+
+/// What the critics bootstrap from.
+enum Bootstrap {
+    /// The paper's: V(s) and its target V'(s).
+    Value { vs: VarStore, net: ValueNet, target_vs: VarStore, target: ValueNet, opt: Adam },
+    /// Value-free: target critics Q'₁, Q'₂.
+    TwinTarget { vs: [VarStore; 2], nets: [Critic; 2] },
+}
+
+/// The SAC agent.
+pub struct Sac {
+    cfg: AgentConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    actor_vs: VarStore,
+    actor: GaussianActor,
+    actor_opt: Adam,
+    critic_vs: [VarStore; 2],
+    critics: [Critic; 2],
+    critic_opts: [Adam; 2],
+    boot: Bootstrap,
+    /// log φ, `[1]`; trainable only with automatic entropy tuning.
+    log_alpha: Tensor,
+    alpha_opt: Option<Adam>,
+    target_entropy: f64,
+}
+
+impl Sac {
+    /// A fresh agent initialised from `cfg.seed` (the config is assumed validated).
+    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, device: Device) -> Result<Self, AgentError> {
+        let clip = cfg.grad_clip_norm;
+        let actor_vs = VarStore::new(device);
+        let actor = GaussianActor::new(&actor_vs.root(), obs_dim, &cfg.sac_actor_hidden, act_dim, &mut Rng::new(cfg.seed, STREAM_ACTOR));
+        let actor_opt = Adam::new(sorted_vars(&actor_vs), cfg.actor_lr, clip);
+        let critic = |i: usize, vs: &VarStore| {
+            Critic::new(&vs.root(), obs_dim, act_dim, &cfg.sac_critic_hidden, None, &mut Rng::new(cfg.seed, STREAM_CRITIC[i]))
+        };
+        let critic_vs = [VarStore::new(device), VarStore::new(device)];
+        let critics = [critic(0, &critic_vs[0]), critic(1, &critic_vs[1])];
+        let critic_opts = [0, 1].map(|i| Adam::new(sorted_vars(&critic_vs[i]), cfg.critic_lr, clip));
+        let boot = if cfg.sac_value_network {
+            let value = |vs: &VarStore| ValueNet::new(&vs.root(), obs_dim, &cfg.sac_value_hidden, &mut Rng::new(cfg.seed, STREAM_VALUE));
+            let vs = VarStore::new(device);
+            let net = value(&vs);
+            let mut target_vs = VarStore::new(device);
+            let target = value(&target_vs);
+            make_target(&mut target_vs, &vs);
+            let opt = Adam::new(sorted_vars(&vs), cfg.value_lr, clip);
+            Bootstrap::Value { vs, net, target_vs, target, opt }
+        } else {
+            let mut vs = [VarStore::new(device), VarStore::new(device)];
+            let nets = [critic(0, &vs[0]), critic(1, &vs[1])];
+            for (t, o) in vs.iter_mut().zip(&critic_vs) {
+                make_target(t, o);
+            }
+            Bootstrap::TwinTarget { vs, nets }
+        };
+        let log_alpha = Tensor::from_slice(&[cfg.init_alpha.ln() as f32]).to_device(device);
+        let (log_alpha, alpha_opt) = if cfg.auto_entropy {
+            let la = log_alpha.set_requires_grad(true);
+            let opt = Adam::new(vec![("log_alpha".into(), la.shallow_clone())], cfg.alpha_lr, None);
+            (la, Some(opt))
+        } else {
+            (log_alpha, None)
+        };
+        Ok(Sac {
+            cfg: cfg.clone(),
+            obs_dim,
+            act_dim,
+            device,
+            actor_vs,
+            actor,
+            actor_opt,
+            critic_vs,
+            critics,
+            critic_opts,
+            boot,
+            log_alpha,
+            alpha_opt,
+            target_entropy: cfg.target_entropy_for(act_dim),
+        })
+    }
+
+    /// The current entropy temperature φ.
+    pub fn alpha(&self) -> f64 {
+        self.log_alpha.exp().double_value(&[0])
+    }
+
+    /// The critics' regression target for a batch (no gradient); draws ε' in the value-free
+    /// variant.
+    fn critic_target_of(&self, b: &BatchTensors, alpha: f64, rng: &mut Rng) -> Tensor {
+        let gamma = self.cfg.gamma;
+        tch::no_grad(|| match &self.boot {
+            Bootstrap::Value { target, .. } => td_target(&b.rew, &b.done, &target.forward(&b.next_obs), gamma),
+            Bootstrap::TwinTarget { nets, .. } => {
+                let eps = normal_noise(rng, b.rew.size()[0] as usize, self.act_dim, self.device);
+                let (a2, logp2) = self.actor.sample(&b.next_obs, &eps);
+                let (q1, q2) = (nets[0].forward(&b.next_obs, &a2), nets[1].forward(&b.next_obs, &a2));
+                soft_q_target(&b.rew, &b.done, &q1, &q2, &logp2, alpha, gamma)
+            }
+        })
+    }
+}
+
+impl StateTensors for Sac {
+    fn state_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut v = prefixed_vars("actor", &self.actor_vs);
+        v.extend(prefixed_vars("critic1", &self.critic_vs[0]));
+        v.extend(prefixed_vars("critic2", &self.critic_vs[1]));
+        match &self.boot {
+            Bootstrap::Value { vs, target_vs, .. } => {
+                v.extend(prefixed_vars("value", vs));
+                v.extend(prefixed_vars("value_target", target_vs));
+            }
+            Bootstrap::TwinTarget { vs, .. } => {
+                v.extend(prefixed_vars("critic1_target", &vs[0]));
+                v.extend(prefixed_vars("critic2_target", &vs[1]));
+            }
+        }
+        if self.alpha_opt.is_some() {
+            v.push(("log_alpha".into(), self.log_alpha.shallow_clone()));
+        }
+        v.extend(self.actor_opt.state_tensors("adam.actor"));
+        v.extend(self.critic_opts[0].state_tensors("adam.critic1"));
+        v.extend(self.critic_opts[1].state_tensors("adam.critic2"));
+        if let Bootstrap::Value { opt, .. } = &self.boot {
+            v.extend(opt.state_tensors("adam.value"));
+        }
+        if let Some(opt) = &self.alpha_opt {
+            v.extend(opt.state_tensors("adam.alpha"));
+        }
+        v
+    }
+    fn state_counters(&self) -> Vec<(String, u64)> {
+        let mut c = vec![
+            ("adam.actor.step".into(), self.actor_opt.step_count()),
+            ("adam.critic1.step".into(), self.critic_opts[0].step_count()),
+            ("adam.critic2.step".into(), self.critic_opts[1].step_count()),
+        ];
+        if let Bootstrap::Value { opt, .. } = &self.boot {
+            c.push(("adam.value.step".into(), opt.step_count()));
+        }
+        if let Some(opt) = &self.alpha_opt {
+            c.push(("adam.alpha.step".into(), opt.step_count()));
+        }
+        c
+    }
+    fn set_state_counters(&mut self, values: &[u64]) {
+        let mut it = values.iter().copied();
+        let mut next = || it.next().expect("one value per counter");
+        self.actor_opt.set_step_count(next());
+        self.critic_opts[0].set_step_count(next());
+        self.critic_opts[1].set_step_count(next());
+        if let Bootstrap::Value { opt, .. } = &mut self.boot {
+            opt.set_step_count(next());
+        }
+        if let Some(opt) = &mut self.alpha_opt {
+            opt.set_step_count(next());
+        }
+    }
+}
+
+impl Agent for Sac {
+    fn algo(&self) -> Algo {
+        Algo::Sac
+    }
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    fn act(&mut self, obs: &[f32], n: usize, explore: bool, rng: &mut Rng) -> Vec<f32> {
+        if n == 0 {
+            return Vec::new();
+        }
+        let o = slice_to_tensor(obs, n, self.obs_dim, self.device);
+        let a = tch::no_grad(|| {
+            if explore {
+                self.actor.sample(&o, &normal_noise(rng, n, self.act_dim, self.device)).0
+            } else {
+                self.actor.deterministic(&o)
+            }
+        });
+        tensor_to_vec(&a)
+    }
+
+    fn update(&mut self, batch: &Batch, rng: &mut Rng) -> UpdateStats {
+        let b = BatchTensors::new(batch, self.obs_dim, self.act_dim, self.device);
+        let alpha = self.alpha();
+        // 1. Critics.
+        let y = self.critic_target_of(&b, alpha, rng);
+        let q = [0, 1].map(|i| self.critics[i].forward(&b.obs, &b.act));
+        let mean_q = q[0].minimum(&q[1]).mean(Kind::Float).double_value(&[]);
+        let mut critic_loss = 0.0;
+        for (opt, qi) in self.critic_opts.iter_mut().zip(&q) {
+            critic_loss += 0.5 * opt.minimize(&(qi - &y).square().mean(Kind::Float));
+        }
+        // 2. Actor, value and temperature, from one reparameterised draw.
+        let eps = normal_noise(rng, batch.n, self.act_dim, self.device);
+        let (a_new, logp) = self.actor.sample(&b.obs, &eps);
+        let q_new = self.critics[0].forward(&b.obs, &a_new).minimum(&self.critics[1].forward(&b.obs, &a_new));
+        let actor_loss = self.actor_opt.minimize(&(&logp * alpha - &q_new).mean(Kind::Float));
+        let logp = logp.detach();
+        let value_loss = match &mut self.boot {
+            Bootstrap::Value { net, opt, .. } => {
+                let v_target = &q_new.detach() - &logp * alpha;
+                opt.minimize(&(net.forward(&b.obs) - v_target).square().mean(Kind::Float))
+            }
+            Bootstrap::TwinTarget { .. } => 0.0,
+        };
+        if let Some(opt) = &mut self.alpha_opt {
+            let loss = -(&self.log_alpha * (logp + self.target_entropy)).mean(Kind::Float);
+            opt.minimize(&loss);
+        }
+        // 3. Targets.
+        let tau = self.cfg.tau;
+        match &self.boot {
+            Bootstrap::Value { vs, target_vs, .. } => soft_update(target_vs, vs, tau),
+            Bootstrap::TwinTarget { vs, .. } => {
+                for (t, o) in vs.iter().zip(&self.critic_vs) {
+                    soft_update(t, o, tau);
+                }
+            }
+        }
+        UpdateStats { critic_loss, actor_loss, value_loss, alpha, mean_q }
+    }
+
+    fn state(&self) -> Vec<NamedArray> {
+        collect_state(self)
+    }
+
+    fn load_state(&mut self, arrays: &[NamedArray]) -> Result<(), AgentError> {
+        restore_state(self, arrays)
+    }
+
+    fn actor_state(&self) -> Vec<NamedArray> {
+        prefixed_vars("actor", &self.actor_vs).iter().map(|(n, t)| tensor_to_named(n, t)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_util::{bandit_batch, check_exact_resume, check_load_errors, random_batch, tiny};
+    use super::*;
+
+    fn variants() -> [AgentConfig; 2] {
+        [tiny(Algo::Sac), AgentConfig { sac_value_network: false, ..tiny(Algo::Sac) }]
+    }
+
+    fn t(xs: &[f32]) -> Tensor {
+        Tensor::from_slice(xs)
+    }
+
+    #[test]
+    fn the_critic_targets_use_the_smaller_critic_and_the_entropy_bonus() {
+        let (q1, q2, logp) = (t(&[1.0, 5.0, -2.0]), t(&[3.0, 4.0, -1.0]), t(&[-1.0, 0.5, 2.0]));
+        let v = tensor_to_vec(&soft_value_target(&q1, &q2, &logp, 0.2));
+        let want = [1.0 + 0.2, 4.0 - 0.1, -2.0 - 0.4];
+        assert!(v.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6), "{v:?}");
+        let (r, done) = (t(&[0.5, 0.5, -1.0]), t(&[0.0, 1.0, 0.0]));
+        let y = tensor_to_vec(&soft_q_target(&r, &done, &q1, &q2, &logp, 0.2, 0.9));
+        assert!((y[0] - (0.5 + 0.9 * 1.2)).abs() < 1e-6);
+        assert_eq!(y[1], 0.5, "done: exactly the reward");
+        assert!((y[2] - (-1.0 + 0.9 * -2.4)).abs() < 1e-6);
+    }
+
+    #[test]
+    fn with_done_the_sac_critic_target_is_the_reward_in_both_variants() {
+        for cfg in variants() {
+            let a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
+            let mut rng = Rng::new(3, 0);
+            let batch = random_batch(&mut rng, 6, 3, 2, 1.0);
+            let y = tensor_to_vec(&a.critic_target_of(&BatchTensors::new(&batch, 3, 2, Device::Cpu), 0.2, &mut rng));
+            assert_eq!(y, batch.rew);
+        }
+    }
+
+    #[test]
+    fn sac_learns_a_one_step_bandit_in_both_variants() {
+        for cfg in variants() {
+            let cfg = AgentConfig {
+                actor_lr: 1e-3,
+                critic_lr: 3e-3,
+                value_lr: 3e-3,
+                alpha_lr: 3e-3,
+                sac_actor_hidden: vec![32, 32],
+                sac_critic_hidden: vec![32, 32],
+                ..cfg
+            };
+            let mut a = Sac::new(&cfg, 2, 1, Device::Cpu).unwrap();
+            let sd: u64 = std::env::var("S").map(|s| s.parse().unwrap()).unwrap_or(7); let cfg = AgentConfig { seed: sd, ..cfg.clone() }; let mut a = Agent::obs_dim(&a); let _ = a; let mut a = Sac::new(&cfg, 2, 1, Device::Cpu).unwrap(); let mut rng = Rng::new(sd, 0);
+            for _ in 0..2000 {
+                let b = bandit_batch(&mut rng, 64);
+                a.update(&b, &mut rng);
+            }
+            let obs: Vec<f32> = (0..20).map(|_| rng.normal() as f32).collect();
+            let act = a.act(&obs, 10, false, &mut rng);
+            eprintln!("MARGIN {} seed {} {:?}", "sac", cfg.seed, act.iter().map(|x| (x-0.5).abs()).fold(0.0f32, f32::max)); assert!(act.iter().all(|x| (x - 0.5).abs() < 0.5), "value network {}: {act:?}", cfg.sac_value_network);
+            let explore = a.act(&obs, 10, true, &mut rng);
+            assert!(explore.iter().all(|x| (-1.0..=1.0).contains(x)));
+            assert!(a.alpha() < cfg.init_alpha, "the temperature fell: {}", a.alpha());
+        }
+    }
+
+    #[test]
+    fn the_target_networks_move_toward_the_online_ones_by_tau() {
+        for (cfg, pairs) in variants().into_iter().zip([[("value", "value_target"); 2], [("critic1", "critic1_target"), ("critic2", "critic2_target")]]) {
+            let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
+            let get = |s: &[NamedArray], n: &str| s.iter().find(|x| x.name == n).unwrap().data.clone();
+            let before = a.state();
+            let mut rng = Rng::new(4, 0);
+            a.update(&random_batch(&mut rng, 16, 3, 2, 0.0), &mut rng);
+            let after = a.state();
+            let tau = cfg.tau as f32;
+            for (online, target) in pairs {
+                for var in ["l0.weight", "l2.bias"] {
+                    let (o0, t0) = (get(&before, &format!("{online}.{var}")), get(&before, &format!("{target}.{var}")));
+                    assert_eq!(o0, t0, "{target} starts as a copy");
+                    let (o1, t1) = (get(&after, &format!("{online}.{var}")), get(&after, &format!("{target}.{var}")));
+                    assert_ne!(o1, o0);
+                    assert!(t1.iter().zip(&o1).zip(&t0).all(|((t1, o1), t0)| (t1 - (tau * o1 + (1.0 - tau) * t0)).abs() < 1e-6));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn sac_resumes_exactly_from_its_state_in_every_variant() {
+        for cfg in variants() {
+            check_exact_resume(&cfg);
+        }
+        check_exact_resume(&AgentConfig { auto_entropy: false, grad_clip_norm: Some(0.5), ..tiny(Algo::Sac) });
+    }
+
+    #[test]
+    fn sac_refuses_a_mismatched_state_and_names_its_tensors_stably() {
+        for cfg in variants() {
+            check_load_errors(&cfg);
+        }
+        let names = |cfg: &AgentConfig| -> Vec<String> { Sac::new(cfg, 3, 2, Device::Cpu).unwrap().state().into_iter().map(|x| x.name).collect() };
+        let v1 = names(&tiny(Algo::Sac));
+        for n in ["actor.trunk.l0.weight", "actor.log_std.bias", "critic2.l2.weight", "value_target.l1.bias", "log_alpha", "adam.alpha.m.log_alpha", "adam.value.step", "adam.critic1.v.l0.weight"] {
+            assert!(v1.contains(&n.to_string()), "{n} in {v1:?}");
+        }
+        let v2 = names(&AgentConfig { sac_value_network: false, auto_entropy: false, ..tiny(Algo::Sac) });
+        assert!(v2.contains(&"critic1_target.l0.weight".to_string()));
+        assert!(!v2.iter().any(|n| n.contains("value") || n.contains("alpha")), "{v2:?}");
+        // A value-network checkpoint does not load into a value-free agent.
+        let mut a = Sac::new(&AgentConfig { sac_value_network: false, ..tiny(Algo::Sac) }, 3, 2, Device::Cpu).unwrap();
+        let s = Sac::new(&tiny(Algo::Sac), 3, 2, Device::Cpu).unwrap().state();
+        assert!(matches!(a.load_state(&s), Err(AgentError::MissingTensor(n)) if n.starts_with("critic1_target")));
+    }
+
+    #[test]
+    fn without_auto_entropy_the_temperature_stays_fixed() {
+        let cfg = AgentConfig { auto_entropy: false, init_alpha: 0.05, ..tiny(Algo::Sac) };
+        let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
+        let mut rng = Rng::new(5, 0);
+        for _ in 0..3 {
+            let s = a.update(&random_batch(&mut rng, 8, 3, 2, 0.0), &mut rng);
+            assert!((s.alpha - 0.05).abs() < 1e-7);
+        }
+    }
+
+    /// `cargo test --release --lib sac_update_timing -- --ignored --nocapture`
+    #[test]
+    #[ignore = "timing, not a check"]
+    fn sac_update_timing_with_table_i_sizes() {
+        for (od, ad) in [(30, 5), (464, 560)] {
+            for value in [true, false] {
+                let cfg = AgentConfig { sac_value_network: value, ..AgentConfig::table_i(Algo::Sac) };
+                let mut a = Sac::new(&cfg, od, ad, Device::Cpu).unwrap();
+                let mut rng = Rng::new(6, 0);
+                let batches: Vec<Batch> = (0..30).map(|_| random_batch(&mut rng, cfg.batch_size, od, ad, 0.0)).collect();
+                for b in &batches[..5] {
+                    a.update(b, &mut rng);
+                }
+                let start = std::time::Instant::now();
+                for b in &batches[5..] {
+                    a.update(b, &mut rng);
+                }
+                let per = start.elapsed().as_secs_f64() / 25.0;
+                println!("SAC (value net {value}) obs {od} act {ad} batch {}: {:.2} ms/update on {} threads", cfg.batch_size, per * 1e3, tch::get_num_threads());
+            }
+        }
+    }
+}

@@ -1,0 +1,352 @@
+//! The training loop (backend-free): environment ↔ encoding ↔ agent ↔ replay buffer.
+//!
+//! Per-vehicle encoding: every active CV contributes its own transition each slot
+//! `(s_v, a_v, r_t, s'_v, done_v)` with the team reward r_t; `done_v = 1` when the CV arrived
+//! (its episode ended), and a time-limit cut (`steps_per_episode` or `max_steps`) is not
+//! terminal — its transitions bootstrap. Central encoding: one transition per slot.
+//! Before `warmup_steps` environment steps actions are uniform in [−1, 1]; then SAC samples
+//! from its policy and DDPG adds [`NoiseProcess`] noise (one process per CV). After warm-up,
+//! `updates_per_step` gradient updates follow every environment step.
+
+use super::config::{AgentConfig, Algo};
+use super::noise::NoiseProcess;
+use super::replay::ReplayBuffer;
+use super::{Agent, UpdateStats};
+use crate::model::rng::Rng;
+use crate::policy::encoding::{
+    active_rows, decode_central, decode_per_vehicle, Encoder, PER_VEHICLE_ACT_DIM,
+    PER_VEHICLE_OBS_DIM,
+};
+use crate::policy::Action;
+use crate::sim::{Environment, Scenario};
+use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// The two observation encodings (DESIGN.md §2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncodingKind {
+    Central,
+    PerVehicle,
+}
+
+/// AGDRP (w′ > 0) or the paper's travel-time-only baseline (w′ = 0).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Objective {
+    Agdrp,
+    TravelTime,
+}
+
+impl EncodingKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EncodingKind::Central => "central",
+            EncodingKind::PerVehicle => "per-vehicle",
+        }
+    }
+    /// (obs_dim, act_dim) for a scenario.
+    pub fn dims(self, env: &Environment) -> (usize, usize) {
+        match self {
+            EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
+            EncodingKind::Central => {
+                let s = env.scenario();
+                (
+                    Encoder::central_obs_dim(s.fleet.vehicles, env.network()),
+                    Encoder::central_act_dim(s.fleet.vehicles, s.radio.rbs),
+                )
+            }
+        }
+    }
+}
+
+impl Objective {
+    pub fn name(self) -> &'static str {
+        match self {
+            Objective::Agdrp => "agdrp",
+            Objective::TravelTime => "travel-time",
+        }
+    }
+}
+
+/// Everything that defines a training run; saved as `DIR/config.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub objective: Objective,
+    pub encoding: EncodingKind,
+    pub episodes: u64,
+    /// Table I: 1000 steps per episode (a time-limit cut, not terminal).
+    pub steps_per_episode: u64,
+    pub checkpoint_every: u64,
+    /// The paper uses one fixed seed for every episode; `vary_seed` uses seed + episode.
+    pub vary_seed: bool,
+    pub scenario: Scenario,
+    /// [`super::policy_file::scenario_sha256`] of `scenario`.
+    pub scenario_sha256: String,
+    pub agent: AgentConfig,
+}
+
+impl TrainConfig {
+    /// The scenario as trained: `travel-time` zeroes w′.
+    pub fn effective_scenario(&self) -> Scenario {
+        let mut s = self.scenario.clone();
+        if self.objective == Objective::TravelTime {
+            s.reward.w_aoi = 0.0;
+        }
+        s
+    }
+}
+
+/// One row of `metrics.csv`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeLog {
+    pub episode: u64,
+    pub seed: u64,
+    pub steps: u64,
+    pub total_reward: f64,
+    pub mean_reward: f64,
+    pub mean_aoi_slots: f64,
+    pub mean_vehicle_travel_time_s: f64,
+    pub mean_road_travel_time_s: f64,
+    pub arrived: usize,
+    pub updates: u64,
+    pub updates_per_s: f64,
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub alpha: f64,
+    pub wall_s: f64,
+}
+
+/// The mutable state of a run; [`super::run_dir`] saves and restores it.
+pub struct Trainer {
+    pub cfg: TrainConfig,
+    pub env: Environment,
+    pub encoder: Encoder,
+    pub agent: Box<dyn Agent>,
+    pub replay: ReplayBuffer,
+    pub noise: NoiseProcess,
+    pub rng: Rng,
+    /// Episodes completed.
+    pub episode: u64,
+    pub env_steps: u64,
+    pub updates: u64,
+}
+
+struct Pending {
+    rows: Vec<usize>,
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    reward: f32,
+}
+
+impl Trainer {
+    /// A fresh run. `agent` must have the encoding's dimensions.
+    pub fn new(cfg: TrainConfig, agent: Box<dyn Agent>) -> Result<Self, crate::sim::ScenarioError> {
+        let env = Environment::new(cfg.effective_scenario())?;
+        let (obs_dim, act_dim) = cfg.encoding.dims(&env);
+        assert_eq!(
+            (agent.obs_dim(), agent.act_dim()),
+            (obs_dim, act_dim),
+            "agent dimensions"
+        );
+        let s = env.scenario();
+        let encoder = Encoder::new(
+            env.network(),
+            s.reward
+                .time_scale_s
+                .unwrap_or_else(|| env.network().mean_free_flow_s()),
+            s.reward
+                .aoi_scale_slots
+                .unwrap_or(s.fleet.vehicles as f64 / s.radio.rbs as f64),
+        );
+        Ok(Trainer {
+            replay: ReplayBuffer::new(obs_dim, act_dim, cfg.agent.replay_capacity),
+            noise: NoiseProcess::new(&cfg.agent.noise),
+            rng: Rng::new(cfg.agent.seed, 0x7EA1),
+            cfg,
+            env,
+            encoder,
+            agent,
+            episode: 0,
+            env_steps: 0,
+            updates: 0,
+        })
+    }
+
+    fn encode(
+        &mut self,
+        rows_out: &mut Vec<usize>,
+        obs_out: &mut Vec<f32>,
+        waiting_out: &mut Vec<Option<crate::model::IntersectionId>>,
+    ) {
+        let obs = self.env.observation();
+        self.encoder.refresh(&obs);
+        rows_out.clear();
+        obs_out.clear();
+        waiting_out.clear();
+        match self.cfg.encoding {
+            EncodingKind::PerVehicle => {
+                let (rows, waiting) = active_rows(&obs);
+                obs_out.resize(rows.len() * PER_VEHICLE_OBS_DIM, 0.0);
+                for (i, (v, w)) in rows.iter().zip(&waiting).enumerate() {
+                    self.encoder.per_vehicle(
+                        &obs,
+                        *v,
+                        *w,
+                        &mut obs_out[i * PER_VEHICLE_OBS_DIM..(i + 1) * PER_VEHICLE_OBS_DIM],
+                    );
+                }
+                rows_out.extend(rows.iter().map(|v| v.index()));
+                waiting_out.extend(waiting);
+            }
+            EncodingKind::Central => {
+                let (d, _) = self.cfg.encoding.dims(&self.env);
+                obs_out.resize(d, 0.0);
+                self.encoder.central(&obs, obs_out);
+                if self.env.bs().active_count() > 0 {
+                    rows_out.push(0);
+                }
+            }
+        }
+    }
+
+    /// Pushes the pending transitions now that the next observation is known: a row still
+    /// active bootstraps from its next features; a row gone (its CV arrived; for the central
+    /// encoding, the whole fleet) is terminal.
+    fn complete(&mut self, p: &Pending, next_rows: &[usize], next_obs: &[f32]) {
+        let (od, ad) = (self.agent.obs_dim(), self.agent.act_dim());
+        let mut j = 0;
+        for (i, &v) in p.rows.iter().enumerate() {
+            while j < next_rows.len() && next_rows[j] < v {
+                j += 1;
+            }
+            let s = &p.obs[i * od..(i + 1) * od];
+            let a = &p.act[i * ad..(i + 1) * ad];
+            if j < next_rows.len() && next_rows[j] == v {
+                self.replay
+                    .push(s, a, p.reward, &next_obs[j * od..(j + 1) * od], false);
+            } else {
+                self.replay.push(s, a, p.reward, s, true);
+            }
+        }
+    }
+
+    /// Runs one training episode; stops early (returning `None`) when `stop` is set.
+    pub fn run_episode(&mut self, stop: &AtomicBool) -> Option<EpisodeLog> {
+        let start = Instant::now();
+        let seed = if self.cfg.vary_seed {
+            self.cfg.agent.seed + self.episode
+        } else {
+            self.cfg.agent.seed
+        };
+        self.env.reset(seed);
+        self.noise.reset();
+        let ad = self.agent.act_dim();
+        let (mut rows, mut obs, mut waiting) = (Vec::new(), Vec::new(), Vec::new());
+        let mut action = Action::default();
+        let mut pending: Option<Pending> = None;
+        let (mut n_upd, mut stats_sum) = (0u64, UpdateStats::default());
+        let mut steps = 0;
+        let upd_start = Instant::now();
+        while steps < self.cfg.steps_per_episode && !self.env.is_done() {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            self.encode(&mut rows, &mut obs, &mut waiting);
+            if let Some(p) = pending.take() {
+                self.complete(&p, &rows, &obs);
+            }
+            let n = rows.len();
+            let mut act = if self.env_steps < self.cfg.agent.warmup_steps as u64 {
+                (0..n * ad)
+                    .map(|_| self.rng.uniform(-1.0, 1.0) as f32)
+                    .collect()
+            } else {
+                let mut a = self.agent.act(&obs, n, true, &mut self.rng);
+                if self.cfg.agent.algo == Algo::Ddpg {
+                    let noise = self.noise.sample(&rows, ad, &mut self.rng);
+                    for (x, e) in a.iter_mut().zip(noise) {
+                        *x = (*x + e).clamp(-1.0, 1.0);
+                    }
+                }
+                a
+            };
+            act.truncate(n * ad);
+            let o = self.env.observation();
+            match self.cfg.encoding {
+                EncodingKind::PerVehicle => {
+                    let vids: Vec<_> = rows
+                        .iter()
+                        .map(|&i| crate::model::VehicleId::from_index(i))
+                        .collect();
+                    decode_per_vehicle(&o, &vids, &waiting, &act, &mut action);
+                }
+                EncodingKind::Central => decode_central(&o, &act, &mut action),
+            }
+            let reward = self
+                .env
+                .step(&action)
+                .expect("decoded actions are valid by construction")
+                .reward;
+            steps += 1;
+            self.env_steps += 1;
+            pending = Some(Pending {
+                rows: rows.clone(),
+                obs: obs.clone(),
+                act,
+                reward: reward as f32,
+            });
+            if self.env_steps >= self.cfg.agent.warmup_steps as u64
+                && self.replay.len() >= self.cfg.agent.batch_size
+            {
+                for _ in 0..self.cfg.agent.updates_per_step {
+                    let batch = self.replay.sample(self.cfg.agent.batch_size, &mut self.rng);
+                    let s = self.agent.update(&batch, &mut self.rng);
+                    stats_sum.critic_loss += s.critic_loss;
+                    stats_sum.actor_loss += s.actor_loss;
+                    stats_sum.alpha = s.alpha;
+                    n_upd += 1;
+                }
+            }
+        }
+        if let Some(p) = pending.take() {
+            self.encode(&mut rows, &mut obs, &mut waiting);
+            self.complete(&p, &rows, &obs);
+        }
+        self.updates += n_upd;
+        self.episode += 1;
+        let m = self.env.metrics();
+        let upd_s = upd_start.elapsed().as_secs_f64();
+        Some(EpisodeLog {
+            episode: self.episode,
+            seed,
+            steps,
+            total_reward: m.total_reward,
+            mean_reward: m.mean_reward,
+            mean_aoi_slots: m.mean_aoi_slots,
+            mean_vehicle_travel_time_s: m.mean_vehicle_travel_time_s,
+            mean_road_travel_time_s: m.mean_road_travel_time_s,
+            arrived: m.arrived,
+            updates: n_upd,
+            updates_per_s: if upd_s > 0.0 {
+                n_upd as f64 / upd_s
+            } else {
+                0.0
+            },
+            critic_loss: if n_upd > 0 {
+                stats_sum.critic_loss / n_upd as f64
+            } else {
+                f64::NAN
+            },
+            actor_loss: if n_upd > 0 {
+                stats_sum.actor_loss / n_upd as f64
+            } else {
+                f64::NAN
+            },
+            alpha: stats_sum.alpha,
+            wall_s: start.elapsed().as_secs_f64(),
+        })
+    }
+}

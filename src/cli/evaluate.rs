@@ -1,0 +1,215 @@
+//! `agdrp evaluate`: a policy (file, TorchScript, or analytic `router+scheduler`) over seeds.
+
+use super::load_scenario;
+use crate::agent::learned::LearnedPolicy;
+use crate::agent::torch::parse_device;
+use crate::policy::{analytic, Policy, RouterParams};
+use crate::sim::runner::mean_ci95;
+use crate::sim::{run_episode, Environment, RunSummary, Scenario};
+use anyhow::{bail, Context};
+use clap::Args;
+use serde::Serialize;
+use std::path::Path;
+
+#[derive(Debug, Args)]
+pub struct EvaluateArgs {
+    /// Policy file (`.safetensors`), TorchScript actor (`.pt`), or `ROUTER+SCHEDULER`.
+    #[arg(long)]
+    pub policy: String,
+    /// Scenario file or built-in name.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Seeds: `A..B` (inclusive) or a comma list.
+    #[arg(long, default_value = "1..20", value_parser = parse_seeds)]
+    pub seeds: Seeds,
+    /// Print exactly one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Compute device for learned policies.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+}
+
+/// A list of episode seeds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Seeds(pub Vec<u64>);
+
+/// Parses `A..B` (inclusive) or `a,b,c`.
+pub fn parse_seeds(s: &str) -> Result<Seeds, String> {
+    let err = || format!("{s:?}: expected seeds as A..B or a,b,c");
+    let v: Vec<u64> = if let Some((a, b)) = s.split_once("..") {
+        let (a, b): (u64, u64) = (
+            a.trim().parse().map_err(|_| err())?,
+            b.trim().parse().map_err(|_| err())?,
+        );
+        if b < a || b - a >= 100_000 {
+            return Err(format!("{s:?}: need A <= B and at most 100000 seeds"));
+        }
+        (a..=b).collect()
+    } else {
+        s.split(',')
+            .map(|x| x.trim().parse().map_err(|_| err()))
+            .collect::<Result<_, _>>()?
+    };
+    if v.is_empty() {
+        return Err(err());
+    }
+    Ok(Seeds(v))
+}
+
+/// Builds a policy from `--policy` for `scenario`.
+pub fn load_policy(
+    spec: &str,
+    scenario: &Scenario,
+    env: &Environment,
+    device: &str,
+) -> anyhow::Result<(Box<dyn Policy>, Option<String>)> {
+    if let Some((router, scheduler)) = spec.split_once('+') {
+        if !Path::new(spec).exists() {
+            let p = RouterParams {
+                aoi_penalty: scenario.policy.aoi_penalty,
+            };
+            return Ok((
+                Box::new(analytic(
+                    router,
+                    scheduler,
+                    env.network(),
+                    p,
+                    scenario.seed,
+                )?),
+                None,
+            ));
+        }
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        bail!("policy {spec:?}: no such file (and not ROUTER+SCHEDULER)");
+    }
+    let device = parse_device(device)?;
+    let p = LearnedPolicy::load(path, scenario, env.network(), device)
+        .with_context(|| format!("loading policy {spec}"))?;
+    let note = p.note.clone();
+    Ok((Box::new(p), note))
+}
+
+#[derive(Serialize)]
+struct Evaluation {
+    scenario: String,
+    policy: String,
+    seeds: Vec<u64>,
+    note: Option<String>,
+    vehicles: usize,
+    arrived: f64,
+    arrival_rate: f64,
+    steps: f64,
+    slot_ms: f64,
+    mean_aoi_slots: f64,
+    mean_aoi_slots_ci95: f64,
+    mean_aoi_ms: f64,
+    aoi_bound_slots: f64,
+    mean_road_travel_time_s: f64,
+    mean_road_travel_time_s_ci95: f64,
+    mean_vehicle_travel_time_s: f64,
+    mean_vehicle_travel_time_s_ci95: f64,
+    total_reward: f64,
+    mean_reward: f64,
+    mean_reward_ci95: f64,
+    wall_s: f64,
+    steps_per_s: f64,
+    per_seed: Vec<RunSummary>,
+}
+
+/// Runs `policy` on every seed and averages.
+pub fn evaluate(
+    env: &mut Environment,
+    policy: &mut dyn Policy,
+    seeds: &[u64],
+    note: Option<String>,
+) -> anyhow::Result<serde_json::Value> {
+    let mut runs = Vec::new();
+    for &s in seeds {
+        runs.push(run_episode(env, policy, s)?);
+    }
+    let col = |f: fn(&RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
+    let sc = env.scenario();
+    let aoi = col(|r| r.metrics.mean_aoi_slots);
+    let road = col(|r| r.metrics.mean_road_travel_time_s);
+    let veh = col(|r| r.metrics.mean_vehicle_travel_time_s);
+    let rew = col(|r| r.metrics.mean_reward);
+    let wall: f64 = runs.iter().map(|r| r.wall_s).sum();
+    let steps: f64 = runs.iter().map(|r| r.metrics.steps as f64).sum();
+    let e = Evaluation {
+        scenario: sc.name.clone(),
+        policy: policy.name(),
+        seeds: seeds.to_vec(),
+        note,
+        vehicles: sc.fleet.vehicles,
+        arrived: col(|r| r.metrics.arrived as f64).0,
+        arrival_rate: col(|r| r.metrics.arrival_rate).0,
+        steps: steps / runs.len() as f64,
+        slot_ms: sc.slot_ms,
+        mean_aoi_slots: aoi.0,
+        mean_aoi_slots_ci95: aoi.1,
+        mean_aoi_ms: aoi.0 * sc.slot_ms,
+        aoi_bound_slots: sc.aoi_bound_slots(),
+        mean_road_travel_time_s: road.0,
+        mean_road_travel_time_s_ci95: road.1,
+        mean_vehicle_travel_time_s: veh.0,
+        mean_vehicle_travel_time_s_ci95: veh.1,
+        total_reward: col(|r| r.metrics.total_reward).0,
+        mean_reward: rew.0,
+        mean_reward_ci95: rew.1,
+        wall_s: wall,
+        steps_per_s: if wall > 0.0 {
+            steps / wall
+        } else {
+            f64::INFINITY
+        },
+        per_seed: runs,
+    };
+    Ok(serde_json::to_value(e)?)
+}
+
+pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    let mut env = Environment::new(scenario.clone()).context("building the environment")?;
+    let (mut policy, note) = load_policy(&args.policy, &scenario, &env, &args.device)?;
+    if let Some(n) = &note {
+        eprintln!("note: {n}");
+    }
+    let v = evaluate(&mut env, policy.as_mut(), &args.seeds.0, note)?;
+    if args.json {
+        println!("{v}");
+    } else {
+        let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
+        println!(
+            "policy {}  scenario {}  {} seeds",
+            v["policy"].as_str().unwrap_or(""),
+            scenario.name,
+            args.seeds.0.len()
+        );
+        println!(
+            "  mean AoI            {:>9.3} ± {:.3} slots   (bound {:.3})",
+            f("mean_aoi_slots"),
+            f("mean_aoi_slots_ci95"),
+            f("aoi_bound_slots")
+        );
+        println!(
+            "  road travel time    {:>9.2} ± {:.2} s",
+            f("mean_road_travel_time_s"),
+            f("mean_road_travel_time_s_ci95")
+        );
+        println!(
+            "  vehicle travel time {:>9.2} ± {:.2} s",
+            f("mean_vehicle_travel_time_s"),
+            f("mean_vehicle_travel_time_s_ci95")
+        );
+        println!("  arrived             {:>9.1}%", 100.0 * f("arrival_rate"));
+        println!(
+            "  reward              {:>9.4} ± {:.4} per step",
+            f("mean_reward"),
+            f("mean_reward_ci95")
+        );
+    }
+    Ok(())
+}

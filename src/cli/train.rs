@@ -1,0 +1,211 @@
+//! `agdrp train`: train DDPG or SAC on a scenario, with checkpoints and exact resume.
+
+use super::load_scenario;
+use crate::agent::policy_file::scenario_sha256;
+use crate::agent::torch::{build_agent, parse_device};
+use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
+use crate::agent::{run_dir, AgentConfig, Algo};
+use anyhow::{bail, Context};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Algorithm.
+    #[arg(long, default_value = "sac")]
+    pub algo: Algo,
+    /// AGDRP (w′ > 0, the scenario's reward) or the travel-time-only baseline (w′ = 0).
+    #[arg(long, value_enum, default_value = "agdrp")]
+    pub objective: Objective,
+    /// Observation encoding.
+    #[arg(long, value_enum, default_value = "per-vehicle")]
+    pub encoding: EncodingKind,
+    /// Scenario file or built-in name.
+    #[arg(long, default_value = "paper")]
+    pub scenario: String,
+    /// Total episodes (with --resume: the new total).
+    #[arg(long)]
+    pub episodes: Option<u64>,
+    /// Steps per episode (Table I: 1000; a time-limit cut, not terminal).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub steps_per_episode: u64,
+    /// Seed of the run (fleet draw, network init, exploration).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Draw a new fleet every episode (seed + episode) instead of the paper's one fixed seed.
+    #[arg(long)]
+    pub vary_seed: bool,
+    /// Checkpoint every K episodes (and at the end).
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
+    /// Agent hyperparameters from a TOML file (keys of AgentConfig; see docs/TRAINING.md).
+    #[arg(long, value_name = "FILE.toml")]
+    pub agent_config: Option<PathBuf>,
+    /// Override one hyperparameter, e.g. `--set gamma=0.95 --set sac_actor_hidden=[256,256]`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Compute device.
+    #[arg(long, default_value = "auto")]
+    pub device: String,
+    /// Run directory (created).
+    #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in DIR exactly where its last checkpoint left it.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// No progress bar (one line per episode instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Applies `KEY=VALUE` overrides to an agent config through its serde form, so every field is
+/// settable and an unknown key or a bad value is an error naming it.
+pub fn apply_overrides(cfg: &AgentConfig, sets: &[String]) -> anyhow::Result<AgentConfig> {
+    let mut v = serde_json::to_value(cfg)?;
+    for s in sets {
+        let Some((k, val)) = s.split_once('=') else {
+            bail!("--set {s:?}: expected KEY=VALUE")
+        };
+        let parsed: serde_json::Value = toml::from_str::<toml::Table>(&format!("x = {val}"))
+            .ok()
+            .and_then(|t| t.get("x").cloned())
+            .map(|x| serde_json::to_value(x).expect("toml value"))
+            .unwrap_or_else(|| serde_json::Value::String(val.to_string()));
+        let obj = v.as_object_mut().expect("config is an object");
+        if !obj.contains_key(k) {
+            bail!(
+                "--set {k}: unknown hyperparameter (known: {})",
+                obj.keys().cloned().collect::<Vec<_>>().join(", ")
+            );
+        }
+        obj.insert(k.to_string(), parsed);
+    }
+    let out: AgentConfig = serde_json::from_value(v).context("--set: invalid value")?;
+    out.validate()?;
+    Ok(out)
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let device = parse_device(&args.device)?;
+    let (dir, cfg, resume) = match &args.resume {
+        Some(dir) => {
+            let mut cfg =
+                run_dir::read_config(dir).with_context(|| format!("resuming {}", dir.display()))?;
+            if let Some(e) = args.episodes {
+                cfg.episodes = e;
+            }
+            (dir.clone(), cfg, true)
+        }
+        None => {
+            let dir = args
+                .out
+                .clone()
+                .expect("clap requires --out without --resume");
+            let scenario = load_scenario(&args.scenario)?;
+            let mut agent = match &args.agent_config {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p)
+                        .with_context(|| format!("reading {}", p.display()))?;
+                    toml::from_str(&text)
+                        .with_context(|| format!("agent config {}", p.display()))?
+                }
+                None => AgentConfig::default(),
+            };
+            agent.algo = args.algo;
+            agent.seed = args.seed;
+            let agent = apply_overrides(&agent, &args.set)?;
+            if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
+                bail!(
+                    "--objective agdrp needs reward.w_aoi > 0 in scenario {}",
+                    scenario.name
+                );
+            }
+            let cfg = TrainConfig {
+                objective: args.objective,
+                encoding: args.encoding,
+                episodes: args.episodes.unwrap_or(1000),
+                steps_per_episode: args.steps_per_episode,
+                checkpoint_every: args.checkpoint_every,
+                vary_seed: args.vary_seed,
+                scenario_sha256: scenario_sha256(&scenario),
+                scenario,
+                agent,
+            };
+            (dir, cfg, false)
+        }
+    };
+    let env = crate::sim::Environment::new(cfg.effective_scenario())?;
+    let (obs_dim, act_dim) = cfg.encoding.dims(&env);
+    drop(env);
+    let agent = build_agent(&cfg.agent, obs_dim, act_dim, device)?;
+    let mut t = Trainer::new(cfg.clone(), agent)?;
+    if resume {
+        run_dir::restore(&dir, &mut t).with_context(|| format!("restoring {}", dir.display()))?;
+        eprintln!(
+            "resuming {} at episode {} of {}",
+            dir.display(),
+            t.episode,
+            cfg.episodes
+        );
+    } else {
+        run_dir::init(&dir, &cfg)?;
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
+    }
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(cfg.episodes)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} episodes  {msg}  [{elapsed_precise}, ETA {eta}]",
+        )
+        .expect("template"),
+    );
+    bar.set_position(t.episode);
+    while t.episode < cfg.episodes {
+        let Some(log) = t.run_episode(&stop) else {
+            bar.abandon_with_message("interrupted: saving a checkpoint");
+            run_dir::save(&dir, &t)?;
+            eprintln!(
+                "checkpoint saved in {}; continue with --resume {}",
+                dir.display(),
+                dir.display()
+            );
+            return Ok(());
+        };
+        run_dir::append_metrics(&dir, &log)?;
+        let msg = format!(
+            "ep {} reward {:.4}/step  AoI {:.2} slots  TT {:.1} s  arrived {}  {:.0} upd/s",
+            log.episode,
+            log.mean_reward,
+            log.mean_aoi_slots,
+            log.mean_vehicle_travel_time_s,
+            log.arrived,
+            log.updates_per_s
+        );
+        if args.quiet {
+            eprintln!("{msg}");
+        }
+        bar.set_message(msg);
+        bar.set_position(t.episode);
+        if t.episode % cfg.checkpoint_every == 0 || t.episode == cfg.episodes {
+            run_dir::save(&dir, &t)?;
+        }
+    }
+    bar.finish();
+    println!(
+        "trained {} episodes; policy: {}",
+        t.episode,
+        dir.join("policy.safetensors").display()
+    );
+    Ok(())
+}

@@ -1,0 +1,414 @@
+//! Observation encodings and action decodings for learned policies (DESIGN.md §2).
+//!
+//! - **per-vehicle** (scales to any fleet and any network): one actor shared by all CVs. Each
+//!   CV's input ([`PER_VEHICLE_OBS_DIM`] = 30 floats) is its own state and the BS's estimates of
+//!   the up-to-four candidate links out of the intersection where it decides next; its output
+//!   ([`PER_VEHICLE_ACT_DIM`] = 5) is 4 direction scores (N, E, S, W) and one RB priority.
+//! - **central** (the paper's): one vector for the whole cell — per CV its reported position,
+//!   destination, selected next intersection, AoI and arrival flag; per link its AoI, Ĉ and T̂
+//!   — for a fixed V and network; the output has 4 direction scores and N RB scores per CV.
+//!
+//! Decoding (paper §III): the next hop is the argmax over feasible directions (infeasible ones
+//! masked); RBs go by greedy matching, each RB and each CV used once, all RBs used while enough
+//! CVs are active — so C1/C2 hold by construction. Every feature is normalised by the
+//! scenario's time scale (mean free-flow time) or AoI scale (V/N), so one encoding serves every
+//! scenario. The exact layout is a contract with trained files: `docs/POLICY_FORMAT.md`.
+
+use super::{Action, Decision, NextHop, Observation};
+use crate::model::radio::{greedy_by_priority, greedy_matching};
+use crate::model::routing::free_flow_table;
+use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network, Position, VehicleId};
+
+/// Own-state features of the per-vehicle encoding.
+pub const PER_VEHICLE_OWN: usize = 6;
+/// Features per candidate direction.
+pub const PER_VEHICLE_PER_DIR: usize = 6;
+/// Input size of the per-vehicle actor.
+pub const PER_VEHICLE_OBS_DIM: usize = PER_VEHICLE_OWN + 4 * PER_VEHICLE_PER_DIR;
+/// Output size of the per-vehicle actor: N, E, S, W scores and the RB priority.
+pub const PER_VEHICLE_ACT_DIM: usize = 5;
+/// Features per CV in the central encoding.
+pub const CENTRAL_PER_CV: usize = 8;
+/// Features per link in the central encoding.
+pub const CENTRAL_PER_LINK: usize = 3;
+
+/// Static data the encodings need, built once per network and scenario.
+#[derive(Clone, Debug)]
+pub struct Encoder {
+    ff_to: Vec<f64>,
+    m: usize,
+    time_scale_s: f64,
+    aoi_scale_slots: f64,
+    bounds: (f64, f64, f64, f64),
+    estimates: Vec<LinkEstimate>,
+}
+
+impl Encoder {
+    /// `time_scale_s`: travel-time normaliser (the reward's); `aoi_scale_slots`: AoI normaliser.
+    pub fn new(network: &Network, time_scale_s: f64, aoi_scale_slots: f64) -> Self {
+        Encoder {
+            ff_to: free_flow_table(network),
+            m: network.num_intersections(),
+            time_scale_s,
+            aoi_scale_slots,
+            bounds: network.bounds(),
+            estimates: Vec::new(),
+        }
+    }
+
+    fn ff(&self, from: IntersectionId, dest: IntersectionId) -> f64 {
+        self.ff_to[dest.index() * self.m + from.index()]
+    }
+
+    /// Refreshes the BS link estimates for this slot; call once before encoding CVs.
+    pub fn refresh(&mut self, obs: &Observation<'_>) {
+        obs.bs.estimate_all(obs.network, &mut self.estimates);
+    }
+
+    /// Where `v` decides next and whether it is waiting there now: a waiting CV's intersection,
+    /// else the end of the link it last reported on (or its reported intersection).
+    fn decision_point(
+        obs: &Observation<'_>,
+        v: VehicleId,
+        waiting_at: Option<IntersectionId>,
+    ) -> (IntersectionId, f64) {
+        if let Some(at) = waiting_at {
+            return (at, 0.0);
+        }
+        match obs.bs.vehicle(v).reported {
+            Position::At(m) => (m, 0.0),
+            Position::On { link, offset_m } => {
+                let l = obs.network.link(link);
+                (
+                    l.to,
+                    (1.0 - offset_m / l.length_m).clamp(0.0, 1.0) * l.free_flow_s,
+                )
+            }
+        }
+    }
+
+    /// Writes the per-vehicle features of `v` into `out` (length [`PER_VEHICLE_OBS_DIM`]).
+    /// `waiting_at` is the intersection where `v` waits for a next hop now, if it does.
+    /// Call [`Encoder::refresh`] for the slot first.
+    pub fn per_vehicle(
+        &self,
+        obs: &Observation<'_>,
+        v: VehicleId,
+        waiting_at: Option<IntersectionId>,
+        out: &mut [f32],
+    ) {
+        assert_eq!(out.len(), PER_VEHICLE_OBS_DIM, "per-vehicle feature buffer");
+        assert_eq!(
+            self.estimates.len(),
+            obs.network.num_links(),
+            "Encoder::refresh not called"
+        );
+        let net = obs.network;
+        let bs = obs.bs;
+        let veh = bs.vehicle(v);
+        let ts = self.time_scale_s;
+        let (point, to_point_s) = Self::decision_point(obs, v, waiting_at);
+        let offset_frac = match veh.reported {
+            Position::On { link, offset_m } => offset_m / net.link(link).length_m,
+            Position::At(_) => 0.0,
+        };
+        let own = [
+            bs.aoi(v) as f64 / self.aoi_scale_slots,
+            waiting_at.is_some() as u8 as f64,
+            offset_frac,
+            (to_point_s + self.ff(point, veh.destination)) / ts,
+            bs.active_count() as f64 / obs.rbs.max(1) as f64 / self.aoi_scale_slots,
+            bs.mean_aoi_slots() / self.aoi_scale_slots,
+        ];
+        for (o, x) in out.iter_mut().zip(own) {
+            *o = x as f32;
+        }
+        for d in Direction::ALL {
+            let base = PER_VEHICLE_OWN + d.index() * PER_VEHICLE_PER_DIR;
+            let slot = &mut out[base..base + PER_VEHICLE_PER_DIR];
+            match net.outgoing_in(point, d) {
+                None => slot.fill(0.0),
+                Some(l) => {
+                    let e = &self.estimates[l.index()];
+                    let link = net.link(l);
+                    let f = [
+                        1.0,
+                        e.travel_time_s / ts,
+                        e.flow / e.capacity.max(1e-9),
+                        e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s,
+                        self.ff(link.to, veh.destination) / ts,
+                        e.travel_time_std_s / ts,
+                    ];
+                    for (o, x) in slot.iter_mut().zip(f) {
+                        *o = x as f32;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Size of the central encoding for a cell of `vehicles` CVs.
+    pub fn central_obs_dim(vehicles: usize, network: &Network) -> usize {
+        vehicles * CENTRAL_PER_CV + network.num_links() * CENTRAL_PER_LINK
+    }
+
+    /// Size of the central action for `vehicles` CVs and `rbs` RBs.
+    pub fn central_act_dim(vehicles: usize, rbs: usize) -> usize {
+        vehicles * (4 + rbs)
+    }
+
+    fn norm_xy(&self, x: f64, y: f64) -> (f64, f64) {
+        let (x0, y0, x1, y1) = self.bounds;
+        (
+            (x - x0) / (x1 - x0).max(1e-9),
+            (y - y0) / (y1 - y0).max(1e-9),
+        )
+    }
+
+    fn reported_xy(&self, net: &Network, p: Position) -> (f64, f64) {
+        match p {
+            Position::At(m) => {
+                let i = net.intersection(m);
+                self.norm_xy(i.x_m, i.y_m)
+            }
+            Position::On { link, offset_m } => {
+                let l = net.link(link);
+                let (a, b) = (net.intersection(l.from), net.intersection(l.to));
+                let f = (offset_m / l.length_m).clamp(0.0, 1.0);
+                self.norm_xy(a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m))
+            }
+        }
+    }
+
+    /// Writes the central encoding (length [`Encoder::central_obs_dim`]). Call
+    /// [`Encoder::refresh`] first. CVs are the BS's vehicles in id order.
+    pub fn central(&self, obs: &Observation<'_>, out: &mut [f32]) {
+        let net = obs.network;
+        let bs = obs.bs;
+        let vehicles = bs.vehicles();
+        assert_eq!(
+            out.len(),
+            Self::central_obs_dim(vehicles.len(), net),
+            "central feature buffer"
+        );
+        for (i, veh) in vehicles.iter().enumerate() {
+            let row = &mut out[i * CENTRAL_PER_CV..(i + 1) * CENTRAL_PER_CV];
+            if !veh.active {
+                row.fill(0.0);
+                row[7] = 1.0;
+                continue;
+            }
+            let (x, y) = self.reported_xy(net, veh.reported);
+            let d = net.intersection(veh.destination);
+            let (dx, dy) = self.norm_xy(d.x_m, d.y_m);
+            let (nx, ny) = match veh.next_hop {
+                Some(m) => {
+                    let n = net.intersection(m);
+                    self.norm_xy(n.x_m, n.y_m)
+                }
+                None => (-1.0, -1.0),
+            };
+            let aoi = bs.aoi(VehicleId::from_index(i)) as f64 / self.aoi_scale_slots;
+            for (o, v) in row.iter_mut().zip([x, y, dx, dy, nx, ny, aoi, 0.0]) {
+                *o = v as f32;
+            }
+        }
+        let base = vehicles.len() * CENTRAL_PER_CV;
+        for (l, e) in self.estimates.iter().enumerate() {
+            let link = net.link(LinkId::from_index(l));
+            let row = &mut out[base + l * CENTRAL_PER_LINK..base + (l + 1) * CENTRAL_PER_LINK];
+            row[0] = (e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s) as f32;
+            row[1] = (e.capacity / link.capacity) as f32;
+            row[2] = (e.travel_time_s / self.time_scale_s) as f32;
+        }
+    }
+}
+
+/// The feasible direction with the highest score at `at` (NaN scores rank lowest; ties go
+/// N, E, S, W). `None` only if `at` has no outgoing link.
+pub fn masked_argmax(
+    network: &Network,
+    at: IntersectionId,
+    scores: &[f32],
+) -> Option<IntersectionId> {
+    assert!(scores.len() >= 4, "four direction scores");
+    let mut best: Option<(f32, LinkId)> = None;
+    for d in Direction::ALL {
+        if let Some(l) = network.outgoing_in(at, d) {
+            let s = if scores[d.index()].is_nan() {
+                f32::NEG_INFINITY
+            } else {
+                scores[d.index()]
+            };
+            if best.is_none_or(|(b, _)| s > b) {
+                best = Some((s, l));
+            }
+        }
+    }
+    best.map(|(_, l)| network.link(l).to)
+}
+
+/// Decodes per-vehicle actor outputs into an action. `rows[i]` is the vehicle whose output is
+/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any.
+pub fn decode_per_vehicle(
+    obs: &Observation<'_>,
+    rows: &[VehicleId],
+    waiting: &[Option<IntersectionId>],
+    out: &[f32],
+    action: &mut Action,
+) {
+    assert_eq!(
+        out.len(),
+        rows.len() * PER_VEHICLE_ACT_DIM,
+        "per-vehicle actor output"
+    );
+    action.clear();
+    let n = obs.bs.vehicles().len();
+    let mut priority = vec![f64::NEG_INFINITY; n];
+    let mut eligible = vec![false; n];
+    for (i, (&v, w)) in rows.iter().zip(waiting).enumerate() {
+        let o = &out[i * PER_VEHICLE_ACT_DIM..(i + 1) * PER_VEHICLE_ACT_DIM];
+        if let Some(at) = *w {
+            if let Some(next) = masked_argmax(obs.network, at, &o[..4]) {
+                action.next_hops.push(NextHop { vehicle: v, next });
+            }
+        }
+        priority[v.index()] = o[4] as f64;
+        eligible[v.index()] = obs.bs.vehicle(v).active;
+    }
+    greedy_by_priority(&priority, &eligible, obs.rbs, &mut action.grants);
+}
+
+/// Decodes the central actor output (`V·(4 + N)`: per CV 4 direction scores then N RB scores).
+pub fn decode_central(obs: &Observation<'_>, out: &[f32], action: &mut Action) {
+    let vehicles = obs.bs.vehicles();
+    let per = 4 + obs.rbs;
+    assert_eq!(out.len(), vehicles.len() * per, "central actor output");
+    action.clear();
+    for d in obs.decisions {
+        let o = &out[d.vehicle.index() * per..][..4];
+        if let Some(next) = masked_argmax(obs.network, d.at, o) {
+            action.next_hops.push(NextHop {
+                vehicle: d.vehicle,
+                next,
+            });
+        }
+    }
+    let mut scores = Vec::with_capacity(vehicles.len() * obs.rbs);
+    for v in 0..vehicles.len() {
+        scores.extend(out[v * per + 4..(v + 1) * per].iter().map(|&x| x as f64));
+    }
+    let eligible: Vec<bool> = vehicles.iter().map(|v| v.active).collect();
+    greedy_matching(&scores, &eligible, obs.rbs, &mut action.grants);
+}
+
+/// The waiting intersection of each active CV (None when it is on a link), in id order.
+pub fn active_rows(obs: &Observation<'_>) -> (Vec<VehicleId>, Vec<Option<IntersectionId>>) {
+    let mut waiting_at = vec![None; obs.bs.vehicles().len()];
+    for Decision { vehicle, at, .. } in obs.decisions {
+        waiting_at[vehicle.index()] = Some(*at);
+    }
+    let rows: Vec<VehicleId> = obs
+        .bs
+        .vehicles()
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.active)
+        .map(|(i, _)| VehicleId::from_index(i))
+        .collect();
+    let waiting = rows.iter().map(|v| waiting_at[v.index()]).collect();
+    (rows, waiting)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::radio::GrantChecker;
+    use crate::sim::{Environment, Scenario};
+    use proptest::prelude::*;
+
+    fn env() -> Environment {
+        Environment::new(Scenario::from_toml("name = \"e\"", std::path::Path::new(".")).unwrap())
+            .unwrap()
+    }
+
+    #[test]
+    fn masked_argmax_never_picks_a_missing_direction() {
+        let e = env();
+        let net = e.network();
+        // Intersection 0 is the south-west corner: only North and East exist.
+        let at = IntersectionId(0);
+        let pick = masked_argmax(net, at, &[0.0, 0.1, 9.0, 9.0]).unwrap();
+        assert_eq!(
+            pick,
+            net.link(net.outgoing_in(at, Direction::East).unwrap()).to
+        );
+        let pick = masked_argmax(net, at, &[f32::NAN, f32::NAN, 9.0, 9.0]).unwrap();
+        assert!(net.link_between(at, pick).is_some());
+    }
+
+    proptest! {
+        #[test]
+        fn decoded_actions_are_always_valid(out in proptest::collection::vec(-1.0f32..1.0, 40 * 5)) {
+            let mut e = env();
+            let obs = e.observation();
+            let (rows, waiting) = active_rows(&obs);
+            let mut a = Action::default();
+            decode_per_vehicle(&obs, &rows, &waiting, &out, &mut a);
+            prop_assert_eq!(a.next_hops.len(), obs.decisions.len());
+            prop_assert_eq!(a.grants.len(), 10);
+            let bs = obs.bs;
+            prop_assert!(GrantChecker::default().check(&a.grants, 10, 40, |v| bs.vehicle(v).active).is_ok());
+            prop_assert!(e.step(&a).is_ok());
+        }
+
+        #[test]
+        fn decoded_central_actions_are_always_valid(out in proptest::collection::vec(-1.0f32..1.0, 40 * 14)) {
+            let mut e = env();
+            let obs = e.observation();
+            let mut a = Action::default();
+            decode_central(&obs, &out, &mut a);
+            prop_assert_eq!(a.grants.len(), 10);
+            prop_assert!(e.step(&a).is_ok());
+        }
+    }
+
+    #[test]
+    fn features_are_finite_and_sized_for_any_cv() {
+        let mut e = env();
+        let net = e.network().clone();
+        let mut enc = Encoder::new(&net, net.mean_free_flow_s(), 4.0);
+        let mut p = crate::policy::analytic(
+            "travel-time",
+            "round-robin",
+            &net,
+            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            1,
+        )
+        .unwrap();
+        let mut a = Action::default();
+        for _ in 0..300 {
+            use crate::policy::Policy;
+            let obs = e.observation();
+            enc.refresh(&obs);
+            let (rows, waiting) = active_rows(&obs);
+            let mut f = [0f32; PER_VEHICLE_OBS_DIM];
+            for (v, w) in rows.iter().zip(&waiting) {
+                enc.per_vehicle(&obs, *v, *w, &mut f);
+                assert!(f.iter().all(|x| x.is_finite()), "{f:?}");
+                // Feasibility flags match the network at the decision point.
+                let n_feasible = (0..4)
+                    .filter(|d| f[PER_VEHICLE_OWN + d * PER_VEHICLE_PER_DIR] == 1.0)
+                    .count();
+                assert!((2..=4).contains(&n_feasible));
+            }
+            let mut c = vec![0f32; Encoder::central_obs_dim(40, &net)];
+            enc.central(&obs, &mut c);
+            assert!(c.iter().all(|x| x.is_finite()));
+            p.act_into(&obs, &mut a).unwrap();
+            e.step(&a).unwrap();
+        }
+        assert_eq!(Encoder::central_obs_dim(40, &net), 40 * 8 + 48 * 3);
+        assert_eq!(Encoder::central_act_dim(40, 10), 560);
+    }
+}

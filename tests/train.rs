@@ -1,0 +1,311 @@
+//! Training, evaluation and policy files end to end through the `agdrp` binary, on `tiny`
+//! with small networks so it runs in seconds on CPU.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn agdrp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(args)
+        .output()
+        .expect("run agdrp")
+}
+
+fn ok(o: Output) -> String {
+    assert!(
+        o.status.success(),
+        "stderr:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).unwrap()
+}
+
+fn err(o: Output) -> String {
+    assert!(
+        !o.status.success(),
+        "should fail; stdout:\n{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+const SMALL: [&str; 14] = [
+    "--set",
+    "sac_actor_hidden=[32,32]",
+    "--set",
+    "sac_critic_hidden=[32,32]",
+    "--set",
+    "sac_value_hidden=[32]",
+    "--set",
+    "ddpg_actor_hidden=[32,32]",
+    "--set",
+    "ddpg_critic_hidden=[32,32]",
+    "--set",
+    "warmup_steps=50",
+    "--set",
+    "replay_capacity=20000",
+];
+
+fn train(dir: &Path, algo: &str, encoding: &str, episodes: &str, extra: &[&str]) -> String {
+    let mut args = vec![
+        "train",
+        "--algo",
+        algo,
+        "--encoding",
+        encoding,
+        "--scenario",
+        "tiny",
+        "--episodes",
+        episodes,
+        "--steps-per-episode",
+        "200",
+        "--checkpoint-every",
+        "1",
+        "--quiet",
+        "--device",
+        "cpu",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(&SMALL);
+    args.extend_from_slice(extra);
+    ok(agdrp(&args))
+}
+
+fn metrics_rows(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("metrics.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1
+}
+
+#[test]
+fn sac_and_ddpg_train_write_metrics_checkpoints_and_a_policy_that_evaluates() {
+    for algo in ["sac", "ddpg"] {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("run");
+        train(&dir, algo, "per-vehicle", "2", &[]);
+        assert_eq!(metrics_rows(&dir), 2);
+        for f in [
+            "config.json",
+            "policy.safetensors",
+            "checkpoint/agent.safetensors",
+            "checkpoint/replay.bin",
+            "checkpoint/trainer.json",
+            "policies/ep-000002.safetensors",
+        ] {
+            assert!(dir.join(f).exists(), "{algo}: {f}");
+        }
+        let policy = dir.join("policy.safetensors");
+        let out = ok(agdrp(&[
+            "evaluate",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--scenario",
+            "tiny",
+            "--seeds",
+            "1..3",
+            "--json",
+        ]));
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        for key in [
+            "vehicles",
+            "arrived",
+            "steps",
+            "slot_ms",
+            "mean_aoi_slots",
+            "mean_aoi_ms",
+            "aoi_bound_slots",
+            "mean_road_travel_time_s",
+            "mean_vehicle_travel_time_s",
+            "mean_reward",
+            "wall_s",
+            "steps_per_s",
+        ] {
+            assert!(v.get(key).is_some(), "{algo}: {key} missing");
+        }
+        assert_eq!(v["per_seed"].as_array().unwrap().len(), 3);
+        assert!(v["note"].is_null(), "evaluated on its own scenario");
+        // The same policy drives `simulate` too, and acts on another scenario with a note.
+        let out = ok(agdrp(&[
+            "simulate",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--scenario",
+            "paper",
+            "--json",
+        ]));
+        let s: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(s["vehicles"], 40);
+    }
+}
+
+#[test]
+fn resuming_continues_exactly_as_an_uninterrupted_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    train(&a, "sac", "per-vehicle", "3", &[]);
+    train(&b, "sac", "per-vehicle", "2", &[]);
+    ok(agdrp(&[
+        "train",
+        "--resume",
+        b.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--quiet",
+        "--device",
+        "cpu",
+    ]));
+    assert_eq!(metrics_rows(&b), 3);
+    let pa = std::fs::read(a.join("policy.safetensors")).unwrap();
+    let pb = std::fs::read(b.join("policy.safetensors")).unwrap();
+    assert!(
+        pa == pb,
+        "resumed policy differs from the uninterrupted one"
+    );
+    let col = |d: &PathBuf| -> Vec<String> {
+        std::fs::read_to_string(d.join("metrics.csv"))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(',').take(10).collect::<Vec<_>>().join(","))
+            .collect()
+    };
+    assert_eq!(col(&a), col(&b));
+}
+
+#[test]
+fn bad_policy_files_and_mismatched_central_policies_are_clear_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("c");
+    train(&dir, "ddpg", "central", "1", &[]);
+    let policy = dir.join("policy.safetensors");
+    let e = err(agdrp(&[
+        "evaluate",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--scenario",
+        "paper",
+        "--seeds",
+        "1",
+    ]));
+    assert!(e.contains("central policy only fits"), "{e}");
+    ok(agdrp(&[
+        "evaluate",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--seeds",
+        "1",
+    ]));
+    let bytes = std::fs::read(&policy).unwrap();
+    let cut = tmp.path().join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let e = err(agdrp(&[
+        "evaluate",
+        "--policy",
+        cut.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--seeds",
+        "1",
+    ]));
+    assert!(
+        e.contains("corrupt or truncated") && e.contains("cut.safetensors"),
+        "{e}"
+    );
+    let e = err(agdrp(&[
+        "evaluate",
+        "--policy",
+        "nope.safetensors",
+        "--scenario",
+        "tiny",
+    ]));
+    assert!(e.contains("nope.safetensors"), "{e}");
+    let e = err(agdrp(&[
+        "train",
+        "--out",
+        dir.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--episodes",
+        "1",
+        "--quiet",
+    ]));
+    assert!(e.contains("--resume"), "refuses to overwrite a run: {e}");
+    let e = err(agdrp(&[
+        "train",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+        "--set",
+        "gamma=7",
+        "--quiet",
+    ]));
+    assert!(e.contains("gamma"), "{e}");
+    let e = err(agdrp(&[
+        "train",
+        "--out",
+        tmp.path().join("y").to_str().unwrap(),
+        "--set",
+        "gama=0.5",
+        "--quiet",
+    ]));
+    assert!(e.contains("gama"), "{e}");
+    let e = err(agdrp(&[
+        "train",
+        "--out",
+        tmp.path().join("z").to_str().unwrap(),
+        "--device",
+        "tpu",
+        "--quiet",
+    ]));
+    assert!(e.contains("tpu"), "{e}");
+}
+
+/// A TorchScript actor traced with the bootstrap virtualenv's torch acts through `--policy`.
+#[test]
+fn a_torchscript_actor_traced_in_python_drives_the_simulator() {
+    let py = Command::new("scripts/bootstrap")
+        .arg("--print-python")
+        .output()
+        .expect("bootstrap");
+    assert!(py.status.success());
+    let python = String::from_utf8(py.stdout).unwrap().trim().to_string();
+    let tmp = tempfile::tempdir().unwrap();
+    let pt = tmp.path().join("actor.pt");
+    let bad = tmp.path().join("bad.pt");
+    let script = format!(
+        "import torch\n\
+         torch.manual_seed(0)\n\
+         net = torch.nn.Sequential(torch.nn.Linear(30, 16), torch.nn.ReLU(), torch.nn.Linear(16, 5), torch.nn.Tanh())\n\
+         torch.jit.trace(net.eval(), torch.zeros(1, 30)).save({pt:?})\n\
+         torch.jit.trace(torch.nn.Linear(30, 3).eval(), torch.zeros(1, 30)).save({bad:?})\n",
+        pt = pt.to_str().unwrap(),
+        bad = bad.to_str().unwrap()
+    );
+    let o = Command::new(&python)
+        .args(["-c", &script])
+        .output()
+        .expect("python");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = ok(agdrp(&[
+        "simulate",
+        "--policy",
+        pt.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert!(v["policy"].as_str().unwrap().starts_with("torchscript:"));
+    assert!(v["steps"].as_u64().unwrap() > 0);
+    let e = err(agdrp(&[
+        "simulate",
+        "--policy",
+        bad.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+    ]));
+    assert!(e.contains("per-vehicle contract"), "{e}");
+}
