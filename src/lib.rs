@@ -7,10 +7,12 @@
 //! - [`model`]: the pure world model (network, BPR, AoI, BS estimates, RB grants, routing);
 //! - [`sim`]: scenarios and the discrete-time simulator;
 //! - [`policy`]: the one decision interface and the analytic policies;
+//! - [`report`]: experiment summaries and the paper's figures as SVG;
 //! - [`cli`]: the command-line front end used by the `agdrp` binary.
 
 pub mod agent;
 pub mod cli;
 pub mod model;
 pub mod policy;
+pub mod report;
 pub mod sim;

@@ -79,7 +79,12 @@ pub struct NoiseConfig {
 
 impl Default for NoiseConfig {
     fn default() -> Self {
-        NoiseConfig { kind: NoiseKind::Ou, sigma: 0.2, theta: 0.15, dt: 1.0 }
+        NoiseConfig {
+            kind: NoiseKind::Ou,
+            sigma: 0.2,
+            theta: 0.15,
+            dt: 1.0,
+        }
     }
 }
 
@@ -171,7 +176,10 @@ impl Default for AgentConfig {
 impl AgentConfig {
     /// Table I of the paper (the same as [`Default`]) for `algo`.
     pub fn table_i(algo: Algo) -> Self {
-        AgentConfig { algo, ..AgentConfig::default() }
+        AgentConfig {
+            algo,
+            ..AgentConfig::default()
+        }
     }
 
     /// Checks every field, naming the first bad one and its allowed range.
@@ -251,14 +259,19 @@ mod tests {
     use super::*;
 
     fn err_of(cfg: AgentConfig) -> String {
-        cfg.validate().expect_err("config should be rejected").to_string()
+        cfg.validate()
+            .expect_err("config should be rejected")
+            .to_string()
     }
 
     #[test]
     fn the_default_is_table_i_and_valid() {
         let c = AgentConfig::default();
         c.validate().unwrap();
-        assert_eq!((c.gamma, c.tau, c.batch_size, c.replay_capacity), (0.9, 0.01, 32, 1_000_000));
+        assert_eq!(
+            (c.gamma, c.tau, c.batch_size, c.replay_capacity),
+            (0.9, 0.01, 32, 1_000_000)
+        );
         assert_eq!(c.sac_actor_hidden, [1024, 512]);
         assert_eq!(c.sac_critic_hidden, [1024, 512, 256]);
         assert_eq!(c.sac_value_hidden, [256, 256]);
@@ -270,23 +283,71 @@ mod tests {
 
     #[test]
     fn bad_fields_are_named_with_their_range() {
-        assert!(err_of(AgentConfig { gamma: 1.5, ..Default::default() }).contains("gamma = 1.5: must be in [0, 1]"));
-        assert!(err_of(AgentConfig { tau: 0.0, ..Default::default() }).contains("tau"));
-        assert!(err_of(AgentConfig { batch_size: 0, ..Default::default() }).contains("batch_size"));
-        assert!(err_of(AgentConfig { critic_lr: f64::NAN, ..Default::default() }).contains("critic_lr"));
-        assert!(err_of(AgentConfig { actor_lr: -1.0, ..Default::default() }).contains("actor_lr"));
-        assert!(err_of(AgentConfig { sac_value_hidden: vec![], ..Default::default() }).contains("sac_value_hidden"));
-        assert!(err_of(AgentConfig { ddpg_actor_hidden: vec![4, 0], ..Default::default() }).contains("ddpg_actor_hidden"));
-        assert!(err_of(AgentConfig { grad_clip_norm: Some(0.0), ..Default::default() }).contains("grad_clip_norm"));
-        assert!(err_of(AgentConfig { target_entropy: Some(f64::INFINITY), ..Default::default() }).contains("target_entropy"));
-        let noise = NoiseConfig { dt: 0.0, ..Default::default() };
-        assert!(err_of(AgentConfig { noise, ..Default::default() }).contains("noise.dt"));
-        assert!(err_of(AgentConfig { updates_per_step: 0, ..Default::default() }).contains("updates_per_step"));
+        assert!(err_of(AgentConfig {
+            gamma: 1.5,
+            ..Default::default()
+        })
+        .contains("gamma = 1.5: must be in [0, 1]"));
+        assert!(err_of(AgentConfig {
+            tau: 0.0,
+            ..Default::default()
+        })
+        .contains("tau"));
+        assert!(err_of(AgentConfig {
+            batch_size: 0,
+            ..Default::default()
+        })
+        .contains("batch_size"));
+        assert!(err_of(AgentConfig {
+            critic_lr: f64::NAN,
+            ..Default::default()
+        })
+        .contains("critic_lr"));
+        assert!(err_of(AgentConfig {
+            actor_lr: -1.0,
+            ..Default::default()
+        })
+        .contains("actor_lr"));
+        assert!(err_of(AgentConfig {
+            sac_value_hidden: vec![],
+            ..Default::default()
+        })
+        .contains("sac_value_hidden"));
+        assert!(err_of(AgentConfig {
+            ddpg_actor_hidden: vec![4, 0],
+            ..Default::default()
+        })
+        .contains("ddpg_actor_hidden"));
+        assert!(err_of(AgentConfig {
+            grad_clip_norm: Some(0.0),
+            ..Default::default()
+        })
+        .contains("grad_clip_norm"));
+        assert!(err_of(AgentConfig {
+            target_entropy: Some(f64::INFINITY),
+            ..Default::default()
+        })
+        .contains("target_entropy"));
+        let noise = NoiseConfig {
+            dt: 0.0,
+            ..Default::default()
+        };
+        assert!(err_of(AgentConfig {
+            noise,
+            ..Default::default()
+        })
+        .contains("noise.dt"));
+        assert!(err_of(AgentConfig {
+            updates_per_step: 0,
+            ..Default::default()
+        })
+        .contains("updates_per_step"));
     }
 
     #[test]
     fn a_partial_file_takes_defaults_and_unknown_fields_are_rejected() {
-        let c: AgentConfig = toml::from_str("algo = \"ddpg\"\ngamma = 0.5\n[noise]\nkind = \"gaussian\"\n").unwrap();
+        let c: AgentConfig =
+            toml::from_str("algo = \"ddpg\"\ngamma = 0.5\n[noise]\nkind = \"gaussian\"\n").unwrap();
         assert_eq!(c.algo, Algo::Ddpg);
         assert_eq!(c.gamma, 0.5);
         assert_eq!(c.noise.kind, NoiseKind::Gaussian);

@@ -25,7 +25,11 @@ pub struct NoiseProcess {
 impl NoiseProcess {
     /// A process with every OU state at 0.
     pub fn new(cfg: &NoiseConfig) -> Self {
-        NoiseProcess { cfg: cfg.clone(), act_dim: 0, x: Vec::new() }
+        NoiseProcess {
+            cfg: cfg.clone(),
+            act_dim: 0,
+            x: Vec::new(),
+        }
     }
 
     /// The configuration this process was built from.
@@ -92,18 +96,32 @@ impl NoiseProcess {
     /// Restores a process saved with [`NoiseProcess::state`]; `act_dim` is the agent's action
     /// size. Malformed data (not whole rows, non-finite values, state for Gaussian noise) is an
     /// error.
-    pub fn from_state(cfg: &NoiseConfig, act_dim: usize, state: Vec<f32>) -> Result<Self, AgentError> {
+    pub fn from_state(
+        cfg: &NoiseConfig,
+        act_dim: usize,
+        state: Vec<f32>,
+    ) -> Result<Self, AgentError> {
         let bad = |why: String| AgentError::Config(format!("noise state: {why}"));
         if cfg.kind == NoiseKind::Gaussian && !state.is_empty() {
-            return Err(bad(format!("Gaussian noise has no state, got {} values", state.len())));
+            return Err(bad(format!(
+                "Gaussian noise has no state, got {} values",
+                state.len()
+            )));
         }
         if !state.is_empty() && (act_dim == 0 || state.len() % act_dim != 0) {
-            return Err(bad(format!("{} values are not whole rows of {act_dim}", state.len())));
+            return Err(bad(format!(
+                "{} values are not whole rows of {act_dim}",
+                state.len()
+            )));
         }
         if let Some(v) = state.iter().find(|v| !v.is_finite()) {
             return Err(bad(format!("non-finite value {v}")));
         }
-        Ok(NoiseProcess { cfg: cfg.clone(), act_dim, x: state })
+        Ok(NoiseProcess {
+            cfg: cfg.clone(),
+            act_dim,
+            x: state,
+        })
     }
 }
 
@@ -112,7 +130,12 @@ mod tests {
     use super::*;
 
     fn ou(sigma: f64) -> NoiseConfig {
-        NoiseConfig { kind: NoiseKind::Ou, sigma, theta: 0.15, dt: 1.0 }
+        NoiseConfig {
+            kind: NoiseKind::Ou,
+            sigma,
+            theta: 0.15,
+            dt: 1.0,
+        }
     }
 
     #[test]
@@ -125,7 +148,10 @@ mod tests {
         let x = p.state();
         // x_k = x_0 (1 − θ)^k.
         let want = 0.85f64.powi(100);
-        assert!((x[0] as f64 - want).abs() < 1e-6 && (x[1] as f64 + 2.0 * want).abs() < 1e-6, "{x:?}");
+        assert!(
+            (x[0] as f64 - want).abs() < 1e-6 && (x[1] as f64 + 2.0 * want).abs() < 1e-6,
+            "{x:?}"
+        );
     }
 
     #[test]
@@ -133,7 +159,9 @@ mod tests {
         let cfg = ou(0.2);
         let mut p = NoiseProcess::new(&cfg);
         let mut rng = Rng::new(2, 0);
-        let xs: Vec<f64> = (0..100_000).map(|_| p.sample(&[3], 1, &mut rng)[0] as f64).collect();
+        let xs: Vec<f64> = (0..100_000)
+            .map(|_| p.sample(&[3], 1, &mut rng)[0] as f64)
+            .collect();
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
         // Discrete AR(1) with a = 1 − θ: Var = σ² / (1 − a²).
@@ -141,21 +169,36 @@ mod tests {
         let want = 0.04 / (1.0 - a * a);
         assert!(mean.abs() < 0.02, "mean {mean}");
         assert!((var / want - 1.0).abs() < 0.05, "var {var} vs {want}");
-        let lag1 = xs.windows(2).map(|w| (w[0] - mean) * (w[1] - mean)).sum::<f64>() / (xs.len() - 1) as f64 / var;
+        let lag1 = xs
+            .windows(2)
+            .map(|w| (w[0] - mean) * (w[1] - mean))
+            .sum::<f64>()
+            / (xs.len() - 1) as f64
+            / var;
         assert!((lag1 - a).abs() < 0.02, "lag-1 correlation {lag1}");
         assert_eq!(p.state().len(), 4, "state grows to cover row 3");
     }
 
     #[test]
     fn gaussian_noise_has_variance_sigma_squared_and_no_state() {
-        let cfg = NoiseConfig { kind: NoiseKind::Gaussian, sigma: 0.3, ..Default::default() };
+        let cfg = NoiseConfig {
+            kind: NoiseKind::Gaussian,
+            sigma: 0.3,
+            ..Default::default()
+        };
         let mut p = NoiseProcess::new(&cfg);
         let mut rng = Rng::new(3, 0);
-        let xs: Vec<f64> = (0..20_000).flat_map(|_| p.sample(&[0, 5], 3, &mut rng)).map(|x| x as f64).collect();
+        let xs: Vec<f64> = (0..20_000)
+            .flat_map(|_| p.sample(&[0, 5], 3, &mut rng))
+            .map(|x| x as f64)
+            .collect();
         assert_eq!(xs.len(), 120_000);
         let mean = xs.iter().sum::<f64>() / xs.len() as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
-        assert!(mean.abs() < 0.005 && (var - 0.09).abs() < 0.003, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.005 && (var - 0.09).abs() < 0.003,
+            "{mean} {var}"
+        );
         assert!(p.state().is_empty());
     }
 
@@ -167,7 +210,11 @@ mod tests {
         let fresh = NoiseProcess::from_state(&cfg, 2, Vec::new()).unwrap();
         let mut rng = Rng::new(4, 0);
         let first = p.sample(&[0, 2], 2, &mut rng);
-        assert_eq!(fresh.clone().sample(&[0, 2], 2, &mut Rng::new(4, 0)), first, "a restored fresh process is a new one");
+        assert_eq!(
+            fresh.clone().sample(&[0, 2], 2, &mut Rng::new(4, 0)),
+            first,
+            "a restored fresh process is a new one"
+        );
         assert_eq!(p.state()[2..4], [0.0, 0.0], "row 1 untouched");
         let saved = NoiseProcess::from_state(&cfg, p.act_dim(), p.state()).unwrap();
         assert_eq!(saved, p);
@@ -182,7 +229,10 @@ mod tests {
         assert!(p.state().iter().all(|&x| x == 0.0));
         assert!(NoiseProcess::from_state(&cfg, 2, vec![0.0; 3]).is_err());
         assert!(NoiseProcess::from_state(&cfg, 1, vec![f32::NAN]).is_err());
-        let gauss = NoiseConfig { kind: NoiseKind::Gaussian, ..cfg };
+        let gauss = NoiseConfig {
+            kind: NoiseKind::Gaussian,
+            ..cfg
+        };
         assert!(NoiseProcess::from_state(&gauss, 1, vec![0.0]).is_err());
     }
 }

@@ -39,7 +39,9 @@ pub enum ReplayError {
     Io(#[from] io::Error),
     #[error("not a replay buffer file (bad magic bytes)")]
     BadMagic,
-    #[error("replay buffer format version {got} is not supported (this build reads version {want})")]
+    #[error(
+        "replay buffer format version {got} is not supported (this build reads version {want})"
+    )]
     Version { got: u32, want: u32 },
     #[error("replay buffer file is truncated (ended inside {0})")]
     Truncated(&'static str),
@@ -67,7 +69,10 @@ pub struct ReplayBuffer {
 fn append<T: Copy>(v: &mut Vec<T>, src: impl ExactSizeIterator<Item = T>, max: usize) {
     let need = v.len() + src.len();
     if need > v.capacity() {
-        let target = (v.capacity() + v.capacity() / 2).max(need).max(1024).min(max.max(need));
+        let target = (v.capacity() + v.capacity() / 2)
+            .max(need)
+            .max(1024)
+            .min(max.max(need));
         v.reserve_exact(target - v.len());
     }
     v.extend(src);
@@ -76,7 +81,10 @@ fn append<T: Copy>(v: &mut Vec<T>, src: impl ExactSizeIterator<Item = T>, max: u
 impl ReplayBuffer {
     /// An empty buffer for `capacity` (≥ 1) transitions; allocates nothing yet.
     pub fn new(obs_dim: usize, act_dim: usize, capacity: usize) -> Self {
-        assert!(obs_dim > 0 && act_dim > 0 && capacity > 0, "replay dims and capacity must be >= 1");
+        assert!(
+            obs_dim > 0 && act_dim > 0 && capacity > 0,
+            "replay dims and capacity must be >= 1"
+        );
         ReplayBuffer {
             obs_dim,
             act_dim,
@@ -110,7 +118,8 @@ impl ReplayBuffer {
 
     /// Memory one stored transition takes (the buffer's footprint is about `len ×` this).
     pub fn bytes_per_transition(&self) -> usize {
-        2 * self.obs_dim * std::mem::size_of::<f16>() + (self.act_dim + 2) * std::mem::size_of::<f32>()
+        2 * self.obs_dim * std::mem::size_of::<f16>()
+            + (self.act_dim + 2) * std::mem::size_of::<f32>()
     }
 
     /// Stores a transition, overwriting the oldest once full.
@@ -122,8 +131,16 @@ impl ReplayBuffer {
         let d = if done { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             let cap = self.capacity;
-            append(&mut self.obs, obs.iter().map(|&x| f16::from_f32(x)), cap * od);
-            append(&mut self.next_obs, next_obs.iter().map(|&x| f16::from_f32(x)), cap * od);
+            append(
+                &mut self.obs,
+                obs.iter().map(|&x| f16::from_f32(x)),
+                cap * od,
+            );
+            append(
+                &mut self.next_obs,
+                next_obs.iter().map(|&x| f16::from_f32(x)),
+                cap * od,
+            );
             append(&mut self.act, act.iter().copied(), cap * ad);
             append(&mut self.rew, std::iter::once(rew), cap);
             append(&mut self.done, std::iter::once(d), cap);
@@ -159,8 +176,13 @@ impl ReplayBuffer {
         };
         for _ in 0..batch_size {
             let i = rng.below(self.len);
-            b.obs.extend(self.obs[i * od..(i + 1) * od].iter().map(|x| x.to_f32()));
-            b.next_obs.extend(self.next_obs[i * od..(i + 1) * od].iter().map(|x| x.to_f32()));
+            b.obs
+                .extend(self.obs[i * od..(i + 1) * od].iter().map(|x| x.to_f32()));
+            b.next_obs.extend(
+                self.next_obs[i * od..(i + 1) * od]
+                    .iter()
+                    .map(|x| x.to_f32()),
+            );
             b.act.extend_from_slice(&self.act[i * ad..(i + 1) * ad]);
             b.rew.push(self.rew[i]);
             b.done.push(self.done[i]);
@@ -178,7 +200,13 @@ impl ReplayBuffer {
             w.write_all(bytes)
         };
         put(&mut w, &REPLAY_FORMAT_VERSION.to_le_bytes())?;
-        for x in [self.obs_dim, self.act_dim, self.capacity, self.cursor, self.len] {
+        for x in [
+            self.obs_dim,
+            self.act_dim,
+            self.capacity,
+            self.cursor,
+            self.len,
+        ] {
             put(&mut w, &(x as u64).to_le_bytes())?;
         }
         let mut buf = Vec::with_capacity(CHUNK * 4);
@@ -214,30 +242,44 @@ impl ReplayBuffer {
         h.update(&v4);
         let version = u32::from_le_bytes(v4);
         if version != REPLAY_FORMAT_VERSION {
-            return Err(ReplayError::Version { got: version, want: REPLAY_FORMAT_VERSION });
+            return Err(ReplayError::Version {
+                got: version,
+                want: REPLAY_FORMAT_VERSION,
+            });
         }
         let mut head = [0usize; 5];
         for x in &mut head {
             let mut b = [0u8; 8];
             read_exact(&mut r, &mut b, "the header")?;
             h.update(&b);
-            *x = usize::try_from(u64::from_le_bytes(b))
-                .map_err(|_| ReplayError::Corrupt("header value does not fit this machine".into()))?;
+            *x = usize::try_from(u64::from_le_bytes(b)).map_err(|_| {
+                ReplayError::Corrupt("header value does not fit this machine".into())
+            })?;
         }
         let [obs_dim, act_dim, capacity, cursor, len] = head;
         let corrupt = |s: String| Err(ReplayError::Corrupt(s));
         if obs_dim == 0 || act_dim == 0 || capacity == 0 {
-            return corrupt(format!("header has obs_dim {obs_dim}, act_dim {act_dim}, capacity {capacity}"));
+            return corrupt(format!(
+                "header has obs_dim {obs_dim}, act_dim {act_dim}, capacity {capacity}"
+            ));
         }
         if len > capacity || cursor >= capacity || (len < capacity && cursor != len) {
-            return corrupt(format!("header has len {len}, cursor {cursor} for capacity {capacity}"));
+            return corrupt(format!(
+                "header has len {len}, cursor {cursor} for capacity {capacity}"
+            ));
         }
         let (n_obs, n_act) = match (len.checked_mul(obs_dim), len.checked_mul(act_dim)) {
-            (Some(a), Some(b)) if a.checked_mul(4).is_some() && b.checked_mul(4).is_some() => (a, b),
+            (Some(a), Some(b)) if a.checked_mul(4).is_some() && b.checked_mul(4).is_some() => {
+                (a, b)
+            }
             _ => return corrupt(format!("header sizes overflow (len {len})")),
         };
-        let obs = read_vec(&mut r, &mut h, n_obs, 2, "obs", |b| f16::from_bits(u16::from_le_bytes([b[0], b[1]])))?;
-        let next_obs = read_vec(&mut r, &mut h, n_obs, 2, "next_obs", |b| f16::from_bits(u16::from_le_bytes([b[0], b[1]])))?;
+        let obs = read_vec(&mut r, &mut h, n_obs, 2, "obs", |b| {
+            f16::from_bits(u16::from_le_bytes([b[0], b[1]]))
+        })?;
+        let next_obs = read_vec(&mut r, &mut h, n_obs, 2, "next_obs", |b| {
+            f16::from_bits(u16::from_le_bytes([b[0], b[1]]))
+        })?;
         let f32_of = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         let act = read_vec(&mut r, &mut h, n_act, 4, "act", f32_of)?;
         let rew = read_vec(&mut r, &mut h, len, 4, "rew", f32_of)?;
@@ -250,7 +292,18 @@ impl ReplayBuffer {
         if let Some(d) = done.iter().find(|&&d| d != 0.0 && d != 1.0) {
             return corrupt(format!("done flag {d} is neither 0 nor 1"));
         }
-        Ok(ReplayBuffer { obs_dim, act_dim, capacity, cursor, len, obs, next_obs, act, rew, done })
+        Ok(ReplayBuffer {
+            obs_dim,
+            act_dim,
+            capacity,
+            cursor,
+            len,
+            obs,
+            next_obs,
+            act,
+            rew,
+            done,
+        })
     }
 }
 
@@ -311,7 +364,13 @@ mod tests {
         let mut b = ReplayBuffer::new(3, 2, cap);
         for i in 0..pushes {
             let x = i as f32;
-            b.push(&[x, x + 0.5, -x], &[x / 100.0, -0.25], -x, &[x + 1.0, 0.0, 1.0], i % 3 == 0);
+            b.push(
+                &[x, x + 0.5, -x],
+                &[x / 100.0, -0.25],
+                -x,
+                &[x + 1.0, 0.0, 1.0],
+                i % 3 == 0,
+            );
         }
         b
     }
@@ -325,7 +384,11 @@ mod tests {
         assert_eq!(b.obs[0].to_f32(), 8.0);
         assert_eq!(b.done, [0.0, 1.0, 1.0, 0.0]);
         assert_eq!(b.obs.len(), 12);
-        assert!(b.obs.capacity() <= 12, "never grows past capacity: {}", b.obs.capacity());
+        assert!(
+            b.obs.capacity() <= 12,
+            "never grows past capacity: {}",
+            b.obs.capacity()
+        );
         let partial = filled(100, 3);
         assert_eq!((partial.len(), partial.cursor), (3, 3));
     }
@@ -345,7 +408,10 @@ mod tests {
         let mut rng = Rng::new(5, 0);
         let batch = b.sample(64, &mut rng);
         assert_eq!(batch.n, 64);
-        assert_eq!((batch.obs.len(), batch.next_obs.len(), batch.act.len()), (192, 192, 128));
+        assert_eq!(
+            (batch.obs.len(), batch.next_obs.len(), batch.act.len()),
+            (192, 192, 128)
+        );
         assert_eq!((batch.rew.len(), batch.done.len()), (64, 64));
         for j in 0..64 {
             let x = batch.obs[j * 3];
@@ -385,18 +451,30 @@ mod tests {
         }
         let mut flipped = bytes.clone();
         flipped[70] ^= 0x10;
-        assert!(matches!(ReplayBuffer::load(flipped.as_slice()), Err(ReplayError::Corrupt(_))));
+        assert!(matches!(
+            ReplayBuffer::load(flipped.as_slice()),
+            Err(ReplayError::Corrupt(_))
+        ));
         let mut magic = bytes.clone();
         magic[0] = b'X';
-        assert!(matches!(ReplayBuffer::load(magic.as_slice()), Err(ReplayError::BadMagic)));
+        assert!(matches!(
+            ReplayBuffer::load(magic.as_slice()),
+            Err(ReplayError::BadMagic)
+        ));
         let mut version = bytes.clone();
         version[8] = 9;
-        assert!(matches!(ReplayBuffer::load(version.as_slice()), Err(ReplayError::Version { got: 9, .. })));
+        assert!(matches!(
+            ReplayBuffer::load(version.as_slice()),
+            Err(ReplayError::Version { got: 9, .. })
+        ));
         // A huge declared length fails at the end of the data, not in an allocation.
         let mut huge = bytes.clone();
         huge[28..36].copy_from_slice(&(1u64 << 40).to_le_bytes());
         huge[36..44].copy_from_slice(&0u64.to_le_bytes());
         huge[44..52].copy_from_slice(&(1u64 << 40).to_le_bytes());
-        assert!(matches!(ReplayBuffer::load(huge.as_slice()), Err(ReplayError::Truncated("obs"))));
+        assert!(matches!(
+            ReplayBuffer::load(huge.as_slice()),
+            Err(ReplayError::Truncated("obs"))
+        ));
     }
 }

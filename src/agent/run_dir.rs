@@ -268,3 +268,33 @@ pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
     t.noise = NoiseProcess::from_state(&t.cfg.agent.noise, t.agent.act_dim(), s.noise)?;
     Ok(())
 }
+
+/// How a [`train`] call ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrainOutcome {
+    Finished,
+    /// Stopped by the flag; a checkpoint was saved (the interrupted episode re-runs on resume).
+    Interrupted,
+}
+
+/// Runs episodes until `t.cfg.episodes`, appending metrics and checkpointing every
+/// `checkpoint_every` episodes and at the end; `on_episode` sees every episode's log.
+pub fn train(
+    dir: &Path,
+    t: &mut Trainer,
+    stop: &std::sync::atomic::AtomicBool,
+    mut on_episode: impl FnMut(&EpisodeLog),
+) -> Result<TrainOutcome, RunDirError> {
+    while t.episode < t.cfg.episodes {
+        let Some(log) = t.run_episode(stop) else {
+            save(dir, t)?;
+            return Ok(TrainOutcome::Interrupted);
+        };
+        append_metrics(dir, &log)?;
+        on_episode(&log);
+        if t.episode % t.cfg.checkpoint_every == 0 || t.episode == t.cfg.episodes {
+            save(dir, t)?;
+        }
+    }
+    Ok(TrainOutcome::Finished)
+}

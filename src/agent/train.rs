@@ -86,6 +86,25 @@ pub struct TrainConfig {
     /// [`super::policy_file::scenario_sha256`] of `scenario`.
     pub scenario_sha256: String,
     pub agent: AgentConfig,
+    /// Per-vehicle only: weight of the progress term added to each CV's reward,
+    /// `Φ(s) − Φ(s')` with `Φ` = the CV's remaining free-flow time to its destination / τ_T
+    /// (feature 3). Zero along shortest free-flow paths, negative for detours: it gives a
+    /// routing choice an immediate signal that γ = 0.9 over 100 ms slots otherwise could not
+    /// carry. 0 disables it. The logged reward is always the scenario's team reward.
+    #[serde(default = "default_shaping")]
+    pub progress_shaping: f64,
+    /// Per-vehicle only: transitions kept per slot from CVs that are not deciding a next hop
+    /// (all deciding CVs are kept), so routing decisions are not drowned in the replay buffer.
+    /// `None` keeps every CV's transition.
+    #[serde(default = "default_idle")]
+    pub idle_transitions_per_step: Option<usize>,
+}
+
+fn default_shaping() -> f64 {
+    1.0
+}
+fn default_idle() -> Option<usize> {
+    Some(4)
 }
 
 impl TrainConfig {
@@ -217,18 +236,50 @@ impl Trainer {
     /// encoding, the whole fleet) is terminal.
     fn complete(&mut self, p: &Pending, next_rows: &[usize], next_obs: &[f32]) {
         let (od, ad) = (self.agent.obs_dim(), self.agent.act_dim());
+        let per_vehicle = self.cfg.encoding == EncodingKind::PerVehicle;
+        let shaping = if per_vehicle {
+            self.cfg.progress_shaping as f32
+        } else {
+            0.0
+        };
+        // Which idle (non-deciding) rows to keep: a seeded sample without replacement.
+        let mut keep = vec![true; p.rows.len()];
+        if let (true, Some(k)) = (per_vehicle, self.cfg.idle_transitions_per_step) {
+            let mut idle: Vec<usize> = (0..p.rows.len())
+                .filter(|&i| p.obs[i * od + 1] < 0.5)
+                .collect();
+            if idle.len() > k {
+                for i in 0..k {
+                    let j = i + self.rng.below(idle.len() - i);
+                    idle.swap(i, j);
+                }
+                for &i in &idle[k..] {
+                    keep[i] = false;
+                }
+            }
+        }
         let mut j = 0;
         for (i, &v) in p.rows.iter().enumerate() {
             while j < next_rows.len() && next_rows[j] < v {
                 j += 1;
             }
+            if !keep[i] {
+                continue;
+            }
             let s = &p.obs[i * od..(i + 1) * od];
             let a = &p.act[i * ad..(i + 1) * ad];
             if j < next_rows.len() && next_rows[j] == v {
-                self.replay
-                    .push(s, a, p.reward, &next_obs[j * od..(j + 1) * od], false);
+                let s2 = &next_obs[j * od..(j + 1) * od];
+                let r = p.reward
+                    + if per_vehicle {
+                        shaping * (s[3] - s2[3])
+                    } else {
+                        0.0
+                    };
+                self.replay.push(s, a, r, s2, false);
             } else {
-                self.replay.push(s, a, p.reward, s, true);
+                let r = p.reward + if per_vehicle { shaping * s[3] } else { 0.0 };
+                self.replay.push(s, a, r, s, true);
             }
         }
     }
@@ -259,7 +310,7 @@ impl Trainer {
                 self.complete(&p, &rows, &obs);
             }
             let n = rows.len();
-            let mut act = if self.env_steps < self.cfg.agent.warmup_steps as u64 {
+            let mut act = if self.env_steps < self.cfg.agent.warmup_steps {
                 (0..n * ad)
                     .map(|_| self.rng.uniform(-1.0, 1.0) as f32)
                     .collect()
@@ -298,7 +349,7 @@ impl Trainer {
                 act,
                 reward: reward as f32,
             });
-            if self.env_steps >= self.cfg.agent.warmup_steps as u64
+            if self.env_steps >= self.cfg.agent.warmup_steps
                 && self.replay.len() >= self.cfg.agent.batch_size
             {
                 for _ in 0..self.cfg.agent.updates_per_step {

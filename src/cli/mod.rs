@@ -1,6 +1,7 @@
 //! The `agdrp` command line (clap). `main.rs` only calls [`main`].
 
 pub mod evaluate;
+pub mod experiment;
 mod simulate;
 pub mod train;
 
@@ -25,6 +26,9 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Evaluate a policy over seeds.
     Evaluate(evaluate::EvaluateArgs),
+    /// Train DDPG and SAC (AGDRP and travel-time), evaluate them against the analytic
+    /// policies, and write the summary, report and the paper's Figs. 3–6.
+    Experiment(experiment::ExperimentArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -64,6 +68,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Simulate(args) => simulate::run(args),
         Command::Train(args) => train::run(args),
         Command::Evaluate(args) => evaluate::run(args),
+        Command::Experiment(args) => experiment::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

@@ -50,12 +50,22 @@ pub struct TrainArgs {
     /// Compute device.
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// libtorch CPU threads. Mini-batches of 32 gain nothing from more than one, and extra
+    /// OpenMP threads spin against other work on a small machine.
+    #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
+    pub torch_threads: i32,
     /// Run directory (created).
     #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
     pub out: Option<PathBuf>,
     /// Continue the run in DIR exactly where its last checkpoint left it.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
+    /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md).
+    #[arg(long, default_value_t = 1.0)]
+    pub progress_shaping: f64,
+    /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all).
+    #[arg(long, default_value_t = 4)]
+    pub idle_transitions: usize,
     /// No progress bar (one line per episode instead).
     #[arg(long)]
     pub quiet: bool,
@@ -90,6 +100,7 @@ pub fn apply_overrides(cfg: &AgentConfig, sets: &[String]) -> anyhow::Result<Age
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     let device = parse_device(&args.device)?;
+    tch::set_num_threads(args.torch_threads);
     let (dir, cfg, resume) = match &args.resume {
         Some(dir) => {
             let mut cfg =
@@ -117,6 +128,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             agent.algo = args.algo;
             agent.seed = args.seed;
             let agent = apply_overrides(&agent, &args.set)?;
+            if !(args.progress_shaping.is_finite() && args.progress_shaping >= 0.0) {
+                bail!(
+                    "--progress-shaping {}: must be finite and >= 0",
+                    args.progress_shaping
+                );
+            }
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(
                     "--objective agdrp needs reward.w_aoi > 0 in scenario {}",
@@ -133,6 +150,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 scenario_sha256: scenario_sha256(&scenario),
                 scenario,
                 agent,
+                progress_shaping: args.progress_shaping,
+                idle_transitions_per_step: (args.idle_transitions > 0)
+                    .then_some(args.idle_transitions),
             };
             (dir, cfg, false)
         }
@@ -171,18 +191,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         .expect("template"),
     );
     bar.set_position(t.episode);
-    while t.episode < cfg.episodes {
-        let Some(log) = t.run_episode(&stop) else {
-            bar.abandon_with_message("interrupted: saving a checkpoint");
-            run_dir::save(&dir, &t)?;
-            eprintln!(
-                "checkpoint saved in {}; continue with --resume {}",
-                dir.display(),
-                dir.display()
-            );
-            return Ok(());
-        };
-        run_dir::append_metrics(&dir, &log)?;
+    let outcome = run_dir::train(&dir, &mut t, &stop, |log| {
         let msg = format!(
             "ep {} reward {:.4}/step  AoI {:.2} slots  TT {:.1} s  arrived {}  {:.0} upd/s",
             log.episode,
@@ -196,10 +205,16 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             eprintln!("{msg}");
         }
         bar.set_message(msg);
-        bar.set_position(t.episode);
-        if t.episode % cfg.checkpoint_every == 0 || t.episode == cfg.episodes {
-            run_dir::save(&dir, &t)?;
-        }
+        bar.set_position(log.episode);
+    })?;
+    if outcome == run_dir::TrainOutcome::Interrupted {
+        bar.abandon_with_message("interrupted");
+        eprintln!(
+            "checkpoint saved in {}; continue with --resume {}",
+            dir.display(),
+            dir.display()
+        );
+        return Ok(());
     }
     bar.finish();
     println!(

@@ -40,7 +40,15 @@ impl Adam {
         let zeros = |p: &Tensor| p.zeros_like().detach();
         let m = params.iter().map(zeros).collect();
         let v = params.iter().map(zeros).collect();
-        Adam { names, params, m, v, step: 0, lr, clip }
+        Adam {
+            names,
+            params,
+            m,
+            v,
+            step: 0,
+            lr,
+            clip,
+        }
     }
 
     /// Steps taken so far.
@@ -58,7 +66,8 @@ impl Adam {
 
     /// Gradients of `loss` with respect to this optimiser's parameters.
     pub fn grads(&self, loss: &Tensor) -> Vec<Tensor> {
-        Tensor::f_run_backward(&[loss], &self.params, false, false).expect("backward through a scalar loss")
+        Tensor::f_run_backward(&[loss], &self.params, false, false)
+            .expect("backward through a scalar loss")
     }
 
     /// One Adam step along `grads` (in parameter order).
@@ -80,12 +89,22 @@ impl Adam {
             let t = self.step as f64;
             let step_size = self.lr / (1.0 - BETA1.powf(t));
             let bc2_sqrt = (1.0 - BETA2.powf(t)).sqrt();
-            for (((p, m), v), g) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v).zip(grads) {
+            for (((p, m), v), g) in self
+                .params
+                .iter_mut()
+                .zip(&mut self.m)
+                .zip(&mut self.v)
+                .zip(grads)
+            {
                 let _ = m.lerp_(g, 1.0 - BETA1);
                 let _ = v.g_mul_scalar_(BETA2);
-                let _ = v.g_add_(&(g.square() * (1.0 - BETA2)));
-                let denom = v.sqrt() / bc2_sqrt + EPS;
-                let _ = p.g_sub_(&(&*m / denom * step_size));
+                let _ = v.addcmul_(&(g * (1.0 - BETA2)), g);
+                // p += m / d with d = −(√v/√(1 − β₂ᵗ) + ε)/step_size: the update above, in
+                // four passes over memory.
+                let mut d = v.sqrt();
+                let _ = d.g_mul_scalar_(-1.0 / (bc2_sqrt * step_size));
+                let _ = d.g_add_scalar_(-EPS / step_size);
+                let _ = p.addcdiv_(m, &d);
             }
         });
     }
@@ -143,7 +162,11 @@ mod tests {
             assert!((got[i] as f64 - pr[i]).abs() < 1e-5, "{got:?} vs {pr:?}");
         }
         assert_eq!(opt.step_count(), 3);
-        let names: Vec<String> = opt.state_tensors("adam.x").into_iter().map(|(n, _)| n).collect();
+        let names: Vec<String> = opt
+            .state_tensors("adam.x")
+            .into_iter()
+            .map(|(n, _)| n)
+            .collect();
         assert_eq!(names, ["adam.x.m.p", "adam.x.v.p"]);
     }
 
@@ -151,12 +174,25 @@ mod tests {
     fn clipping_bounds_the_global_gradient_norm() {
         let p = var(&[0.0, 0.0]);
         let q = var(&[0.0]);
-        let mut opt = Adam::new(vec![("p".into(), p.shallow_clone()), ("q".into(), q.shallow_clone())], 1.0, Some(0.5));
-        let g = [Tensor::from_slice(&[3.0f32, 0.0]), Tensor::from_slice(&[4.0f32])];
+        let mut opt = Adam::new(
+            vec![
+                ("p".into(), p.shallow_clone()),
+                ("q".into(), q.shallow_clone()),
+            ],
+            1.0,
+            Some(0.5),
+        );
+        let g = [
+            Tensor::from_slice(&[3.0f32, 0.0]),
+            Tensor::from_slice(&[4.0f32]),
+        ];
         opt.apply(&g);
         // The first moment holds (1 − β₁)·g_clipped; ‖g_clipped‖ = 0.5.
         let st = opt.state_tensors("a");
-        let m: Vec<f32> = [&st[0].1, &st[1].1].iter().flat_map(|t| Vec::<f32>::try_from(*t).unwrap()).collect();
+        let m: Vec<f32> = [&st[0].1, &st[1].1]
+            .iter()
+            .flat_map(|t| Vec::<f32>::try_from(*t).unwrap())
+            .collect();
         let norm = (m.iter().map(|x| (*x as f64).powi(2)).sum::<f64>()).sqrt() / (1.0 - BETA1);
         assert!((norm - 0.5).abs() < 1e-5, "{norm}");
         assert_eq!(p.device(), Device::Cpu);

@@ -14,8 +14,8 @@
 use super::adam::Adam;
 use super::nets::{Critic, DeterministicActor};
 use super::{
-    collect_state, make_target, prefixed_vars, restore_state, slice_to_tensor, soft_update, td_target, tensor_to_named,
-    tensor_to_vec, BatchTensors, StateTensors,
+    collect_state, make_target, prefixed_vars, restore_state, slice_to_tensor, soft_update,
+    td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
 use crate::model::rng::Rng;
@@ -46,14 +46,33 @@ pub struct Ddpg {
 
 impl Ddpg {
     /// A fresh agent initialised from `cfg.seed` (the config is assumed validated).
-    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, device: Device) -> Result<Self, AgentError> {
+    pub fn new(
+        cfg: &AgentConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        device: Device,
+    ) -> Result<Self, AgentError> {
         let actor_net = |vs: &VarStore| {
             let mut rng = Rng::new(cfg.seed, STREAM_ACTOR);
-            DeterministicActor::new(&vs.root(), obs_dim, &cfg.ddpg_actor_hidden, act_dim, Some(FINAL_INIT), &mut rng)
+            DeterministicActor::new(
+                &vs.root(),
+                obs_dim,
+                &cfg.ddpg_actor_hidden,
+                act_dim,
+                Some(FINAL_INIT),
+                &mut rng,
+            )
         };
         let critic_net = |vs: &VarStore| {
             let mut rng = Rng::new(cfg.seed, STREAM_CRITIC);
-            Critic::new(&vs.root(), obs_dim, act_dim, &cfg.ddpg_critic_hidden, Some(FINAL_INIT), &mut rng)
+            Critic::new(
+                &vs.root(),
+                obs_dim,
+                act_dim,
+                &cfg.ddpg_critic_hidden,
+                Some(FINAL_INIT),
+                &mut rng,
+            )
         };
         let actor_vs = VarStore::new(device);
         let actor = actor_net(&actor_vs);
@@ -89,9 +108,19 @@ impl Ddpg {
     /// The critic target `y = r + γ(1 − done)·Q'(s', μ'(s'))` for a batch (no gradient).
     fn critic_target_of(&self, b: &BatchTensors) -> Tensor {
         tch::no_grad(|| {
-            let next_q = self.critic_target.forward(&b.next_obs, &self.actor_target.forward(&b.next_obs));
+            let next_q = self
+                .critic_target
+                .forward(&b.next_obs, &self.actor_target.forward(&b.next_obs));
             td_target(&b.rew, &b.done, &next_q, self.cfg.gamma)
         })
+    }
+}
+
+impl Ddpg {
+    /// Restores only the actor from `arrays` (exactly the names and shapes of
+    /// [`Agent::actor_state`], e.g. a policy file's tensors); the rest of the agent is unchanged.
+    pub fn load_actor_state(&mut self, arrays: &[NamedArray]) -> Result<(), AgentError> {
+        super::restore_actor(prefixed_vars("actor", &self.actor_vs), arrays)
     }
 }
 
@@ -141,12 +170,23 @@ impl Agent for Ddpg {
         let y = self.critic_target_of(&b);
         let q = self.critic.forward(&b.obs, &b.act);
         let mean_q = q.mean(Kind::Float).double_value(&[]);
-        let critic_loss = self.critic_opt.minimize(&(&q - y).square().mean(Kind::Float));
-        let actor_loss = -self.critic.forward(&b.obs, &self.actor.forward(&b.obs)).mean(Kind::Float);
+        let critic_loss = self
+            .critic_opt
+            .minimize(&(&q - y).square().mean(Kind::Float));
+        let actor_loss = -self
+            .critic
+            .forward(&b.obs, &self.actor.forward(&b.obs))
+            .mean(Kind::Float);
         let actor_loss = self.actor_opt.minimize(&actor_loss);
         soft_update(&self.critic_target_vs, &self.critic_vs, self.cfg.tau);
         soft_update(&self.actor_target_vs, &self.actor_vs, self.cfg.tau);
-        UpdateStats { critic_loss, actor_loss, value_loss: 0.0, alpha: 0.0, mean_q }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            value_loss: 0.0,
+            alpha: 0.0,
+            mean_q,
+        }
     }
 
     fn state(&self) -> Vec<NamedArray> {
@@ -158,13 +198,18 @@ impl Agent for Ddpg {
     }
 
     fn actor_state(&self) -> Vec<NamedArray> {
-        prefixed_vars("actor", &self.actor_vs).iter().map(|(n, t)| tensor_to_named(n, t)).collect()
+        prefixed_vars("actor", &self.actor_vs)
+            .iter()
+            .map(|(n, t)| tensor_to_named(n, t))
+            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_util::{bandit_batch, check_exact_resume, check_load_errors, random_batch, tiny};
+    use super::super::test_util::{
+        bandit_batch, check_actor_load, check_exact_resume, check_load_errors, random_batch, tiny,
+    };
     use super::*;
 
     fn tiny_ddpg() -> Ddpg {
@@ -172,17 +217,42 @@ mod tests {
     }
 
     #[test]
+    fn the_actor_alone_loads_from_another_agents_actor_state() {
+        check_actor_load(
+            |seed| {
+                Ddpg::new(
+                    &AgentConfig {
+                        seed,
+                        ..tiny(Algo::Ddpg)
+                    },
+                    3,
+                    2,
+                    Device::Cpu,
+                )
+                .unwrap()
+            },
+            |a, arrays| a.load_actor_state(arrays),
+        );
+    }
+
+    #[test]
     fn ddpg_learns_a_one_step_bandit() {
-        let cfg = AgentConfig { actor_lr: 1e-3, critic_lr: 3e-3, ddpg_actor_hidden: vec![32, 32], ddpg_critic_hidden: vec![32, 32], ..tiny(Algo::Ddpg) };
+        let cfg = AgentConfig {
+            actor_lr: 1e-3,
+            critic_lr: 3e-3,
+            ddpg_actor_hidden: vec![32, 32],
+            ddpg_critic_hidden: vec![64, 64],
+            ..tiny(Algo::Ddpg)
+        };
         let mut a = Ddpg::new(&cfg, 2, 1, Device::Cpu).unwrap();
-        let sd: u64 = std::env::var("S").map(|s| s.parse().unwrap()).unwrap_or(7); let cfg = AgentConfig { seed: sd, ..cfg.clone() }; let mut a = Agent::obs_dim(&a); let _ = a; let mut a = Ddpg::new(&cfg, 2, 1, Device::Cpu).unwrap(); let mut rng = Rng::new(sd, 0);
+        let mut rng = Rng::new(1, 0);
         for _ in 0..2000 {
             let b = bandit_batch(&mut rng, 64);
             a.update(&b, &mut rng);
         }
         let obs: Vec<f32> = (0..20).map(|_| rng.normal() as f32).collect();
         let act = a.act(&obs, 10, false, &mut rng);
-        eprintln!("MARGIN {} seed {} {:?}", "ddpg", cfg.seed, act.iter().map(|x| (x-0.5).abs()).fold(0.0f32, f32::max)); assert!(act.iter().all(|x| (x - 0.5).abs() < 0.5), "{act:?}");
+        assert!(act.iter().all(|x| (x - 0.5).abs() < 0.15), "{act:?}");
     }
 
     #[test]
@@ -190,8 +260,14 @@ mod tests {
         let mut a = tiny_ddpg();
         let before = a.state();
         let get = |s: &[NamedArray], n: &str| s.iter().find(|x| x.name == n).unwrap().data.clone();
-        assert_eq!(get(&before, "actor.l0.weight"), get(&before, "actor_target.l0.weight"));
-        assert_eq!(get(&before, "critic.l2.bias"), get(&before, "critic_target.l2.bias"));
+        assert_eq!(
+            get(&before, "actor.l0.weight"),
+            get(&before, "actor_target.l0.weight")
+        );
+        assert_eq!(
+            get(&before, "critic.l2.bias"),
+            get(&before, "critic_target.l2.bias")
+        );
         let mut rng = Rng::new(2, 0);
         a.update(&random_batch(&mut rng, 16, 3, 2, 0.0), &mut rng);
         let after = a.state();
@@ -201,7 +277,11 @@ mod tests {
                 let old_t = get(&before, &format!("{net}_target.{var}"));
                 let new_o = get(&after, &format!("{net}.{var}"));
                 let new_t = get(&after, &format!("{net}_target.{var}"));
-                assert_ne!(new_o, get(&before, &format!("{net}.{var}")), "{net}.{var} learned");
+                assert_ne!(
+                    new_o,
+                    get(&before, &format!("{net}.{var}")),
+                    "{net}.{var} learned"
+                );
                 for i in 0..old_t.len() {
                     let want = tau * new_o[i] + (1.0 - tau) * old_t[i];
                     assert!((new_t[i] - want).abs() < 1e-6, "{net}_target.{var}[{i}]");
@@ -213,7 +293,10 @@ mod tests {
     #[test]
     fn ddpg_resumes_exactly_from_its_state() {
         check_exact_resume(&tiny(Algo::Ddpg));
-        check_exact_resume(&AgentConfig { grad_clip_norm: Some(0.1), ..tiny(Algo::Ddpg) });
+        check_exact_resume(&AgentConfig {
+            grad_clip_norm: Some(0.1),
+            ..tiny(Algo::Ddpg)
+        });
     }
 
     #[test]

@@ -39,10 +39,17 @@ use tch::{nn::VarStore, Device, Kind, Tensor};
 /// Builds the agent `cfg.algo` for `obs_dim` inputs and `act_dim` outputs on `device`, after
 /// validating `cfg`. The networks are initialised from `cfg.seed` (libtorch is seeded with it
 /// as well, though nothing here draws from libtorch's generator).
-pub fn build_agent(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, device: Device) -> Result<Box<dyn Agent>, AgentError> {
+pub fn build_agent(
+    cfg: &AgentConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+) -> Result<Box<dyn Agent>, AgentError> {
     cfg.validate()?;
     if obs_dim == 0 || act_dim == 0 {
-        return Err(AgentError::Config(format!("obs_dim = {obs_dim}, act_dim = {act_dim}: both must be >= 1")));
+        return Err(AgentError::Config(format!(
+            "obs_dim = {obs_dim}, act_dim = {act_dim}: both must be >= 1"
+        )));
     }
     tch::manual_seed(cfg.seed as i64);
     Ok(match cfg.algo {
@@ -59,7 +66,11 @@ pub fn parse_device(s: &str) -> Result<Device, AgentError> {
         if !tch::Cuda::is_available() || i >= n {
             Err(AgentError::Config(format!(
                 "device {s:?} requested but {} (use --device cpu or auto)",
-                if n == 0 { "no CUDA device is available to libtorch".to_string() } else { format!("only {n} CUDA device(s) exist") }
+                if n == 0 {
+                    "no CUDA device is available to libtorch".to_string()
+                } else {
+                    format!("only {n} CUDA device(s) exist")
+                }
             )))
         } else {
             Ok(Device::Cuda(i))
@@ -69,9 +80,14 @@ pub fn parse_device(s: &str) -> Result<Device, AgentError> {
         "auto" => Ok(Device::cuda_if_available()),
         "cpu" => Ok(Device::Cpu),
         "cuda" => cuda(0),
-        _ => match s.strip_prefix("cuda:").and_then(|i| i.parse::<usize>().ok()) {
+        _ => match s
+            .strip_prefix("cuda:")
+            .and_then(|i| i.parse::<usize>().ok())
+        {
             Some(i) => cuda(i),
-            None => Err(AgentError::Config(format!("unknown device {s:?} (expected auto, cpu, cuda or cuda:N)"))),
+            None => Err(AgentError::Config(format!(
+                "unknown device {s:?} (expected auto, cpu, cuda or cuda:N)"
+            ))),
         },
     }
 }
@@ -79,29 +95,50 @@ pub fn parse_device(s: &str) -> Result<Device, AgentError> {
 /// A CPU f32 copy of `t` as a [`NamedArray`].
 pub fn tensor_to_named(name: &str, t: &Tensor) -> NamedArray {
     let shape = t.size().iter().map(|&d| d as usize).collect();
-    NamedArray { name: name.to_string(), shape, data: tensor_to_vec(t) }
+    NamedArray {
+        name: name.to_string(),
+        shape,
+        data: tensor_to_vec(t),
+    }
 }
 
 /// `a` as an f32 tensor on `device`; its data length must match its shape.
 pub fn named_to_tensor(a: &NamedArray, device: Device) -> Result<Tensor, AgentError> {
     let numel: usize = a.shape.iter().product();
     if a.data.len() != numel {
-        return Err(AgentError::ShapeMismatch { name: a.name.clone(), got: vec![a.data.len()], want: a.shape.clone() });
+        return Err(AgentError::ShapeMismatch {
+            name: a.name.clone(),
+            got: vec![a.data.len()],
+            want: a.shape.clone(),
+        });
     }
     let shape: Vec<i64> = a.shape.iter().map(|&d| d as i64).collect();
-    Ok(Tensor::from_slice(&a.data).view(shape.as_slice()).to_device(device))
+    Ok(Tensor::from_slice(&a.data)
+        .view(shape.as_slice())
+        .to_device(device))
 }
 
 /// The elements of `t` in row-major order, as CPU f32.
 pub fn tensor_to_vec(t: &Tensor) -> Vec<f32> {
-    let flat = t.detach().to_device(Device::Cpu).to_kind(Kind::Float).contiguous().view([-1]);
+    let flat = t
+        .detach()
+        .to_device(Device::Cpu)
+        .to_kind(Kind::Float)
+        .contiguous()
+        .view([-1]);
     Vec::<f32>::try_from(&flat).expect("a 1-D f32 tensor converts")
 }
 
 /// Row-major `data` as an `[rows, cols]` f32 tensor on `device`.
 pub fn slice_to_tensor(data: &[f32], rows: usize, cols: usize, device: Device) -> Tensor {
-    assert_eq!(data.len(), rows * cols, "tensor data length for [{rows}, {cols}]");
-    Tensor::from_slice(data).view([rows as i64, cols as i64]).to_device(device)
+    assert_eq!(
+        data.len(),
+        rows * cols,
+        "tensor data length for [{rows}, {cols}]"
+    );
+    Tensor::from_slice(data)
+        .view([rows as i64, cols as i64])
+        .to_device(device)
 }
 
 /// `[n, d]` standard normals drawn from `rng`, row-major.
@@ -124,7 +161,10 @@ pub(crate) fn sorted_vars(vs: &VarStore) -> Vec<(String, Tensor)> {
 
 /// [`sorted_vars`] with each name prefixed `<prefix>.`.
 pub(crate) fn prefixed_vars(prefix: &str, vs: &VarStore) -> Vec<(String, Tensor)> {
-    sorted_vars(vs).into_iter().map(|(n, t)| (format!("{prefix}.{n}"), t)).collect()
+    sorted_vars(vs)
+        .into_iter()
+        .map(|(n, t)| (format!("{prefix}.{n}"), t))
+        .collect()
 }
 
 /// θ' ← τθ + (1 − τ)θ' for every variable of `target`.
@@ -132,7 +172,9 @@ pub(crate) fn soft_update(target: &VarStore, online: &VarStore, tau: f64) {
     let src = online.variables();
     tch::no_grad(|| {
         for (name, mut t) in target.variables() {
-            let o = src.get(&name).expect("target and online networks have the same variables");
+            let o = src
+                .get(&name)
+                .expect("target and online networks have the same variables");
             let _ = t.lerp_(o, tau);
         }
     });
@@ -140,7 +182,9 @@ pub(crate) fn soft_update(target: &VarStore, online: &VarStore, tau: f64) {
 
 /// A target network equal to its online one, excluded from gradients.
 pub(crate) fn make_target(target: &mut VarStore, online: &VarStore) {
-    target.copy(online).expect("target and online networks have the same variables");
+    target
+        .copy(online)
+        .expect("target and online networks have the same variables");
     target.freeze();
 }
 
@@ -198,16 +242,27 @@ pub(crate) trait StateTensors {
 }
 
 pub(crate) fn collect_state(a: &impl StateTensors) -> Vec<NamedArray> {
-    let mut out: Vec<NamedArray> = a.state_tensors().iter().map(|(n, t)| tensor_to_named(n, t)).collect();
+    let mut out: Vec<NamedArray> = a
+        .state_tensors()
+        .iter()
+        .map(|(n, t)| tensor_to_named(n, t))
+        .collect();
     for (name, t) in a.state_counters() {
-        out.push(NamedArray { name, shape: vec![4], data: encode_counter(t) });
+        out.push(NamedArray {
+            name,
+            shape: vec![4],
+            data: encode_counter(t),
+        });
     }
     out
 }
 
 /// Checks `arrays` against the agent's layout (every name present, right shape, no extras),
 /// then — only if all is well — writes them into the agent.
-pub(crate) fn restore_state(a: &mut impl StateTensors, arrays: &[NamedArray]) -> Result<(), AgentError> {
+pub(crate) fn restore_state(
+    a: &mut impl StateTensors,
+    arrays: &[NamedArray],
+) -> Result<(), AgentError> {
     let mut by_name: HashMap<&str, &NamedArray> = HashMap::with_capacity(arrays.len());
     for x in arrays {
         if by_name.insert(x.name.as_str(), x).is_some() {
@@ -222,27 +277,67 @@ pub(crate) fn restore_state(a: &mut impl StateTensors, arrays: &[NamedArray]) ->
         .chain(counters.iter().map(|(n, _)| (n.as_str(), vec![4])))
         .collect();
     for (name, want) in &expected {
-        let got = by_name.get(name).ok_or_else(|| AgentError::MissingTensor(name.to_string()))?;
+        let got = by_name
+            .get(name)
+            .ok_or_else(|| AgentError::MissingTensor(name.to_string()))?;
         if &got.shape != want {
-            return Err(AgentError::ShapeMismatch { name: name.to_string(), got: got.shape.clone(), want: want.clone() });
+            return Err(AgentError::ShapeMismatch {
+                name: name.to_string(),
+                got: got.shape.clone(),
+                want: want.clone(),
+            });
         }
         if got.data.len() != want.iter().product::<usize>() {
-            return Err(AgentError::ShapeMismatch { name: name.to_string(), got: vec![got.data.len()], want: want.clone() });
+            return Err(AgentError::ShapeMismatch {
+                name: name.to_string(),
+                got: vec![got.data.len()],
+                want: want.clone(),
+            });
         }
     }
     if expected.len() != by_name.len() {
         let known: std::collections::HashSet<&str> = expected.iter().map(|(n, _)| *n).collect();
-        let mut extra: Vec<&str> = by_name.keys().copied().filter(|n| !known.contains(n)).collect();
+        let mut extra: Vec<&str> = by_name
+            .keys()
+            .copied()
+            .filter(|n| !known.contains(n))
+            .collect();
         extra.sort_unstable();
         return Err(AgentError::UnexpectedTensor(extra[0].to_string()));
     }
-    let steps = counters.iter().map(|(n, _)| decode_counter(by_name[n.as_str()])).collect::<Result<Vec<u64>, _>>()?;
+    let steps = counters
+        .iter()
+        .map(|(n, _)| decode_counter(by_name[n.as_str()]))
+        .collect::<Result<Vec<u64>, _>>()?;
     for (name, mut t) in tensors {
         let src = named_to_tensor(by_name[name.as_str()], t.device())?;
-        tch::no_grad(|| t.f_copy_(&src)).map_err(|e| AgentError::Torch(format!("restoring {name:?}: {e}")))?;
+        tch::no_grad(|| t.f_copy_(&src))
+            .map_err(|e| AgentError::Torch(format!("restoring {name:?}: {e}")))?;
     }
     a.set_state_counters(&steps);
     Ok(())
+}
+
+/// Restores only the `actor.*` tensors of an agent (what a policy file holds), with the same
+/// checks as [`restore_state`]: exactly the actor's names and shapes.
+pub(crate) fn restore_actor(
+    actor: Vec<(String, Tensor)>,
+    arrays: &[NamedArray],
+) -> Result<(), AgentError> {
+    struct ActorOnly(Vec<(String, Tensor)>);
+    impl StateTensors for ActorOnly {
+        fn state_tensors(&self) -> Vec<(String, Tensor)> {
+            self.0
+                .iter()
+                .map(|(n, t)| (n.clone(), t.shallow_clone()))
+                .collect()
+        }
+        fn state_counters(&self) -> Vec<(String, u64)> {
+            Vec::new()
+        }
+        fn set_state_counters(&mut self, _: &[u64]) {}
+    }
+    restore_state(&mut ActorOnly(actor), arrays)
 }
 
 /// Shared fixtures for the agents' tests.
@@ -265,10 +360,23 @@ pub(crate) mod test_util {
     }
 
     /// A batch of random transitions with γ-bootstrapping (done = 0) or terminal (done = 1).
-    pub fn random_batch(rng: &mut Rng, n: usize, obs_dim: usize, act_dim: usize, done: f32) -> Batch {
+    pub fn random_batch(
+        rng: &mut Rng,
+        n: usize,
+        obs_dim: usize,
+        act_dim: usize,
+        done: f32,
+    ) -> Batch {
         let mut v = |k: usize| (0..k).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
         let act = v(n * act_dim).into_iter().map(|x| x.tanh()).collect();
-        Batch { n, obs: v(n * obs_dim), act, rew: v(n), next_obs: v(n * obs_dim), done: vec![done; n] }
+        Batch {
+            n,
+            obs: v(n * obs_dim),
+            act,
+            rew: v(n),
+            next_obs: v(n * obs_dim),
+            done: vec![done; n],
+        }
     }
 
     /// The 1-step bandit: reward −(a − 0.5)², terminal, uniformly random logged actions.
@@ -276,11 +384,21 @@ pub(crate) mod test_util {
         let obs: Vec<f32> = (0..2 * n).map(|_| rng.normal() as f32).collect();
         let act: Vec<f32> = (0..n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
         let rew = act.iter().map(|a| -(a - 0.5) * (a - 0.5)).collect();
-        Batch { n, next_obs: obs.clone(), obs, act, rew, done: vec![1.0; n] }
+        Batch {
+            n,
+            next_obs: obs.clone(),
+            obs,
+            act,
+            rew,
+            done: vec![1.0; n],
+        }
     }
 
     fn max_diff(a: &[NamedArray], b: &[NamedArray]) -> f32 {
-        a.iter().zip(b).flat_map(|(x, y)| x.data.iter().zip(&y.data).map(|(p, q)| (p - q).abs())).fold(0.0, f32::max)
+        a.iter()
+            .zip(b)
+            .flat_map(|(x, y)| x.data.iter().zip(&y.data).map(|(p, q)| (p - q).abs()))
+            .fold(0.0, f32::max)
     }
 
     /// state() → a differently seeded agent's load_state() → identical actions and identical
@@ -294,14 +412,29 @@ pub(crate) mod test_util {
             a.update(&b, &mut rng);
         }
         let saved = a.state();
-        let mut b = build_agent(&AgentConfig { seed: cfg.seed + 1, ..cfg.clone() }, od, ad, Device::Cpu).unwrap();
-        assert!(max_diff(&b.state(), &saved) > 0.0, "a differently seeded agent differs");
+        let mut b = build_agent(
+            &AgentConfig {
+                seed: cfg.seed + 1,
+                ..cfg.clone()
+            },
+            od,
+            ad,
+            Device::Cpu,
+        )
+        .unwrap();
+        assert!(
+            max_diff(&b.state(), &saved) > 0.0,
+            "a differently seeded agent differs"
+        );
         b.load_state(&saved).unwrap();
         assert_eq!(b.state(), saved);
         let obs: Vec<f32> = (0..4 * od).map(|i| i as f32 * 0.1).collect();
         for explore in [false, true] {
             let (mut r1, mut r2) = (rng.clone(), rng.clone());
-            assert_eq!(a.act(&obs, 4, explore, &mut r1), b.act(&obs, 4, explore, &mut r2));
+            assert_eq!(
+                a.act(&obs, 4, explore, &mut r1),
+                b.act(&obs, 4, explore, &mut r2)
+            );
         }
         for _ in 0..3 {
             let batch = random_batch(&mut rng, 8, od, ad, 0.0);
@@ -323,25 +456,78 @@ pub(crate) mod test_util {
         let mut wrong = good.clone();
         wrong[0].shape = vec![wrong[0].data.len(), 1];
         let name0 = wrong[0].name.clone();
-        assert!(matches!(a.load_state(&wrong), Err(AgentError::ShapeMismatch { name, .. }) if name == name0));
+        assert!(
+            matches!(a.load_state(&wrong), Err(AgentError::ShapeMismatch { name, .. }) if name == name0)
+        );
         let mut short = good.clone();
         short[0].data.pop();
-        assert!(matches!(a.load_state(&short), Err(AgentError::ShapeMismatch { .. })));
+        assert!(matches!(
+            a.load_state(&short),
+            Err(AgentError::ShapeMismatch { .. })
+        ));
         let mut extra = good.clone();
-        extra.push(NamedArray { name: "stray".into(), shape: vec![1], data: vec![0.0] });
-        assert!(matches!(a.load_state(&extra), Err(AgentError::UnexpectedTensor(n)) if n == "stray"));
+        extra.push(NamedArray {
+            name: "stray".into(),
+            shape: vec![1],
+            data: vec![0.0],
+        });
+        assert!(
+            matches!(a.load_state(&extra), Err(AgentError::UnexpectedTensor(n)) if n == "stray")
+        );
         let mut dup = good.clone();
         dup.push(good[0].clone());
-        assert!(matches!(a.load_state(&dup), Err(AgentError::UnexpectedTensor(_))));
+        assert!(matches!(
+            a.load_state(&dup),
+            Err(AgentError::UnexpectedTensor(_))
+        ));
         let mut bad_step = good.clone();
-        let k = bad_step.iter().position(|x| x.name.ends_with(".step")).unwrap();
+        let k = bad_step
+            .iter()
+            .position(|x| x.name.ends_with(".step"))
+            .unwrap();
         bad_step[k].data[0] = 0.5;
-        assert!(a.load_state(&bad_step).unwrap_err().to_string().contains(".step"));
+        assert!(a
+            .load_state(&bad_step)
+            .unwrap_err()
+            .to_string()
+            .contains(".step"));
         assert_eq!(a.state(), good, "a refused load changes nothing");
         a.load_state(&good).unwrap();
         let actor = a.actor_state();
         assert!(!actor.is_empty() && actor.iter().all(|x| x.name.starts_with("actor.")));
         assert_eq!(actor[..], good[..actor.len()]);
+    }
+
+    /// Loading `actor_state()` of another agent (obs 3, act 2) reproduces its deterministic
+    /// actions; `make(seed)` builds the agent, `load` is its actor loader.
+    pub fn check_actor_load<A: Agent>(
+        make: impl Fn(u64) -> A,
+        load: impl Fn(&mut A, &[NamedArray]) -> Result<(), AgentError>,
+    ) {
+        let mut src = make(7);
+        let mut rng = Rng::new(12, 0);
+        src.update(&random_batch(&mut rng, 8, 3, 2, 0.0), &mut rng);
+        let mut dst = make(8);
+        let obs: Vec<f32> = (0..6).map(|i| i as f32 * 0.3 - 1.0).collect();
+        assert_ne!(
+            src.act(&obs, 2, false, &mut rng),
+            dst.act(&obs, 2, false, &mut rng)
+        );
+        let mut partial = src.actor_state();
+        partial.pop();
+        assert!(matches!(
+            load(&mut dst, &partial),
+            Err(AgentError::MissingTensor(_))
+        ));
+        assert!(matches!(
+            load(&mut dst, &src.state()),
+            Err(AgentError::UnexpectedTensor(_))
+        ));
+        load(&mut dst, &src.actor_state()).unwrap();
+        assert_eq!(
+            src.act(&obs, 2, false, &mut rng),
+            dst.act(&obs, 2, false, &mut rng)
+        );
     }
 }
 
@@ -358,13 +544,20 @@ mod tests {
             assert!(e.contains("no CUDA device"), "{e}");
             assert!(parse_device("cuda:1").is_err());
         }
-        assert!(parse_device("tpu").unwrap_err().to_string().contains("unknown device"));
+        assert!(parse_device("tpu")
+            .unwrap_err()
+            .to_string()
+            .contains("unknown device"));
     }
 
     #[test]
     fn counters_round_trip_through_f32_limbs() {
         for t in [0u64, 1, 65_535, 65_536, 123_456_789_012, u64::MAX] {
-            let a = NamedArray { name: "c".into(), shape: vec![4], data: encode_counter(t) };
+            let a = NamedArray {
+                name: "c".into(),
+                shape: vec![4],
+                data: encode_counter(t),
+            };
             assert_eq!(decode_counter(&a).unwrap(), t);
         }
     }
@@ -381,18 +574,37 @@ mod tests {
 
     #[test]
     fn named_arrays_and_tensors_convert_both_ways() {
-        let a = NamedArray { name: "x".into(), shape: vec![2, 3], data: (0..6).map(|i| i as f32).collect() };
+        let a = NamedArray {
+            name: "x".into(),
+            shape: vec![2, 3],
+            data: (0..6).map(|i| i as f32).collect(),
+        };
         let t = named_to_tensor(&a, Device::Cpu).unwrap();
         assert_eq!(t.size(), [2, 3]);
         assert_eq!(tensor_to_named("x", &t), a);
-        let bad = NamedArray { data: vec![0.0; 5], ..a };
-        assert!(matches!(named_to_tensor(&bad, Device::Cpu), Err(AgentError::ShapeMismatch { .. })));
+        let bad = NamedArray {
+            data: vec![0.0; 5],
+            ..a
+        };
+        assert!(matches!(
+            named_to_tensor(&bad, Device::Cpu),
+            Err(AgentError::ShapeMismatch { .. })
+        ));
     }
 
     #[test]
     fn build_agent_validates_its_inputs() {
         let cfg = test_util::tiny(Algo::Sac);
-        assert!(build_agent(&AgentConfig { gamma: 2.0, ..cfg.clone() }, 3, 2, Device::Cpu).is_err());
+        assert!(build_agent(
+            &AgentConfig {
+                gamma: 2.0,
+                ..cfg.clone()
+            },
+            3,
+            2,
+            Device::Cpu
+        )
+        .is_err());
         assert!(build_agent(&cfg, 0, 2, Device::Cpu).is_err());
         let a = build_agent(&cfg, 3, 2, Device::Cpu).unwrap();
         assert_eq!((a.algo(), a.obs_dim(), a.act_dim()), (Algo::Sac, 3, 2));

@@ -20,12 +20,21 @@ pub const LOG_STD_MAX: f64 = 2.0;
 pub const SQUASH_EPS: f64 = 1e-6;
 
 /// A linear layer whose weights come from `rng`, U(−bound, bound).
-fn linear(p: &nn::Path, in_dim: usize, out_dim: usize, bound: Option<f64>, rng: &mut Rng) -> nn::Linear {
+fn linear(
+    p: &nn::Path,
+    in_dim: usize,
+    out_dim: usize,
+    bound: Option<f64>,
+    rng: &mut Rng,
+) -> nn::Linear {
     let b = bound.unwrap_or(1.0 / (in_dim as f64).sqrt());
     let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.uniform(-b, b) as f32).collect() };
     let w = Tensor::from_slice(&draw(out_dim * in_dim)).view([out_dim as i64, in_dim as i64]);
     let bias = Tensor::from_slice(&draw(out_dim));
-    nn::Linear { ws: p.var_copy("weight", &w), bs: Some(p.var_copy("bias", &bias)) }
+    nn::Linear {
+        ws: p.var_copy("weight", &w),
+        bs: Some(p.var_copy("bias", &bias)),
+    }
 }
 
 /// A multi-layer perceptron with ReLU after every hidden layer.
@@ -40,15 +49,35 @@ pub struct Mlp {
 
 impl Mlp {
     /// `in_dim → hidden… → out_dim`, linear output.
-    pub fn new(p: &nn::Path, in_dim: usize, hidden: &[usize], out_dim: usize, final_init: Option<f64>, rng: &mut Rng) -> Self {
+    pub fn new(
+        p: &nn::Path,
+        in_dim: usize,
+        hidden: &[usize],
+        out_dim: usize,
+        final_init: Option<f64>,
+        rng: &mut Rng,
+    ) -> Self {
         let mut dims = vec![in_dim];
         dims.extend_from_slice(hidden);
         dims.push(out_dim);
         let n = dims.len() - 1;
         let layers = (0..n)
-            .map(|i| linear(&(p / format!("l{i}")), dims[i], dims[i + 1], if i + 1 == n { final_init } else { None }, rng))
+            .map(|i| {
+                linear(
+                    &(p / format!("l{i}")),
+                    dims[i],
+                    dims[i + 1],
+                    if i + 1 == n { final_init } else { None },
+                    rng,
+                )
+            })
             .collect();
-        Mlp { layers, in_dim, out_dim, relu_last: false }
+        Mlp {
+            layers,
+            in_dim,
+            out_dim,
+            relu_last: false,
+        }
     }
 
     /// `in_dim → hidden…`, ReLU after every layer (features for heads).
@@ -66,7 +95,11 @@ impl Mlp {
 
     pub fn forward(&self, x: &Tensor) -> Tensor {
         let size = x.size();
-        assert!(size.len() == 2 && size[1] == self.in_dim as i64, "MLP input {size:?}, expected [n, {}]", self.in_dim);
+        assert!(
+            size.len() == 2 && size[1] == self.in_dim as i64,
+            "MLP input {size:?}, expected [n, {}]",
+            self.in_dim
+        );
         let n = self.layers.len();
         let mut h = x.shallow_clone();
         for (i, l) in self.layers.iter().enumerate() {
@@ -86,8 +119,17 @@ pub struct DeterministicActor {
 }
 
 impl DeterministicActor {
-    pub fn new(p: &nn::Path, obs_dim: usize, hidden: &[usize], act_dim: usize, final_init: Option<f64>, rng: &mut Rng) -> Self {
-        DeterministicActor { mlp: Mlp::new(p, obs_dim, hidden, act_dim, final_init, rng) }
+    pub fn new(
+        p: &nn::Path,
+        obs_dim: usize,
+        hidden: &[usize],
+        act_dim: usize,
+        final_init: Option<f64>,
+        rng: &mut Rng,
+    ) -> Self {
+        DeterministicActor {
+            mlp: Mlp::new(p, obs_dim, hidden, act_dim, final_init, rng),
+        }
     }
     /// `[n, obs_dim] → [n, act_dim]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
@@ -104,18 +146,35 @@ pub struct Critic {
 }
 
 impl Critic {
-    pub fn new(p: &nn::Path, obs_dim: usize, act_dim: usize, hidden: &[usize], final_init: Option<f64>, rng: &mut Rng) -> Self {
-        Critic { mlp: Mlp::new(p, obs_dim + act_dim, hidden, 1, final_init, rng), obs_dim, act_dim }
+    pub fn new(
+        p: &nn::Path,
+        obs_dim: usize,
+        act_dim: usize,
+        hidden: &[usize],
+        final_init: Option<f64>,
+        rng: &mut Rng,
+    ) -> Self {
+        Critic {
+            mlp: Mlp::new(p, obs_dim + act_dim, hidden, 1, final_init, rng),
+            obs_dim,
+            act_dim,
+        }
     }
     pub fn forward(&self, obs: &Tensor, act: &Tensor) -> Tensor {
         let (so, sa) = (obs.size(), act.size());
         assert!(
-            so.len() == 2 && sa.len() == 2 && so[0] == sa[0] && so[1] == self.obs_dim as i64 && sa[1] == self.act_dim as i64,
+            so.len() == 2
+                && sa.len() == 2
+                && so[0] == sa[0]
+                && so[1] == self.obs_dim as i64
+                && sa[1] == self.act_dim as i64,
             "critic input obs {so:?}, act {sa:?}; expected [n, {}], [n, {}]",
             self.obs_dim,
             self.act_dim
         );
-        self.mlp.forward(&Tensor::cat(&[obs, act], 1)).squeeze_dim(1)
+        self.mlp
+            .forward(&Tensor::cat(&[obs, act], 1))
+            .squeeze_dim(1)
     }
 }
 
@@ -127,7 +186,9 @@ pub struct ValueNet {
 
 impl ValueNet {
     pub fn new(p: &nn::Path, obs_dim: usize, hidden: &[usize], rng: &mut Rng) -> Self {
-        ValueNet { mlp: Mlp::new(p, obs_dim, hidden, 1, None, rng) }
+        ValueNet {
+            mlp: Mlp::new(p, obs_dim, hidden, 1, None, rng),
+        }
     }
     pub fn forward(&self, obs: &Tensor) -> Tensor {
         self.mlp.forward(obs).squeeze_dim(1)
@@ -144,19 +205,32 @@ pub struct GaussianActor {
 }
 
 impl GaussianActor {
-    pub fn new(p: &nn::Path, obs_dim: usize, hidden: &[usize], act_dim: usize, rng: &mut Rng) -> Self {
+    pub fn new(
+        p: &nn::Path,
+        obs_dim: usize,
+        hidden: &[usize],
+        act_dim: usize,
+        rng: &mut Rng,
+    ) -> Self {
         let trunk = Mlp::trunk(&(p / "trunk"), obs_dim, hidden, rng);
         let h = trunk.out_dim();
         let mean = linear(&(p / "mean"), h, act_dim, None, rng);
         let log_std = linear(&(p / "log_std"), h, act_dim, None, rng);
-        GaussianActor { trunk, mean, log_std, act_dim }
+        GaussianActor {
+            trunk,
+            mean,
+            log_std,
+            act_dim,
+        }
     }
 
     /// (μ, log σ), each `[n, act_dim]`.
     pub fn dist(&self, obs: &Tensor) -> (Tensor, Tensor) {
         let h = self.trunk.forward(obs);
         let mu = h.linear(&self.mean.ws, self.mean.bs.as_ref());
-        let log_std = h.linear(&self.log_std.ws, self.log_std.bs.as_ref()).clamp(LOG_STD_MIN, LOG_STD_MAX);
+        let log_std = h
+            .linear(&self.log_std.ws, self.log_std.bs.as_ref())
+            .clamp(LOG_STD_MIN, LOG_STD_MAX);
         (mu, log_std)
     }
 
@@ -205,14 +279,23 @@ mod tests {
         let mu = [0.2f64, -0.7, 1.5];
         let e = Tensor::from_slice(&eps).view([3, 1]);
         let ls = Tensor::from_slice(&log_std).view([3, 1]);
-        let u: Vec<f64> = (0..3).map(|i| mu[i] + (log_std[i] as f64).exp() * eps[i] as f64).collect();
-        let a = Tensor::from_slice(&u.iter().map(|u| u.tanh() as f32).collect::<Vec<_>>()).view([3, 1]);
+        let u: Vec<f64> = (0..3)
+            .map(|i| mu[i] + (log_std[i] as f64).exp() * eps[i] as f64)
+            .collect();
+        let a =
+            Tensor::from_slice(&u.iter().map(|u| u.tanh() as f32).collect::<Vec<_>>()).view([3, 1]);
         let got = vec_of(&squashed_log_prob(&e, &ls, &a));
         for i in 0..3 {
             let s = (log_std[i] as f64).exp();
-            let normal = -((u[i] - mu[i]) / s).powi(2) / 2.0 - s.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln();
+            let normal = -((u[i] - mu[i]) / s).powi(2) / 2.0
+                - s.ln()
+                - 0.5 * (2.0 * std::f64::consts::PI).ln();
             let want = normal - (1.0 - u[i].tanh().powi(2) + 1e-6).ln();
-            assert!((got[i] as f64 - want).abs() < 1e-4, "row {i}: {} vs {want}", got[i]);
+            assert!(
+                (got[i] as f64 - want).abs() < 1e-4,
+                "row {i}: {} vs {want}",
+                got[i]
+            );
         }
     }
 
@@ -223,11 +306,14 @@ mod tests {
         let (mu, ls) = (0.4f64, -0.3f64);
         let n = 200_000;
         let s = ls.exp();
-        let a: Vec<f64> = (0..n).map(|i| -1.0 + (i as f64 + 0.5) * 2.0 / n as f64).collect();
+        let a: Vec<f64> = (0..n)
+            .map(|i| -1.0 + (i as f64 + 0.5) * 2.0 / n as f64)
+            .collect();
         let eps: Vec<f32> = a.iter().map(|a| ((a.atanh() - mu) / s) as f32).collect();
         let t_eps = Tensor::from_slice(&eps).view([n as i64, 1]);
         let t_ls = Tensor::full([n as i64, 1], ls, (Kind::Float, Device::Cpu));
-        let t_a = Tensor::from_slice(&a.iter().map(|&x| x as f32).collect::<Vec<_>>()).view([n as i64, 1]);
+        let t_a = Tensor::from_slice(&a.iter().map(|&x| x as f32).collect::<Vec<_>>())
+            .view([n as i64, 1]);
         let lp = vec_of(&squashed_log_prob(&t_eps, &t_ls, &t_a));
         let integral: f64 = lp.iter().map(|&l| (l as f64).exp() * 2.0 / n as f64).sum();
         assert!((integral - 1.0).abs() < 2e-3, "∫π = {integral}");
@@ -239,8 +325,18 @@ mod tests {
         let mut rng = Rng::new(1, 0);
         let g = GaussianActor::new(&vs.root(), 3, &[8], 2, &mut rng);
         let d = DeterministicActor::new(&(vs.root() / "det"), 3, &[8, 8], 2, None, &mut rng);
-        let obs = Tensor::from_slice(&(0..30).map(|i| (i as f32 - 15.0) * 10.0).collect::<Vec<_>>()).view([10, 3]);
-        let eps = Tensor::from_slice(&(0..20).map(|_| 5.0 * rng.normal() as f32).collect::<Vec<_>>()).view([10, 2]);
+        let obs = Tensor::from_slice(
+            &(0..30)
+                .map(|i| (i as f32 - 15.0) * 10.0)
+                .collect::<Vec<_>>(),
+        )
+        .view([10, 3]);
+        let eps = Tensor::from_slice(
+            &(0..20)
+                .map(|_| 5.0 * rng.normal() as f32)
+                .collect::<Vec<_>>(),
+        )
+        .view([10, 2]);
         let (a, lp) = g.sample(&obs, &eps);
         assert_eq!((a.size(), lp.size()), (vec![10, 2], vec![10]));
         for t in [a, g.deterministic(&obs), d.forward(&obs)] {
@@ -249,7 +345,11 @@ mod tests {
         }
         assert!(vec_of(&lp).iter().all(|x| x.is_finite()));
         let vars = vs.variables();
-        assert!(vars.contains_key("trunk.l0.weight") && vars.contains_key("log_std.bias") && vars.contains_key("det.l2.weight"));
+        assert!(
+            vars.contains_key("trunk.l0.weight")
+                && vars.contains_key("log_std.bias")
+                && vars.contains_key("det.l2.weight")
+        );
     }
 
     #[test]
@@ -257,6 +357,9 @@ mod tests {
     fn a_critic_rejects_a_mis_shaped_action() {
         let vs = nn::VarStore::new(Device::Cpu);
         let c = Critic::new(&vs.root(), 3, 2, &[4], None, &mut Rng::new(0, 0));
-        let _ = c.forward(&Tensor::zeros([5, 3], (Kind::Float, Device::Cpu)), &Tensor::zeros([5, 3], (Kind::Float, Device::Cpu)));
+        let _ = c.forward(
+            &Tensor::zeros([5, 3], (Kind::Float, Device::Cpu)),
+            &Tensor::zeros([5, 3], (Kind::Float, Device::Cpu)),
+        );
     }
 }

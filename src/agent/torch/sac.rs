@@ -20,8 +20,9 @@
 use super::adam::Adam;
 use super::nets::{Critic, GaussianActor, ValueNet};
 use super::{
-    collect_state, make_target, normal_noise, prefixed_vars, restore_state, slice_to_tensor, soft_update, sorted_vars,
-    td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
+    collect_state, make_target, normal_noise, prefixed_vars, restore_state, slice_to_tensor,
+    soft_update, sorted_vars, td_target, tensor_to_named, tensor_to_vec, BatchTensors,
+    StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
 use crate::model::rng::Rng;
@@ -37,16 +38,38 @@ pub fn soft_value_target(q1: &Tensor, q2: &Tensor, logp: &Tensor, alpha: f64) ->
 }
 
 /// The value-free critic target `r + γ(1 − done)(min(Q'₁, Q'₂) − φ log π(ã'|s'))`.
-pub fn soft_q_target(rew: &Tensor, done: &Tensor, q1_next: &Tensor, q2_next: &Tensor, logp_next: &Tensor, alpha: f64, gamma: f64) -> Tensor {
-    td_target(rew, done, &soft_value_target(q1_next, q2_next, logp_next, alpha), gamma)
+pub fn soft_q_target(
+    rew: &Tensor,
+    done: &Tensor,
+    q1_next: &Tensor,
+    q2_next: &Tensor,
+    logp_next: &Tensor,
+    alpha: f64,
+    gamma: f64,
+) -> Tensor {
+    td_target(
+        rew,
+        done,
+        &soft_value_target(q1_next, q2_next, logp_next, alpha),
+        gamma,
+    )
 }
 
 /// What the critics bootstrap from.
 enum Bootstrap {
     /// The paper's: V(s) and its target V'(s).
-    Value { vs: VarStore, net: ValueNet, target_vs: VarStore, target: ValueNet, opt: Adam },
+    Value {
+        vs: VarStore,
+        net: ValueNet,
+        target_vs: VarStore,
+        target: ValueNet,
+        opt: Adam,
+    },
     /// Value-free: target critics Q'₁, Q'₂.
-    TwinTarget { vs: [VarStore; 2], nets: [Critic; 2] },
+    TwinTarget {
+        vs: [VarStore; 2],
+        nets: [Critic; 2],
+    },
 }
 
 /// The SAC agent.
@@ -70,26 +93,58 @@ pub struct Sac {
 
 impl Sac {
     /// A fresh agent initialised from `cfg.seed` (the config is assumed validated).
-    pub fn new(cfg: &AgentConfig, obs_dim: usize, act_dim: usize, device: Device) -> Result<Self, AgentError> {
+    pub fn new(
+        cfg: &AgentConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        device: Device,
+    ) -> Result<Self, AgentError> {
         let clip = cfg.grad_clip_norm;
         let actor_vs = VarStore::new(device);
-        let actor = GaussianActor::new(&actor_vs.root(), obs_dim, &cfg.sac_actor_hidden, act_dim, &mut Rng::new(cfg.seed, STREAM_ACTOR));
+        let actor = GaussianActor::new(
+            &actor_vs.root(),
+            obs_dim,
+            &cfg.sac_actor_hidden,
+            act_dim,
+            &mut Rng::new(cfg.seed, STREAM_ACTOR),
+        );
         let actor_opt = Adam::new(sorted_vars(&actor_vs), cfg.actor_lr, clip);
         let critic = |i: usize, vs: &VarStore| {
-            Critic::new(&vs.root(), obs_dim, act_dim, &cfg.sac_critic_hidden, None, &mut Rng::new(cfg.seed, STREAM_CRITIC[i]))
+            Critic::new(
+                &vs.root(),
+                obs_dim,
+                act_dim,
+                &cfg.sac_critic_hidden,
+                None,
+                &mut Rng::new(cfg.seed, STREAM_CRITIC[i]),
+            )
         };
         let critic_vs = [VarStore::new(device), VarStore::new(device)];
         let critics = [critic(0, &critic_vs[0]), critic(1, &critic_vs[1])];
-        let critic_opts = [0, 1].map(|i| Adam::new(sorted_vars(&critic_vs[i]), cfg.critic_lr, clip));
+        let critic_opts =
+            [0, 1].map(|i| Adam::new(sorted_vars(&critic_vs[i]), cfg.critic_lr, clip));
         let boot = if cfg.sac_value_network {
-            let value = |vs: &VarStore| ValueNet::new(&vs.root(), obs_dim, &cfg.sac_value_hidden, &mut Rng::new(cfg.seed, STREAM_VALUE));
+            let value = |vs: &VarStore| {
+                ValueNet::new(
+                    &vs.root(),
+                    obs_dim,
+                    &cfg.sac_value_hidden,
+                    &mut Rng::new(cfg.seed, STREAM_VALUE),
+                )
+            };
             let vs = VarStore::new(device);
             let net = value(&vs);
             let mut target_vs = VarStore::new(device);
             let target = value(&target_vs);
             make_target(&mut target_vs, &vs);
             let opt = Adam::new(sorted_vars(&vs), cfg.value_lr, clip);
-            Bootstrap::Value { vs, net, target_vs, target, opt }
+            Bootstrap::Value {
+                vs,
+                net,
+                target_vs,
+                target,
+                opt,
+            }
         } else {
             let mut vs = [VarStore::new(device), VarStore::new(device)];
             let nets = [critic(0, &vs[0]), critic(1, &vs[1])];
@@ -101,7 +156,11 @@ impl Sac {
         let log_alpha = Tensor::from_slice(&[cfg.init_alpha.ln() as f32]).to_device(device);
         let (log_alpha, alpha_opt) = if cfg.auto_entropy {
             let la = log_alpha.set_requires_grad(true);
-            let opt = Adam::new(vec![("log_alpha".into(), la.shallow_clone())], cfg.alpha_lr, None);
+            let opt = Adam::new(
+                vec![("log_alpha".into(), la.shallow_clone())],
+                cfg.alpha_lr,
+                None,
+            );
             (la, Some(opt))
         } else {
             (log_alpha, None)
@@ -134,14 +193,27 @@ impl Sac {
     fn critic_target_of(&self, b: &BatchTensors, alpha: f64, rng: &mut Rng) -> Tensor {
         let gamma = self.cfg.gamma;
         tch::no_grad(|| match &self.boot {
-            Bootstrap::Value { target, .. } => td_target(&b.rew, &b.done, &target.forward(&b.next_obs), gamma),
+            Bootstrap::Value { target, .. } => {
+                td_target(&b.rew, &b.done, &target.forward(&b.next_obs), gamma)
+            }
             Bootstrap::TwinTarget { nets, .. } => {
                 let eps = normal_noise(rng, b.rew.size()[0] as usize, self.act_dim, self.device);
                 let (a2, logp2) = self.actor.sample(&b.next_obs, &eps);
-                let (q1, q2) = (nets[0].forward(&b.next_obs, &a2), nets[1].forward(&b.next_obs, &a2));
+                let (q1, q2) = (
+                    nets[0].forward(&b.next_obs, &a2),
+                    nets[1].forward(&b.next_obs, &a2),
+                );
                 soft_q_target(&b.rew, &b.done, &q1, &q2, &logp2, alpha, gamma)
             }
         })
+    }
+}
+
+impl Sac {
+    /// Restores only the actor from `arrays` (exactly the names and shapes of
+    /// [`Agent::actor_state`], e.g. a policy file's tensors); the rest of the agent is unchanged.
+    pub fn load_actor_state(&mut self, arrays: &[NamedArray]) -> Result<(), AgentError> {
+        super::restore_actor(prefixed_vars("actor", &self.actor_vs), arrays)
     }
 }
 
@@ -221,7 +293,9 @@ impl Agent for Sac {
         let o = slice_to_tensor(obs, n, self.obs_dim, self.device);
         let a = tch::no_grad(|| {
             if explore {
-                self.actor.sample(&o, &normal_noise(rng, n, self.act_dim, self.device)).0
+                self.actor
+                    .sample(&o, &normal_noise(rng, n, self.act_dim, self.device))
+                    .0
             } else {
                 self.actor.deterministic(&o)
             }
@@ -243,8 +317,12 @@ impl Agent for Sac {
         // 2. Actor, value and temperature, from one reparameterised draw.
         let eps = normal_noise(rng, batch.n, self.act_dim, self.device);
         let (a_new, logp) = self.actor.sample(&b.obs, &eps);
-        let q_new = self.critics[0].forward(&b.obs, &a_new).minimum(&self.critics[1].forward(&b.obs, &a_new));
-        let actor_loss = self.actor_opt.minimize(&(&logp * alpha - &q_new).mean(Kind::Float));
+        let q_new = self.critics[0]
+            .forward(&b.obs, &a_new)
+            .minimum(&self.critics[1].forward(&b.obs, &a_new));
+        let actor_loss = self
+            .actor_opt
+            .minimize(&(&logp * alpha - &q_new).mean(Kind::Float));
         let logp = logp.detach();
         let value_loss = match &mut self.boot {
             Bootstrap::Value { net, opt, .. } => {
@@ -267,7 +345,13 @@ impl Agent for Sac {
                 }
             }
         }
-        UpdateStats { critic_loss, actor_loss, value_loss, alpha, mean_q }
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            value_loss,
+            alpha,
+            mean_q,
+        }
     }
 
     fn state(&self) -> Vec<NamedArray> {
@@ -279,17 +363,28 @@ impl Agent for Sac {
     }
 
     fn actor_state(&self) -> Vec<NamedArray> {
-        prefixed_vars("actor", &self.actor_vs).iter().map(|(n, t)| tensor_to_named(n, t)).collect()
+        prefixed_vars("actor", &self.actor_vs)
+            .iter()
+            .map(|(n, t)| tensor_to_named(n, t))
+            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::super::test_util::{bandit_batch, check_exact_resume, check_load_errors, random_batch, tiny};
+    use super::super::test_util::{
+        bandit_batch, check_actor_load, check_exact_resume, check_load_errors, random_batch, tiny,
+    };
     use super::*;
 
     fn variants() -> [AgentConfig; 2] {
-        [tiny(Algo::Sac), AgentConfig { sac_value_network: false, ..tiny(Algo::Sac) }]
+        [
+            tiny(Algo::Sac),
+            AgentConfig {
+                sac_value_network: false,
+                ..tiny(Algo::Sac)
+            },
+        ]
     }
 
     fn t(xs: &[f32]) -> Tensor {
@@ -297,11 +392,37 @@ mod tests {
     }
 
     #[test]
+    fn the_actor_alone_loads_from_another_agents_actor_state() {
+        check_actor_load(
+            |seed| {
+                Sac::new(
+                    &AgentConfig {
+                        seed,
+                        ..tiny(Algo::Sac)
+                    },
+                    3,
+                    2,
+                    Device::Cpu,
+                )
+                .unwrap()
+            },
+            |a, arrays| a.load_actor_state(arrays),
+        );
+    }
+
+    #[test]
     fn the_critic_targets_use_the_smaller_critic_and_the_entropy_bonus() {
-        let (q1, q2, logp) = (t(&[1.0, 5.0, -2.0]), t(&[3.0, 4.0, -1.0]), t(&[-1.0, 0.5, 2.0]));
+        let (q1, q2, logp) = (
+            t(&[1.0, 5.0, -2.0]),
+            t(&[3.0, 4.0, -1.0]),
+            t(&[-1.0, 0.5, 2.0]),
+        );
         let v = tensor_to_vec(&soft_value_target(&q1, &q2, &logp, 0.2));
         let want = [1.0 + 0.2, 4.0 - 0.1, -2.0 - 0.4];
-        assert!(v.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6), "{v:?}");
+        assert!(
+            v.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-6),
+            "{v:?}"
+        );
         let (r, done) = (t(&[0.5, 0.5, -1.0]), t(&[0.0, 1.0, 0.0]));
         let y = tensor_to_vec(&soft_q_target(&r, &done, &q1, &q2, &logp, 0.2, 0.9));
         assert!((y[0] - (0.5 + 0.9 * 1.2)).abs() < 1e-6);
@@ -315,7 +436,11 @@ mod tests {
             let a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
             let mut rng = Rng::new(3, 0);
             let batch = random_batch(&mut rng, 6, 3, 2, 1.0);
-            let y = tensor_to_vec(&a.critic_target_of(&BatchTensors::new(&batch, 3, 2, Device::Cpu), 0.2, &mut rng));
+            let y = tensor_to_vec(&a.critic_target_of(
+                &BatchTensors::new(&batch, 3, 2, Device::Cpu),
+                0.2,
+                &mut rng,
+            ));
             assert_eq!(y, batch.rew);
         }
     }
@@ -333,25 +458,37 @@ mod tests {
                 ..cfg
             };
             let mut a = Sac::new(&cfg, 2, 1, Device::Cpu).unwrap();
-            let sd: u64 = std::env::var("S").map(|s| s.parse().unwrap()).unwrap_or(7); let cfg = AgentConfig { seed: sd, ..cfg.clone() }; let mut a = Agent::obs_dim(&a); let _ = a; let mut a = Sac::new(&cfg, 2, 1, Device::Cpu).unwrap(); let mut rng = Rng::new(sd, 0);
+            let mut rng = Rng::new(1, 0);
             for _ in 0..2000 {
                 let b = bandit_batch(&mut rng, 64);
                 a.update(&b, &mut rng);
             }
             let obs: Vec<f32> = (0..20).map(|_| rng.normal() as f32).collect();
             let act = a.act(&obs, 10, false, &mut rng);
-            eprintln!("MARGIN {} seed {} {:?}", "sac", cfg.seed, act.iter().map(|x| (x-0.5).abs()).fold(0.0f32, f32::max)); assert!(act.iter().all(|x| (x - 0.5).abs() < 0.5), "value network {}: {act:?}", cfg.sac_value_network);
+            assert!(
+                act.iter().all(|x| (x - 0.5).abs() < 0.15),
+                "value network {}: {act:?}",
+                cfg.sac_value_network
+            );
             let explore = a.act(&obs, 10, true, &mut rng);
             assert!(explore.iter().all(|x| (-1.0..=1.0).contains(x)));
-            assert!(a.alpha() < cfg.init_alpha, "the temperature fell: {}", a.alpha());
+            assert!(
+                a.alpha() < cfg.init_alpha,
+                "the temperature fell: {}",
+                a.alpha()
+            );
         }
     }
 
     #[test]
     fn the_target_networks_move_toward_the_online_ones_by_tau() {
-        for (cfg, pairs) in variants().into_iter().zip([[("value", "value_target"); 2], [("critic1", "critic1_target"), ("critic2", "critic2_target")]]) {
+        for (cfg, pairs) in variants().into_iter().zip([
+            [("value", "value_target"); 2],
+            [("critic1", "critic1_target"), ("critic2", "critic2_target")],
+        ]) {
             let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
-            let get = |s: &[NamedArray], n: &str| s.iter().find(|x| x.name == n).unwrap().data.clone();
+            let get =
+                |s: &[NamedArray], n: &str| s.iter().find(|x| x.name == n).unwrap().data.clone();
             let before = a.state();
             let mut rng = Rng::new(4, 0);
             a.update(&random_batch(&mut rng, 16, 3, 2, 0.0), &mut rng);
@@ -359,11 +496,21 @@ mod tests {
             let tau = cfg.tau as f32;
             for (online, target) in pairs {
                 for var in ["l0.weight", "l2.bias"] {
-                    let (o0, t0) = (get(&before, &format!("{online}.{var}")), get(&before, &format!("{target}.{var}")));
+                    let (o0, t0) = (
+                        get(&before, &format!("{online}.{var}")),
+                        get(&before, &format!("{target}.{var}")),
+                    );
                     assert_eq!(o0, t0, "{target} starts as a copy");
-                    let (o1, t1) = (get(&after, &format!("{online}.{var}")), get(&after, &format!("{target}.{var}")));
+                    let (o1, t1) = (
+                        get(&after, &format!("{online}.{var}")),
+                        get(&after, &format!("{target}.{var}")),
+                    );
                     assert_ne!(o1, o0);
-                    assert!(t1.iter().zip(&o1).zip(&t0).all(|((t1, o1), t0)| (t1 - (tau * o1 + (1.0 - tau) * t0)).abs() < 1e-6));
+                    assert!(t1
+                        .iter()
+                        .zip(&o1)
+                        .zip(&t0)
+                        .all(|((t1, o1), t0)| (t1 - (tau * o1 + (1.0 - tau) * t0)).abs() < 1e-6));
                 }
             }
         }
@@ -374,7 +521,11 @@ mod tests {
         for cfg in variants() {
             check_exact_resume(&cfg);
         }
-        check_exact_resume(&AgentConfig { auto_entropy: false, grad_clip_norm: Some(0.5), ..tiny(Algo::Sac) });
+        check_exact_resume(&AgentConfig {
+            auto_entropy: false,
+            grad_clip_norm: Some(0.5),
+            ..tiny(Algo::Sac)
+        });
     }
 
     #[test]
@@ -382,23 +533,64 @@ mod tests {
         for cfg in variants() {
             check_load_errors(&cfg);
         }
-        let names = |cfg: &AgentConfig| -> Vec<String> { Sac::new(cfg, 3, 2, Device::Cpu).unwrap().state().into_iter().map(|x| x.name).collect() };
+        let names = |cfg: &AgentConfig| -> Vec<String> {
+            Sac::new(cfg, 3, 2, Device::Cpu)
+                .unwrap()
+                .state()
+                .into_iter()
+                .map(|x| x.name)
+                .collect()
+        };
         let v1 = names(&tiny(Algo::Sac));
-        for n in ["actor.trunk.l0.weight", "actor.log_std.bias", "critic2.l2.weight", "value_target.l1.bias", "log_alpha", "adam.alpha.m.log_alpha", "adam.value.step", "adam.critic1.v.l0.weight"] {
+        for n in [
+            "actor.trunk.l0.weight",
+            "actor.log_std.bias",
+            "critic2.l2.weight",
+            "value_target.l1.bias",
+            "log_alpha",
+            "adam.alpha.m.log_alpha",
+            "adam.value.step",
+            "adam.critic1.v.l0.weight",
+        ] {
             assert!(v1.contains(&n.to_string()), "{n} in {v1:?}");
         }
-        let v2 = names(&AgentConfig { sac_value_network: false, auto_entropy: false, ..tiny(Algo::Sac) });
+        let v2 = names(&AgentConfig {
+            sac_value_network: false,
+            auto_entropy: false,
+            ..tiny(Algo::Sac)
+        });
         assert!(v2.contains(&"critic1_target.l0.weight".to_string()));
-        assert!(!v2.iter().any(|n| n.contains("value") || n.contains("alpha")), "{v2:?}");
+        assert!(
+            !v2.iter()
+                .any(|n| n.contains("value") || n.contains("alpha")),
+            "{v2:?}"
+        );
         // A value-network checkpoint does not load into a value-free agent.
-        let mut a = Sac::new(&AgentConfig { sac_value_network: false, ..tiny(Algo::Sac) }, 3, 2, Device::Cpu).unwrap();
-        let s = Sac::new(&tiny(Algo::Sac), 3, 2, Device::Cpu).unwrap().state();
-        assert!(matches!(a.load_state(&s), Err(AgentError::MissingTensor(n)) if n.starts_with("critic1_target")));
+        let mut a = Sac::new(
+            &AgentConfig {
+                sac_value_network: false,
+                ..tiny(Algo::Sac)
+            },
+            3,
+            2,
+            Device::Cpu,
+        )
+        .unwrap();
+        let s = Sac::new(&tiny(Algo::Sac), 3, 2, Device::Cpu)
+            .unwrap()
+            .state();
+        assert!(
+            matches!(a.load_state(&s), Err(AgentError::MissingTensor(n)) if n.starts_with("critic1_target"))
+        );
     }
 
     #[test]
     fn without_auto_entropy_the_temperature_stays_fixed() {
-        let cfg = AgentConfig { auto_entropy: false, init_alpha: 0.05, ..tiny(Algo::Sac) };
+        let cfg = AgentConfig {
+            auto_entropy: false,
+            init_alpha: 0.05,
+            ..tiny(Algo::Sac)
+        };
         let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
         let mut rng = Rng::new(5, 0);
         for _ in 0..3 {
@@ -413,19 +605,34 @@ mod tests {
     fn sac_update_timing_with_table_i_sizes() {
         for (od, ad) in [(30, 5), (464, 560)] {
             for value in [true, false] {
-                let cfg = AgentConfig { sac_value_network: value, ..AgentConfig::table_i(Algo::Sac) };
+                let cfg = AgentConfig {
+                    sac_value_network: value,
+                    ..AgentConfig::table_i(Algo::Sac)
+                };
                 let mut a = Sac::new(&cfg, od, ad, Device::Cpu).unwrap();
                 let mut rng = Rng::new(6, 0);
-                let batches: Vec<Batch> = (0..30).map(|_| random_batch(&mut rng, cfg.batch_size, od, ad, 0.0)).collect();
+                let batches: Vec<Batch> = (0..30)
+                    .map(|_| random_batch(&mut rng, cfg.batch_size, od, ad, 0.0))
+                    .collect();
                 for b in &batches[..5] {
                     a.update(b, &mut rng);
                 }
-                let start = std::time::Instant::now();
-                for b in &batches[5..] {
-                    a.update(b, &mut rng);
-                }
-                let per = start.elapsed().as_secs_f64() / 25.0;
-                println!("SAC (value net {value}) obs {od} act {ad} batch {}: {:.2} ms/update on {} threads", cfg.batch_size, per * 1e3, tch::get_num_threads());
+                let mut ms: Vec<f64> = batches[5..]
+                    .iter()
+                    .map(|b| {
+                        let start = std::time::Instant::now();
+                        a.update(b, &mut rng);
+                        start.elapsed().as_secs_f64() * 1e3
+                    })
+                    .collect();
+                ms.sort_by(f64::total_cmp);
+                println!(
+                    "SAC (value net {value}) obs {od} act {ad} batch {}: median {:.2} ms, min {:.2} ms per update on {} threads",
+                    cfg.batch_size,
+                    ms[ms.len() / 2],
+                    ms[0],
+                    tch::get_num_threads()
+                );
             }
         }
     }
