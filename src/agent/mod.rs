@@ -61,7 +61,11 @@ pub enum AgentError {
     #[error("checkpoint is missing tensor {0:?}")]
     MissingTensor(String),
     #[error("checkpoint tensor {name:?} has shape {got:?}, expected {want:?}")]
-    ShapeMismatch { name: String, got: Vec<usize>, want: Vec<usize> },
+    ShapeMismatch {
+        name: String,
+        got: Vec<usize>,
+        want: Vec<usize>,
+    },
     #[error("checkpoint has unexpected tensor {0:?}")]
     UnexpectedTensor(String),
     #[error("invalid agent configuration: {0}")]

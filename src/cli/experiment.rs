@@ -64,6 +64,16 @@ pub struct ExperimentArgs {
     /// Compute device for training and the learned policies.
     #[arg(long, default_value = "auto")]
     pub device: String,
+    /// libtorch CPU threads (as `agdrp train`).
+    #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
+    pub torch_threads: i32,
+    /// Per-vehicle: weight of the progress term in each CV's reward (as `agdrp train`).
+    #[arg(long, default_value_t = 1.0)]
+    pub progress_shaping: f64,
+    /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all; as
+    /// `agdrp train`).
+    #[arg(long, default_value_t = 4)]
+    pub idle_transitions: usize,
     /// No progress bars (one line per training run instead).
     #[arg(long)]
     pub quiet: bool,
@@ -108,6 +118,12 @@ pub fn train_config(
         ..AgentConfig::default()
     };
     let agent = apply_overrides(&agent, &args.set)?;
+    if !(args.progress_shaping.is_finite() && args.progress_shaping >= 0.0) {
+        bail!(
+            "--progress-shaping {}: must be finite and >= 0",
+            args.progress_shaping
+        );
+    }
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(
             "the agdrp objective needs reward.w_aoi > 0 in scenario {}",
@@ -124,8 +140,8 @@ pub fn train_config(
         scenario_sha256: scenario_sha256(scenario),
         scenario: scenario.clone(),
         agent,
-        progress_shaping: 1.0,
-        idle_transitions_per_step: Some(4),
+        progress_shaping: args.progress_shaping,
+        idle_transitions_per_step: (args.idle_transitions > 0).then_some(args.idle_transitions),
     })
 }
 
@@ -459,6 +475,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let command = shell_join(&argv);
     let scenario = load_scenario(&args.scenario)?;
     let device = parse_device(&args.device)?;
+    tch::set_num_threads(args.torch_threads);
     let seeds = args.eval_seeds.0.clone();
     let seeds_str = seeds_text(&seeds);
     let out = args.out.clone();
@@ -501,9 +518,12 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--steps-per-episode {}", args.steps_per_episode),
             format!("--seed {}", args.seed),
             format!("--checkpoint-every {CHECKPOINT_EVERY}"),
+            format!("--progress-shaping {}", args.progress_shaping),
+            format!("--idle-transitions {}", args.idle_transitions),
         ];
         cmd.extend(args.set.iter().map(|s| format!("--set {}", shell_quote(s))));
         cmd.push(format!("--device {}", shell_quote(&args.device)));
+        cmd.push(format!("--torch-threads {}", args.torch_threads));
         cmd.push(format!("--out {}", quote(&dir)));
         train_commands.push(cmd.join(" "));
 
@@ -835,6 +855,9 @@ mod tests {
             seed: 1,
             set: vec![],
             device: "cpu".into(),
+            torch_threads: 1,
+            progress_shaping: 1.0,
+            idle_transitions: 4,
             quiet: true,
         };
         let a = train_config(&scenario, Algo::Sac, Objective::Agdrp, &args).unwrap();
@@ -865,6 +888,9 @@ mod tests {
             seed: 1,
             set: vec!["algo=ddpg".into()],
             device: "cpu".into(),
+            torch_threads: 1,
+            progress_shaping: 1.0,
+            idle_transitions: 4,
             quiet: true,
         };
         let e = train_config(&scenario, Algo::Sac, Objective::Agdrp, &args).unwrap_err();

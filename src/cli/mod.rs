@@ -64,6 +64,12 @@ pub fn load_scenario(spec: &str) -> anyhow::Result<Scenario> {
 /// Runs the CLI; returns the process exit status on success.
 pub fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    // One libtorch thread unless told otherwise (see docs/TRAINING.md); `train` has a flag.
+    let threads = std::env::var("AGDRP_TORCH_THREADS")
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(1);
+    tch::set_num_threads(threads);
     match cli.command {
         Command::Simulate(args) => simulate::run(args),
         Command::Train(args) => train::run(args),
