@@ -401,3 +401,114 @@ impl Trainer {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::{AgentError, Batch, NamedArray};
+
+    /// A backend-free stand-in agent: constant actions, counts updates.
+    struct Constant {
+        obs: usize,
+        act: usize,
+        updates: usize,
+    }
+
+    impl Agent for Constant {
+        fn algo(&self) -> Algo {
+            Algo::Sac
+        }
+        fn obs_dim(&self) -> usize {
+            self.obs
+        }
+        fn act_dim(&self) -> usize {
+            self.act
+        }
+        fn act(&mut self, _obs: &[f32], n: usize, _explore: bool, _rng: &mut Rng) -> Vec<f32> {
+            // Prefer North, then East: a CV still moves; RB priority constant.
+            (0..n)
+                .flat_map(|_| [0.5, 0.4, 0.0, 0.0, 0.0])
+                .take(n * self.act)
+                .collect()
+        }
+        fn update(&mut self, batch: &Batch, _rng: &mut Rng) -> UpdateStats {
+            assert_eq!(batch.obs.len(), batch.n * self.obs);
+            self.updates += 1;
+            UpdateStats::default()
+        }
+        fn state(&self) -> Vec<NamedArray> {
+            Vec::new()
+        }
+        fn load_state(&mut self, _arrays: &[NamedArray]) -> Result<(), AgentError> {
+            Ok(())
+        }
+        fn actor_state(&self) -> Vec<NamedArray> {
+            Vec::new()
+        }
+    }
+
+    fn config(idle: Option<usize>) -> TrainConfig {
+        let scenario = Scenario::from_toml(
+            "name = \"t\"\n[fleet]\nvehicles = 12\n[radio]\nrbs = 3\n",
+            std::path::Path::new("."),
+        )
+        .unwrap();
+        TrainConfig {
+            objective: Objective::Agdrp,
+            encoding: EncodingKind::PerVehicle,
+            episodes: 1,
+            steps_per_episode: 400,
+            checkpoint_every: 1,
+            vary_seed: false,
+            scenario_sha256: String::new(),
+            scenario,
+            agent: AgentConfig {
+                warmup_steps: 10,
+                batch_size: 8,
+                ..AgentConfig::default()
+            },
+            progress_shaping: 1.0,
+            idle_transitions_per_step: idle,
+        }
+    }
+
+    fn trainer(idle: Option<usize>) -> Trainer {
+        let agent = Box::new(Constant {
+            obs: PER_VEHICLE_OBS_DIM,
+            act: PER_VEHICLE_ACT_DIM,
+            updates: 0,
+        });
+        Trainer::new(config(idle), agent).unwrap()
+    }
+
+    #[test]
+    fn every_cv_contributes_one_transition_per_slot_without_subsampling() {
+        let mut t = trainer(None);
+        let log = t.run_episode(&AtomicBool::new(false)).unwrap();
+        // 12 CVs for 400 slots, minus slots after arrivals: at most 12 · 400 and, since few
+        // arrive in 40 s, nearly all of them.
+        assert!(
+            t.replay.len() <= 12 * 400 && t.replay.len() > 12 * 390,
+            "{}",
+            t.replay.len()
+        );
+        assert_eq!(log.steps, 400);
+        assert_eq!(log.updates, 400 - 10 + 1);
+    }
+
+    #[test]
+    fn subsampling_keeps_deciding_cvs_and_at_most_k_idle_ones_per_slot() {
+        let mut t = trainer(Some(2));
+        t.run_episode(&AtomicBool::new(false)).unwrap();
+        // The first slot has all 12 CVs deciding; later slots keep ≤ 2 idle CVs + deciders.
+        assert!(t.replay.len() < 12 + 400 * 5, "{}", t.replay.len());
+        assert!(t.replay.len() >= 12 + 399 * 2, "{}", t.replay.len());
+    }
+
+    #[test]
+    fn a_stopped_episode_returns_nothing_and_counts_no_episode() {
+        let mut t = trainer(None);
+        assert!(t.run_episode(&AtomicBool::new(true)).is_none());
+        assert_eq!(t.episode, 0);
+    }
+}
