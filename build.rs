@@ -1,0 +1,24 @@
+//! Links libtorch's CUDA library when the libtorch in use has one.
+//!
+//! tch reaches CUDA only through symbols that libtorch_cuda.so registers at load time; nothing
+//! in the binary references it, so the linker's `--as-needed` drops it and
+//! `tch::Cuda::is_available()` is false even on a GPU machine. Forcing it in with
+//! `--no-as-needed` (for this package's own binaries, tests and benches only — never for
+//! proc-macros, which is why this is not in the bootstrap's rustflags) makes `--device cuda`
+//! work wherever the CUDA wheel and a driver are present. CPU-only libtorch builds skip it.
+
+fn main() {
+    println!("cargo:rerun-if-env-changed=LIBTORCH");
+    println!("cargo:rerun-if-env-changed=AGDRP_NO_CUDA_LINK");
+    if std::env::var_os("AGDRP_NO_CUDA_LINK").is_some() {
+        return;
+    }
+    let Some(torch) = std::env::var_os("LIBTORCH") else { return };
+    let lib = std::path::Path::new(&torch).join("lib");
+    if lib.join("libtorch_cuda.so").exists() {
+        println!("cargo:rustc-link-search=native={}", lib.display());
+        println!("cargo:rustc-link-arg=-Wl,--no-as-needed");
+        println!("cargo:rustc-link-arg=-ltorch_cuda");
+        println!("cargo:rustc-link-arg=-Wl,--as-needed");
+    }
+}
