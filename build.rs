@@ -13,7 +13,9 @@ fn main() {
     if std::env::var_os("AGDRP_NO_CUDA_LINK").is_some() {
         return;
     }
-    let Some(torch) = std::env::var_os("LIBTORCH") else { return };
+    let Some(torch) = std::env::var_os("LIBTORCH") else {
+        return;
+    };
     let lib = std::path::Path::new(&torch).join("lib");
     if lib.join("libtorch_cuda.so").exists() {
         println!("cargo:rustc-link-search=native={}", lib.display());

@@ -305,3 +305,33 @@ proptest! {
         prop_assert_eq!(e.metrics().arrived, arrived_prev);
     }
 }
+
+#[test]
+fn the_paper_code_estimator_runs_every_router_and_changes_the_estimates() {
+    let text = "name = \"pc\"\n[traffic]\nestimator = \"paper-code\"\n";
+    let s = Scenario::from_toml(text, std::path::Path::new(".")).unwrap();
+    let mut e = Environment::new(s).unwrap();
+    for router in ROUTERS {
+        let mut p = policy(&e, router, "round-robin", 2);
+        let r = run_episode(&mut e, p.as_mut(), 2).unwrap();
+        assert_eq!(r.metrics.arrived, 40, "{router}");
+    }
+    // With CVs placed on a link, paper-code's est_cap = C − F̂ − ΔM·⌊…⌋ is below C.
+    let mut p = policy(&e, "travel-time", "round-robin", 2);
+    e.reset(2);
+    let mut a = Action::default();
+    for _ in 0..20 {
+        p.act_into(&e.observation(), &mut a).unwrap();
+        e.step(&a).unwrap();
+    }
+    let net = e.network().clone();
+    let busy = (0..net.num_links())
+        .map(agdrp::model::LinkId::from_index)
+        .find(|&l| e.bs().flow(l) > 0)
+        .unwrap();
+    let est = e.bs().estimate(&net, busy);
+    assert_eq!(
+        est.capacity,
+        net.link(busy).capacity - e.bs().flow(busy) as f64
+    );
+}

@@ -309,3 +309,74 @@ fn a_torchscript_actor_traced_in_python_drives_the_simulator() {
     ]));
     assert!(e.contains("per-vehicle contract"), "{e}");
 }
+
+#[test]
+fn sigint_saves_a_checkpoint_that_resumes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let mut args: Vec<&str> = vec![
+        "train",
+        "--algo",
+        "ddpg",
+        "--scenario",
+        "tiny",
+        "--episodes",
+        "1000",
+        "--steps-per-episode",
+        "100",
+        "--checkpoint-every",
+        "1000",
+        "--quiet",
+        "--device",
+        "cpu",
+        "--out",
+        dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(&SMALL);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !dir.join("metrics.csv").exists() || metrics_rows(&dir) < 2 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "training produced no episodes"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let status = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("--resume"), "{stderr}");
+    let done = metrics_rows(&dir);
+    assert!(dir.join("checkpoint/trainer.json").exists());
+    let state: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("checkpoint/trainer.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(
+        state["episode"].as_u64().unwrap() as usize,
+        done,
+        "checkpoint at the last finished episode"
+    );
+    let total = (done + 1).to_string();
+    ok(agdrp(&[
+        "train",
+        "--resume",
+        dir.to_str().unwrap(),
+        "--episodes",
+        &total,
+        "--quiet",
+        "--device",
+        "cpu",
+    ]));
+    assert_eq!(metrics_rows(&dir), done + 1);
+}
