@@ -8,11 +8,15 @@
 //! - [`sim`]: scenarios and the discrete-time simulator;
 //! - [`policy`]: the one decision interface and the analytic policies;
 //! - [`report`]: experiment summaries and the paper's figures as SVG;
+//! - [`api`]: the gRPC API (`agdrp.v1`) and its validated conversions;
+//! - [`server`]: the base-station server (live cell, slot clock, gRPC service);
 //! - [`cli`]: the command-line front end used by the `agdrp` binary.
 
 pub mod agent;
+pub mod api;
 pub mod cli;
 pub mod model;
 pub mod policy;
 pub mod report;
+pub mod server;
 pub mod sim;

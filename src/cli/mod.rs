@@ -2,6 +2,7 @@
 
 pub mod evaluate;
 pub mod experiment;
+pub mod serve;
 mod simulate;
 pub mod train;
 
@@ -29,6 +30,8 @@ pub enum Command {
     /// Train DDPG and SAC (AGDRP and travel-time), evaluate them against the analytic
     /// policies, and write the summary, report and the paper's Figs. 3–6.
     Experiment(experiment::ExperimentArgs),
+    /// Run the base-station server (gRPC) until SIGINT/SIGTERM.
+    Serve(serve::ServeArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -75,6 +78,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Serve(args) => serve::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

@@ -65,8 +65,12 @@ impl Encoder {
         obs.bs.estimate_all(obs.network, &mut self.estimates);
     }
 
-    /// Where `v` decides next and whether it is waiting there now: a waiting CV's intersection,
-    /// else the end of the link it last reported on (or its reported intersection).
+    /// Where `v` decides next, and the free-flow time until it gets there. A waiting CV decides
+    /// where it stands. Otherwise the BS dead-reckons from what it knows — the last report and
+    /// the last next hop it gave: reported at `m` and told to go to `n` ⇒ on `m→n`; reported
+    /// on `a→b` and told `c ≠ b` (given at `b`) ⇒ past `b`, on `b→c`; else on the reported
+    /// link, `(1 − offset/length)·ft` from its end. Without this a next hop would change the
+    /// features only at the CV's next report, long after the decision that caused it.
     fn decision_point(
         obs: &Observation<'_>,
         v: VehicleId,
@@ -75,14 +79,23 @@ impl Encoder {
         if let Some(at) = waiting_at {
             return (at, 0.0);
         }
-        match obs.bs.vehicle(v).reported {
-            Position::At(m) => (m, 0.0),
+        let net = obs.network;
+        let veh = obs.bs.vehicle(v);
+        let full = |from: IntersectionId, to: IntersectionId| {
+            net.link_between(from, to)
+                .map(|l| (to, net.link(l).free_flow_s))
+        };
+        match veh.reported {
+            Position::At(m) => veh.next_hop.and_then(|n| full(m, n)).unwrap_or((m, 0.0)),
             Position::On { link, offset_m } => {
-                let l = obs.network.link(link);
-                (
-                    l.to,
-                    (1.0 - offset_m / l.length_m).clamp(0.0, 1.0) * l.free_flow_s,
-                )
+                let l = net.link(link);
+                match veh.next_hop {
+                    Some(c) if c != l.to => full(l.to, c).unwrap_or((l.to, 0.0)),
+                    _ => (
+                        l.to,
+                        (1.0 - offset_m / l.length_m).clamp(0.0, 1.0) * l.free_flow_s,
+                    ),
+                }
             }
         }
     }
@@ -371,6 +384,49 @@ mod tests {
             prop_assert_eq!(a.grants.len(), 10);
             prop_assert!(e.step(&a).is_ok());
         }
+    }
+
+    #[test]
+    fn a_next_hop_moves_the_decision_point_before_the_next_report() {
+        let mut e = env();
+        let obs = e.observation();
+        let d = obs.decisions[0];
+        let net = e.network().clone();
+        let mut enc = Encoder::new(&net, net.mean_free_flow_s(), 4.0);
+        enc.refresh(&obs);
+        let mut before = [0f32; PER_VEHICLE_OBS_DIM];
+        enc.per_vehicle(&obs, d.vehicle, Some(d.at), &mut before);
+        // Send it the wrong way (the direction with the largest remaining free-flow time).
+        let worst = net
+            .outgoing(d.at)
+            .iter()
+            .max_by(|a, b| {
+                let c =
+                    |l: &LinkId| net.link(*l).free_flow_s + enc.ff(net.link(*l).to, d.destination);
+                c(a).total_cmp(&c(b))
+            })
+            .copied()
+            .unwrap();
+        let next = net.link(worst).to;
+        let a = Action {
+            next_hops: vec![NextHop {
+                vehicle: d.vehicle,
+                next,
+            }],
+            grants: vec![],
+        };
+        e.step(&a).unwrap();
+        let obs = e.observation();
+        enc.refresh(&obs);
+        let mut after = [0f32; PER_VEHICLE_OBS_DIM];
+        enc.per_vehicle(&obs, d.vehicle, None, &mut after);
+        let ts = net.mean_free_flow_s() as f32;
+        let want = (net.link(worst).free_flow_s + enc.ff(next, d.destination)) as f32 / ts;
+        assert!((after[3] - want).abs() < 1e-4, "{} vs {want}", after[3]);
+        assert!(
+            after[3] >= before[3],
+            "a detour never shortens the remaining time"
+        );
     }
 
     #[test]

@@ -1,0 +1,145 @@
+//! `agdrp serve`: run the base-station server until SIGINT or SIGTERM.
+//!
+//! Builds a tokio runtime here (`main` stays synchronous), binds the gRPC listener (port 0 picks
+//! a free one; the bound address is logged), and runs `crate::server::run` with a shutdown
+//! future on the signals. Logs go to stderr through `tracing` (`RUST_LOG`-style filter in
+//! `AGDRP_LOG`, default `info`; `--log-json` for JSON lines). A clean shutdown exits 0.
+
+use super::load_scenario;
+use crate::policy::{ROUTERS, SCHEDULERS};
+use crate::server::{Listeners, ServerConfig};
+use anyhow::Context;
+use clap::builder::PossibleValuesParser;
+use clap::Args;
+use std::net::SocketAddr;
+use std::time::Duration;
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Scenario file, or a built-in name (see `agdrp list`).
+    #[arg(long, env = "AGDRP_SCENARIO", default_value = "paper")]
+    pub scenario: String,
+    /// gRPC listen address (port 0 picks a free port).
+    #[arg(long, env = "AGDRP_GRPC", default_value = "127.0.0.1:50051")]
+    pub grpc: SocketAddr,
+    /// Slot length in ms (default: the scenario's `slot_ms`).
+    #[arg(long, env = "AGDRP_SLOT_MS")]
+    pub slot_ms: Option<f64>,
+    /// Run the slot clock K× faster than real time (physics unchanged).
+    #[arg(long, env = "AGDRP_TIME_SCALE", default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// Router for next hops (`oracle` needs the truth and is refused).
+    #[arg(long, env = "AGDRP_ROUTER", default_value = "aoi-aware",
+          value_parser = PossibleValuesParser::new(ROUTERS))]
+    pub router: String,
+    /// RB scheduler run every slot.
+    #[arg(long, env = "AGDRP_SCHEDULER", default_value = "round-robin",
+          value_parser = PossibleValuesParser::new(SCHEDULERS))]
+    pub scheduler: String,
+    /// A report's vehicle timestamp must be within this many ms of the server clock.
+    #[arg(long, env = "AGDRP_REPORT_WINDOW_MS", default_value_t = 10_000)]
+    pub report_window_ms: u64,
+    /// Slots after its grant that a report may still use it.
+    #[arg(long, env = "AGDRP_GRANT_GRACE_SLOTS", default_value_t = 1)]
+    pub grant_grace_slots: u64,
+    /// Detach a vehicle not heard from for this many seconds.
+    #[arg(long, env = "AGDRP_SILENCE_TIMEOUT_S", default_value_t = 30.0)]
+    pub silence_timeout_s: f64,
+    /// Seconds in-flight calls get to finish on shutdown.
+    #[arg(long, env = "AGDRP_SHUTDOWN_GRACE_S", default_value_t = 5.0)]
+    pub shutdown_grace_s: f64,
+    /// Log JSON lines instead of text.
+    #[arg(long, env = "AGDRP_LOG_JSON")]
+    pub log_json: bool,
+}
+
+fn seconds(name: &str, s: f64) -> anyhow::Result<Duration> {
+    Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--{name} = {s} is out of range"))
+}
+
+/// The server configuration these flags describe.
+pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
+    let scenario = load_scenario(&args.scenario)?;
+    let mut cfg = ServerConfig::new(scenario);
+    if let Some(ms) = args.slot_ms {
+        cfg.slot_ms = ms;
+    }
+    cfg.time_scale = args.time_scale;
+    cfg.router = args.router.clone();
+    cfg.scheduler = args.scheduler.clone();
+    cfg.report_window = Duration::from_millis(args.report_window_ms);
+    cfg.grant_grace_slots = args.grant_grace_slots;
+    cfg.silence_timeout = seconds("silence-timeout-s", args.silence_timeout_s)?;
+    cfg.shutdown_grace = seconds("shutdown-grace-s", args.shutdown_grace_s)?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+fn init_tracing(json: bool) {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_env("AGDRP_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    let b = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // A second initialisation (tests calling `run` twice) keeps the first subscriber.
+    let _ = if json {
+        b.json().try_init()
+    } else {
+        b.try_init()
+    };
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        if let Err(e) = tokio::signal::ctrl_c().await {
+            tracing::error!(error = %e, "cannot listen for SIGINT");
+            std::future::pending::<()>().await;
+        }
+    };
+    #[cfg(unix)]
+    let term = async {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(e) => {
+                tracing::error!(error = %e, "cannot listen for SIGTERM");
+                std::future::pending::<()>().await;
+            }
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => tracing::info!("SIGINT"),
+        () = term => tracing::info!("SIGTERM"),
+    }
+}
+
+pub fn run(args: ServeArgs) -> anyhow::Result<()> {
+    init_tracing(args.log_json);
+    let cfg = config(&args)?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("agdrp-serve")
+        .build()
+        .context("starting the tokio runtime")?;
+    rt.block_on(async move {
+        let listeners = Listeners::bind(args.grpc)
+            .await
+            .with_context(|| format!("binding gRPC on {}", args.grpc))?;
+        let addr = listeners.grpc_addr()?;
+        tracing::info!(
+            grpc = %addr,
+            scenario = %cfg.scenario.name,
+            slot_ms = cfg.slot_ms,
+            time_scale = cfg.time_scale,
+            router = %cfg.router,
+            scheduler = %cfg.scheduler,
+            "agdrp serve"
+        );
+        crate::server::run(cfg, listeners, shutdown_signal()).await?;
+        anyhow::Ok(())
+    })
+}

@@ -1,0 +1,172 @@
+//! The `agdrp.v1.BaseStation` gRPC service over the live cell.
+//!
+//! Each call converts its request (`crate::api::convert`, which names the offending field),
+//! runs one synchronous cell operation, and maps the outcome onto a status: INVALID_ARGUMENT,
+//! NOT_FOUND, ALREADY_EXISTS, FAILED_PRECONDITION (with the reason), UNAVAILABLE while shutting
+//! down. Internal errors are logged and answered with a fixed message, never their detail.
+
+use super::config::CellError;
+use super::ops::Report;
+use super::state::CellHandle;
+use crate::api::convert;
+use crate::api::pb;
+use crate::api::pb::base_station_server::BaseStation;
+use std::pin::Pin;
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
+
+/// The service; cheap to clone.
+#[derive(Clone)]
+pub struct Service {
+    cell: CellHandle,
+}
+
+impl Service {
+    pub fn new(cell: CellHandle) -> Self {
+        Service { cell }
+    }
+}
+
+/// Maps a cell refusal onto a gRPC status.
+pub fn status(e: CellError) -> Status {
+    match e {
+        CellError::InvalidArgument(f) => Status::invalid_argument(f.to_string()),
+        CellError::NotFound(_) => Status::not_found(e.to_string()),
+        CellError::AlreadyExists(_) => Status::already_exists(e.to_string()),
+        CellError::FailedPrecondition(reason) => Status::failed_precondition(reason),
+        CellError::Unavailable => Status::unavailable(e.to_string()),
+        CellError::Internal(detail) => {
+            tracing::error!(%detail, "internal error");
+            Status::internal("internal error")
+        }
+    }
+}
+
+fn report_of(cell: &CellHandle, r: &pb::ReportRequest) -> Result<Report, CellError> {
+    Ok(Report {
+        position: convert::position(cell.network(), r.position.as_ref())?,
+        speed_mps: r.speed_mps,
+        vehicle_time_ms: r.vehicle_time_ms,
+        slot: r.slot,
+        rb: r.rb,
+        seq: r.seq,
+    })
+}
+
+fn one_report(cell: &CellHandle, r: &pb::ReportRequest) -> Result<pb::ReportResponse, CellError> {
+    convert::vehicle_id("vehicle_id", &r.vehicle_id)?;
+    let report = report_of(cell, r)?;
+    let a = cell.report(&r.vehicle_id, &report)?;
+    Ok(pb::ReportResponse {
+        accepted: true,
+        aoi_slots: a.aoi_slots,
+        arrived: a.arrived,
+    })
+}
+
+type GrantStream = Pin<Box<dyn Stream<Item = Result<pb::Grant, Status>> + Send + 'static>>;
+
+#[tonic::async_trait]
+impl BaseStation for Service {
+    async fn attach(
+        &self,
+        req: Request<pb::AttachRequest>,
+    ) -> Result<Response<pb::AttachResponse>, Status> {
+        let r = req.into_inner();
+        let a = self
+            .cell
+            .attach(&r.vehicle_id, &r.origin, &r.destination)
+            .map_err(status)?;
+        tracing::debug!(vehicle = %r.vehicle_id, index = a.vehicle_index, "attached");
+        Ok(Response::new(pb::AttachResponse {
+            session_id: a.session_id,
+            vehicle_index: a.vehicle_index,
+            slot_ms: self.cell.config().slot_ms,
+            current_slot: a.current_slot,
+        }))
+    }
+
+    type GrantsStream = GrantStream;
+
+    async fn grants(
+        &self,
+        req: Request<pb::GrantsRequest>,
+    ) -> Result<Response<Self::GrantsStream>, Status> {
+        let id = req.into_inner().vehicle_id;
+        let rx = self.cell.subscribe(&id).map_err(status)?;
+        let stream = tokio_stream::wrappers::ReceiverStream::new(rx).map(|g| {
+            Ok(pb::Grant {
+                slot: g.slot,
+                rb: g.rb,
+                aoi_slots: g.aoi_slots,
+            })
+        });
+        Ok(Response::new(Box::pin(stream)))
+    }
+
+    async fn report(
+        &self,
+        req: Request<pb::ReportRequest>,
+    ) -> Result<Response<pb::ReportResponse>, Status> {
+        one_report(&self.cell, req.get_ref())
+            .map(Response::new)
+            .map_err(status)
+    }
+
+    async fn report_stream(
+        &self,
+        req: Request<Streaming<pb::ReportRequest>>,
+    ) -> Result<Response<pb::ReportStreamResponse>, Status> {
+        let mut stream = req.into_inner();
+        let (mut accepted, mut refused) = (0u64, 0u64);
+        while let Some(msg) = stream.next().await {
+            let r = msg?;
+            match one_report(&self.cell, &r) {
+                Ok(_) => accepted += 1,
+                Err(CellError::Internal(detail)) => {
+                    return Err(status(CellError::Internal(detail)));
+                }
+                Err(e) => {
+                    refused += 1;
+                    tracing::debug!(vehicle = %r.vehicle_id, reason = %e, "report refused");
+                }
+            }
+        }
+        Ok(Response::new(pb::ReportStreamResponse {
+            accepted,
+            refused,
+        }))
+    }
+
+    async fn next_hop(
+        &self,
+        req: Request<pb::NextHopRequest>,
+    ) -> Result<Response<pb::NextHopResponse>, Status> {
+        let r = req.into_inner();
+        let hop = self.cell.next_hop(&r.vehicle_id, &r.at).map_err(status)?;
+        let net = self.cell.network();
+        let (next_intersection, link) = match hop.next {
+            Some((m, l)) => (net.intersection(m).name.clone(), convert::link_name(net, l)),
+            None => (String::new(), String::new()),
+        };
+        Ok(Response::new(pb::NextHopResponse {
+            next_intersection,
+            link,
+            estimated_link_travel_time_s: hop.link_travel_time_s,
+            estimated_remaining_travel_time_s: hop.remaining_travel_time_s,
+            uncertainty_s: hop.uncertainty_s,
+            policy: hop.policy.to_owned(),
+            arrived: hop.arrived,
+        }))
+    }
+
+    async fn detach(
+        &self,
+        req: Request<pb::DetachRequest>,
+    ) -> Result<Response<pb::DetachResponse>, Status> {
+        let id = req.into_inner().vehicle_id;
+        self.cell.detach(&id).map_err(status)?;
+        tracing::debug!(vehicle = %id, "detached");
+        Ok(Response::new(pb::DetachResponse {}))
+    }
+}

@@ -1,0 +1,143 @@
+//! The base-station server: the live cell behind a gRPC API, driven by a slot clock.
+//!
+//! [`run`] serves `agdrp.v1.BaseStation` ([`grpc`]), `grpc.health.v1` and server reflection on
+//! a listener the caller bound (so port 0 works and the caller knows the address), and runs the
+//! slot clock ([`clock`]) that ticks the cell ([`state`], [`ops`]). Health is NOT_SERVING until
+//! the clock has run its first slot, SERVING while it runs, and NOT_SERVING again as soon as
+//! shutdown begins; then the server stops accepting, ends the grant streams, and gives in-flight
+//! calls a bounded grace to finish.
+
+pub mod clock;
+pub mod config;
+pub mod grpc;
+pub mod ops;
+pub mod state;
+
+pub use config::{CellError, ServerConfig, ServerError};
+pub use state::CellHandle;
+
+use crate::api::pb::base_station_server::BaseStationServer;
+use std::future::Future;
+use std::net::SocketAddr;
+use tokio::net::TcpListener;
+use tokio::sync::watch;
+use tonic_health::ServingStatus;
+
+/// Largest request the server decodes (a report is well under 1 KiB).
+pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
+
+/// The sockets the server serves on, bound by the caller.
+pub struct Listeners {
+    pub grpc: TcpListener,
+}
+
+impl Listeners {
+    /// Binds the gRPC listener (`127.0.0.1:0` picks a free port).
+    pub async fn bind(grpc: SocketAddr) -> std::io::Result<Self> {
+        Ok(Listeners {
+            grpc: TcpListener::bind(grpc).await?,
+        })
+    }
+
+    /// The address the gRPC listener is bound to.
+    pub fn grpc_addr(&self) -> std::io::Result<SocketAddr> {
+        self.grpc.local_addr()
+    }
+}
+
+const SERVICE: &str = "agdrp.v1.BaseStation";
+
+async fn set_health(h: &tonic_health::server::HealthReporter, s: ServingStatus) {
+    h.set_service_status("", s).await;
+    h.set_service_status(SERVICE, s).await;
+}
+
+/// Runs the server until `shutdown` resolves, then drains and returns.
+pub async fn run(
+    config: ServerConfig,
+    listeners: Listeners,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), ServerError> {
+    let cell = CellHandle::new(config)?;
+    run_cell(cell, listeners, shutdown).await
+}
+
+/// [`run`] on a cell built by the caller (who can keep a handle to inspect it).
+pub async fn run_cell(
+    cell: CellHandle,
+    listeners: Listeners,
+    shutdown: impl Future<Output = ()>,
+) -> Result<(), ServerError> {
+    let (health, health_service) = tonic_health::server::health_reporter();
+    set_health(&health, ServingStatus::NotServing).await;
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(crate::api::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()
+        .map_err(|e| ServerError::Config(format!("reflection: {e}")))?;
+    let addr = listeners.grpc_addr()?;
+    let grace = cell.config().shutdown_grace;
+
+    let (stop_clock, clock_stopped) = watch::channel(false);
+    let (started_tx, started_rx) = tokio::sync::oneshot::channel();
+    let clock = tokio::spawn(clock::run(cell.clone(), clock_stopped, started_tx));
+    let health_up = {
+        let health = health.clone();
+        tokio::spawn(async move {
+            if started_rx.await.is_ok() {
+                set_health(&health, ServingStatus::Serving).await;
+                tracing::info!("serving");
+            }
+        })
+    };
+
+    let (draining_tx, mut draining_rx) = watch::channel(false);
+    let signal = {
+        let (cell, health) = (cell.clone(), health.clone());
+        async move {
+            shutdown.await;
+            tracing::info!("shutting down: health NOT_SERVING, draining");
+            health_up.abort();
+            set_health(&health, ServingStatus::NotServing).await;
+            cell.close();
+            let _ = draining_tx.send(true);
+        }
+    };
+    let bs = BaseStationServer::new(grpc::Service::new(cell.clone()))
+        .max_decoding_message_size(MAX_REQUEST_BYTES);
+    tracing::info!(%addr, "gRPC listening");
+    let serve = tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection)
+        .add_service(bs)
+        .serve_with_incoming_shutdown(
+            tokio_stream::wrappers::TcpListenerStream::new(listeners.grpc),
+            signal,
+        );
+    let grace_expired = async {
+        let _ = draining_rx.wait_for(|d| *d).await;
+        tokio::time::sleep(grace).await;
+    };
+    let result = tokio::select! {
+        r = serve => r.map_err(ServerError::from),
+        () = grace_expired => {
+            tracing::warn!(?grace, "shutdown grace expired; closing remaining connections");
+            Ok(())
+        }
+    };
+    let _ = stop_clock.send(true);
+    match clock.await {
+        Ok(Err(e)) => tracing::error!(error = %e, "slot clock failed"),
+        Err(e) => tracing::error!(error = %e, "slot clock panicked"),
+        Ok(Ok(())) => {}
+    }
+    let c = cell.counters();
+    use std::sync::atomic::Ordering::Relaxed;
+    tracing::info!(
+        slots = c.slots.load(Relaxed),
+        overruns = c.slot_overruns.load(Relaxed),
+        reports = c.reports_accepted.load(Relaxed),
+        "stopped"
+    );
+    result
+}

@@ -1,0 +1,248 @@
+//! Reports and next hops on the live cell.
+//!
+//! A report is accepted only on an RB granted to that vehicle for a recent slot (each grant
+//! once), with a sequence number above the last accepted one and a vehicle timestamp within the
+//! configured window; only then does `BsView::report` reset its AoI. A refusal changes nothing.
+//! A next hop is asked by a vehicle standing at an intersection (by its last report or its
+//! origin) and answered by the analytic router on a one-decision [`Observation`], with the BS's
+//! estimate of the chosen link and the T̂ shortest-path cost of the rest of the route.
+
+use super::config::CellError;
+use super::state::{describe, CellHandle};
+use crate::api::convert;
+use crate::model::{IntersectionId, LinkId, Position, VehicleId};
+use crate::policy::{Decision, Observation};
+use std::sync::atomic::Ordering::Relaxed;
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// A validated report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Report {
+    pub position: Position,
+    pub speed_mps: f64,
+    pub vehicle_time_ms: i64,
+    pub slot: u64,
+    pub rb: u32,
+    pub seq: u64,
+}
+
+/// An accepted report's effect.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Accepted {
+    pub aoi_slots: u64,
+    pub arrived: bool,
+}
+
+/// A next-hop answer (`arrived`: the vehicle was at its destination and is now detached).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hop {
+    pub arrived: bool,
+    pub next: Option<(IntersectionId, LinkId)>,
+    pub link_travel_time_s: f64,
+    pub remaining_travel_time_s: f64,
+    pub uncertainty_s: f64,
+    pub policy: &'static str,
+}
+
+fn refuse(counted: &CellHandle, reason: String) -> CellError {
+    counted.counters().reports_refused.fetch_add(1, Relaxed);
+    CellError::FailedPrecondition(reason)
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+impl CellHandle {
+    /// Checks and applies a report from `id`.
+    pub fn report(&self, id: &str, r: &Report) -> Result<Accepted, CellError> {
+        convert::non_negative("speed_mps", r.speed_mps)?;
+        let cfg = self.config();
+        let (index, destination, aoi_slots) = {
+            let mut e = self
+                .0
+                .vehicles
+                .get_mut(id)
+                .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+            if let Some(last) = e.last_seq {
+                if r.seq <= last {
+                    return Err(refuse(
+                        self,
+                        format!(
+                            "sequence number {} is not above the last accepted one ({last})",
+                            r.seq
+                        ),
+                    ));
+                }
+            }
+            let skew = (r.vehicle_time_ms as i128 - now_ms() as i128).unsigned_abs();
+            let window = cfg.report_window.as_millis();
+            if skew > window {
+                return Err(refuse(
+                    self,
+                    format!(
+                        "vehicle_time_ms {} is {skew} ms from the server clock (window ±{window} ms)",
+                        r.vehicle_time_ms
+                    ),
+                ));
+            }
+            let mut c = self.cell()?;
+            let current = c.bs.slot();
+            if !c.bs.vehicle(e.index).active {
+                return Err(CellError::NotFound(id.to_owned()));
+            }
+            let grace = cfg.grant_grace_slots;
+            if r.slot > current || !c.started {
+                return Err(refuse(
+                    self,
+                    format!("slot {} has not started (current slot {current})", r.slot),
+                ));
+            }
+            if current - r.slot > grace {
+                return Err(refuse(
+                    self,
+                    format!(
+                        "the grants of slot {} have expired (current slot {current}, grace {grace})",
+                        r.slot
+                    ),
+                ));
+            }
+            let rbs = self.0.rbs;
+            let cell = c
+                .recent
+                .iter_mut()
+                .find(|(s, _)| *s == r.slot)
+                .and_then(|(_, row)| row.get_mut(r.rb as usize));
+            match cell {
+                Some((Some(holder), used)) if *holder == e.index => {
+                    if *used {
+                        return Err(refuse(
+                            self,
+                            format!("RB {} of slot {} was already reported on", r.rb, r.slot),
+                        ));
+                    }
+                    *used = true;
+                }
+                _ if r.rb as usize >= rbs => {
+                    return Err(refuse(
+                        self,
+                        format!("RB {} does not exist (the cell has {rbs} RBs)", r.rb),
+                    ))
+                }
+                _ => {
+                    return Err(refuse(
+                        self,
+                        format!(
+                            "RB {} was not granted to this vehicle in slot {}",
+                            r.rb, r.slot
+                        ),
+                    ))
+                }
+            }
+            c.bs.report(e.index, r.position);
+            let aoi = c.bs.aoi(e.index);
+            drop(c);
+            e.last_seq = Some(r.seq);
+            e.last_heard = Instant::now();
+            (e.index, e.destination, aoi)
+        };
+        self.counters().reports_accepted.fetch_add(1, Relaxed);
+        let arrived = r.position == Position::At(destination);
+        if arrived {
+            self.arrive(id, index)?;
+        }
+        Ok(Accepted { aoi_slots, arrived })
+    }
+
+    fn arrive(&self, id: &str, index: VehicleId) -> Result<(), CellError> {
+        self.detach_if(id, index)?;
+        self.counters().arrived.fetch_add(1, Relaxed);
+        tracing::debug!(vehicle = %id, "arrived");
+        Ok(())
+    }
+
+    /// The next hop for `id` standing at the intersection named `at`.
+    pub fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
+        let net = self.network();
+        let at = convert::intersection(net, "at", at)?;
+        let (index, destination) = {
+            let mut e = self
+                .0
+                .vehicles
+                .get_mut(id)
+                .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+            e.last_heard = Instant::now();
+            (e.index, e.destination)
+        };
+        let mut guard = self.cell()?;
+        let c = &mut *guard;
+        let veh = c.bs.vehicle(index);
+        if !veh.active {
+            return Err(CellError::NotFound(id.to_owned()));
+        }
+        if veh.reported != Position::At(at) {
+            return Err(CellError::FailedPrecondition(format!(
+                "vehicle {id:?} is not at intersection {:?}: the BS last placed it {}",
+                net.intersection(at).name,
+                describe(net, veh.reported)
+            )));
+        }
+        let policy = c.router.name();
+        if at == destination {
+            drop(guard);
+            self.arrive(id, index)?;
+            return Ok(Hop {
+                arrived: true,
+                next: None,
+                link_travel_time_s: 0.0,
+                remaining_travel_time_s: 0.0,
+                uncertainty_s: 0.0,
+                policy,
+            });
+        }
+        let decision = [Decision {
+            vehicle: index,
+            at,
+            destination,
+        }];
+        let obs = Observation {
+            network: net,
+            bs: &c.bs,
+            rbs: self.0.rbs,
+            decisions: &decision,
+            truth: None,
+        };
+        c.hops.clear();
+        c.router
+            .route(&obs, &mut c.hops)
+            .map_err(|e| CellError::Internal(e.to_string()))?;
+        let next = c
+            .hops
+            .iter()
+            .find(|h| h.vehicle == index)
+            .map(|h| h.next)
+            .ok_or_else(|| CellError::Internal(format!("router {policy} gave no next hop")))?;
+        let link = net.link_between(at, next).ok_or_else(|| {
+            CellError::Internal(format!("router {policy} chose a non-adjacent intersection"))
+        })?;
+        c.bs.estimate_all(net, &mut c.estimates);
+        c.costs.clear();
+        c.costs
+            .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+        let est = c.estimates[link.index()];
+        let remaining = c.sp.costs_to(net, destination, &c.costs)[next.index()];
+        c.bs.set_next_hop(index, next);
+        drop(guard);
+        self.counters().next_hops.fetch_add(1, Relaxed);
+        Ok(Hop {
+            arrived: false,
+            next: Some((next, link)),
+            link_travel_time_s: est.travel_time_s,
+            remaining_travel_time_s: remaining,
+            uncertainty_s: est.travel_time_std_s,
+            policy,
+        })
+    }
+}

@@ -1,0 +1,386 @@
+//! The live cell: attached vehicles, the BS's knowledge, the slot clock's grants.
+//!
+//! [`CellHandle`] is a cheap, cloneable handle over `Arc<Inner>`. Vehicles live in a
+//! `DashMap<String, VehicleEntry>`; everything the model owns — the [`BsView`], the scheduler and
+//! router, the grants of the last few slots and each vehicle's grant stream — sits in one
+//! [`Cell`] behind a `std::sync::Mutex`, held only for short synchronous sections and never
+//! across an `.await`. Lock order is always vehicle entry → cell (the slot tick takes only the
+//! cell), so no two operations can deadlock.
+//!
+//! Per slot ([`CellHandle::tick`]): the BS moves to the next slot, the scheduler grants RBs
+//! (checked against C1/C2), the grants are recorded so reports can be checked against them, and
+//! pushed to the vehicles' streams. Reports and next hops are in [`super::ops`].
+
+use super::config::{CellError, ServerConfig};
+use crate::model::radio::GrantChecker;
+use crate::model::routing::Dijkstra;
+use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
+use crate::policy::{NextHop, Observation, Router, Scheduler};
+use dashmap::mapref::entry::Entry;
+use dashmap::DashMap;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::Instant;
+use tokio::sync::mpsc;
+
+/// One grant as the vehicle's stream carries it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlotGrant {
+    pub slot: u64,
+    pub rb: u32,
+    /// The vehicle's AoI at that slot.
+    pub aoi_slots: u64,
+}
+
+/// What the server keeps per attached vehicle (the model keeps the rest, by `index`).
+#[derive(Clone, Debug)]
+pub(super) struct VehicleEntry {
+    pub index: VehicleId,
+    pub destination: IntersectionId,
+    pub last_seq: Option<u64>,
+    pub last_heard: Instant,
+}
+
+/// A grant slot of the last few slots: who holds each RB and whether it was reported on.
+pub(super) type GrantRow = Vec<(Option<VehicleId>, bool)>;
+
+/// Everything behind the cell mutex.
+pub(super) struct Cell {
+    pub bs: BsView,
+    pub scheduler: Box<dyn Scheduler>,
+    pub router: Box<dyn Router>,
+    pub checker: GrantChecker,
+    pub grants: Vec<Grant>,
+    pub hops: Vec<NextHop>,
+    pub estimates: Vec<LinkEstimate>,
+    pub costs: Vec<f64>,
+    pub sp: Dijkstra,
+    /// Grants of slots `current − grace ..= current`, oldest first.
+    pub recent: VecDeque<(u64, GrantRow)>,
+    /// Each vehicle index's grant stream, if it has one open.
+    pub streams: Vec<Option<mpsc::Sender<SlotGrant>>>,
+    pub started: bool,
+    pub closed: bool,
+}
+
+/// Counters, readable at any time (the metrics endpoint will export them).
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub slots: AtomicU64,
+    pub slot_overruns: AtomicU64,
+    pub grants: AtomicU64,
+    pub grants_dropped: AtomicU64,
+    pub grant_errors: AtomicU64,
+    pub reports_accepted: AtomicU64,
+    pub reports_refused: AtomicU64,
+    pub next_hops: AtomicU64,
+    pub arrived: AtomicU64,
+    pub detached_silent: AtomicU64,
+}
+
+pub(super) struct Inner {
+    pub network: Network,
+    pub cfg: ServerConfig,
+    pub rbs: usize,
+    pub vehicles: DashMap<String, VehicleEntry>,
+    pub cell: Mutex<Cell>,
+    pub counters: Counters,
+    pub sessions: AtomicU64,
+    pub epoch: u128,
+}
+
+/// A cloneable handle on the live cell.
+#[derive(Clone)]
+pub struct CellHandle(pub(super) Arc<Inner>);
+
+/// The answer to an attach.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Attached {
+    pub session_id: String,
+    pub vehicle_index: u32,
+    pub current_slot: u64,
+}
+
+impl CellHandle {
+    /// Builds the cell for `cfg` (unknown router/scheduler names, a router that needs the
+    /// truth, or a broken scenario are configuration errors).
+    pub fn new(cfg: ServerConfig) -> Result<Self, super::ServerError> {
+        use super::ServerError::Config;
+        cfg.validate()?;
+        let sc = &cfg.scenario;
+        let network = sc.build_network().map_err(|e| Config(e.to_string()))?;
+        let params = crate::policy::RouterParams {
+            aoi_penalty: sc.policy.aoi_penalty,
+        };
+        let router = crate::policy::router_by_name(&cfg.router, &network, params)
+            .map_err(|e| Config(e.to_string()))?;
+        if router.needs_truth() {
+            return Err(Config(format!(
+                "router {:?} needs the true link state, which a server never has",
+                cfg.router
+            )));
+        }
+        let scheduler = crate::policy::scheduler_by_name(&cfg.scheduler, sc.seed)
+            .map_err(|e| Config(e.to_string()))?;
+        let mut bs_cfg = sc.bs_config(sc.seed);
+        bs_cfg.slot_s = cfg.slot_ms / 1000.0;
+        let cell = Cell {
+            bs: BsView::new(&network, bs_cfg),
+            scheduler,
+            router,
+            checker: GrantChecker::default(),
+            grants: Vec::new(),
+            hops: Vec::new(),
+            estimates: Vec::new(),
+            costs: Vec::new(),
+            sp: Dijkstra::default(),
+            recent: VecDeque::new(),
+            streams: Vec::new(),
+            started: false,
+            closed: false,
+        };
+        let epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        Ok(CellHandle(Arc::new(Inner {
+            rbs: sc.radio.rbs,
+            network,
+            cfg,
+            vehicles: DashMap::new(),
+            cell: Mutex::new(cell),
+            counters: Counters::default(),
+            sessions: AtomicU64::new(0),
+            epoch,
+        })))
+    }
+
+    pub fn network(&self) -> &Network {
+        &self.0.network
+    }
+    pub fn config(&self) -> &ServerConfig {
+        &self.0.cfg
+    }
+    pub fn counters(&self) -> &Counters {
+        &self.0.counters
+    }
+    /// Vehicles attached now.
+    pub fn attached(&self) -> usize {
+        self.0.vehicles.len()
+    }
+
+    pub(super) fn cell(&self) -> Result<MutexGuard<'_, Cell>, CellError> {
+        self.0
+            .cell
+            .lock()
+            .map_err(|_| CellError::Internal("cell state poisoned by an earlier panic".into()))
+    }
+
+    /// The current slot.
+    pub fn slot(&self) -> Result<u64, CellError> {
+        Ok(self.cell()?.bs.slot())
+    }
+
+    /// Attaches `id` standing at `origin`, bound for `destination`.
+    pub fn attach(&self, id: &str, origin: &str, destination: &str) -> Result<Attached, CellError> {
+        use crate::api::convert::{intersection, vehicle_id, FieldError};
+        let net = &self.0.network;
+        let id = vehicle_id("vehicle_id", id)?;
+        let origin = intersection(net, "origin", origin)?;
+        let destination = intersection(net, "destination", destination)?;
+        if origin == destination {
+            return Err(FieldError::new("destination", "must differ from origin").into());
+        }
+        match self.0.vehicles.entry(id.to_owned()) {
+            Entry::Occupied(_) => Err(CellError::AlreadyExists(id.to_owned())),
+            Entry::Vacant(slot) => {
+                let (index, current_slot) = {
+                    let mut c = self.cell()?;
+                    if c.closed {
+                        return Err(CellError::Unavailable);
+                    }
+                    let a0 = self.0.cfg.scenario.fleet.initial_aoi_slots;
+                    let index = c.bs.attach(origin, destination, a0);
+                    c.streams.push(None);
+                    (index, c.bs.slot())
+                };
+                slot.insert(VehicleEntry {
+                    index,
+                    destination,
+                    last_seq: None,
+                    last_heard: Instant::now(),
+                });
+                let n = self.0.sessions.fetch_add(1, Relaxed);
+                Ok(Attached {
+                    session_id: format!("{:x}-{n}", self.0.epoch),
+                    vehicle_index: index.0,
+                    current_slot,
+                })
+            }
+        }
+    }
+
+    /// Opens `id`'s grant stream (replacing an earlier one, which ends).
+    pub fn subscribe(&self, id: &str) -> Result<mpsc::Receiver<SlotGrant>, CellError> {
+        let index = self.touch(id)?;
+        let mut c = self.cell()?;
+        if c.closed {
+            return Err(CellError::Unavailable);
+        }
+        if !c.bs.vehicle(index).active {
+            return Err(CellError::NotFound(id.to_owned()));
+        }
+        let (tx, rx) = mpsc::channel(self.0.cfg.grant_buffer);
+        c.streams[index.index()] = Some(tx);
+        Ok(rx)
+    }
+
+    /// Marks `id` as heard from now; returns its index.
+    pub(super) fn touch(&self, id: &str) -> Result<VehicleId, CellError> {
+        let mut e = self
+            .0
+            .vehicles
+            .get_mut(id)
+            .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+        e.last_heard = Instant::now();
+        Ok(e.index)
+    }
+
+    /// Detaches `id` on request.
+    pub fn detach(&self, id: &str) -> Result<(), CellError> {
+        let (_, e) = self
+            .0
+            .vehicles
+            .remove(id)
+            .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+        self.detach_index(e.index)
+    }
+
+    /// Detaches `id` if it is still the attachment with model index `index`.
+    pub(super) fn detach_if(&self, id: &str, index: VehicleId) -> Result<(), CellError> {
+        if self
+            .0
+            .vehicles
+            .remove_if(id, |_, e| e.index == index)
+            .is_some()
+        {
+            self.detach_index(index)?;
+        }
+        Ok(())
+    }
+
+    fn detach_index(&self, index: VehicleId) -> Result<(), CellError> {
+        let mut c = self.cell()?;
+        c.bs.detach(index);
+        c.streams[index.index()] = None;
+        Ok(())
+    }
+
+    /// Detaches every vehicle silent for longer than the configured timeout; returns how many.
+    pub fn sweep_silent(&self, now: Instant) -> usize {
+        let limit = self.0.cfg.silence_timeout;
+        let silent: Vec<(String, VehicleId)> = self
+            .0
+            .vehicles
+            .iter()
+            .filter(|e| now.saturating_duration_since(e.last_heard) > limit)
+            .map(|e| (e.key().clone(), e.index))
+            .collect();
+        for (id, index) in &silent {
+            // Re-check under the entry: it may have been heard from since.
+            let removed = self.0.vehicles.remove_if(id, |_, e| {
+                e.index == *index && now.saturating_duration_since(e.last_heard) > limit
+            });
+            if removed.is_some() && self.detach_index(*index).is_ok() {
+                self.0.counters.detached_silent.fetch_add(1, Relaxed);
+                tracing::info!(vehicle = %id, "detached after silence");
+            }
+        }
+        silent.len()
+    }
+
+    /// Runs one slot: advance the BS (after the first), grant RBs, record and push the grants.
+    pub fn tick(&self) -> Result<u64, CellError> {
+        let inner = &*self.0;
+        let mut guard = self.cell()?;
+        let c = &mut *guard;
+        if c.started {
+            c.bs.advance();
+        }
+        c.started = true;
+        let slot = c.bs.slot();
+        c.grants.clear();
+        let obs = Observation {
+            network: &inner.network,
+            bs: &c.bs,
+            rbs: inner.rbs,
+            decisions: &[],
+            truth: None,
+        };
+        c.scheduler.schedule(&obs, &mut c.grants);
+        let bs = &c.bs;
+        if let Err(e) = c
+            .checker
+            .check(&c.grants, inner.rbs, bs.vehicles().len(), |v| {
+                bs.vehicle(v).active
+            })
+        {
+            inner.counters.grant_errors.fetch_add(1, Relaxed);
+            tracing::error!(slot, error = %e, "scheduler broke C1/C2; no grants this slot");
+            c.grants.clear();
+        }
+        let mut row = if c.recent.len() as u64 > inner.cfg.grant_grace_slots {
+            c.recent.pop_front().map(|(_, r)| r).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        row.clear();
+        row.resize(inner.rbs, (None, false));
+        for g in &c.grants {
+            row[g.rb.index()] = (Some(g.vehicle), false);
+            let Some(tx) = &c.streams[g.vehicle.index()] else {
+                continue;
+            };
+            let msg = SlotGrant {
+                slot,
+                rb: g.rb.0,
+                aoi_slots: c.bs.aoi(g.vehicle),
+            };
+            match tx.try_send(msg) {
+                Ok(()) => {}
+                Err(mpsc::error::TrySendError::Full(_)) => {
+                    inner.counters.grants_dropped.fetch_add(1, Relaxed);
+                }
+                Err(mpsc::error::TrySendError::Closed(_)) => {
+                    c.streams[g.vehicle.index()] = None;
+                }
+            }
+        }
+        c.recent.push_back((slot, row));
+        inner.counters.slots.fetch_add(1, Relaxed);
+        inner
+            .counters
+            .grants
+            .fetch_add(c.grants.len() as u64, Relaxed);
+        Ok(slot)
+    }
+
+    /// Refuses new work and ends every grant stream (shutdown).
+    pub fn close(&self) {
+        if let Ok(mut c) = self.cell() {
+            c.closed = true;
+            c.streams.iter_mut().for_each(|s| *s = None);
+        }
+    }
+}
+
+/// How a position reads in a refusal.
+pub(super) fn describe(net: &Network, p: Position) -> String {
+    match p {
+        Position::At(m) => format!("at intersection {:?}", net.intersection(m).name),
+        Position::On { link, offset_m } => format!(
+            "on link {:?} at {offset_m} m",
+            crate::api::convert::link_name(net, link)
+        ),
+    }
+}

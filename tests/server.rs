@@ -1,0 +1,436 @@
+//! The real server in-process on 127.0.0.1:0, driven with the generated gRPC client.
+//!
+//! Each test starts its own server on the `tiny` scenario (2×3 grid, 2 RBs) with 100 ms slots
+//! run 10× fast (10 ms of wall time per slot), talks to it over loopback, and shuts it down.
+//! Every await is bounded by [`within`]; there are no fixed sleeps.
+
+use agdrp::api::pb;
+use agdrp::api::pb::base_station_client::BaseStationClient;
+use agdrp::api::pb::report_request::Position;
+use agdrp::cli::load_scenario;
+use agdrp::server::{Listeners, ServerConfig, ServerError};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+use tonic::{Code, Status, Streaming};
+
+const LIMIT: Duration = Duration::from_secs(10);
+
+async fn within<T>(f: impl Future<Output = T>) -> T {
+    tokio::time::timeout(LIMIT, f)
+        .await
+        .expect("timed out after 10 s")
+}
+
+struct Server {
+    addr: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<(), ServerError>>,
+}
+
+impl Server {
+    async fn start() -> Server {
+        let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
+        cfg.slot_ms = 100.0;
+        cfg.time_scale = 10.0;
+        // 10 ms slots on a loaded machine: let a report use a grant up to 0.5 s late.
+        cfg.grant_grace_slots = 50;
+        cfg.shutdown_grace = Duration::from_millis(500);
+        let listeners = Listeners::bind("127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap();
+        let addr = listeners.grpc_addr().unwrap();
+        let (tx, rx) = oneshot::channel::<()>();
+        let task = tokio::spawn(agdrp::server::run(cfg, listeners, async {
+            let _ = rx.await;
+        }));
+        Server {
+            addr,
+            stop: Some(tx),
+            task,
+        }
+    }
+
+    fn url(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    async fn client(&self) -> BaseStationClient<Channel> {
+        within(BaseStationClient::connect(self.url()))
+            .await
+            .unwrap()
+    }
+
+    async fn shutdown(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        within(self.task).await.unwrap().unwrap();
+    }
+}
+
+async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &str) -> Status {
+    match within(c.attach(pb::AttachRequest {
+        vehicle_id: id.into(),
+        origin: from.into(),
+        destination: to.into(),
+    }))
+    .await
+    {
+        Ok(_) => Status::ok(""),
+        Err(s) => s,
+    }
+}
+
+async fn grants(c: &mut BaseStationClient<Channel>, id: &str) -> Streaming<pb::Grant> {
+    within(c.grants(pb::GrantsRequest {
+        vehicle_id: id.into(),
+    }))
+    .await
+    .unwrap()
+    .into_inner()
+}
+
+async fn next_grant(s: &mut Streaming<pb::Grant>) -> pb::Grant {
+    within(s.message())
+        .await
+        .unwrap()
+        .expect("grant stream ended")
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
+}
+
+fn at(name: &str) -> Option<Position> {
+    Some(Position::AtIntersection(pb::AtIntersection {
+        name: name.into(),
+    }))
+}
+
+fn report(id: &str, g: &pb::Grant, seq: u64, position: Option<Position>) -> pb::ReportRequest {
+    pb::ReportRequest {
+        vehicle_id: id.into(),
+        position,
+        speed_mps: 10.0,
+        vehicle_time_ms: now_ms(),
+        slot: g.slot,
+        rb: g.rb,
+        seq,
+    }
+}
+
+async fn send(
+    c: &mut BaseStationClient<Channel>,
+    r: pb::ReportRequest,
+) -> Result<pb::ReportResponse, Status> {
+    within(c.report(r)).await.map(|r| r.into_inner())
+}
+
+async fn hop(
+    c: &mut BaseStationClient<Channel>,
+    id: &str,
+    at: &str,
+) -> Result<pb::NextHopResponse, Status> {
+    within(c.next_hop(pb::NextHopRequest {
+        vehicle_id: id.into(),
+        at: at.into(),
+    }))
+    .await
+    .map(|r| r.into_inner())
+}
+
+fn assert_code(s: &Status, code: Code, needle: &str) {
+    assert_eq!(s.code(), code, "{s:?}");
+    assert!(s.message().contains(needle), "{needle:?} not in {s:?}");
+}
+
+#[tokio::test]
+async fn a_vehicle_attaches_reports_on_its_grant_gets_a_next_hop_and_detaches() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    let ok = attach(&mut c, "car-1", "r0c0", "r1c2").await;
+    assert_eq!(ok.code(), Code::Ok, "{ok:?}");
+    let mut stream = grants(&mut c, "car-1").await;
+    let g = next_grant(&mut stream).await;
+    assert!(
+        g.aoi_slots >= 5,
+        "initial AoI is the scenario's 5 slots: {g:?}"
+    );
+    let r = send(&mut c, report("car-1", &g, 1, at("r0c0")))
+        .await
+        .unwrap();
+    assert!(r.accepted && !r.arrived);
+    assert_eq!(r.aoi_slots, 0, "an accepted report resets AoI");
+    // A later grant carries the fresh age (the stream may still hold older ones).
+    loop {
+        let g2 = next_grant(&mut stream).await;
+        if g2.aoi_slots < 5 {
+            assert!(g2.slot > g.slot);
+            break;
+        }
+    }
+    let h = hop(&mut c, "car-1", "r0c0").await.unwrap();
+    assert!(
+        ["r0c1", "r1c0"].contains(&h.next_intersection.as_str()),
+        "{h:?}"
+    );
+    assert_eq!(h.link, format!("r0c0->{}", h.next_intersection));
+    assert_eq!(h.policy, "aoi-aware");
+    assert!(h.estimated_link_travel_time_s > 0.0 && h.uncertainty_s >= 0.0);
+    assert!(h.estimated_remaining_travel_time_s > 0.0, "{h:?}");
+    within(c.detach(pb::DetachRequest {
+        vehicle_id: "car-1".into(),
+    }))
+    .await
+    .unwrap();
+    // The stream ends after the grants it already holds (at most its buffer of 64).
+    let mut left = 0;
+    while within(stream.message()).await.unwrap().is_some() {
+        left += 1;
+        assert!(left <= 64, "the grant stream did not end on detach");
+    }
+    let s = hop(&mut c, "car-1", "r0c0").await.unwrap_err();
+    assert_code(&s, Code::NotFound, "car-1");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_report_at_the_destination_is_an_arrival_that_detaches_the_vehicle() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-2", "r0c0", "r0c1").await;
+    let mut stream = grants(&mut c, "car-2").await;
+    let g = next_grant(&mut stream).await;
+    let r = send(&mut c, report("car-2", &g, 1, at("r0c1")))
+        .await
+        .unwrap();
+    assert!(r.accepted && r.arrived, "{r:?}");
+    let s = hop(&mut c, "car-2", "r0c1").await.unwrap_err();
+    assert_code(&s, Code::NotFound, "car-2");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn bad_attaches_are_refused_with_the_field_named() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    let s = attach(&mut c, "a", "nowhere", "r0c1").await;
+    assert_code(&s, Code::InvalidArgument, "origin");
+    let s = attach(&mut c, "a", "r0c0", "r9c9").await;
+    assert_code(&s, Code::InvalidArgument, "destination");
+    let s = attach(&mut c, "a", "r0c0", "r0c0").await;
+    assert_code(&s, Code::InvalidArgument, "destination");
+    let s = attach(&mut c, "", "r0c0", "r0c1").await;
+    assert_code(&s, Code::InvalidArgument, "vehicle_id");
+    assert_eq!(attach(&mut c, "a", "r0c0", "r0c1").await.code(), Code::Ok);
+    let s = attach(&mut c, "a", "r0c0", "r0c2").await;
+    assert_code(&s, Code::AlreadyExists, "\"a\"");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn calls_for_an_unknown_vehicle_are_not_found() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    let g = pb::Grant::default();
+    let s = send(&mut c, report("ghost", &g, 1, at("r0c0")))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::NotFound, "ghost");
+    assert_code(
+        &hop(&mut c, "ghost", "r0c0").await.unwrap_err(),
+        Code::NotFound,
+        "ghost",
+    );
+    let s = within(c.grants(pb::GrantsRequest {
+        vehicle_id: "ghost".into(),
+    }))
+    .await
+    .unwrap_err();
+    assert_code(&s, Code::NotFound, "ghost");
+    let s = within(c.detach(pb::DetachRequest {
+        vehicle_id: "ghost".into(),
+    }))
+    .await
+    .unwrap_err();
+    assert_code(&s, Code::NotFound, "ghost");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn refused_reports_say_why_and_leave_the_aoi_growing() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-3", "r0c0", "r1c2").await;
+    let mut stream = grants(&mut c, "car-3").await;
+    let g = next_grant(&mut stream).await;
+
+    let nan = Some(Position::OnLink(pb::OnLink {
+        link_id: "r0c0->r0c1".into(),
+        offset_m: f64::NAN,
+    }));
+    let s = send(&mut c, report("car-3", &g, 1, nan)).await.unwrap_err();
+    assert_code(&s, Code::InvalidArgument, "position.on_link.offset_m");
+    let off_road = Some(Position::OnLink(pb::OnLink {
+        link_id: "r0c0->r1c2".into(),
+        offset_m: 1.0,
+    }));
+    let s = send(&mut c, report("car-3", &g, 1, off_road))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::InvalidArgument, "position.on_link.link_id");
+
+    let mut wrong_rb = report("car-3", &g, 1, at("r0c0"));
+    wrong_rb.rb = 1 - g.rb; // tiny has 2 RBs and one vehicle: the other RB is nobody's
+    let s = send(&mut c, wrong_rb).await.unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "not granted");
+    let mut stale = report("car-3", &g, 1, at("r0c0"));
+    stale.vehicle_time_ms -= 3_600_000;
+    let s = send(&mut c, stale).await.unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "vehicle_time_ms");
+    let mut future = report("car-3", &g, 1, at("r0c0"));
+    future.slot = g.slot + 1_000_000;
+    let s = send(&mut c, future).await.unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "has not started");
+
+    // No refusal reset the AoI: it grew by exactly the slots that passed.
+    let later = next_grant(&mut stream).await;
+    assert_eq!(
+        later.aoi_slots,
+        g.aoi_slots + (later.slot - g.slot),
+        "{g:?} {later:?}"
+    );
+
+    let ok = send(&mut c, report("car-3", &later, 5, at("r0c0")))
+        .await
+        .unwrap();
+    assert_eq!(ok.aoi_slots, 0);
+    let s = send(&mut c, report("car-3", &later, 5, at("r0c0")))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "sequence number 5");
+    let s = send(&mut c, report("car-3", &later, 4, at("r0c0")))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "sequence number 4");
+    let s = send(&mut c, report("car-3", &later, 6, at("r0c0")))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "already reported on");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_next_hop_from_a_vehicle_not_at_that_intersection_is_a_failed_precondition() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-4", "r0c0", "r1c2").await;
+    let s = hop(&mut c, "car-4", "r0c1").await.unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "not at intersection \"r0c1\"");
+    let s = hop(&mut c, "car-4", "nowhere").await.unwrap_err();
+    assert_code(&s, Code::InvalidArgument, "`at`");
+    let mut stream = grants(&mut c, "car-4").await;
+    let g = next_grant(&mut stream).await;
+    let on_link = Some(Position::OnLink(pb::OnLink {
+        link_id: "r0c0->r0c1".into(),
+        offset_m: 100.0,
+    }));
+    send(&mut c, report("car-4", &g, 1, on_link)).await.unwrap();
+    let s = hop(&mut c, "car-4", "r0c0").await.unwrap_err();
+    assert_code(&s, Code::FailedPrecondition, "on link \"r0c0->r0c1\"");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_fleet_reports_on_one_client_stream_and_gets_the_counts_back() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    attach(&mut c, "f1", "r0c0", "r1c2").await;
+    let mut stream = grants(&mut c, "f1").await;
+    let g = next_grant(&mut stream).await;
+    let mut bad = report("f1", &g, 2, at("r0c0"));
+    bad.rb = 1 - g.rb;
+    let msgs = vec![
+        report("f1", &g, 1, at("r0c0")),
+        bad,
+        report("ghost", &g, 1, None),
+    ];
+    let r = within(c.report_stream(tokio_stream::iter(msgs)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((r.accepted, r.refused), (1, 2));
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn health_goes_serving_and_reflection_lists_the_services() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_health::pb::{health_client::HealthClient, HealthCheckRequest};
+    let server = Server::start().await;
+    let ch = within(Channel::from_shared(server.url()).unwrap().connect())
+        .await
+        .unwrap();
+    let mut health = HealthClient::new(ch.clone());
+    let req = || HealthCheckRequest {
+        service: "agdrp.v1.BaseStation".into(),
+    };
+    let mut watch = within(health.watch(req())).await.unwrap().into_inner();
+    loop {
+        let s = within(watch.message()).await.unwrap().unwrap();
+        if s.status == ServingStatus::Serving as i32 {
+            break;
+        }
+        assert_eq!(s.status, ServingStatus::NotServing as i32);
+    }
+
+    use tonic_reflection::pb::v1::server_reflection_client::ServerReflectionClient;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::ServerReflectionRequest;
+    let mut refl = ServerReflectionClient::new(ch);
+    let ask = ServerReflectionRequest {
+        host: String::new(),
+        message_request: Some(MessageRequest::ListServices(String::new())),
+    };
+    let mut answers = within(refl.server_reflection_info(tokio_stream::iter(vec![ask])))
+        .await
+        .unwrap()
+        .into_inner();
+    let a = within(answers.message()).await.unwrap().unwrap();
+    let Some(MessageResponse::ListServicesResponse(list)) = a.message_response else {
+        panic!("{a:?}")
+    };
+    let names: Vec<_> = list.service.iter().map(|s| s.name.as_str()).collect();
+    assert!(names.contains(&"agdrp.v1.BaseStation"), "{names:?}");
+    assert!(names.contains(&"grpc.health.v1.Health"), "{names:?}");
+
+    // Shutdown: health turns NOT_SERVING first, then the server stops within its grace.
+    let Server { stop, task, .. } = server;
+    let _ = stop.unwrap().send(());
+    let s = within(watch.message()).await.unwrap().unwrap();
+    assert_eq!(s.status, ServingStatus::NotServing as i32);
+    within(task).await.unwrap().unwrap();
+}
+
+#[tokio::test]
+async fn graceful_shutdown_ends_the_grant_streams_and_completes() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-5", "r0c0", "r1c2").await;
+    let mut stream = grants(&mut c, "car-5").await;
+    next_grant(&mut stream).await;
+    server.shutdown().await;
+    // The stream ends (or the connection closes) instead of hanging.
+    loop {
+        match within(stream.message()).await {
+            Ok(Some(_)) => continue,
+            Ok(None) | Err(_) => break,
+        }
+    }
+}
