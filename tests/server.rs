@@ -234,6 +234,19 @@ async fn bad_attaches_are_refused_with_the_field_named() {
 }
 
 #[tokio::test]
+async fn an_oversized_request_is_refused_and_changes_nothing() {
+    let server = Server::start().await;
+    let mut c = server.client().await;
+    let huge = "x".repeat(100 * 1024);
+    let s = attach(&mut c, &huge, "r0c0", "r0c1").await;
+    assert_code(&s, Code::OutOfRange, "too large");
+    let s = attach(&mut c, &"y".repeat(200), "r0c0", "r0c1").await;
+    assert_code(&s, Code::InvalidArgument, "vehicle_id");
+    assert_eq!(attach(&mut c, "ok", "r0c0", "r0c1").await.code(), Code::Ok);
+    server.shutdown().await;
+}
+
+#[tokio::test]
 async fn calls_for_an_unknown_vehicle_are_not_found() {
     let server = Server::start().await;
     let mut c = server.client().await;
@@ -427,10 +440,64 @@ async fn graceful_shutdown_ends_the_grant_streams_and_completes() {
     next_grant(&mut stream).await;
     server.shutdown().await;
     // The stream ends (or the connection closes) instead of hanging.
-    loop {
-        match within(stream.message()).await {
-            Ok(Some(_)) => continue,
-            Ok(None) | Err(_) => break,
+    while let Ok(Some(_)) = within(stream.message()).await {}
+}
+
+#[test]
+fn agdrp_serve_logs_its_bound_address_serves_and_exits_zero_on_sigterm() {
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    let mut child = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(["serve", "--scenario", "tiny", "--grpc", "127.0.0.1:0"])
+        .args(["--time-scale", "10"])
+        .env("AGDRP_LOG", "info")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stderr = child.stderr.take().unwrap();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
         }
+    });
+    let mut addr = None;
+    let mut serving = false;
+    while addr.is_none() || !serving {
+        let line = rx.recv_timeout(LIMIT).expect("no log line within 10 s");
+        if let Some(rest) = line.split("grpc=").nth(1) {
+            addr = rest.split_whitespace().next().map(str::to_owned);
+        }
+        serving |= line.contains("serving");
     }
+    let addr: SocketAddr = addr.unwrap().parse().unwrap();
+    assert_ne!(addr.port(), 0);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let mut c = within(BaseStationClient::connect(format!("http://{addr}")))
+            .await
+            .unwrap();
+        assert_eq!(attach(&mut c, "cli", "r0c0", "r1c2").await.code(), Code::Ok);
+    });
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let deadline = std::time::Instant::now() + LIMIT;
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "serve did not exit on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status:?}");
+    let mut out = String::new();
+    std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
+    assert!(out.is_empty(), "serve printed on stdout: {out}");
 }

@@ -333,7 +333,7 @@ fn sigint_saves_a_checkpoint_that_resumes() {
         dir.to_str().unwrap(),
     ];
     args.extend_from_slice(&SMALL);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+    let child = Command::new(env!("CARGO_BIN_EXE_agdrp"))
         .args(&args)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())

@@ -27,6 +27,9 @@ use half::f16;
 use std::io::{self, Read, Write};
 use thiserror::Error;
 
+/// Observations are clipped to the f16 range on the way in: past it they would become ±inf.
+const F16_MAX: f32 = 65504.0;
+
 const MAGIC: &[u8; 8] = b"AGDRPRB\0";
 /// The file format version [`ReplayBuffer::save`] writes and [`ReplayBuffer::load`] reads.
 pub const REPLAY_FORMAT_VERSION: u32 = 1;
@@ -133,12 +136,15 @@ impl ReplayBuffer {
             let cap = self.capacity;
             append(
                 &mut self.obs,
-                obs.iter().map(|&x| f16::from_f32(x)),
+                obs.iter()
+                    .map(|&x| f16::from_f32(x.clamp(-F16_MAX, F16_MAX))),
                 cap * od,
             );
             append(
                 &mut self.next_obs,
-                next_obs.iter().map(|&x| f16::from_f32(x)),
+                next_obs
+                    .iter()
+                    .map(|&x| f16::from_f32(x.clamp(-F16_MAX, F16_MAX))),
                 cap * od,
             );
             append(&mut self.act, act.iter().copied(), cap * ad);
@@ -149,10 +155,10 @@ impl ReplayBuffer {
         } else {
             let i = self.cursor;
             for (o, &x) in self.obs[i * od..(i + 1) * od].iter_mut().zip(obs) {
-                *o = f16::from_f32(x);
+                *o = f16::from_f32(x.clamp(-F16_MAX, F16_MAX));
             }
             for (o, &x) in self.next_obs[i * od..(i + 1) * od].iter_mut().zip(next_obs) {
-                *o = f16::from_f32(x);
+                *o = f16::from_f32(x.clamp(-F16_MAX, F16_MAX));
             }
             self.act[i * ad..(i + 1) * ad].copy_from_slice(act);
             self.rew[i] = rew;

@@ -80,6 +80,7 @@ fn init_tracing(json: bool) {
     let filter = EnvFilter::try_from_env("AGDRP_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     let b = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_writer(std::io::stderr);
     // A second initialisation (tests calling `run` twice) keeps the first subscriber.
     let _ = if json {
@@ -120,6 +121,8 @@ async fn shutdown_signal() {
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     init_tracing(args.log_json);
     let cfg = config(&args)?;
+    // Build the cell first: a bad router, scheduler or network fails before anything is bound.
+    let cell = crate::server::CellHandle::new(cfg.clone())?;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("agdrp-serve")
@@ -139,7 +142,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
             scheduler = %cfg.scheduler,
             "agdrp serve"
         );
-        crate::server::run(cfg, listeners, shutdown_signal()).await?;
+        crate::server::run_cell(cell, listeners, shutdown_signal()).await?;
         anyhow::Ok(())
     })
 }

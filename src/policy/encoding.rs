@@ -31,6 +31,15 @@ pub const PER_VEHICLE_ACT_DIM: usize = 5;
 pub const CENTRAL_PER_CV: usize = 8;
 /// Features per link in the central encoding.
 pub const CENTRAL_PER_LINK: usize = 3;
+/// Every feature is clipped to ±this. T̂ is unbounded (F̂/Ĉ can be large when stale CVs pile
+/// up on a link and the noise drives Ĉ to its floor), and the replay buffer stores features as
+/// f16, which overflows to infinity past 65504 and then poisons training with NaN.
+pub const FEATURE_CLIP: f32 = 1000.0;
+
+#[inline]
+fn feature(x: f64) -> f32 {
+    (x as f32).clamp(-FEATURE_CLIP, FEATURE_CLIP)
+}
 
 /// Static data the encodings need, built once per network and scenario.
 #[derive(Clone, Debug)]
@@ -134,7 +143,7 @@ impl Encoder {
             bs.mean_aoi_slots() / self.aoi_scale_slots,
         ];
         for (o, x) in out.iter_mut().zip(own) {
-            *o = x as f32;
+            *o = feature(x);
         }
         for d in Direction::ALL {
             let base = PER_VEHICLE_OWN + d.index() * PER_VEHICLE_PER_DIR;
@@ -144,16 +153,17 @@ impl Encoder {
                 Some(l) => {
                     let e = &self.estimates[l.index()];
                     let link = net.link(l);
+                    // T̂, F̂/Ĉ and sd(T̂) are heavy-tailed (BPR's 4th power): log-compressed.
                     let f = [
                         1.0,
-                        e.travel_time_s / ts,
-                        e.flow / e.capacity.max(1e-9),
+                        (e.travel_time_s / ts).ln_1p(),
+                        (e.flow / e.capacity.max(1e-9)).ln_1p(),
                         e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s,
                         self.ff(link.to, veh.destination) / ts,
-                        e.travel_time_std_s / ts,
+                        (e.travel_time_std_s / ts).ln_1p(),
                     ];
                     for (o, x) in slot.iter_mut().zip(f) {
-                        *o = x as f32;
+                        *o = feature(x);
                     }
                 }
             }
@@ -223,16 +233,16 @@ impl Encoder {
             };
             let aoi = bs.aoi(VehicleId::from_index(i)) as f64 / self.aoi_scale_slots;
             for (o, v) in row.iter_mut().zip([x, y, dx, dy, nx, ny, aoi, 0.0]) {
-                *o = v as f32;
+                *o = feature(v);
             }
         }
         let base = vehicles.len() * CENTRAL_PER_CV;
         for (l, e) in self.estimates.iter().enumerate() {
             let link = net.link(LinkId::from_index(l));
             let row = &mut out[base + l * CENTRAL_PER_LINK..base + (l + 1) * CENTRAL_PER_LINK];
-            row[0] = (e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s) as f32;
-            row[1] = (e.capacity / link.capacity) as f32;
-            row[2] = (e.travel_time_s / self.time_scale_s) as f32;
+            row[0] = feature(e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s);
+            row[1] = feature(e.capacity / link.capacity);
+            row[2] = feature((e.travel_time_s / self.time_scale_s).ln_1p());
         }
     }
 }
@@ -451,7 +461,10 @@ mod tests {
             let mut f = [0f32; PER_VEHICLE_OBS_DIM];
             for (v, w) in rows.iter().zip(&waiting) {
                 enc.per_vehicle(&obs, *v, *w, &mut f);
-                assert!(f.iter().all(|x| x.is_finite()), "{f:?}");
+                assert!(
+                    f.iter().all(|x| x.is_finite() && x.abs() <= FEATURE_CLIP),
+                    "{f:?}"
+                );
                 // Feasibility flags match the network at the decision point.
                 let n_feasible = (0..4)
                     .filter(|d| f[PER_VEHICLE_OWN + d * PER_VEHICLE_PER_DIR] == 1.0)

@@ -12,6 +12,8 @@ pub mod config;
 pub mod grpc;
 pub mod ops;
 pub mod state;
+#[cfg(test)]
+mod tests;
 
 pub use config::{CellError, ServerConfig, ServerError};
 pub use state::CellHandle;
@@ -19,6 +21,7 @@ pub use state::CellHandle;
 use crate::api::pb::base_station_server::BaseStationServer;
 use std::future::Future;
 use std::net::SocketAddr;
+use std::sync::atomic::Ordering::Relaxed;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tonic_health::ServingStatus;
@@ -80,7 +83,18 @@ pub async fn run_cell(
 
     let (stop_clock, clock_stopped) = watch::channel(false);
     let (started_tx, started_rx) = tokio::sync::oneshot::channel();
-    let clock = tokio::spawn(clock::run(cell.clone(), clock_stopped, started_tx));
+    let clock = {
+        let (cell, health) = (cell.clone(), health.clone());
+        tokio::spawn(async move {
+            let r = clock::run(cell, clock_stopped, started_tx).await;
+            if let Err(e) = &r {
+                // No slots, no service: tell the load balancer before anything else.
+                set_health(&health, ServingStatus::NotServing).await;
+                tracing::error!(error = %e, "slot clock stopped; health NOT_SERVING");
+            }
+            r
+        })
+    };
     let health_up = {
         let health = health.clone();
         tokio::spawn(async move {
@@ -126,13 +140,10 @@ pub async fn run_cell(
         }
     };
     let _ = stop_clock.send(true);
-    match clock.await {
-        Ok(Err(e)) => tracing::error!(error = %e, "slot clock failed"),
-        Err(e) => tracing::error!(error = %e, "slot clock panicked"),
-        Ok(Ok(())) => {}
+    if let Err(e) = clock.await {
+        tracing::error!(error = %e, "slot clock panicked");
     }
     let c = cell.counters();
-    use std::sync::atomic::Ordering::Relaxed;
     tracing::info!(
         slots = c.slots.load(Relaxed),
         overruns = c.slot_overruns.load(Relaxed),

@@ -1,0 +1,91 @@
+//! Unit tests of the live cell without the network: slot ticks, grant bookkeeping, silence.
+
+use super::ops::Report;
+use super::{CellError, CellHandle, ServerConfig};
+use crate::model::Position;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+fn cell(edit: impl FnOnce(&mut ServerConfig)) -> CellHandle {
+    let mut cfg = ServerConfig::new(crate::cli::load_scenario("tiny").unwrap());
+    edit(&mut cfg);
+    CellHandle::new(cfg).unwrap()
+}
+
+fn report_on(slot: u64, rb: u32, seq: u64, cell: &CellHandle) -> Report {
+    Report {
+        position: Position::At(cell.network().intersection_by_name("r0c0").unwrap()),
+        speed_mps: 0.0,
+        vehicle_time_ms: SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .as_millis() as i64,
+        slot,
+        rb,
+        seq,
+    }
+}
+
+#[test]
+fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
+    let c = cell(|_| {});
+    for i in 0..5 {
+        c.attach(&format!("v{i}"), "r0c0", "r1c2").unwrap();
+    }
+    let mut rx: Vec<_> = (0..5)
+        .map(|i| c.subscribe(&format!("v{i}")).unwrap())
+        .collect();
+    for slot in 0..10 {
+        assert_eq!(c.tick().unwrap(), slot);
+        let got: Vec<_> = rx.iter_mut().filter_map(|r| r.try_recv().ok()).collect();
+        assert_eq!(got.len(), 2, "tiny has 2 RBs");
+        assert_ne!(got[0].rb, got[1].rb);
+        assert!(got.iter().all(|g| g.slot == slot));
+    }
+}
+
+#[test]
+fn a_grant_carries_one_report_and_expires_after_the_grace() {
+    let c = cell(|cfg| cfg.grant_grace_slots = 2);
+    c.attach("v", "r0c0", "r1c2").unwrap();
+    let mut rx = c.subscribe("v").unwrap();
+    c.tick().unwrap();
+    let g = rx.try_recv().unwrap();
+    let ok = c.report("v", &report_on(g.slot, g.rb, 1, &c)).unwrap();
+    assert_eq!(ok.aoi_slots, 0);
+    let again = c.report("v", &report_on(g.slot, g.rb, 2, &c));
+    assert!(matches!(again, Err(CellError::FailedPrecondition(r)) if r.contains("already")));
+    for _ in 0..3 {
+        c.tick().unwrap();
+    }
+    let late = c.report("v", &report_on(g.slot, g.rb, 3, &c));
+    assert!(matches!(late, Err(CellError::FailedPrecondition(r)) if r.contains("expired")));
+    assert_eq!(c.counters().reports_refused.load(super::Relaxed), 2);
+}
+
+#[test]
+fn a_vehicle_silent_past_the_timeout_is_detached() {
+    let c = cell(|cfg| cfg.silence_timeout = Duration::from_millis(50));
+    c.attach("quiet", "r0c0", "r1c2").unwrap();
+    c.attach("chatty", "r0c0", "r1c2").unwrap();
+    assert_eq!(c.sweep_silent(Instant::now()), 0);
+    let later = Instant::now() + Duration::from_millis(100);
+    c.touch("chatty").unwrap();
+    // Both look silent from `later` unless heard from after it; only a re-check saves one.
+    assert_eq!(c.sweep_silent(later), 2);
+    assert_eq!(c.attached(), 0);
+    assert!(matches!(c.detach("quiet"), Err(CellError::NotFound(_))));
+}
+
+#[test]
+fn a_router_that_needs_the_truth_or_an_unknown_name_is_a_configuration_error() {
+    for (router, scheduler) in [
+        ("oracle", "round-robin"),
+        ("nope", "round-robin"),
+        ("aoi-aware", "nope"),
+    ] {
+        let mut cfg = ServerConfig::new(crate::cli::load_scenario("tiny").unwrap());
+        cfg.router = router.into();
+        cfg.scheduler = scheduler.into();
+        assert!(CellHandle::new(cfg).is_err(), "{router} {scheduler}");
+    }
+}
