@@ -432,7 +432,8 @@ impl Environment {
                 time_s: t as f64 * slot_s,
                 active: active_before,
                 arrived: self.veh.len() - active,
-                mean_aoi_slots: aoi_before,
+                // Undefined (NaN, skipped by plots) once no CV is left.
+                mean_aoi_slots: if active_before > 0 { aoi_before } else { f64::NAN },
                 mean_road_travel_time_s: mean_tt,
                 mean_road_aoi_slots: mean_road_aoi,
                 rbs_granted: action.grants.len(),

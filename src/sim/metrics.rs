@@ -17,6 +17,7 @@ pub struct TraceRow {
     pub time_s: f64,
     pub active: usize,
     pub arrived: usize,
+    /// Mean AoI over active CVs; NaN when none is active.
     pub mean_aoi_slots: f64,
     pub mean_road_travel_time_s: f64,
     pub mean_road_aoi_slots: f64,
