@@ -11,12 +11,16 @@ SCENARIO ?= scenarios/paper.toml
 # $(call section,Title): a visible header between the steps of a target.
 section = @printf '\n==== %s ====\n' "$(1)"
 
-.PHONY: all bootstrap build run test bench fmt clean
+.PHONY: all bootstrap test-deps build run test bench fmt clean
 
 all: build
 
 bootstrap:
 	@scripts/bootstrap
+
+# Debian packages the tests need (promtool); idempotent, quiet when already installed.
+test-deps:
+	@scripts/install-test-deps
 
 build: bootstrap
 	$(CARGO) build --release
@@ -24,7 +28,7 @@ build: bootstrap
 run: build
 	./target/release/agdrp simulate --compare --scenario $(SCENARIO)
 
-test: bootstrap
+test: bootstrap test-deps
 	$(call section,cargo fmt --all -- --check)
 	$(CARGO) fmt --all -- --check
 	$(call section,cargo clippy --all-targets -- -D warnings)

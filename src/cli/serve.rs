@@ -1,7 +1,7 @@
 //! `agdrp serve`: run the base-station server until SIGINT or SIGTERM.
 //!
-//! Builds a tokio runtime here (`main` stays synchronous), binds the gRPC listener (port 0 picks
-//! a free one; the bound address is logged), and runs `crate::server::run` with a shutdown
+//! Builds a tokio runtime here (`main` stays synchronous), binds the gRPC and HTTP listeners
+//! (port 0 picks a free one; the bound addresses are logged), and runs `crate::server::run` with a shutdown
 //! future on the signals. Logs go to stderr through `tracing` (`RUST_LOG`-style filter in
 //! `AGDRP_LOG`, default `info`; `--log-json` for JSON lines). A clean shutdown exits 0.
 
@@ -22,6 +22,9 @@ pub struct ServeArgs {
     /// gRPC listen address (port 0 picks a free port).
     #[arg(long, env = "AGDRP_GRPC", default_value = "127.0.0.1:50051")]
     pub grpc: SocketAddr,
+    /// HTTP listen address for `/metrics`, `/healthz` and `/readyz` (port 0 picks a free port).
+    #[arg(long, env = "AGDRP_HTTP", default_value = "127.0.0.1:8080")]
+    pub http: SocketAddr,
     /// Slot length in ms (default: the scenario's `slot_ms`).
     #[arg(long, env = "AGDRP_SLOT_MS")]
     pub slot_ms: Option<f64>,
@@ -129,12 +132,21 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         .build()
         .context("starting the tokio runtime")?;
     rt.block_on(async move {
-        let listeners = Listeners::bind(args.grpc)
+        let grpc = tokio::net::TcpListener::bind(args.grpc)
             .await
             .with_context(|| format!("binding gRPC on {}", args.grpc))?;
+        let http = tokio::net::TcpListener::bind(args.http)
+            .await
+            .with_context(|| format!("binding HTTP on {}", args.http))?;
+        let listeners = Listeners {
+            grpc,
+            http: Some(http),
+        };
         let addr = listeners.grpc_addr()?;
+        let http_addr = listeners.http_addr()?.unwrap_or(args.http);
         tracing::info!(
             grpc = %addr,
+            http = %http_addr,
             scenario = %cfg.scenario.name,
             slot_ms = cfg.slot_ms,
             time_scale = cfg.time_scale,

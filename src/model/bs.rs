@@ -59,6 +59,13 @@ pub struct BsView {
     active: u64,
     active_since_sum: i64,
     num_roads: usize,
+    /// CVs that reported in the current slot. Their `since` is t + 1 (age 0 from the next
+    /// slot, eq. 1), so the raw sums `count·t − Σ since` count them as −1 until `advance`;
+    /// these counters add that back, so mid-slot queries (the server's) see age 0.
+    fresh_active: u64,
+    fresh_on_links: u64,
+    link_fresh: Vec<u32>,
+    fresh_links: Vec<u32>,
 }
 
 const NOISE_STREAM: u64 = 0x00C0_FFEE;
@@ -77,6 +84,10 @@ impl BsView {
             active: 0,
             active_since_sum: 0,
             num_roads: network.num_roads(),
+            fresh_active: 0,
+            fresh_on_links: 0,
+            link_fresh: vec![0; network.num_links()],
+            fresh_links: Vec::new(),
         }
     }
 
@@ -128,6 +139,9 @@ impl BsView {
         }
         let (since, pos) = (veh.since, veh.reported);
         self.unplace(pos, since);
+        if self.is_fresh(since) {
+            self.fresh_active -= 1;
+        }
         self.active -= 1;
         self.active_since_sum -= since;
         self.vehicles[v.index()].active = false;
@@ -144,6 +158,9 @@ impl BsView {
         let since = aoi::since_after_grant(self.slot);
         self.unplace(old_pos, old_since);
         self.place(pos, since);
+        if !self.is_fresh(old_since) {
+            self.fresh_active += 1;
+        }
         self.active_since_sum += since - old_since;
         let veh = &mut self.vehicles[v.index()];
         veh.since = since;
@@ -155,27 +172,52 @@ impl BsView {
         self.vehicles[v.index()].next_hop = Some(m);
     }
 
+    /// Whether a CV whose age counts from `since` reported in the current slot.
+    #[inline]
+    fn is_fresh(&self, since: i64) -> bool {
+        since == aoi::since_after_grant(self.slot)
+    }
+
     fn place(&mut self, pos: Position, since: i64) {
         if let Position::On { link, .. } = pos {
-            self.link_flow[link.index()] += 1;
-            self.link_since_sum[link.index()] += since;
+            let i = link.index();
+            self.link_flow[i] += 1;
+            self.link_since_sum[i] += since;
             self.on_links += 1;
             self.on_links_since_sum += since;
+            if self.is_fresh(since) {
+                if self.link_fresh[i] == 0 {
+                    self.fresh_links.push(link.0);
+                }
+                self.link_fresh[i] += 1;
+                self.fresh_on_links += 1;
+            }
         }
     }
 
     fn unplace(&mut self, pos: Position, since: i64) {
         if let Position::On { link, .. } = pos {
-            self.link_flow[link.index()] -= 1;
-            self.link_since_sum[link.index()] -= since;
+            let i = link.index();
+            self.link_flow[i] -= 1;
+            self.link_since_sum[i] -= since;
             self.on_links -= 1;
             self.on_links_since_sum -= since;
+            if self.is_fresh(since) {
+                self.link_fresh[i] -= 1;
+                self.fresh_on_links -= 1;
+            }
         }
     }
 
     /// Moves the clock to the next slot.
     pub fn advance(&mut self) {
         self.slot += 1;
+        for &l in &self.fresh_links {
+            self.link_fresh[l as usize] = 0;
+        }
+        self.fresh_links.clear();
+        self.fresh_active = 0;
+        self.fresh_on_links = 0;
     }
 
     /// A CV's AoI in slots.
@@ -189,7 +231,9 @@ impl BsView {
         if self.active == 0 {
             return 0.0;
         }
-        (self.active as i64 * self.slot as i64 - self.active_since_sum) as f64 / self.active as f64
+        (self.active as i64 * self.slot as i64 - self.active_since_sum + self.fresh_active as i64)
+            as f64
+            / self.active as f64
     }
 
     /// F̂ of a link.
@@ -202,12 +246,14 @@ impl BsView {
     #[inline]
     pub fn link_aoi_slots(&self, l: LinkId) -> f64 {
         let i = l.index();
-        (self.link_flow[i] as i64 * self.slot as i64 - self.link_since_sum[i]) as f64
+        (self.link_flow[i] as i64 * self.slot as i64 - self.link_since_sum[i]
+            + self.link_fresh[i] as i64) as f64
     }
 
     /// Mean over roads of the BS's road AoI, in slots.
     pub fn mean_road_aoi_slots(&self) -> f64 {
-        let total = self.on_links as i64 * self.slot as i64 - self.on_links_since_sum;
+        let total = self.on_links as i64 * self.slot as i64 - self.on_links_since_sum
+            + self.fresh_on_links as i64;
         total as f64 / self.num_roads.max(1) as f64
     }
 
@@ -300,6 +346,60 @@ mod tests {
         bs.detach(v);
         assert_eq!((bs.flow(l2), bs.active_count()), (0, 0));
         assert_eq!(bs.mean_aoi_slots(), 0.0);
+    }
+
+    #[test]
+    fn mid_slot_reports_count_as_age_zero_in_every_sum() {
+        let (net, mut bs) = view();
+        let l = net.outgoing(IntersectionId(0))[0];
+        let a = bs.attach(IntersectionId(0), IntersectionId(5), 5);
+        let b = bs.attach(IntersectionId(0), IntersectionId(6), 5);
+        bs.report(
+            a,
+            Position::On {
+                link: l,
+                offset_m: 1.0,
+            },
+        );
+        bs.report(
+            b,
+            Position::On {
+                link: l,
+                offset_m: 2.0,
+            },
+        );
+        for _ in 0..3 {
+            bs.advance();
+        }
+        // Slot 3: a reports mid-slot (the server's case), b is 2 slots old.
+        bs.report(
+            a,
+            Position::On {
+                link: l,
+                offset_m: 9.0,
+            },
+        );
+        assert_eq!((bs.aoi(a), bs.aoi(b)), (0, 2));
+        assert_eq!(bs.link_aoi_slots(l), 2.0);
+        assert_eq!(bs.mean_aoi_slots(), 1.0);
+        assert_eq!(bs.mean_road_aoi_slots(), 2.0 / net.num_roads() as f64);
+        // Reporting twice in a slot, moving links, and detaching keep the sums exact.
+        let l2 = net.outgoing(IntersectionId(1))[0];
+        bs.report(
+            a,
+            Position::On {
+                link: l2,
+                offset_m: 0.0,
+            },
+        );
+        assert_eq!((bs.link_aoi_slots(l), bs.link_aoi_slots(l2)), (2.0, 0.0));
+        bs.detach(a);
+        assert_eq!(bs.mean_aoi_slots(), 2.0);
+        bs.advance();
+        assert_eq!(
+            (bs.aoi(b), bs.mean_aoi_slots(), bs.link_aoi_slots(l)),
+            (3, 3.0, 3.0)
+        );
     }
 
     #[test]

@@ -38,8 +38,10 @@ pub async fn run(
         let slot = cell.tick()?;
         let late = begun.saturating_duration_since(deadline.into_std());
         let took = begun.elapsed();
+        cell.metrics().slot_duration.observe(took.as_secs_f64());
         if late > period || took > period {
             cell.counters().slot_overruns.fetch_add(1, Relaxed);
+            cell.metrics().slot_overruns.inc();
             tracing::debug!(slot, ?late, ?took, "slot overran its budget");
         }
         if let Some(s) = started.take() {

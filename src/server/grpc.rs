@@ -4,6 +4,7 @@
 //! runs one synchronous cell operation, and maps the outcome onto a status: INVALID_ARGUMENT,
 //! NOT_FOUND, ALREADY_EXISTS, FAILED_PRECONDITION (with the reason), UNAVAILABLE while shutting
 //! down. Internal errors are logged and answered with a fixed message, never their detail.
+//! Every call is counted by method and final status code in `agdrp_grpc_requests_total`.
 
 use super::config::CellError;
 use super::ops::Report;
@@ -24,6 +25,16 @@ pub struct Service {
 impl Service {
     pub fn new(cell: CellHandle) -> Self {
         Service { cell }
+    }
+
+    /// Counts a call's outcome in `agdrp_grpc_requests_total`.
+    fn counted<T>(&self, method: &'static str, r: Result<T, Status>) -> Result<T, Status> {
+        let code = match &r {
+            Ok(_) => tonic::Code::Ok,
+            Err(s) => s.code(),
+        };
+        self.cell.metrics().grpc(method, code);
+        r
     }
 }
 
@@ -66,9 +77,8 @@ fn one_report(cell: &CellHandle, r: &pb::ReportRequest) -> Result<pb::ReportResp
 
 type GrantStream = Pin<Box<dyn Stream<Item = Result<pb::Grant, Status>> + Send + 'static>>;
 
-#[tonic::async_trait]
-impl BaseStation for Service {
-    async fn attach(
+impl Service {
+    async fn attach_call(
         &self,
         req: Request<pb::AttachRequest>,
     ) -> Result<Response<pb::AttachResponse>, Status> {
@@ -86,12 +96,10 @@ impl BaseStation for Service {
         }))
     }
 
-    type GrantsStream = GrantStream;
-
-    async fn grants(
+    async fn grants_call(
         &self,
         req: Request<pb::GrantsRequest>,
-    ) -> Result<Response<Self::GrantsStream>, Status> {
+    ) -> Result<Response<GrantStream>, Status> {
         let id = req.into_inner().vehicle_id;
         let rx = self.cell.subscribe(&id).map_err(status)?;
         let stream = tokio_stream::wrappers::ReceiverStream::new(rx).map(|g| {
@@ -104,7 +112,7 @@ impl BaseStation for Service {
         Ok(Response::new(Box::pin(stream)))
     }
 
-    async fn report(
+    async fn report_call(
         &self,
         req: Request<pb::ReportRequest>,
     ) -> Result<Response<pb::ReportResponse>, Status> {
@@ -113,7 +121,7 @@ impl BaseStation for Service {
             .map_err(status)
     }
 
-    async fn report_stream(
+    async fn report_stream_call(
         &self,
         req: Request<Streaming<pb::ReportRequest>>,
     ) -> Result<Response<pb::ReportStreamResponse>, Status> {
@@ -138,7 +146,7 @@ impl BaseStation for Service {
         }))
     }
 
-    async fn next_hop(
+    async fn next_hop_call(
         &self,
         req: Request<pb::NextHopRequest>,
     ) -> Result<Response<pb::NextHopResponse>, Status> {
@@ -160,7 +168,7 @@ impl BaseStation for Service {
         }))
     }
 
-    async fn detach(
+    async fn detach_call(
         &self,
         req: Request<pb::DetachRequest>,
     ) -> Result<Response<pb::DetachResponse>, Status> {
@@ -168,5 +176,58 @@ impl BaseStation for Service {
         self.cell.detach(&id).map_err(status)?;
         tracing::debug!(vehicle = %id, "detached");
         Ok(Response::new(pb::DetachResponse {}))
+    }
+}
+
+#[tonic::async_trait]
+impl BaseStation for Service {
+    async fn attach(
+        &self,
+        req: Request<pb::AttachRequest>,
+    ) -> Result<Response<pb::AttachResponse>, Status> {
+        let r = self.attach_call(req).await;
+        self.counted("Attach", r)
+    }
+
+    type GrantsStream = GrantStream;
+
+    async fn grants(
+        &self,
+        req: Request<pb::GrantsRequest>,
+    ) -> Result<Response<Self::GrantsStream>, Status> {
+        let r = self.grants_call(req).await;
+        self.counted("Grants", r)
+    }
+
+    async fn report(
+        &self,
+        req: Request<pb::ReportRequest>,
+    ) -> Result<Response<pb::ReportResponse>, Status> {
+        let r = self.report_call(req).await;
+        self.counted("Report", r)
+    }
+
+    async fn report_stream(
+        &self,
+        req: Request<Streaming<pb::ReportRequest>>,
+    ) -> Result<Response<pb::ReportStreamResponse>, Status> {
+        let r = self.report_stream_call(req).await;
+        self.counted("ReportStream", r)
+    }
+
+    async fn next_hop(
+        &self,
+        req: Request<pb::NextHopRequest>,
+    ) -> Result<Response<pb::NextHopResponse>, Status> {
+        let r = self.next_hop_call(req).await;
+        self.counted("NextHop", r)
+    }
+
+    async fn detach(
+        &self,
+        req: Request<pb::DetachRequest>,
+    ) -> Result<Response<pb::DetachResponse>, Status> {
+        let r = self.detach_call(req).await;
+        self.counted("Detach", r)
     }
 }

@@ -6,10 +6,15 @@
 //! the clock has run its first slot, SERVING while it runs, and NOT_SERVING again as soon as
 //! shutdown begins; then the server stops accepting, ends the grant streams, and gives in-flight
 //! calls a bounded grace to finish.
+//!
+//! With an HTTP listener ([`Listeners::bind_with_http`]) it also serves `/metrics` ([`metrics`]),
+//! `/healthz` and `/readyz` ([`http`]); that listener stops with the gRPC one.
 
 pub mod clock;
 pub mod config;
 pub mod grpc;
+pub mod http;
+pub mod metrics;
 pub mod ops;
 pub mod state;
 #[cfg(test)]
@@ -21,7 +26,9 @@ pub use state::CellHandle;
 use crate::api::pb::base_station_server::BaseStationServer;
 use std::future::Future;
 use std::net::SocketAddr;
+use std::sync::atomic::AtomicBool;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::Arc;
 use tokio::net::TcpListener;
 use tokio::sync::watch;
 use tonic_health::ServingStatus;
@@ -32,13 +39,24 @@ pub const MAX_REQUEST_BYTES: usize = 64 * 1024;
 /// The sockets the server serves on, bound by the caller.
 pub struct Listeners {
     pub grpc: TcpListener,
+    /// The operations HTTP listener (`/metrics`, `/healthz`, `/readyz`), if any.
+    pub http: Option<TcpListener>,
 }
 
 impl Listeners {
-    /// Binds the gRPC listener (`127.0.0.1:0` picks a free port).
+    /// Binds the gRPC listener only (`127.0.0.1:0` picks a free port).
     pub async fn bind(grpc: SocketAddr) -> std::io::Result<Self> {
         Ok(Listeners {
             grpc: TcpListener::bind(grpc).await?,
+            http: None,
+        })
+    }
+
+    /// Binds the gRPC and the HTTP listeners (port 0 picks a free port for either).
+    pub async fn bind_with_http(grpc: SocketAddr, http: SocketAddr) -> std::io::Result<Self> {
+        Ok(Listeners {
+            grpc: TcpListener::bind(grpc).await?,
+            http: Some(TcpListener::bind(http).await?),
         })
     }
 
@@ -46,13 +64,29 @@ impl Listeners {
     pub fn grpc_addr(&self) -> std::io::Result<SocketAddr> {
         self.grpc.local_addr()
     }
+
+    /// The address the HTTP listener is bound to (`None` without one).
+    pub fn http_addr(&self) -> std::io::Result<Option<SocketAddr>> {
+        self.http.as_ref().map(TcpListener::local_addr).transpose()
+    }
 }
 
 const SERVICE: &str = "agdrp.v1.BaseStation";
 
-async fn set_health(h: &tonic_health::server::HealthReporter, s: ServingStatus) {
-    h.set_service_status("", s).await;
-    h.set_service_status(SERVICE, s).await;
+/// The gRPC health reporter and its mirror for `/readyz`.
+#[derive(Clone)]
+struct Health {
+    reporter: tonic_health::server::HealthReporter,
+    serving: Arc<AtomicBool>,
+}
+
+async fn set_health(h: &Health, s: ServingStatus) {
+    h.serving.store(
+        s == ServingStatus::Serving,
+        std::sync::atomic::Ordering::Release,
+    );
+    h.reporter.set_service_status("", s).await;
+    h.reporter.set_service_status(SERVICE, s).await;
 }
 
 /// Runs the server until `shutdown` resolves, then drains and returns.
@@ -71,7 +105,11 @@ pub async fn run_cell(
     listeners: Listeners,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), ServerError> {
-    let (health, health_service) = tonic_health::server::health_reporter();
+    let (reporter, health_service) = tonic_health::server::health_reporter();
+    let health = Health {
+        reporter,
+        serving: Arc::new(AtomicBool::new(false)),
+    };
     set_health(&health, ServingStatus::NotServing).await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(crate::api::FILE_DESCRIPTOR_SET)
@@ -117,6 +155,22 @@ pub async fn run_cell(
             let _ = draining_tx.send(true);
         }
     };
+    let http = match listeners.http {
+        Some(l) => {
+            let http_addr = l.local_addr()?;
+            let app = http::router(cell.clone(), health.serving.clone());
+            let mut draining = draining_rx.clone();
+            tracing::info!(addr = %http_addr, "HTTP listening");
+            Some(tokio::spawn(async move {
+                axum::serve(l, app)
+                    .with_graceful_shutdown(async move {
+                        let _ = draining.wait_for(|d| *d).await;
+                    })
+                    .await
+            }))
+        }
+        None => None,
+    };
     let bs = BaseStationServer::new(grpc::Service::new(cell.clone()))
         .max_decoding_message_size(MAX_REQUEST_BYTES);
     tracing::info!(%addr, "gRPC listening");
@@ -139,6 +193,18 @@ pub async fn run_cell(
             Ok(())
         }
     };
+    if let Some(mut http) = http {
+        // The gRPC side has drained (or its grace ran out); give HTTP what is left of it.
+        match tokio::time::timeout(grace, &mut http).await {
+            Ok(Ok(Ok(()))) => {}
+            Ok(Ok(Err(e))) => tracing::error!(error = %e, "HTTP server failed"),
+            Ok(Err(e)) => tracing::error!(error = %e, "HTTP server panicked"),
+            Err(_) => {
+                tracing::warn!(?grace, "HTTP shutdown grace expired; closing connections");
+                http.abort();
+            }
+        }
+    }
     let _ = stop_clock.send(true);
     if let Err(e) = clock.await {
         tracing::error!(error = %e, "slot clock panicked");

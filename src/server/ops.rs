@@ -8,6 +8,7 @@
 //! estimate of the chosen link and the T̂ shortest-path cost of the rest of the route.
 
 use super::config::CellError;
+use super::metrics::RefusalReason;
 use super::state::{describe, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
@@ -44,8 +45,9 @@ pub struct Hop {
     pub policy: &'static str,
 }
 
-fn refuse(counted: &CellHandle, reason: String) -> CellError {
+fn refuse(counted: &CellHandle, why: RefusalReason, reason: String) -> CellError {
     counted.counters().reports_refused.fetch_add(1, Relaxed);
+    counted.metrics().refused(why);
     CellError::FailedPrecondition(reason)
 }
 
@@ -70,6 +72,7 @@ impl CellHandle {
                 if r.seq <= last {
                     return Err(refuse(
                         self,
+                        RefusalReason::StaleSeq,
                         format!(
                             "sequence number {} is not above the last accepted one ({last})",
                             r.seq
@@ -82,6 +85,7 @@ impl CellHandle {
             if skew > window {
                 return Err(refuse(
                     self,
+                    RefusalReason::TimestampWindow,
                     format!(
                         "vehicle_time_ms {} is {skew} ms from the server clock (window ±{window} ms)",
                         r.vehicle_time_ms
@@ -97,12 +101,14 @@ impl CellHandle {
             if r.slot > current || !c.started {
                 return Err(refuse(
                     self,
+                    RefusalReason::SlotNotStarted,
                     format!("slot {} has not started (current slot {current})", r.slot),
                 ));
             }
             if current - r.slot > grace {
                 return Err(refuse(
                     self,
+                    RefusalReason::GrantExpired,
                     format!(
                         "the grants of slot {} have expired (current slot {current}, grace {grace})",
                         r.slot
@@ -120,6 +126,7 @@ impl CellHandle {
                     if *used {
                         return Err(refuse(
                             self,
+                            RefusalReason::GrantUsed,
                             format!("RB {} of slot {} was already reported on", r.rb, r.slot),
                         ));
                     }
@@ -128,12 +135,14 @@ impl CellHandle {
                 _ if r.rb as usize >= rbs => {
                     return Err(refuse(
                         self,
+                        RefusalReason::NoSuchRb,
                         format!("RB {} does not exist (the cell has {rbs} RBs)", r.rb),
                     ))
                 }
                 _ => {
                     return Err(refuse(
                         self,
+                        RefusalReason::NoGrant,
                         format!(
                             "RB {} was not granted to this vehicle in slot {}",
                             r.rb, r.slot
@@ -149,6 +158,7 @@ impl CellHandle {
             (e.index, e.destination, aoi)
         };
         self.counters().reports_accepted.fetch_add(1, Relaxed);
+        self.metrics().reports_accepted.inc();
         let arrived = r.position == Position::At(destination);
         if arrived {
             self.arrive(id, index)?;
@@ -163,8 +173,18 @@ impl CellHandle {
         Ok(())
     }
 
-    /// The next hop for `id` standing at the intersection named `at`.
+    /// The next hop for `id` standing at the intersection named `at` (timed into
+    /// `agdrp_next_hop_duration_seconds`, refusals included).
     pub fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
+        let begun = Instant::now();
+        let r = self.next_hop_untimed(id, at);
+        self.metrics()
+            .next_hop_duration
+            .observe(begun.elapsed().as_secs_f64());
+        r
+    }
+
+    fn next_hop_untimed(&self, id: &str, at: &str) -> Result<Hop, CellError> {
         let net = self.network();
         let at = convert::intersection(net, "at", at)?;
         let (index, destination) = {
@@ -236,6 +256,7 @@ impl CellHandle {
         c.bs.set_next_hop(index, next);
         drop(guard);
         self.counters().next_hops.fetch_add(1, Relaxed);
+        self.metrics().decisions.with_label_values(&[policy]).inc();
         Ok(Hop {
             arrived: false,
             next: Some((next, link)),

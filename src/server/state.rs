@@ -64,7 +64,7 @@ pub(super) struct Cell {
     pub closed: bool,
 }
 
-/// Counters, readable at any time (the metrics endpoint will export them).
+/// Counters, readable at any time (`/metrics` exports them through [`super::metrics`]).
 #[derive(Debug, Default)]
 pub struct Counters {
     pub slots: AtomicU64,
@@ -88,6 +88,7 @@ pub(super) struct Inner {
     pub counters: Counters,
     pub sessions: AtomicU64,
     pub epoch: u128,
+    pub metrics: super::metrics::Metrics,
 }
 
 /// A cloneable handle on the live cell.
@@ -140,6 +141,14 @@ impl CellHandle {
             started: false,
             closed: false,
         };
+        let roads: Vec<String> = (0..network.num_roads())
+            .map(|r| {
+                network
+                    .road_name(crate::model::RoadId::from_index(r))
+                    .to_owned()
+            })
+            .collect();
+        let metrics = super::metrics::Metrics::new(&roads, cell.router.name());
         let epoch = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
@@ -152,6 +161,7 @@ impl CellHandle {
             counters: Counters::default(),
             sessions: AtomicU64::new(0),
             epoch,
+            metrics,
         })))
     }
 
@@ -163,6 +173,10 @@ impl CellHandle {
     }
     pub fn counters(&self) -> &Counters {
         &self.0.counters
+    }
+    /// The cell's Prometheus metrics.
+    pub fn metrics(&self) -> &super::metrics::Metrics {
+        &self.0.metrics
     }
     /// Vehicles attached now.
     pub fn attached(&self) -> usize {
@@ -362,6 +376,10 @@ impl CellHandle {
             .counters
             .grants
             .fetch_add(c.grants.len() as u64, Relaxed);
+        inner
+            .metrics
+            .rb_utilisation
+            .set(c.grants.len() as f64 / inner.rbs.max(1) as f64);
         Ok(slot)
     }
 

@@ -433,7 +433,11 @@ impl Environment {
                 active: active_before,
                 arrived: self.veh.len() - active,
                 // Undefined (NaN, skipped by plots) once no CV is left.
-                mean_aoi_slots: if active_before > 0 { aoi_before } else { f64::NAN },
+                mean_aoi_slots: if active_before > 0 {
+                    aoi_before
+                } else {
+                    f64::NAN
+                },
                 mean_road_travel_time_s: mean_tt,
                 mean_road_aoi_slots: mean_road_aoi,
                 rbs_granted: action.grants.len(),

@@ -1,0 +1,312 @@
+//! Prometheus metrics of the live cell, in a private [`Registry`] per cell.
+//!
+//! Counters and histograms are updated on the code paths that move them (a report, a next hop,
+//! a slot, a gRPC call); the gauges that describe the cell's state — attached vehicles, mean AoI
+//! and its bound, and the per-road estimates — are refreshed from the [`BsView`] at scrape time
+//! ([`CellHandle::render_metrics`]), so they are never staler than the last slot. Every name has
+//! the `agdrp_` prefix and a base unit; no label carries a vehicle id (roads are bounded by the
+//! network). The list, with meanings, is in docs/API.md.
+
+use super::state::CellHandle;
+use crate::model::{Position, RoadId, VehicleId};
+use prometheus::{
+    Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
+    Registry, TextEncoder,
+};
+
+/// Why a report was refused (the `reason` label of `agdrp_reports_refused_total`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RefusalReason {
+    /// The sequence number is not above the last accepted one.
+    StaleSeq,
+    /// The vehicle timestamp is outside the report window.
+    TimestampWindow,
+    /// The report names a slot that has not started.
+    SlotNotStarted,
+    /// The slot's grants are older than the grant grace.
+    GrantExpired,
+    /// The granted RB was already reported on.
+    GrantUsed,
+    /// The RB index is beyond the cell's RBs.
+    NoSuchRb,
+    /// The RB was not granted to this vehicle in that slot.
+    NoGrant,
+}
+
+impl RefusalReason {
+    pub const ALL: [RefusalReason; 7] = [
+        RefusalReason::StaleSeq,
+        RefusalReason::TimestampWindow,
+        RefusalReason::SlotNotStarted,
+        RefusalReason::GrantExpired,
+        RefusalReason::GrantUsed,
+        RefusalReason::NoSuchRb,
+        RefusalReason::NoGrant,
+    ];
+
+    /// The label value.
+    pub fn label(self) -> &'static str {
+        match self {
+            RefusalReason::StaleSeq => "stale_seq",
+            RefusalReason::TimestampWindow => "timestamp_window",
+            RefusalReason::SlotNotStarted => "slot_not_started",
+            RefusalReason::GrantExpired => "grant_expired",
+            RefusalReason::GrantUsed => "grant_used",
+            RefusalReason::NoSuchRb => "no_such_rb",
+            RefusalReason::NoGrant => "no_grant",
+        }
+    }
+}
+
+/// The gRPC methods of `agdrp.v1.BaseStation` (the `method` label).
+pub const GRPC_METHODS: [&str; 6] = [
+    "Attach",
+    "Grants",
+    "Report",
+    "ReportStream",
+    "NextHop",
+    "Detach",
+];
+
+/// The canonical name of a gRPC status code (the `code` label).
+pub fn grpc_code_name(code: tonic::Code) -> &'static str {
+    use tonic::Code::*;
+    match code {
+        Ok => "OK",
+        Cancelled => "CANCELLED",
+        Unknown => "UNKNOWN",
+        InvalidArgument => "INVALID_ARGUMENT",
+        DeadlineExceeded => "DEADLINE_EXCEEDED",
+        NotFound => "NOT_FOUND",
+        AlreadyExists => "ALREADY_EXISTS",
+        PermissionDenied => "PERMISSION_DENIED",
+        ResourceExhausted => "RESOURCE_EXHAUSTED",
+        FailedPrecondition => "FAILED_PRECONDITION",
+        Aborted => "ABORTED",
+        OutOfRange => "OUT_OF_RANGE",
+        Unimplemented => "UNIMPLEMENTED",
+        Internal => "INTERNAL",
+        Unavailable => "UNAVAILABLE",
+        DataLoss => "DATA_LOSS",
+        Unauthenticated => "UNAUTHENTICATED",
+    }
+}
+
+/// Buckets of the next-hop latency, in seconds: 50 µs … 100 ms.
+pub const NEXT_HOP_BUCKETS: [f64; 12] = [
+    50e-6, 100e-6, 200e-6, 350e-6, 500e-6, 750e-6, 1e-3, 2e-3, 5e-3, 10e-3, 25e-3, 100e-3,
+];
+
+/// Buckets of a slot's tick duration, in seconds: 10 µs … 1 s.
+pub const SLOT_BUCKETS: [f64; 14] = [
+    10e-6, 25e-6, 50e-6, 100e-6, 250e-6, 500e-6, 1e-3, 2.5e-3, 5e-3, 10e-3, 25e-3, 100e-3, 250e-3,
+    1.0,
+];
+
+/// Every metric of one cell.
+pub struct Metrics {
+    registry: Registry,
+    pub attached: IntGauge,
+    pub reports_accepted: IntCounter,
+    pub reports_refused: IntCounterVec,
+    pub next_hop_duration: Histogram,
+    pub decisions: IntCounterVec,
+    pub policy_fallbacks: IntCounter,
+    pub road_aoi: GaugeVec,
+    pub road_flow: GaugeVec,
+    pub road_travel_time: GaugeVec,
+    pub rb_utilisation: Gauge,
+    pub slot_duration: Histogram,
+    pub slot_overruns: IntCounter,
+    pub mean_aoi: Gauge,
+    pub aoi_bound: Gauge,
+    pub grpc_requests: IntCounterVec,
+}
+
+fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
+    r.register(Box::new(m.clone()))
+        .expect("metric names are unique and valid");
+    m
+}
+
+impl Metrics {
+    /// Registers every metric; `policy` is the router's name (pre-created at 0, as are every
+    /// refusal reason, every road and every gRPC method × OK).
+    pub fn new(roads: &[String], policy: &str) -> Self {
+        let r = Registry::new();
+        let counter =
+            |name: &str, help: &str| reg(&r, IntCounter::new(name, help).expect("valid metric"));
+        let counter_vec = |name: &str, help: &str, labels: &[&str]| {
+            reg(
+                &r,
+                IntCounterVec::new(Opts::new(name, help), labels).expect("valid metric"),
+            )
+        };
+        let gauge = |name: &str, help: &str| reg(&r, Gauge::new(name, help).expect("valid metric"));
+        let road_gauge = |name: &str, help: &str| {
+            reg(
+                &r,
+                GaugeVec::new(Opts::new(name, help), &["road"]).expect("valid metric"),
+            )
+        };
+        let histogram = |name: &str, help: &str, buckets: &[f64]| {
+            reg(
+                &r,
+                Histogram::with_opts(HistogramOpts::new(name, help).buckets(buckets.to_vec()))
+                    .expect("valid metric"),
+            )
+        };
+        let m = Metrics {
+            attached: reg(
+                &r,
+                IntGauge::new("agdrp_attached_vehicles", "Vehicles attached to the cell now.")
+                    .expect("valid metric"),
+            ),
+            reports_accepted: counter(
+                "agdrp_reports_accepted_total",
+                "Position reports accepted (each reset the vehicle's AoI).",
+            ),
+            reports_refused: counter_vec(
+                "agdrp_reports_refused_total",
+                "Position reports refused, by reason.",
+                &["reason"],
+            ),
+            next_hop_duration: histogram(
+                "agdrp_next_hop_duration_seconds",
+                "Time to answer a next-hop request inside the cell (routing and estimates).",
+                &NEXT_HOP_BUCKETS,
+            ),
+            decisions: counter_vec(
+                "agdrp_decisions_total",
+                "Next-hop routing decisions made, by the policy that made them.",
+                &["policy"],
+            ),
+            policy_fallbacks: counter(
+                "agdrp_policy_fallbacks_total",
+                "Next hops answered by the fallback policy instead of the configured one.",
+            ),
+            road_aoi: road_gauge(
+                "agdrp_road_aoi_slots",
+                "Road AoI as the BS sees it: sum of the AoI of the CVs it places on the road (both directions), in slots.",
+            ),
+            road_flow: road_gauge(
+                "agdrp_road_estimated_flow",
+                "Estimated flow F-hat of the road: CVs the BS places on it (both directions).",
+            ),
+            road_travel_time: road_gauge(
+                "agdrp_road_estimated_travel_time_seconds",
+                "Estimated travel time T-hat of the road, mean of its two directions, in seconds.",
+            ),
+            rb_utilisation: gauge(
+                "agdrp_rb_utilisation_ratio",
+                "RBs granted in the last slot over the cell's RBs.",
+            ),
+            slot_duration: histogram(
+                "agdrp_slot_duration_seconds",
+                "Wall time of one slot's work (advance, schedule, check, push grants).",
+                &SLOT_BUCKETS,
+            ),
+            slot_overruns: counter(
+                "agdrp_slot_overruns_total",
+                "Slots that started more than one period late or took longer than one period.",
+            ),
+            mean_aoi: gauge(
+                "agdrp_mean_aoi_slots",
+                "Mean AoI of the attached vehicles, in slots.",
+            ),
+            aoi_bound: gauge(
+                "agdrp_aoi_bound_slots",
+                "Least mean AoI any scheduler can hold with the attached vehicles and the cell's RBs, (V/N - 1)/2, in slots.",
+            ),
+            grpc_requests: counter_vec(
+                "agdrp_grpc_requests_total",
+                "agdrp.v1.BaseStation calls, by method and status code.",
+                &["method", "code"],
+            ),
+            registry: r,
+        };
+        for reason in RefusalReason::ALL {
+            m.reports_refused.with_label_values(&[reason.label()]);
+        }
+        m.decisions.with_label_values(&[policy]);
+        for road in roads {
+            m.road_aoi.with_label_values(&[road.as_str()]);
+            m.road_flow.with_label_values(&[road.as_str()]);
+            m.road_travel_time.with_label_values(&[road.as_str()]);
+        }
+        for method in GRPC_METHODS {
+            m.grpc_requests.with_label_values(&[method, "OK"]);
+        }
+        m
+    }
+
+    /// Counts one refused report.
+    pub fn refused(&self, reason: RefusalReason) {
+        self.reports_refused
+            .with_label_values(&[reason.label()])
+            .inc();
+    }
+
+    /// Counts one gRPC call that ended with `code`.
+    pub fn grpc(&self, method: &'static str, code: tonic::Code) {
+        self.grpc_requests
+            .with_label_values(&[method, grpc_code_name(code)])
+            .inc();
+    }
+
+    /// The registry's text exposition.
+    fn encode(&self) -> String {
+        let mut buf = Vec::new();
+        // Encoding our own well-formed families into a Vec cannot fail.
+        let _ = TextEncoder::new().encode(&self.registry.gather(), &mut buf);
+        String::from_utf8(buf).unwrap_or_default()
+    }
+}
+
+impl CellHandle {
+    /// Refreshes the state gauges from the BS's view and renders every metric in the Prometheus
+    /// text format (version 0.0.4).
+    pub fn render_metrics(&self) -> String {
+        let m = self.metrics();
+        m.attached.set(self.attached() as i64);
+        let net = self.network();
+        if let Ok(mut guard) = self.cell() {
+            let c = &mut *guard;
+            let active = c.bs.active_count();
+            // One pass over the CVs with each age clamped at 0: between a report and the next
+            // slot the BS's incremental sums count a fresh CV as −1 (its age starts next slot).
+            let mut total = 0u64;
+            let mut road_aoi = vec![0u64; net.num_roads()];
+            for (i, v) in c.bs.vehicles().iter().enumerate() {
+                if !v.active {
+                    continue;
+                }
+                let a = c.bs.aoi(VehicleId::from_index(i));
+                total += a;
+                if let Position::On { link, .. } = v.reported {
+                    road_aoi[link.index() / 2] += a;
+                }
+            }
+            m.mean_aoi.set(if active == 0 {
+                0.0
+            } else {
+                total as f64 / active as f64
+            });
+            m.aoi_bound
+                .set(crate::model::aoi::aoi_bound_slots(active, self.0.rbs));
+            c.bs.estimate_all(net, &mut c.estimates);
+            for (r, aoi) in road_aoi.iter().enumerate() {
+                let name = net.road_name(RoadId::from_index(r));
+                let (ef, er) = (c.estimates[2 * r], c.estimates[2 * r + 1]);
+                m.road_aoi.with_label_values(&[name]).set(*aoi as f64);
+                m.road_flow
+                    .with_label_values(&[name])
+                    .set(ef.flow + er.flow);
+                m.road_travel_time
+                    .with_label_values(&[name])
+                    .set((ef.travel_time_s + er.travel_time_s) / 2.0);
+            }
+        }
+        m.encode()
+    }
+}

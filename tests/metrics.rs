@@ -1,0 +1,360 @@
+//! The operations HTTP listener of the real server in-process on 127.0.0.1:0: `/healthz`,
+//! `/readyz` and a `/metrics` scrape after real gRPC traffic, and `promtool check metrics` on
+//! that scrape (promtool comes from Debian's `prometheus` package: `scripts/install-test-deps`).
+//!
+//! Same set-up as tests/server.rs: the `tiny` scenario (2×3 grid, 2 RBs), 100 ms slots run 10×
+//! fast, every await bounded by [`within`], no fixed sleeps.
+
+use agdrp::api::pb;
+use agdrp::api::pb::base_station_client::BaseStationClient;
+use agdrp::api::pb::report_request::Position;
+use agdrp::cli::load_scenario;
+use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+use tonic::{Code, Streaming};
+
+const LIMIT: Duration = Duration::from_secs(10);
+
+async fn within<T>(f: impl Future<Output = T>) -> T {
+    tokio::time::timeout(LIMIT, f)
+        .await
+        .expect("timed out after 10 s")
+}
+
+fn config() -> ServerConfig {
+    let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
+    cfg.slot_ms = 100.0;
+    cfg.time_scale = 10.0;
+    cfg.grant_grace_slots = 50;
+    cfg.shutdown_grace = Duration::from_millis(500);
+    cfg
+}
+
+struct Server {
+    grpc: SocketAddr,
+    http: SocketAddr,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<(), ServerError>>,
+}
+
+impl Server {
+    async fn start() -> Server {
+        let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
+        let listeners = Listeners::bind_with_http(any, any).await.unwrap();
+        let grpc = listeners.grpc_addr().unwrap();
+        let http = listeners.http_addr().unwrap().expect("an HTTP listener");
+        let (tx, rx) = oneshot::channel::<()>();
+        let task = tokio::spawn(agdrp::server::run(config(), listeners, async {
+            let _ = rx.await;
+        }));
+        Server {
+            grpc,
+            http,
+            stop: Some(tx),
+            task,
+        }
+    }
+
+    async fn client(&self) -> BaseStationClient<Channel> {
+        within(BaseStationClient::connect(format!("http://{}", self.grpc)))
+            .await
+            .unwrap()
+    }
+
+    /// Waits (bounded) until `/readyz` answers 200.
+    async fn ready(&self) {
+        within(async {
+            loop {
+                if get(self.http, "/readyz").await.0 == 200 {
+                    return;
+                }
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+        })
+        .await
+    }
+
+    async fn shutdown(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        within(self.task).await.unwrap().unwrap();
+    }
+}
+
+/// One HTTP/1.1 GET over a fresh connection: (status, content type, body).
+async fn get(addr: SocketAddr, path: &str) -> (u16, String, String) {
+    within(async {
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let req = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
+        s.write_all(req.as_bytes()).await.unwrap();
+        let mut raw = Vec::new();
+        s.read_to_end(&mut raw).await.unwrap();
+        let text = String::from_utf8(raw).expect("UTF-8 response");
+        let (head, body) = text.split_once("\r\n\r\n").expect("a complete response");
+        let status = head
+            .split(' ')
+            .nth(1)
+            .and_then(|c| c.parse().ok())
+            .expect("a status line");
+        let content_type = head
+            .lines()
+            .find_map(|l| {
+                let (k, v) = l.split_once(':')?;
+                k.eq_ignore_ascii_case("content-type")
+                    .then(|| v.trim().to_owned())
+            })
+            .unwrap_or_default();
+        (status, content_type, body.to_owned())
+    })
+    .await
+}
+
+/// The value of the sample `series` (name plus labels exactly as exposed) in a scrape.
+fn sample(scrape: &str, series: &str) -> f64 {
+    scrape
+        .lines()
+        .find_map(|l| {
+            let (name, value) = l.rsplit_once(' ')?;
+            (name == series).then(|| value.parse::<f64>().unwrap())
+        })
+        .unwrap_or_else(|| panic!("{series} not in the scrape:\n{scrape}"))
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_millis() as i64
+}
+
+fn report(id: &str, g: &pb::Grant, seq: u64, position: Position) -> pb::ReportRequest {
+    pb::ReportRequest {
+        vehicle_id: id.into(),
+        position: Some(position),
+        speed_mps: 10.0,
+        vehicle_time_ms: now_ms(),
+        slot: g.slot,
+        rb: g.rb,
+        seq,
+    }
+}
+
+async fn next_grant(s: &mut Streaming<pb::Grant>) -> pb::Grant {
+    within(s.message())
+        .await
+        .unwrap()
+        .expect("grant stream ended")
+}
+
+/// Attach, grants, two good reports (at the origin, then on the chosen link), a refused report
+/// (stale sequence number) and a next hop, on a fresh server; returns (server, scrape).
+async fn scrape_after_traffic() -> (Server, String) {
+    let server = Server::start().await;
+    server.ready().await;
+    let mut c = server.client().await;
+    within(c.attach(pb::AttachRequest {
+        vehicle_id: "car-1".into(),
+        origin: "r0c0".into(),
+        destination: "r1c2".into(),
+    }))
+    .await
+    .unwrap();
+    let mut stream = within(c.grants(pb::GrantsRequest {
+        vehicle_id: "car-1".into(),
+    }))
+    .await
+    .unwrap()
+    .into_inner();
+    let at = Position::AtIntersection(pb::AtIntersection {
+        name: "r0c0".into(),
+    });
+    let g = next_grant(&mut stream).await;
+    within(c.report(report("car-1", &g, 1, at))).await.unwrap();
+    let h = within(c.next_hop(pb::NextHopRequest {
+        vehicle_id: "car-1".into(),
+        at: "r0c0".into(),
+    }))
+    .await
+    .unwrap()
+    .into_inner();
+    let on = Position::OnLink(pb::OnLink {
+        link_id: h.link.clone(),
+        offset_m: 1.0,
+    });
+    let g2 = loop {
+        let g2 = next_grant(&mut stream).await;
+        if g2.slot > g.slot {
+            break g2;
+        }
+    };
+    within(c.report(report("car-1", &g2, 2, on.clone())))
+        .await
+        .unwrap();
+    let refused = within(c.report(report("car-1", &g2, 2, on)))
+        .await
+        .unwrap_err();
+    assert_eq!(refused.code(), Code::FailedPrecondition, "{refused:?}");
+    let (status, content_type, body) = get(server.http, "/metrics").await;
+    assert_eq!(status, 200, "{body}");
+    assert!(content_type.starts_with("text/plain"), "{content_type}");
+    drop(stream);
+    (server, body)
+}
+
+#[tokio::test]
+async fn healthz_and_readyz_follow_the_process_and_the_grpc_health() {
+    let server = Server::start().await;
+    let (status, _, body) = get(server.http, "/healthz").await;
+    assert_eq!(status, 200, "{body}");
+    server.ready().await;
+    assert_eq!(get(server.http, "/nope").await.0, 404);
+    let http = server.http;
+    server.shutdown().await;
+    assert!(
+        tokio::net::TcpStream::connect(http).await.is_err(),
+        "the HTTP listener stops with the gRPC one"
+    );
+
+    // Not SERVING (before the first slot, or while draining) reads 503.
+    let cell = CellHandle::new(config()).unwrap();
+    let app = agdrp::server::http::router(cell, Arc::new(AtomicBool::new(false)));
+    let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = l.local_addr().unwrap();
+    let task = tokio::spawn(async move { axum::serve(l, app).await });
+    assert_eq!(get(addr, "/readyz").await.0, 503);
+    assert_eq!(get(addr, "/healthz").await.0, 200);
+    task.abort();
+}
+
+#[tokio::test]
+async fn metrics_move_with_traffic() {
+    let (server, m) = scrape_after_traffic().await;
+    assert_eq!(sample(&m, "agdrp_attached_vehicles"), 1.0);
+    assert_eq!(sample(&m, "agdrp_reports_accepted_total"), 2.0);
+    assert_eq!(
+        sample(&m, r#"agdrp_reports_refused_total{reason="stale_seq"}"#),
+        1.0
+    );
+    assert_eq!(
+        sample(&m, r#"agdrp_reports_refused_total{reason="no_grant"}"#),
+        0.0,
+        "every reason is exported from the start"
+    );
+    assert_eq!(sample(&m, "agdrp_next_hop_duration_seconds_count"), 1.0);
+    assert_eq!(
+        sample(&m, r#"agdrp_next_hop_duration_seconds_bucket{le="0.1"}"#),
+        1.0,
+        "a debug-build next hop on a 2x3 grid takes well under 100 ms"
+    );
+    assert!(
+        sample(
+            &m,
+            r#"agdrp_next_hop_duration_seconds_bucket{le="0.00005"}"#
+        ) <= 1.0
+    );
+    assert_eq!(
+        sample(&m, r#"agdrp_decisions_total{policy="aoi-aware"}"#),
+        1.0
+    );
+    assert_eq!(sample(&m, "agdrp_policy_fallbacks_total"), 0.0);
+    assert!(sample(&m, "agdrp_slot_duration_seconds_count") >= 2.0);
+    assert!(sample(&m, "agdrp_slot_overruns_total") >= 0.0);
+    // One vehicle, 2 RBs: round-robin grants it one RB a slot.
+    assert_eq!(sample(&m, "agdrp_rb_utilisation_ratio"), 0.5);
+    assert_eq!(sample(&m, "agdrp_aoi_bound_slots"), 0.0);
+    assert!(sample(&m, "agdrp_mean_aoi_slots") >= 0.0);
+    // The car was last reported on the first road of its route.
+    let road = m
+        .lines()
+        .filter(|l| l.starts_with("agdrp_road_estimated_flow{"))
+        .find(|l| l.ends_with(" 1"))
+        .unwrap_or_else(|| panic!("no road holds the car:\n{m}"));
+    let label = road.split('"').nth(1).unwrap();
+    assert!(
+        ["r0c0-r0c1", "r0c0-r1c0"].contains(&label),
+        "the car's road is {label:?}"
+    );
+    let tt = sample(
+        &m,
+        &format!(r#"agdrp_road_estimated_travel_time_seconds{{road="{label}"}}"#),
+    );
+    assert!(tt > 0.0, "{tt}");
+    sample(&m, &format!(r#"agdrp_road_aoi_slots{{road="{label}"}}"#));
+    assert_eq!(
+        m.lines()
+            .filter(|l| l.starts_with("agdrp_road_aoi_slots{"))
+            .count(),
+        7,
+        "one series per road of the 2x3 grid"
+    );
+    assert_eq!(
+        sample(
+            &m,
+            r#"agdrp_grpc_requests_total{code="OK",method="Report"}"#
+        ),
+        2.0
+    );
+    assert_eq!(
+        sample(
+            &m,
+            r#"agdrp_grpc_requests_total{code="FAILED_PRECONDITION",method="Report"}"#
+        ),
+        1.0
+    );
+    assert_eq!(
+        sample(
+            &m,
+            r#"agdrp_grpc_requests_total{code="OK",method="NextHop"}"#
+        ),
+        1.0
+    );
+    assert!(!m.contains("car-1"), "no vehicle id in any label");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn promtool_finds_the_scrape_clean() {
+    let promtool = std::env::var_os("PATH")
+        .and_then(|p| {
+            std::env::split_paths(&p)
+                .map(|d| d.join("promtool"))
+                .find(|f| f.is_file())
+        })
+        .unwrap_or_else(|| {
+            panic!(
+                "promtool is not on PATH: run scripts/install-test-deps \
+                 (installs Debian's prometheus package) and run the tests again"
+            )
+        });
+    let (server, scrape) = scrape_after_traffic().await;
+    server.shutdown().await;
+    let mut child = std::process::Command::new(&promtool)
+        .args(["check", "metrics"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("promtool starts");
+    {
+        use std::io::Write;
+        let mut stdin = child.stdin.take().unwrap();
+        stdin.write_all(scrape.as_bytes()).unwrap();
+    }
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(
+        out.status.success() && stdout.trim().is_empty() && stderr.trim().is_empty(),
+        "promtool check metrics: {}\nstdout: {stdout}\nstderr: {stderr}\nscrape:\n{scrape}",
+        out.status
+    );
+}
