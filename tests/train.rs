@@ -380,3 +380,21 @@ fn sigint_saves_a_checkpoint_that_resumes() {
     ]));
     assert_eq!(metrics_rows(&dir), done + 1);
 }
+
+/// The policy committed in `policies/` still loads with this code and routes every CV home.
+#[test]
+fn the_shipped_policy_loads_and_brings_every_paper_vehicle_home() {
+    let out = ok(agdrp(&[
+        "simulate",
+        "--policy",
+        "policies/sac-agdrp-per-vehicle-paper.safetensors",
+        "--scenario",
+        "paper",
+        "--seed",
+        "1001",
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["policy"], "sac-agdrp-per-vehicle");
+    assert_eq!(v["arrived"], 40, "{v}");
+}
