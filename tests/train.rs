@@ -234,33 +234,25 @@ fn bad_policy_files_and_mismatched_central_policies_are_clear_errors() {
         "--quiet",
     ]));
     assert!(e.contains("--resume"), "refuses to overwrite a run: {e}");
-    let e = err(agdrp(&[
-        "train",
-        "--out",
-        tmp.path().join("x").to_str().unwrap(),
-        "--set",
-        "gamma=7",
-        "--quiet",
-    ]));
-    assert!(e.contains("gamma"), "{e}");
-    let e = err(agdrp(&[
-        "train",
-        "--out",
-        tmp.path().join("y").to_str().unwrap(),
-        "--set",
-        "gama=0.5",
-        "--quiet",
-    ]));
-    assert!(e.contains("gama"), "{e}");
-    let e = err(agdrp(&[
-        "train",
-        "--out",
-        tmp.path().join("z").to_str().unwrap(),
-        "--device",
-        "tpu",
-        "--quiet",
-    ]));
-    assert!(e.contains("tpu"), "{e}");
+    // Bad hyperparameters and devices are refused before anything is written.
+    let bad: [(&str, [&str; 2], &str); 3] = [
+        ("x", ["--set", "gamma=7"], "gamma"),
+        ("y", ["--set", "gama=0.5"], "gama"),
+        ("z", ["--device", "tpu"], "tpu"),
+    ];
+    for (name, flag, needle) in bad {
+        let out = tmp.path().join(name);
+        let e = err(agdrp(&[
+            "train",
+            "--out",
+            out.to_str().unwrap(),
+            flag[0],
+            flag[1],
+            "--quiet",
+        ]));
+        assert!(e.contains(needle), "{e}");
+        assert!(!out.join("config.json").exists(), "{name}: nothing written");
+    }
 }
 
 /// A TorchScript actor traced with the bootstrap virtualenv's torch acts through `--policy`.
