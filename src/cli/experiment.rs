@@ -14,7 +14,7 @@
 
 use super::evaluate::{evaluate, load_policy, parse_seeds, Seeds};
 use super::load_scenario;
-use super::train::apply_overrides;
+use super::train::{apply_overrides, Knobs};
 use crate::agent::policy_file::scenario_sha256;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, EpisodeLog, Objective, TrainConfig, Trainer};
@@ -58,22 +58,10 @@ pub struct ExperimentArgs {
     /// Training seed (fleet draw of every training episode, network init, exploration).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Override one agent hyperparameter for all four runs, e.g. `--set gamma=0.95`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
-    /// Compute device for training and the learned policies.
-    #[arg(long, default_value = "auto")]
-    pub device: String,
-    /// libtorch CPU threads (as `agdrp train`).
-    #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
-    pub torch_threads: i32,
-    /// Per-vehicle: weight of the progress term in each CV's reward (as `agdrp train`).
-    #[arg(long, default_value_t = 1.0)]
-    pub progress_shaping: f64,
-    /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all; as
-    /// `agdrp train`).
-    #[arg(long, default_value_t = 4)]
-    pub idle_transitions: usize,
+    /// The training knobs of `agdrp train` (`--set` applies to all four runs; `--device` to
+    /// training and the learned policies).
+    #[command(flatten)]
+    pub knobs: Knobs,
     /// No progress bars (one line per training run instead).
     #[arg(long)]
     pub quiet: bool,
@@ -106,7 +94,7 @@ pub fn train_config(
     objective: Objective,
     args: &ExperimentArgs,
 ) -> anyhow::Result<TrainConfig> {
-    for s in &args.set {
+    for s in &args.knobs.set {
         let k = s.split_once('=').map_or(s.as_str(), |(k, _)| k).trim();
         if k == "algo" || k == "seed" {
             bail!("--set {k}: the experiment sets this itself (the algorithm per run; the seed with --seed)");
@@ -117,13 +105,8 @@ pub fn train_config(
         seed: args.seed,
         ..AgentConfig::default()
     };
-    let agent = apply_overrides(&agent, &args.set)?;
-    if !(args.progress_shaping.is_finite() && args.progress_shaping >= 0.0) {
-        bail!(
-            "--progress-shaping {}: must be finite and >= 0",
-            args.progress_shaping
-        );
-    }
+    let agent = apply_overrides(&agent, &args.knobs.set)?;
+    let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(
             "the agdrp objective needs reward.w_aoi > 0 in scenario {}",
@@ -140,8 +123,8 @@ pub fn train_config(
         scenario_sha256: scenario_sha256(scenario),
         scenario: scenario.clone(),
         agent,
-        progress_shaping: args.progress_shaping,
-        idle_transitions_per_step: (args.idle_transitions > 0).then_some(args.idle_transitions),
+        progress_shaping,
+        idle_transitions_per_step,
     })
 }
 
@@ -474,8 +457,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let argv: Vec<String> = std::env::args().collect();
     let command = shell_join(&argv);
     let scenario = load_scenario(&args.scenario)?;
-    let device = parse_device(&args.device)?;
-    tch::set_num_threads(args.torch_threads);
+    let device = parse_device(&args.knobs.device)?;
+    tch::set_num_threads(args.knobs.torch_threads);
     let seeds = args.eval_seeds.0.clone();
     let seeds_str = seeds_text(&seeds);
     let out = args.out.clone();
@@ -518,12 +501,17 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--steps-per-episode {}", args.steps_per_episode),
             format!("--seed {}", args.seed),
             format!("--checkpoint-every {CHECKPOINT_EVERY}"),
-            format!("--progress-shaping {}", args.progress_shaping),
-            format!("--idle-transitions {}", args.idle_transitions),
+            format!("--progress-shaping {}", args.knobs.progress_shaping),
+            format!("--idle-transitions {}", args.knobs.idle_transitions),
         ];
-        cmd.extend(args.set.iter().map(|s| format!("--set {}", shell_quote(s))));
-        cmd.push(format!("--device {}", shell_quote(&args.device)));
-        cmd.push(format!("--torch-threads {}", args.torch_threads));
+        cmd.extend(
+            args.knobs
+                .set
+                .iter()
+                .map(|s| format!("--set {}", shell_quote(s))),
+        );
+        cmd.push(format!("--device {}", shell_quote(&args.knobs.device)));
+        cmd.push(format!("--torch-threads {}", args.knobs.torch_threads));
         cmd.push(format!("--out {}", quote(&dir)));
         train_commands.push(cmd.join(" "));
 
@@ -597,7 +585,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             shell_quote(&spec),
             shell_quote(&args.scenario),
             seeds_str,
-            shell_quote(&args.device)
+            shell_quote(&args.knobs.device)
         );
         results.push(evaluate_policy(
             &mut env,
@@ -605,7 +593,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             &spec,
             row,
             &seeds,
-            &args.device,
+            &args.knobs.device,
             cmd,
         )?);
         bar.inc(1);
@@ -730,7 +718,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         "episodes": args.episodes,
         "steps_per_episode": args.steps_per_episode,
         "encoding": args.encoding.name(),
-        "device": args.device,
+        "device": args.knobs.device,
         "aoi_bound_slots": scenario.aoi_bound_slots(),
         "slot_ms": slot_ms,
         "runs": run_episodes.iter().map(|(n, e)| json!({"name": n, "episodes": e})).collect::<Vec<_>>(),
@@ -853,11 +841,13 @@ mod tests {
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
-            set: vec![],
-            device: "cpu".into(),
-            torch_threads: 1,
-            progress_shaping: 1.0,
-            idle_transitions: 4,
+            knobs: Knobs {
+                set: vec![],
+                device: "cpu".into(),
+                torch_threads: 1,
+                progress_shaping: 1.0,
+                idle_transitions: 4,
+            },
             quiet: true,
         };
         let a = train_config(&scenario, Algo::Sac, Objective::Agdrp, &args).unwrap();
@@ -886,16 +876,18 @@ mod tests {
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
-            set: vec!["algo=ddpg".into()],
-            device: "cpu".into(),
-            torch_threads: 1,
-            progress_shaping: 1.0,
-            idle_transitions: 4,
+            knobs: Knobs {
+                set: vec!["algo=ddpg".into()],
+                device: "cpu".into(),
+                torch_threads: 1,
+                progress_shaping: 1.0,
+                idle_transitions: 4,
+            },
             quiet: true,
         };
         let e = train_config(&scenario, Algo::Sac, Objective::Agdrp, &args).unwrap_err();
         assert!(e.to_string().contains("--set algo"), "{e}");
-        args.set = vec!["gamma=0.5".into()];
+        args.knobs.set = vec!["gamma=0.5".into()];
         let c = train_config(&scenario, Algo::Ddpg, Objective::TravelTime, &args).unwrap();
         assert_eq!((c.agent.gamma, c.agent.algo), (0.5, Algo::Ddpg));
     }

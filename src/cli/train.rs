@@ -44,6 +44,22 @@ pub struct TrainArgs {
     /// Agent hyperparameters from a TOML file (keys of AgentConfig; see docs/TRAINING.md).
     #[arg(long, value_name = "FILE.toml")]
     pub agent_config: Option<PathBuf>,
+    #[command(flatten)]
+    pub knobs: Knobs,
+    /// Run directory (created).
+    #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
+    pub out: Option<PathBuf>,
+    /// Continue the run in DIR exactly where its last checkpoint left it.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// No progress bar (one line per episode instead).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Training knobs shared by `train` and `experiment`.
+#[derive(Clone, Debug, Args)]
+pub struct Knobs {
     /// Override one hyperparameter, e.g. `--set gamma=0.95 --set sac_actor_hidden=[256,256]`.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
@@ -54,21 +70,28 @@ pub struct TrainArgs {
     /// OpenMP threads spin against other work on a small machine.
     #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
     pub torch_threads: i32,
-    /// Run directory (created).
-    #[arg(long, required_unless_present = "resume", conflicts_with = "resume")]
-    pub out: Option<PathBuf>,
-    /// Continue the run in DIR exactly where its last checkpoint left it.
-    #[arg(long, value_name = "DIR")]
-    pub resume: Option<PathBuf>,
     /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md).
     #[arg(long, default_value_t = 1.0)]
     pub progress_shaping: f64,
     /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all).
     #[arg(long, default_value_t = 4)]
     pub idle_transitions: usize,
-    /// No progress bar (one line per episode instead).
-    #[arg(long)]
-    pub quiet: bool,
+}
+
+impl Knobs {
+    /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
+    pub fn per_vehicle(&self) -> anyhow::Result<(f64, Option<usize>)> {
+        if !(self.progress_shaping.is_finite() && self.progress_shaping >= 0.0) {
+            bail!(
+                "--progress-shaping {}: must be finite and >= 0",
+                self.progress_shaping
+            );
+        }
+        Ok((
+            self.progress_shaping,
+            (self.idle_transitions > 0).then_some(self.idle_transitions),
+        ))
+    }
 }
 
 /// Applies `KEY=VALUE` overrides to an agent config through its serde form, so every field is
@@ -99,8 +122,8 @@ pub fn apply_overrides(cfg: &AgentConfig, sets: &[String]) -> anyhow::Result<Age
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<()> {
-    let device = parse_device(&args.device)?;
-    tch::set_num_threads(args.torch_threads);
+    let device = parse_device(&args.knobs.device)?;
+    tch::set_num_threads(args.knobs.torch_threads);
     let (dir, cfg, resume) = match &args.resume {
         Some(dir) => {
             let mut cfg =
@@ -127,13 +150,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             };
             agent.algo = args.algo;
             agent.seed = args.seed;
-            let agent = apply_overrides(&agent, &args.set)?;
-            if !(args.progress_shaping.is_finite() && args.progress_shaping >= 0.0) {
-                bail!(
-                    "--progress-shaping {}: must be finite and >= 0",
-                    args.progress_shaping
-                );
-            }
+            let agent = apply_overrides(&agent, &args.knobs.set)?;
+            let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(
                     "--objective agdrp needs reward.w_aoi > 0 in scenario {}",
@@ -150,9 +168,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 scenario_sha256: scenario_sha256(&scenario),
                 scenario,
                 agent,
-                progress_shaping: args.progress_shaping,
-                idle_transitions_per_step: (args.idle_transitions > 0)
-                    .then_some(args.idle_transitions),
+                progress_shaping,
+                idle_transitions_per_step,
             };
             (dir, cfg, false)
         }
