@@ -1,6 +1,8 @@
 //! The `agdrp` binary as a user meets it: the JSON contract, the comparison table, and clear
 //! errors for bad input.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
@@ -35,20 +37,7 @@ fn simulate_json_prints_exactly_one_object_with_the_contract_keys() {
     let text = String::from_utf8(o.stdout).unwrap();
     assert_eq!(text.trim().lines().count(), 1);
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    for key in [
-        "vehicles",
-        "arrived",
-        "steps",
-        "slot_ms",
-        "mean_aoi_slots",
-        "mean_aoi_ms",
-        "aoi_bound_slots",
-        "mean_road_travel_time_s",
-        "mean_vehicle_travel_time_s",
-        "mean_reward",
-        "wall_s",
-        "steps_per_s",
-    ] {
+    for key in common::JSON_CONTRACT_KEYS {
         assert!(
             v.get(key).is_some_and(|x| x.is_number()),
             "missing or non-numeric {key}: {v}"

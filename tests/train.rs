@@ -1,6 +1,8 @@
 //! Training, evaluation and policy files end to end through the `agdrp` binary, on `tiny`
 //! with small networks so it runs in seconds on CPU.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -109,20 +111,7 @@ fn sac_and_ddpg_train_write_metrics_checkpoints_and_a_policy_that_evaluates() {
             "--json",
         ]));
         let v: serde_json::Value = serde_json::from_str(&out).unwrap();
-        for key in [
-            "vehicles",
-            "arrived",
-            "steps",
-            "slot_ms",
-            "mean_aoi_slots",
-            "mean_aoi_ms",
-            "aoi_bound_slots",
-            "mean_road_travel_time_s",
-            "mean_vehicle_travel_time_s",
-            "mean_reward",
-            "wall_s",
-            "steps_per_s",
-        ] {
+        for key in common::JSON_CONTRACT_KEYS {
             assert!(v.get(key).is_some(), "{algo}: {key} missing");
         }
         assert_eq!(v["per_seed"].as_array().unwrap().len(), 3);
