@@ -87,6 +87,46 @@ pub fn read_config(dir: &Path) -> Result<TrainConfig, RunDirError> {
     })
 }
 
+/// The columns of `metrics.csv`, in order (one per [`EpisodeLog`] field).
+pub const METRICS_COLUMNS: [&str; 15] = [
+    "episode",
+    "seed",
+    "steps",
+    "total_reward",
+    "mean_reward",
+    "mean_aoi_slots",
+    "mean_vehicle_travel_time_s",
+    "mean_road_travel_time_s",
+    "arrived",
+    "updates",
+    "updates_per_s",
+    "critic_loss",
+    "actor_loss",
+    "alpha",
+    "wall_s",
+];
+
+/// One `metrics.csv` row, in [`METRICS_COLUMNS`] order.
+fn metrics_row(l: &EpisodeLog) -> [String; 15] {
+    [
+        l.episode.to_string(),
+        l.seed.to_string(),
+        l.steps.to_string(),
+        l.total_reward.to_string(),
+        l.mean_reward.to_string(),
+        l.mean_aoi_slots.to_string(),
+        l.mean_vehicle_travel_time_s.to_string(),
+        l.mean_road_travel_time_s.to_string(),
+        l.arrived.to_string(),
+        l.updates.to_string(),
+        l.updates_per_s.to_string(),
+        l.critic_loss.to_string(),
+        l.actor_loss.to_string(),
+        l.alpha.to_string(),
+        l.wall_s.to_string(),
+    ]
+}
+
 /// Appends one episode to `metrics.csv` (writing the header for a new file).
 pub fn append_metrics(dir: &Path, log: &EpisodeLog) -> Result<(), RunDirError> {
     let path = dir.join("metrics.csv");
@@ -97,29 +137,9 @@ pub fn append_metrics(dir: &Path, log: &EpisodeLog) -> Result<(), RunDirError> {
         .open(&path)
         .map_err(io(&path))?;
     if new {
-        writeln!(f, "episode,seed,steps,total_reward,mean_reward,mean_aoi_slots,mean_vehicle_travel_time_s,mean_road_travel_time_s,arrived,updates,updates_per_s,critic_loss,actor_loss,alpha,wall_s").map_err(io(&path))?;
+        writeln!(f, "{}", METRICS_COLUMNS.join(",")).map_err(io(&path))?;
     }
-    let l = log;
-    writeln!(
-        f,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-        l.episode,
-        l.seed,
-        l.steps,
-        l.total_reward,
-        l.mean_reward,
-        l.mean_aoi_slots,
-        l.mean_vehicle_travel_time_s,
-        l.mean_road_travel_time_s,
-        l.arrived,
-        l.updates,
-        l.updates_per_s,
-        l.critic_loss,
-        l.actor_loss,
-        l.alpha,
-        l.wall_s
-    )
-    .map_err(io(&path))
+    writeln!(f, "{}", metrics_row(log).join(",")).map_err(io(&path))
 }
 
 /// Reads `metrics.csv` back (for plots and resume bookkeeping).
@@ -133,7 +153,7 @@ pub fn read_metrics(dir: &Path) -> Result<Vec<EpisodeLog>, RunDirError> {
             path: path.clone(),
             reason: format!("line {}: malformed row", i + 1),
         };
-        if f.len() != 15 {
+        if f.len() != METRICS_COLUMNS.len() {
             return Err(bad());
         }
         let n = |k: usize| f[k].parse::<f64>().map_err(|_| bad());
@@ -297,4 +317,43 @@ pub fn train(
         }
     }
     Ok(TrainOutcome::Finished)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_rows_read_back_as_written() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = |e: u64| EpisodeLog {
+            episode: e,
+            seed: 7,
+            steps: 100,
+            total_reward: -12.5,
+            mean_reward: -0.125,
+            mean_aoi_slots: 1.5,
+            mean_vehicle_travel_time_s: f64::NAN,
+            mean_road_travel_time_s: 40.25,
+            arrived: 3,
+            updates: 90,
+            updates_per_s: 45.5,
+            critic_loss: 0.5,
+            actor_loss: -1.0,
+            alpha: 0.2,
+            wall_s: 2.0,
+        };
+        append_metrics(dir.path(), &log(1)).unwrap();
+        append_metrics(dir.path(), &log(2)).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("metrics.csv")).unwrap();
+        assert_eq!(text.lines().next().unwrap(), METRICS_COLUMNS.join(","));
+        let back = read_metrics(dir.path()).unwrap();
+        assert_eq!(back.len(), 2);
+        assert_eq!(back[1].episode, 2);
+        assert!(back[0].mean_vehicle_travel_time_s.is_nan());
+        assert_eq!(
+            (back[0].mean_road_travel_time_s, back[0].arrived),
+            (40.25, 3)
+        );
+    }
 }
