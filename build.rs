@@ -37,6 +37,9 @@ fn compile_protos() {
     let out = std::path::PathBuf::from(std::env::var("OUT_DIR").expect("OUT_DIR"));
     tonic_prost_build::configure()
         .file_descriptor_set_path(out.join("agdrp_descriptor.bin"))
-        .compile_protos(&["proto/agdrp/v1/bs.proto"], &["proto"])
-        .expect("compiling proto/agdrp/v1/bs.proto");
+        .compile_protos(
+            &["proto/agdrp/v1/bs.proto", "proto/agdrp/v1/admin.proto"],
+            &["proto"],
+        )
+        .expect("compiling proto/agdrp/v1/*.proto");
 }

@@ -263,7 +263,10 @@ async fn metrics_move_with_traffic() {
         sample(&m, r#"agdrp_decisions_total{policy="aoi-aware"}"#),
         1.0
     );
-    assert_eq!(sample(&m, "agdrp_policy_fallbacks_total"), 0.0);
+    for reason in ["queue_full", "timeout", "error"] {
+        let series = format!(r#"agdrp_policy_fallbacks_total{{reason="{reason}"}}"#);
+        assert_eq!(sample(&m, &series), 0.0);
+    }
     assert!(sample(&m, "agdrp_slot_duration_seconds_count") >= 2.0);
     assert!(sample(&m, "agdrp_slot_overruns_total") >= 0.0);
     // One vehicle, 2 RBs: round-robin grants it one RB a slot.

@@ -58,7 +58,8 @@ pub struct LearnedPolicy {
     pub note: Option<String>,
 }
 
-fn encoder_for(scenario: &Scenario, net: &Network) -> Encoder {
+/// The encoder a policy acting in `scenario` uses (the scenario's reward normalisers).
+pub fn encoder_for(scenario: &Scenario, net: &Network) -> Encoder {
     Encoder::new(
         net,
         scenario
@@ -207,8 +208,32 @@ impl LearnedPolicy {
         })
     }
 
-    /// Runs the actor on `n` encoded rows.
-    fn forward(&self, obs: &[f32], n: usize) -> Result<Vec<f32>, PolicyError> {
+    /// Which encoding the actor reads.
+    pub fn encoding(&self) -> EncodingKind {
+        self.encoding
+    }
+
+    /// The algorithm that trained it (`sac`, `ddpg`), or `torchscript` for a module.
+    pub fn algorithm(&self) -> String {
+        match &self.meta {
+            Some(m) => m.algo.as_str().to_owned(),
+            None => "torchscript".to_owned(),
+        }
+    }
+
+    /// Runs the actor on `n` encoded rows of its encoding (row-major `[n, obs_dim]`), giving
+    /// `[n, act_dim]` row-major. The server batches concurrent next hops through this.
+    pub fn forward(&self, obs: &[f32], n: usize) -> Result<Vec<f32>, PolicyError> {
+        if obs.len() != n * self.obs_dim {
+            return Err(PolicyError::Failed {
+                policy: self.name.clone(),
+                reason: format!(
+                    "{} inputs for {n} rows of {} features",
+                    obs.len(),
+                    self.obs_dim
+                ),
+            });
+        }
         let x = Tensor::from_slice(obs)
             .view([n as i64, self.obs_dim as i64])
             .to_device(self.device);

@@ -3,7 +3,7 @@
 
 pub mod convert;
 
-/// Generated from `proto/agdrp/v1/bs.proto` by `build.rs`.
+/// Generated from `proto/agdrp/v1/{bs,admin}.proto` by `build.rs`.
 #[allow(clippy::all, clippy::pedantic, missing_docs)]
 pub mod pb {
     tonic::include_proto!("agdrp.v1");

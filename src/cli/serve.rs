@@ -31,10 +31,24 @@ pub struct ServeArgs {
     /// Run the slot clock K× faster than real time (physics unchanged).
     #[arg(long, env = "AGDRP_TIME_SCALE", default_value_t = 1.0)]
     pub time_scale: f64,
-    /// Router for next hops (`oracle` needs the truth and is refused).
-    #[arg(long, env = "AGDRP_ROUTER", default_value = "aoi-aware",
+    /// Next-hop policy: a per-vehicle policy file (`.safetensors`, TorchScript `.pt`), an
+    /// analytic router name, or `auto` (the shipped policy if present, else `aoi-aware`).
+    #[arg(long, env = "AGDRP_POLICY", default_value = "auto")]
+    pub policy: String,
+    /// The analytic router that stands in when a learned policy errors or misses its budget
+    /// (default `aoi-aware`; with `--policy NAME` the router is NAME).
+    #[arg(long, env = "AGDRP_ROUTER",
           value_parser = PossibleValuesParser::new(ROUTERS))]
-    pub router: String,
+    pub router: Option<String>,
+    /// libtorch device for a learned policy: auto, cpu, cuda or cuda:N.
+    #[arg(long, env = "AGDRP_DEVICE", default_value = "cpu")]
+    pub device: String,
+    /// Latency budget of one learned decision, in ms; past it the fallback router answers.
+    #[arg(long, env = "AGDRP_POLICY_BUDGET_MS", default_value_t = 20.0)]
+    pub policy_budget_ms: f64,
+    /// Most decisions the learned policy's thread runs as one batch.
+    #[arg(long, env = "AGDRP_POLICY_BATCH", default_value_t = 256)]
+    pub policy_batch: usize,
     /// RB scheduler run every slot.
     #[arg(long, env = "AGDRP_SCHEDULER", default_value = "round-robin",
           value_parser = PossibleValuesParser::new(SCHEDULERS))]
@@ -56,6 +70,9 @@ pub struct ServeArgs {
     pub log_json: bool,
 }
 
+/// The policy shipped with the repository, used by `--policy auto` when present.
+pub const SHIPPED_POLICY: &str = "policies/sac-agdrp-per-vehicle-paper.safetensors";
+
 fn seconds(name: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--{name} = {s} is out of range"))
 }
@@ -68,7 +85,43 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         cfg.slot_ms = ms;
     }
     cfg.time_scale = args.time_scale;
-    cfg.router = args.router.clone();
+    let fallback = args.router.clone();
+    match args.policy.as_str() {
+        "auto" if std::path::Path::new(SHIPPED_POLICY).exists() => {
+            cfg.policy = Some(SHIPPED_POLICY.into());
+            cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into());
+        }
+        "auto" => cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into()),
+        p => match crate::server::policy::PolicySpec::parse(p) {
+            crate::server::policy::PolicySpec::Router(name) => {
+                if let Some(r) = fallback.filter(|r| *r != name) {
+                    anyhow::bail!("--policy {name} and --router {r} disagree: give one of them");
+                }
+                cfg.router = name;
+            }
+            crate::server::policy::PolicySpec::File(path) => {
+                if !path.exists() {
+                    anyhow::bail!(
+                        "--policy {p:?}: no such file, and not a router name (routers: {})",
+                        ROUTERS.join(", ")
+                    );
+                }
+                cfg.policy = Some(path);
+                cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into());
+            }
+        },
+    }
+    cfg.device = args.device.clone();
+    cfg.worker.budget = Duration::try_from_secs_f64(args.policy_budget_ms / 1000.0)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| {
+            anyhow::anyhow!("--policy-budget-ms = {} must be > 0", args.policy_budget_ms)
+        })?;
+    cfg.worker.max_batch = args.policy_batch;
+    cfg.admin_token = std::env::var("AGDRP_ADMIN_TOKEN")
+        .ok()
+        .filter(|t| !t.is_empty());
     cfg.scheduler = args.scheduler.clone();
     cfg.report_window = Duration::from_millis(args.report_window_ms);
     cfg.grant_grace_slots = args.grant_grace_slots;
@@ -150,7 +203,9 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
             scenario = %cfg.scenario.name,
             slot_ms = cfg.slot_ms,
             time_scale = cfg.time_scale,
-            router = %cfg.router,
+            policy = %cell.policy_info().name,
+            fallback = %cfg.router,
+            admin = cfg.admin_token.is_some(),
             scheduler = %cfg.scheduler,
             "agdrp serve"
         );

@@ -74,6 +74,13 @@ impl Encoder {
         obs.bs.estimate_all(obs.network, &mut self.estimates);
     }
 
+    /// [`Encoder::refresh`] from estimates already computed for this slot (the server
+    /// computes them once per slot for every use).
+    pub fn refresh_from(&mut self, estimates: &[LinkEstimate]) {
+        self.estimates.clear();
+        self.estimates.extend_from_slice(estimates);
+    }
+
     /// Where `v` decides next, and the free-flow time until it gets there. A waiting CV decides
     /// where it stands. Otherwise the BS dead-reckons from what it knows — the last report and
     /// the last next hop it gave: reported at `m` and told to go to `n` ⇒ on `m→n`; reported

@@ -31,6 +31,15 @@ pub struct ServerConfig {
     pub grant_buffer: usize,
     /// How long in-flight calls get to finish on shutdown.
     pub shutdown_grace: Duration,
+    /// A learned per-vehicle policy file (`.safetensors` or TorchScript `.pt`) answering next
+    /// hops, with `router` as its fallback; None: `router` answers them.
+    pub policy: Option<std::path::PathBuf>,
+    /// libtorch device for the learned policy (`auto`, `cpu`, `cuda`, `cuda:N`).
+    pub device: String,
+    /// Queue, batch size and latency budget of the learned policy's thread.
+    pub worker: super::policy::WorkerConfig,
+    /// Bearer token of the admin API (`AGDRP_ADMIN_TOKEN`); None: admin calls are refused.
+    pub admin_token: Option<String>,
 }
 
 impl ServerConfig {
@@ -47,6 +56,10 @@ impl ServerConfig {
             silence_timeout: Duration::from_secs(30),
             grant_buffer: 64,
             shutdown_grace: Duration::from_secs(5),
+            policy: None,
+            device: "cpu".into(),
+            worker: super::policy::WorkerConfig::default(),
+            admin_token: None,
         }
     }
 
@@ -69,6 +82,22 @@ impl ServerConfig {
                 "slot_ms / time_scale = {:?} is below the 100 µs the clock can keep",
                 self.slot_period()
             )));
+        }
+        if self.worker.budget.is_zero() || self.worker.queue == 0 || self.worker.max_batch == 0 {
+            return Err(ServerError::Config(format!(
+                "policy worker: budget {:?}, queue {}, max_batch {} must all be > 0",
+                self.worker.budget, self.worker.queue, self.worker.max_batch
+            )));
+        }
+        if self
+            .admin_token
+            .as_deref()
+            .is_some_and(|t| t.trim().len() < 8)
+        {
+            return Err(ServerError::Config(
+                "AGDRP_ADMIN_TOKEN must be at least 8 characters (or unset to refuse admin calls)"
+                    .into(),
+            ));
         }
         if self.grant_buffer == 0 {
             return Err(bad("grant_buffer", 0.0));

@@ -151,7 +151,11 @@ impl Service {
         req: Request<pb::NextHopRequest>,
     ) -> Result<Response<pb::NextHopResponse>, Status> {
         let r = req.into_inner();
-        let hop = self.cell.next_hop(&r.vehicle_id, &r.at).map_err(status)?;
+        let hop = self
+            .cell
+            .next_hop(&r.vehicle_id, &r.at)
+            .await
+            .map_err(status)?;
         let net = self.cell.network();
         let (next_intersection, link) = match hop.next {
             Some((m, l)) => (net.intersection(m).name.clone(), convert::link_name(net, l)),
@@ -163,7 +167,7 @@ impl Service {
             estimated_link_travel_time_s: hop.link_travel_time_s,
             estimated_remaining_travel_time_s: hop.remaining_travel_time_s,
             uncertainty_s: hop.uncertainty_s,
-            policy: hop.policy.to_owned(),
+            policy: hop.policy,
             arrived: hop.arrived,
         }))
     }

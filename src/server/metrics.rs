@@ -58,14 +58,16 @@ impl RefusalReason {
     }
 }
 
-/// The gRPC methods of `agdrp.v1.BaseStation` (the `method` label).
-pub const GRPC_METHODS: [&str; 6] = [
+/// The gRPC methods of `agdrp.v1.BaseStation` and `agdrp.v1.Admin` (the `method` label).
+pub const GRPC_METHODS: [&str; 8] = [
     "Attach",
     "Grants",
     "Report",
     "ReportStream",
     "NextHop",
     "Detach",
+    "GetPolicy",
+    "SetPolicy",
 ];
 
 /// The canonical name of a gRPC status code (the `code` label).
@@ -111,7 +113,8 @@ pub struct Metrics {
     pub reports_refused: IntCounterVec,
     pub next_hop_duration: Histogram,
     pub decisions: IntCounterVec,
-    pub policy_fallbacks: IntCounter,
+    pub policy_fallbacks: IntCounterVec,
+    pub policy_swaps: IntCounter,
     pub road_aoi: GaugeVec,
     pub road_flow: GaugeVec,
     pub road_travel_time: GaugeVec,
@@ -181,9 +184,14 @@ impl Metrics {
                 "Next-hop routing decisions made, by the policy that made them.",
                 &["policy"],
             ),
-            policy_fallbacks: counter(
+            policy_fallbacks: counter_vec(
                 "agdrp_policy_fallbacks_total",
-                "Next hops answered by the fallback policy instead of the configured one.",
+                "Next hops the learned policy could not answer (queue full, over its latency budget, error), answered by the analytic fallback router, by reason.",
+                &["reason"],
+            ),
+            policy_swaps: counter(
+                "agdrp_policy_swaps_total",
+                "Next-hop policies swapped in at run time (admin API).",
             ),
             road_aoi: road_gauge(
                 "agdrp_road_aoi_slots",
@@ -220,7 +228,7 @@ impl Metrics {
             ),
             grpc_requests: counter_vec(
                 "agdrp_grpc_requests_total",
-                "agdrp.v1.BaseStation calls, by method and status code.",
+                "agdrp.v1.BaseStation and agdrp.v1.Admin calls, by method and status code.",
                 &["method", "code"],
             ),
             registry: r,
@@ -229,6 +237,9 @@ impl Metrics {
             m.reports_refused.with_label_values(&[reason.label()]);
         }
         m.decisions.with_label_values(&[policy]);
+        for why in super::policy::Fallback::ALL {
+            m.policy_fallbacks.with_label_values(&[why.label()]);
+        }
         for road in roads {
             m.road_aoi.with_label_values(&[road.as_str()]);
             m.road_flow.with_label_values(&[road.as_str()]);

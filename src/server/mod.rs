@@ -10,12 +10,14 @@
 //! With an HTTP listener ([`Listeners::bind_with_http`]) it also serves `/metrics` ([`metrics`]),
 //! `/healthz` and `/readyz` ([`http`]); that listener stops with the gRPC one.
 
+pub mod admin;
 pub mod clock;
 pub mod config;
 pub mod grpc;
 pub mod http;
 pub mod metrics;
 pub mod ops;
+pub mod policy;
 pub mod state;
 #[cfg(test)]
 mod tests;
@@ -173,11 +175,16 @@ pub async fn run_cell(
     };
     let bs = BaseStationServer::new(grpc::Service::new(cell.clone()))
         .max_decoding_message_size(MAX_REQUEST_BYTES);
+    let admin = crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(
+        cell.clone(),
+    ))
+    .max_decoding_message_size(MAX_REQUEST_BYTES);
     tracing::info!(%addr, "gRPC listening");
     let serve = tonic::transport::Server::builder()
         .add_service(health_service)
         .add_service(reflection)
         .add_service(bs)
+        .add_service(admin)
         .serve_with_incoming_shutdown(
             tokio_stream::wrappers::TcpListenerStream::new(listeners.grpc),
             signal,

@@ -3,15 +3,20 @@
 //! A report is accepted only on an RB granted to that vehicle for a recent slot (each grant
 //! once), with a sequence number above the last accepted one and a vehicle timestamp within the
 //! configured window; only then does `BsView::report` reset its AoI. A refusal changes nothing.
-//! A next hop is asked by a vehicle standing at an intersection (by its last report or its
-//! origin) and answered by the analytic router on a one-decision [`Observation`], with the BS's
-//! estimate of the chosen link and the T̂ shortest-path cost of the rest of the route.
+//! A next hop is asked by a vehicle standing at an intersection the BS can believe it is at
+//! (its last report, the end of the link it reported on, or the next hop it was given) and
+//! answered by the learned policy when one is loaded ([`super::policy`]; the analytic router
+//! stands in when it cannot answer in time) or by the analytic router on a one-decision
+//! [`Observation`], with the BS's estimate of the chosen link (this slot's estimates) and the
+//! T̂ shortest-path cost of the rest of the route.
 
 use super::config::CellError;
 use super::metrics::RefusalReason;
+use super::policy::Fallback;
 use super::state::{describe, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
+use crate::policy::encoding::{masked_argmax, PER_VEHICLE_OBS_DIM};
 use crate::policy::{Decision, Observation};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -42,7 +47,10 @@ pub struct Hop {
     pub link_travel_time_s: f64,
     pub remaining_travel_time_s: f64,
     pub uncertainty_s: f64,
-    pub policy: &'static str,
+    /// The policy that decided (the fallback router's name when it stood in).
+    pub policy: String,
+    /// Why the learned policy did not decide, if it was asked and could not.
+    pub fallback: Option<Fallback>,
 }
 
 fn refuse(counted: &CellHandle, why: RefusalReason, reason: String) -> CellError {
@@ -175,16 +183,31 @@ impl CellHandle {
 
     /// The next hop for `id` standing at the intersection named `at` (timed into
     /// `agdrp_next_hop_duration_seconds`, refusals included).
-    pub fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
+    pub async fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
         let begun = Instant::now();
-        let r = self.next_hop_untimed(id, at);
+        let r = self.next_hop_untimed(id, at).await;
         self.metrics()
             .next_hop_duration
             .observe(begun.elapsed().as_secs_f64());
         r
     }
 
-    fn next_hop_untimed(&self, id: &str, at: &str) -> Result<Hop, CellError> {
+    /// Where the BS can believe `v` stands at an intersection `at`: it last reported there, or
+    /// on a link that ends there, or the BS last told it to drive there (it need not report
+    /// on the way: a CV reports only on its grants).
+    fn plausibly_at(
+        veh: &crate::model::BsVehicle,
+        net: &crate::model::Network,
+        at: IntersectionId,
+    ) -> bool {
+        match veh.reported {
+            Position::At(m) if m == at => true,
+            Position::On { link, .. } if net.link(link).to == at => true,
+            _ => veh.next_hop == Some(at),
+        }
+    }
+
+    async fn next_hop_untimed(&self, id: &str, at: &str) -> Result<Hop, CellError> {
         let net = self.network();
         let at = convert::intersection(net, "at", at)?;
         let (index, destination) = {
@@ -196,67 +219,121 @@ impl CellHandle {
             e.last_heard = Instant::now();
             (e.index, e.destination)
         };
+        let learned = self.learned();
+        // 1. Under the cell lock: check, and encode the decision for a learned policy.
+        let features = {
+            let mut guard = self.cell()?;
+            let c = &mut *guard;
+            let veh = c.bs.vehicle(index);
+            if !veh.active {
+                return Err(CellError::NotFound(id.to_owned()));
+            }
+            if !Self::plausibly_at(veh, net, at) {
+                return Err(CellError::FailedPrecondition(format!(
+                    "vehicle {id:?} is not at intersection {:?}: the BS last placed it {}",
+                    net.intersection(at).name,
+                    describe(net, veh.reported)
+                )));
+            }
+            if at == destination {
+                let policy = learned
+                    .as_ref()
+                    .map_or_else(|| c.router.name().to_owned(), |w| w.info.name.clone());
+                drop(guard);
+                self.arrive(id, index)?;
+                return Ok(Hop {
+                    arrived: true,
+                    next: None,
+                    link_travel_time_s: 0.0,
+                    remaining_travel_time_s: 0.0,
+                    uncertainty_s: 0.0,
+                    policy,
+                    fallback: None,
+                });
+            }
+            if c.estimates.len() != net.num_links() {
+                // Before the first slot: estimate now.
+                c.bs.estimate_all(net, &mut c.estimates);
+                c.costs.clear();
+                c.costs
+                    .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+                c.encoder.refresh_from(&c.estimates);
+            }
+            learned.as_ref().map(|_| {
+                let mut x = [0f32; PER_VEHICLE_OBS_DIM];
+                let obs = Observation {
+                    network: net,
+                    bs: &c.bs,
+                    rbs: self.0.rbs,
+                    decisions: &[],
+                    truth: None,
+                };
+                c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
+                x
+            })
+        };
+        // 2. Off the lock: the learned policy's choice, if there is one.
+        let mut fallback = None;
+        let mut chosen = None;
+        if let (Some(w), Some(x)) = (&learned, features) {
+            match w.infer(x).await {
+                Ok(y) => match masked_argmax(net, at, &y[..4]) {
+                    Some(next) => chosen = Some((next, w.info.name.clone())),
+                    None => fallback = Some(Fallback::Error),
+                },
+                Err(why) => fallback = Some(why),
+            }
+        }
+        // 3. Under the lock again: the router if needed, then record the hop.
         let mut guard = self.cell()?;
         let c = &mut *guard;
-        let veh = c.bs.vehicle(index);
-        if !veh.active {
+        if !c.bs.vehicle(index).active {
             return Err(CellError::NotFound(id.to_owned()));
         }
-        if veh.reported != Position::At(at) {
-            return Err(CellError::FailedPrecondition(format!(
-                "vehicle {id:?} is not at intersection {:?}: the BS last placed it {}",
-                net.intersection(at).name,
-                describe(net, veh.reported)
-            )));
-        }
-        let policy = c.router.name();
-        if at == destination {
-            drop(guard);
-            self.arrive(id, index)?;
-            return Ok(Hop {
-                arrived: true,
-                next: None,
-                link_travel_time_s: 0.0,
-                remaining_travel_time_s: 0.0,
-                uncertainty_s: 0.0,
-                policy,
-            });
-        }
-        let decision = [Decision {
-            vehicle: index,
-            at,
-            destination,
-        }];
-        let obs = Observation {
-            network: net,
-            bs: &c.bs,
-            rbs: self.0.rbs,
-            decisions: &decision,
-            truth: None,
+        let (next, policy) = match chosen {
+            Some(x) => x,
+            None => {
+                let policy = c.router.name();
+                let decision = [Decision {
+                    vehicle: index,
+                    at,
+                    destination,
+                }];
+                let obs = Observation {
+                    network: net,
+                    bs: &c.bs,
+                    rbs: self.0.rbs,
+                    decisions: &decision,
+                    truth: None,
+                };
+                c.hops.clear();
+                c.router
+                    .route(&obs, &mut c.hops)
+                    .map_err(|e| CellError::Internal(e.to_string()))?;
+                let next = c
+                    .hops
+                    .iter()
+                    .find(|h| h.vehicle == index)
+                    .map(|h| h.next)
+                    .ok_or_else(|| {
+                        CellError::Internal(format!("router {policy} gave no next hop"))
+                    })?;
+                (next, policy.to_owned())
+            }
         };
-        c.hops.clear();
-        c.router
-            .route(&obs, &mut c.hops)
-            .map_err(|e| CellError::Internal(e.to_string()))?;
-        let next = c
-            .hops
-            .iter()
-            .find(|h| h.vehicle == index)
-            .map(|h| h.next)
-            .ok_or_else(|| CellError::Internal(format!("router {policy} gave no next hop")))?;
         let link = net.link_between(at, next).ok_or_else(|| {
-            CellError::Internal(format!("router {policy} chose a non-adjacent intersection"))
+            CellError::Internal(format!("policy {policy} chose a non-adjacent intersection"))
         })?;
-        c.bs.estimate_all(net, &mut c.estimates);
-        c.costs.clear();
-        c.costs
-            .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
         let est = c.estimates[link.index()];
         let remaining = c.sp.costs_to(net, destination, &c.costs)[next.index()];
         c.bs.set_next_hop(index, next);
         drop(guard);
         self.counters().next_hops.fetch_add(1, Relaxed);
-        self.metrics().decisions.with_label_values(&[policy]).inc();
+        let m = self.metrics();
+        m.decisions.with_label_values(&[policy.as_str()]).inc();
+        if let Some(why) = fallback {
+            m.policy_fallbacks.with_label_values(&[why.label()]).inc();
+        }
         Ok(Hop {
             arrived: false,
             next: Some((next, link)),
@@ -264,6 +341,7 @@ impl CellHandle {
             remaining_travel_time_s: remaining,
             uncertainty_s: est.travel_time_std_s,
             policy,
+            fallback,
         })
     }
 }

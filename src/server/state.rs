@@ -12,15 +12,17 @@
 //! pushed to the vehicles' streams. Reports and next hops are in [`super::ops`].
 
 use super::config::{CellError, ServerConfig};
+use super::policy::LearnedWorker;
 use crate::model::radio::GrantChecker;
 use crate::model::routing::Dijkstra;
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
+use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Observation, Router, Scheduler};
 use dashmap::mapref::entry::Entry;
 use dashmap::DashMap;
 use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering::Relaxed};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::Instant;
 use tokio::sync::mpsc;
 
@@ -53,9 +55,13 @@ pub(super) struct Cell {
     pub checker: GrantChecker,
     pub grants: Vec<Grant>,
     pub hops: Vec<NextHop>,
+    /// The BS link estimates of the current slot (refreshed by every tick).
     pub estimates: Vec<LinkEstimate>,
+    /// `max(T̂, 0)` per link, for the rest-of-route estimate.
     pub costs: Vec<f64>,
     pub sp: Dijkstra,
+    /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
+    pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
     pub recent: VecDeque<(u64, GrantRow)>,
     /// Each vehicle index's grant stream, if it has one open.
@@ -89,6 +95,12 @@ pub(super) struct Inner {
     pub sessions: AtomicU64,
     pub epoch: u128,
     pub metrics: super::metrics::Metrics,
+    /// The learned policy answering next hops, if any (the cell's router is its fallback).
+    pub learned: RwLock<Option<Arc<LearnedWorker>>>,
+    /// When the analytic router now in use was chosen (ms since the epoch).
+    pub router_since_ms: AtomicI64,
+    /// Serialises policy swaps.
+    pub swapping: tokio::sync::Mutex<()>,
 }
 
 /// A cloneable handle on the live cell.
@@ -126,6 +138,10 @@ impl CellHandle {
             .map_err(|e| Config(e.to_string()))?;
         let mut bs_cfg = sc.bs_config(sc.seed);
         bs_cfg.slot_s = cfg.slot_ms / 1000.0;
+        let learned = match &cfg.policy {
+            Some(path) => Some(Arc::new(super::policy::load_worker(path, &cfg, &network)?)),
+            None => None,
+        };
         let cell = Cell {
             bs: BsView::new(&network, bs_cfg),
             scheduler,
@@ -136,6 +152,7 @@ impl CellHandle {
             estimates: Vec::new(),
             costs: Vec::new(),
             sp: Dijkstra::default(),
+            encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
             started: false,
@@ -148,7 +165,10 @@ impl CellHandle {
                     .to_owned()
             })
             .collect();
-        let metrics = super::metrics::Metrics::new(&roads, cell.router.name());
+        let policy_name = learned
+            .as_ref()
+            .map_or_else(|| cell.router.name().to_owned(), |w| w.info.name.clone());
+        let metrics = super::metrics::Metrics::new(&roads, &policy_name);
         let epoch = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
@@ -162,6 +182,9 @@ impl CellHandle {
             sessions: AtomicU64::new(0),
             epoch,
             metrics,
+            learned: RwLock::new(learned),
+            router_since_ms: AtomicI64::new(super::policy::now_ms()),
+            swapping: tokio::sync::Mutex::new(()),
         })))
     }
 
@@ -323,6 +346,11 @@ impl CellHandle {
         }
         c.started = true;
         let slot = c.bs.slot();
+        c.bs.estimate_all(&inner.network, &mut c.estimates);
+        c.costs.clear();
+        c.costs
+            .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+        c.encoder.refresh_from(&c.estimates);
         c.grants.clear();
         let obs = Observation {
             network: &inner.network,

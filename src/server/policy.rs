@@ -1,0 +1,408 @@
+//! The next-hop policy of the live cell: an analytic router, or a learned per-vehicle actor
+//! on its own thread with the analytic router as its fallback.
+//!
+//! The analytic router lives in the cell mutex (it reads the `BsView` directly). A learned
+//! policy is a [`LearnedWorker`]: a dedicated OS thread owns the libtorch actor (a `Tensor` is
+//! `Send`, not `Sync`) and serves requests from a bounded channel. Each request is one encoded
+//! decision (the per-vehicle features, built under the cell mutex); the thread takes whatever
+//! is queued — up to `max_batch` rows — and runs them as one forward pass (micro-batching), so
+//! concurrent next hops share the matrix multiplies. A request that finds the queue full, waits
+//! past its latency budget, or gets an error is answered by the fallback router, and counted by
+//! reason in `agdrp_policy_fallbacks_total`.
+//!
+//! Swapping ([`super::CellHandle::swap_policy`]) replaces the shared `Arc<LearnedWorker>`; a
+//! request in flight holds its own clone, so it finishes on the old actor, and the old thread
+//! exits once the last clone is gone and its queue is drained. No request is dropped.
+
+use crate::agent::learned::LearnedPolicy;
+use crate::agent::train::EncodingKind;
+use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::sync::{mpsc, oneshot};
+
+/// What to answer next hops with: an analytic router by name, or a policy file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum PolicySpec {
+    Router(String),
+    File(PathBuf),
+}
+
+impl PolicySpec {
+    /// A name in [`crate::policy::ROUTERS`] is a router; anything else is a file path.
+    pub fn parse(s: &str) -> Self {
+        if crate::policy::ROUTERS.contains(&s) {
+            PolicySpec::Router(s.to_owned())
+        } else {
+            PolicySpec::File(PathBuf::from(s))
+        }
+    }
+}
+
+/// The policy in use, as the admin API and `/api/v1/policy` report it.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PolicyInfo {
+    pub name: String,
+    /// `analytic` or `learned`.
+    pub kind: &'static str,
+    pub algorithm: Option<String>,
+    pub file: Option<String>,
+    pub file_sha256: Option<String>,
+    /// The analytic router that answers when the learned policy cannot.
+    pub fallback: String,
+    pub note: Option<String>,
+    pub loaded_at_ms: i64,
+    /// Latency budget of one learned decision (None for analytic).
+    pub budget_ms: Option<f64>,
+}
+
+/// Why a learned decision was answered by the fallback router.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fallback {
+    /// The worker's queue was full.
+    QueueFull,
+    /// No answer within the latency budget.
+    Timeout,
+    /// The actor failed, or chose no legal direction.
+    Error,
+}
+
+impl Fallback {
+    pub const ALL: [Fallback; 3] = [Fallback::QueueFull, Fallback::Timeout, Fallback::Error];
+
+    /// The `reason` label in `agdrp_policy_fallbacks_total`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Fallback::QueueFull => "queue_full",
+            Fallback::Timeout => "timeout",
+            Fallback::Error => "error",
+        }
+    }
+}
+
+/// How a learned worker batches and how long a decision may take.
+#[derive(Clone, Copy, Debug)]
+pub struct WorkerConfig {
+    /// Requests the queue holds before new ones fall back.
+    pub queue: usize,
+    /// Rows per forward pass at most.
+    pub max_batch: usize,
+    /// A decision not answered within this falls back.
+    pub budget: Duration,
+}
+
+impl Default for WorkerConfig {
+    fn default() -> Self {
+        WorkerConfig {
+            queue: 4096,
+            max_batch: 256,
+            budget: Duration::from_millis(20),
+        }
+    }
+}
+
+type Features = [f32; PER_VEHICLE_OBS_DIM];
+type Scores = [f32; PER_VEHICLE_ACT_DIM];
+
+struct Job {
+    x: Features,
+    reply: oneshot::Sender<Result<Scores, String>>,
+}
+
+/// A learned per-vehicle actor on its own thread.
+pub struct LearnedWorker {
+    tx: mpsc::Sender<Job>,
+    pub info: PolicyInfo,
+    budget: Duration,
+    /// Forward passes and rows run (for the batching figures).
+    pub stats: Arc<WorkerStats>,
+}
+
+/// Counters of a worker.
+#[derive(Debug, Default)]
+pub struct WorkerStats {
+    pub batches: std::sync::atomic::AtomicU64,
+    pub rows: std::sync::atomic::AtomicU64,
+}
+
+/// SHA-256 of a file, hex.
+pub fn file_sha256(path: &Path) -> std::io::Result<String> {
+    use sha2::Digest;
+    let bytes = std::fs::read(path)?;
+    Ok(sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+impl LearnedWorker {
+    /// Starts the thread that owns `policy` (which must use the per-vehicle encoding: a
+    /// central actor is sized for one fleet and cannot answer one vehicle).
+    pub fn spawn(
+        policy: LearnedPolicy,
+        info: PolicyInfo,
+        cfg: WorkerConfig,
+    ) -> Result<Self, String> {
+        if policy.encoding() != EncodingKind::PerVehicle {
+            return Err(format!(
+                "{} uses the {} encoding; the server needs a per-vehicle policy",
+                info.name,
+                policy.encoding().name()
+            ));
+        }
+        let (tx, rx) = mpsc::channel(cfg.queue.max(1));
+        let stats = Arc::new(WorkerStats::default());
+        let st = stats.clone();
+        let max_batch = cfg.max_batch.max(1);
+        std::thread::Builder::new()
+            .name(format!("agdrp-policy-{}", info.name))
+            .spawn(move || serve(policy, rx, max_batch, &st))
+            .map_err(|e| format!("cannot start the policy thread: {e}"))?;
+        Ok(LearnedWorker {
+            tx,
+            info,
+            budget: cfg.budget,
+            stats,
+        })
+    }
+
+    /// The actor's 5 scores for one encoded decision, within the budget.
+    pub async fn infer(&self, x: Features) -> Result<Scores, Fallback> {
+        let (reply, rx) = oneshot::channel();
+        self.tx
+            .try_send(Job { x, reply })
+            .map_err(|_| Fallback::QueueFull)?;
+        match tokio::time::timeout(self.budget, rx).await {
+            Ok(Ok(Ok(y))) => Ok(y),
+            Ok(Ok(Err(reason))) => {
+                tracing::warn!(policy = %self.info.name, %reason, "learned policy failed");
+                Err(Fallback::Error)
+            }
+            Ok(Err(_)) => Err(Fallback::Error),
+            Err(_) => Err(Fallback::Timeout),
+        }
+    }
+}
+
+/// The worker thread: block for one job, take every queued one up to `max_batch`, run them
+/// as one batch, answer each. Ends when every sender is gone and the queue is empty.
+fn serve(policy: LearnedPolicy, mut rx: mpsc::Receiver<Job>, max_batch: usize, st: &WorkerStats) {
+    use std::sync::atomic::Ordering::Relaxed;
+    let mut batch: Vec<Job> = Vec::with_capacity(max_batch);
+    let mut x: Vec<f32> = Vec::with_capacity(max_batch * PER_VEHICLE_OBS_DIM);
+    while let Some(job) = rx.blocking_recv() {
+        batch.push(job);
+        while batch.len() < max_batch {
+            match rx.try_recv() {
+                Ok(j) => batch.push(j),
+                Err(_) => break,
+            }
+        }
+        // A caller that gave up (budget) is not worth a row.
+        batch.retain(|j| !j.reply.is_closed());
+        if batch.is_empty() {
+            continue;
+        }
+        x.clear();
+        for j in &batch {
+            x.extend_from_slice(&j.x);
+        }
+        let begun = Instant::now();
+        let y = policy.forward(&x, batch.len());
+        st.batches.fetch_add(1, Relaxed);
+        st.rows.fetch_add(batch.len() as u64, Relaxed);
+        tracing::trace!(rows = batch.len(), took = ?begun.elapsed(), "policy batch");
+        match y {
+            Ok(y) if y.len() == batch.len() * PER_VEHICLE_ACT_DIM => {
+                for (j, out) in batch.drain(..).zip(y.chunks_exact(PER_VEHICLE_ACT_DIM)) {
+                    let mut s = [0f32; PER_VEHICLE_ACT_DIM];
+                    s.copy_from_slice(out);
+                    let _ = j.reply.send(Ok(s));
+                }
+            }
+            Ok(y) => {
+                let reason = format!("actor gave {} values for {} rows", y.len(), batch.len());
+                for j in batch.drain(..) {
+                    let _ = j.reply.send(Err(reason.clone()));
+                }
+            }
+            Err(e) => {
+                let reason = e.to_string();
+                for j in batch.drain(..) {
+                    let _ = j.reply.send(Err(reason.clone()));
+                }
+            }
+        }
+    }
+    tracing::debug!("policy thread stopped");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_router_name_is_a_router_and_anything_else_a_file() {
+        assert_eq!(
+            PolicySpec::parse("aoi-aware"),
+            PolicySpec::Router("aoi-aware".into())
+        );
+        assert_eq!(
+            PolicySpec::parse("policies/x.safetensors"),
+            PolicySpec::File("policies/x.safetensors".into())
+        );
+    }
+}
+
+/// Milliseconds since the Unix epoch.
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// Loads the policy file at `path` for the server's scenario and starts its thread. Blocking
+/// (file I/O, libtorch): call it off the async runtime.
+pub fn load_worker(
+    path: &Path,
+    cfg: &super::ServerConfig,
+    network: &crate::model::Network,
+) -> Result<LearnedWorker, super::ServerError> {
+    use super::ServerError::Config;
+    let shown = path.display().to_string();
+    let device = crate::agent::torch::parse_device(&cfg.device)
+        .map_err(|e| Config(format!("policy {shown}: {e}")))?;
+    let sha = file_sha256(path).map_err(|e| Config(format!("policy {shown}: {e}")))?;
+    let policy = LearnedPolicy::load(path, &cfg.scenario, network, device)
+        .map_err(|e| Config(format!("policy {shown}: {e}")))?;
+    if let Some(note) = &policy.note {
+        tracing::info!(policy = %shown, %note, "policy trained on another scenario");
+    }
+    let info = PolicyInfo {
+        name: crate::policy::Policy::name(&policy),
+        kind: "learned",
+        algorithm: Some(policy.algorithm()),
+        file: Some(shown.clone()),
+        file_sha256: Some(sha),
+        fallback: cfg.router.clone(),
+        note: policy.note.clone(),
+        loaded_at_ms: now_ms(),
+        budget_ms: Some(cfg.worker.budget.as_secs_f64() * 1e3),
+    };
+    LearnedWorker::spawn(policy, info, cfg.worker)
+        .map_err(|e| Config(format!("policy {shown}: {e}")))
+}
+
+/// Why a policy swap was refused (nothing changed).
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum SwapError {
+    /// The spec names no router and no loadable per-vehicle policy file.
+    #[error("{0}")]
+    Invalid(String),
+    /// The server is shutting down.
+    #[error("the server is shutting down")]
+    Unavailable,
+}
+
+impl super::CellHandle {
+    /// The learned policy in use, if any.
+    pub(super) fn learned(&self) -> Option<Arc<LearnedWorker>> {
+        match self.0.learned.read() {
+            Ok(g) => g.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// The policy answering next hops now.
+    pub fn policy_info(&self) -> PolicyInfo {
+        if let Some(w) = self.learned() {
+            let mut info = w.info.clone();
+            info.fallback = self.router_name();
+            return info;
+        }
+        let name = self.router_name();
+        PolicyInfo {
+            name: name.clone(),
+            kind: "analytic",
+            algorithm: None,
+            file: None,
+            file_sha256: None,
+            fallback: name,
+            note: None,
+            loaded_at_ms: self
+                .0
+                .router_since_ms
+                .load(std::sync::atomic::Ordering::Relaxed),
+            budget_ms: None,
+        }
+    }
+
+    /// The analytic router's name (the fallback of a learned policy).
+    pub fn router_name(&self) -> String {
+        self.cell()
+            .map(|c| c.router.name().to_owned())
+            .unwrap_or_default()
+    }
+
+    /// Swaps the next-hop policy: `spec` is a router name (which then also becomes the
+    /// fallback) or a per-vehicle policy file on the server. The file is loaded off the
+    /// runtime; only a fully loaded policy replaces the old one, and requests in flight finish
+    /// on the old one. Returns the new policy.
+    pub async fn swap_policy(&self, spec: &str) -> Result<PolicyInfo, SwapError> {
+        let _one_at_a_time = self.0.swapping.lock().await;
+        if self.cell().map(|c| c.closed).unwrap_or(true) {
+            return Err(SwapError::Unavailable);
+        }
+        let spec = spec.trim();
+        if spec.is_empty() {
+            return Err(SwapError::Invalid(
+                "`policy` is empty: give a router name or a policy file path".into(),
+            ));
+        }
+        match PolicySpec::parse(spec) {
+            PolicySpec::Router(name) => {
+                let params = crate::policy::RouterParams {
+                    aoi_penalty: self.0.cfg.scenario.policy.aoi_penalty,
+                };
+                let router = crate::policy::router_by_name(&name, &self.0.network, params)
+                    .map_err(|e| SwapError::Invalid(e.to_string()))?;
+                if router.needs_truth() {
+                    return Err(SwapError::Invalid(format!(
+                        "router {name:?} needs the true link state, which a server never has"
+                    )));
+                }
+                let mut c = self.cell().map_err(|e| SwapError::Invalid(e.to_string()))?;
+                c.router = router;
+                drop(c);
+                self.0
+                    .router_since_ms
+                    .store(now_ms(), std::sync::atomic::Ordering::Relaxed);
+                self.set_learned(None);
+            }
+            PolicySpec::File(path) => {
+                let (cell, p) = (self.clone(), path.clone());
+                let worker = tokio::task::spawn_blocking(move || {
+                    load_worker(&p, &cell.0.cfg, &cell.0.network)
+                })
+                .await
+                .map_err(|e| SwapError::Invalid(format!("loading {}: {e}", path.display())))?
+                .map_err(|e| match e {
+                    super::ServerError::Config(m) => SwapError::Invalid(m),
+                    other => SwapError::Invalid(other.to_string()),
+                })?;
+                self.set_learned(Some(Arc::new(worker)));
+            }
+        }
+        let info = self.policy_info();
+        tracing::info!(policy = %info.name, kind = info.kind, "policy swapped");
+        Ok(info)
+    }
+
+    fn set_learned(&self, w: Option<Arc<LearnedWorker>>) {
+        match self.0.learned.write() {
+            Ok(mut g) => *g = w,
+            Err(p) => *p.into_inner() = w,
+        }
+    }
+}

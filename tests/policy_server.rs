@@ -1,0 +1,269 @@
+//! Learned policies in the real server: the shipped policy answers next hops, the admin API
+//! swaps policies under load without dropping a request, refuses callers without the token,
+//! refuses a bad policy file without changing anything, and a policy that misses its latency
+//! budget is answered by the fallback router and counted.
+
+use agdrp::api::pb;
+use agdrp::api::pb::admin_client::AdminClient;
+use agdrp::api::pb::base_station_client::BaseStationClient;
+use agdrp::cli::load_scenario;
+use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+use tokio::sync::oneshot;
+use tokio::task::JoinHandle;
+use tonic::transport::Channel;
+use tonic::{Code, Request};
+
+const LIMIT: Duration = Duration::from_secs(20);
+const TOKEN: &str = "test-admin-token";
+
+async fn within<T>(f: impl Future<Output = T>) -> T {
+    tokio::time::timeout(LIMIT, f)
+        .await
+        .expect("timed out after 20 s")
+}
+
+fn shipped() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(agdrp::cli::serve::SHIPPED_POLICY)
+}
+
+struct Server {
+    addr: SocketAddr,
+    cell: CellHandle,
+    stop: Option<oneshot::Sender<()>>,
+    task: JoinHandle<Result<(), ServerError>>,
+}
+
+impl Server {
+    async fn start(edit: impl FnOnce(&mut ServerConfig)) -> Server {
+        let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
+        cfg.time_scale = 10.0;
+        cfg.shutdown_grace = Duration::from_millis(500);
+        cfg.policy = Some(shipped());
+        cfg.admin_token = Some(TOKEN.into());
+        edit(&mut cfg);
+        let cell = CellHandle::new(cfg).unwrap();
+        let listeners = Listeners::bind("127.0.0.1:0".parse().unwrap())
+            .await
+            .unwrap();
+        let addr = listeners.grpc_addr().unwrap();
+        let (tx, rx) = oneshot::channel::<()>();
+        let task = tokio::spawn(agdrp::server::run_cell(cell.clone(), listeners, async {
+            let _ = rx.await;
+        }));
+        Server {
+            addr,
+            cell,
+            stop: Some(tx),
+            task,
+        }
+    }
+
+    async fn client(&self) -> BaseStationClient<Channel> {
+        within(BaseStationClient::connect(format!("http://{}", self.addr)))
+            .await
+            .unwrap()
+    }
+
+    async fn admin(&self) -> AdminClient<Channel> {
+        within(AdminClient::connect(format!("http://{}", self.addr)))
+            .await
+            .unwrap()
+    }
+
+    async fn shutdown(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        within(self.task).await.unwrap().unwrap();
+    }
+}
+
+fn authed<T>(msg: T, token: &str) -> Request<T> {
+    let mut r = Request::new(msg);
+    r.metadata_mut()
+        .insert("authorization", format!("Bearer {token}").parse().unwrap());
+    r
+}
+
+async fn attach(c: &mut BaseStationClient<Channel>, id: &str) {
+    within(c.attach(pb::AttachRequest {
+        vehicle_id: id.into(),
+        origin: "r0c0".into(),
+        destination: "r1c2".into(),
+    }))
+    .await
+    .unwrap();
+}
+
+async fn hop(
+    c: &mut BaseStationClient<Channel>,
+    id: &str,
+) -> Result<pb::NextHopResponse, tonic::Status> {
+    within(c.next_hop(pb::NextHopRequest {
+        vehicle_id: id.into(),
+        at: "r0c0".into(),
+    }))
+    .await
+    .map(|r| r.into_inner())
+}
+
+async fn set_policy(
+    a: &mut AdminClient<Channel>,
+    spec: &str,
+) -> Result<pb::PolicyInfo, tonic::Status> {
+    within(a.set_policy(authed(
+        pb::SetPolicyRequest {
+            policy: spec.into(),
+        },
+        TOKEN,
+    )))
+    .await
+    .map(|r| r.into_inner())
+}
+
+#[tokio::test]
+async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
+    let server = Server::start(|_| {}).await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-1").await;
+    let h = hop(&mut c, "car-1").await.unwrap();
+    assert_eq!(h.policy, "sac-agdrp-per-vehicle");
+    assert!(
+        ["r0c1", "r1c0"].contains(&h.next_intersection.as_str()),
+        "{h:?}"
+    );
+    let info = server.cell.policy_info();
+    assert_eq!(
+        (info.kind, info.fallback.as_str()),
+        ("learned", "aoi-aware")
+    );
+    assert_eq!(info.file_sha256.as_deref().map(str::len), Some(64));
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn admin_calls_need_the_configured_bearer_token() {
+    let server = Server::start(|_| {}).await;
+    let mut a = server.admin().await;
+    let s = within(a.get_policy(pb::GetPolicyRequest {}))
+        .await
+        .unwrap_err();
+    assert_eq!(s.code(), Code::Unauthenticated, "{s:?}");
+    let s = within(a.get_policy(authed(pb::GetPolicyRequest {}, "wrong-token")))
+        .await
+        .unwrap_err();
+    assert_eq!(s.code(), Code::Unauthenticated, "{s:?}");
+    let p = within(a.get_policy(authed(pb::GetPolicyRequest {}, TOKEN)))
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(p.kind, "learned");
+    server.shutdown().await;
+
+    let server = Server::start(|cfg| cfg.admin_token = None).await;
+    let mut a = server.admin().await;
+    let s = within(a.set_policy(authed(
+        pb::SetPolicyRequest {
+            policy: "travel-time".into(),
+        },
+        TOKEN,
+    )))
+    .await
+    .unwrap_err();
+    assert_eq!(s.code(), Code::PermissionDenied, "{s:?}");
+    assert!(s.message().contains("AGDRP_ADMIN_TOKEN"), "{s:?}");
+    assert_eq!(server.cell.policy_info().kind, "learned", "nothing changed");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_policy_that_cannot_be_loaded_is_refused_and_changes_nothing() {
+    let server = Server::start(|_| {}).await;
+    let mut a = server.admin().await;
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("broken.safetensors");
+    std::fs::write(&bad, b"not a policy").unwrap();
+    for spec in [
+        bad.to_str().unwrap(),
+        "/no/such/policy.safetensors",
+        "oracle",
+        "  ",
+    ] {
+        let s = set_policy(&mut a, spec).await.unwrap_err();
+        assert_eq!(s.code(), Code::InvalidArgument, "{spec}: {s:?}");
+    }
+    let info = server.cell.policy_info();
+    assert_eq!(info.name, "sac-agdrp-per-vehicle");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_policy_swap_under_load_drops_no_request() {
+    let server = Server::start(|_| {}).await;
+    let mut load = Vec::new();
+    for w in 0..4 {
+        let mut c = server.client().await;
+        load.push(tokio::spawn(async move {
+            let id = format!("car-{w}");
+            attach(&mut c, &id).await;
+            let mut seen = std::collections::BTreeMap::<String, u32>::new();
+            for _ in 0..150 {
+                let h = hop(&mut c, &id)
+                    .await
+                    .expect("no request fails during a swap");
+                *seen.entry(h.policy).or_default() += 1;
+            }
+            seen
+        }));
+    }
+    let mut a = server.admin().await;
+    let file = shipped();
+    for i in 0..6 {
+        let spec = if i % 2 == 0 {
+            "travel-time"
+        } else {
+            file.to_str().unwrap()
+        };
+        let info = set_policy(&mut a, spec).await.unwrap();
+        assert_eq!(info.kind, if i % 2 == 0 { "analytic" } else { "learned" });
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let mut total = std::collections::BTreeMap::<String, u32>::new();
+    for t in load {
+        for (k, v) in within(t).await.unwrap() {
+            *total.entry(k).or_default() += v;
+        }
+    }
+    assert_eq!(total.values().sum::<u32>(), 600, "{total:?}");
+    assert!(total.contains_key("sac-agdrp-per-vehicle"), "{total:?}");
+    server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_policy_over_its_latency_budget_falls_back_to_the_router_and_is_counted() {
+    let server = Server::start(|cfg| {
+        cfg.worker.budget = Duration::from_nanos(1);
+        cfg.router = "travel-time".into();
+    })
+    .await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-1").await;
+    let mut fell_back = 0;
+    for _ in 0..20 {
+        let h = hop(&mut c, "car-1").await.unwrap();
+        if h.policy == "travel-time" {
+            fell_back += 1;
+        }
+    }
+    assert!(fell_back > 0, "a 1 ns budget is always missed in practice");
+    let scrape = server.cell.render_metrics();
+    let line = scrape
+        .lines()
+        .find(|l| l.starts_with(r#"agdrp_policy_fallbacks_total{reason="timeout"}"#))
+        .unwrap();
+    let n: f64 = line.rsplit_once(' ').unwrap().1.parse().unwrap();
+    assert_eq!(n, fell_back as f64, "{line}");
+    server.shutdown().await;
+}
