@@ -13,12 +13,17 @@
 pub mod admin;
 pub mod clock;
 pub mod config;
+pub mod events;
 pub mod grpc;
+pub mod history;
 pub mod http;
 pub mod metrics;
+pub mod openapi;
 pub mod ops;
 pub mod policy;
+pub mod rest;
 pub mod state;
+pub mod views;
 #[cfg(test)]
 mod tests;
 
