@@ -11,7 +11,7 @@ SCENARIO ?= scenarios/paper.toml
 # $(call section,Title): a visible header between the steps of a target.
 section = @printf '\n==== %s ====\n' "$(1)"
 
-.PHONY: all bootstrap test-deps build run test bench fmt clean
+.PHONY: all bootstrap test-deps build run test bench fmt clean deploy-check
 
 all: build
 
@@ -37,7 +37,13 @@ test: bootstrap test-deps
 	$(CARGO) test --all-targets
 	$(call section,cargo test --doc)
 	$(CARGO) test --doc
+	$(call section,scripts/deploy-check)
+	scripts/deploy-check
 	$(call section,make test: all checks passed)
+
+# Offline validation of deploy/ (Dockerfile, compose, Prometheus, Grafana, Kubernetes); docs/DEPLOY.md.
+deploy-check: bootstrap test-deps
+	scripts/deploy-check
 
 bench: bootstrap
 	$(CARGO) bench --bench sim_step
