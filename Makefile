@@ -21,6 +21,7 @@ bootstrap:
 # Debian packages the tests need (promtool); idempotent, quiet when already installed.
 test-deps:
 	@scripts/install-test-deps
+	@scripts/install-browser-deps
 
 build: bootstrap
 	$(CARGO) build --release
