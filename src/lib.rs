@@ -15,6 +15,7 @@
 pub mod agent;
 pub mod api;
 pub mod cli;
+pub mod loadgen;
 pub mod model;
 pub mod policy;
 pub mod report;

@@ -2,6 +2,7 @@
 
 pub mod evaluate;
 pub mod experiment;
+pub mod loadgen;
 pub mod serve;
 mod simulate;
 pub mod train;
@@ -32,6 +33,8 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Run the base-station server (gRPC) until SIGINT/SIGTERM.
     Serve(serve::ServeArgs),
+    /// Drive a running server with the simulator's fleet as real gRPC clients.
+    Loadgen(loadgen::LoadgenArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -79,6 +82,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Evaluate(args) => evaluate::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Serve(args) => serve::run(args),
+        Command::Loadgen(args) => loadgen::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

@@ -76,6 +76,7 @@ fn one_report(cell: &CellHandle, r: &pb::ReportRequest) -> Result<pb::ReportResp
 }
 
 type GrantStream = Pin<Box<dyn Stream<Item = Result<pb::Grant, Status>> + Send + 'static>>;
+type ClockStream = Pin<Box<dyn Stream<Item = Result<pb::SlotTick, Status>> + Send + 'static>>;
 
 impl Service {
     async fn attach_call(
@@ -172,6 +173,41 @@ impl Service {
         }))
     }
 
+    async fn clock_call(&self) -> Result<Response<ClockStream>, Status> {
+        let mut rx = self.cell.clock();
+        let mut closing = self.cell.closing();
+        let slot_ms = self.cell.config().slot_ms;
+        let period_us = self.cell.config().slot_period().as_micros() as u64;
+        let (tx, out) = tokio::sync::mpsc::channel(64);
+        tokio::spawn(async move {
+            use tokio::sync::broadcast::error::RecvError;
+            loop {
+                let t = tokio::select! {
+                    t = rx.recv() => t,
+                    _ = closing.wait_for(|c| *c) => break,
+                };
+                let t = match t {
+                    Ok(t) => t,
+                    // A client that fell behind skips the slots it missed.
+                    Err(RecvError::Lagged(_)) => continue,
+                    Err(RecvError::Closed) => break,
+                };
+                let tick = pb::SlotTick {
+                    slot: t.slot,
+                    grants: t.grants,
+                    slot_ms,
+                    period_us,
+                };
+                if tx.send(Ok(tick)).await.is_err() {
+                    break;
+                }
+            }
+        });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(out),
+        )))
+    }
+
     async fn detach_call(
         &self,
         req: Request<pb::DetachRequest>,
@@ -225,6 +261,16 @@ impl BaseStation for Service {
     ) -> Result<Response<pb::NextHopResponse>, Status> {
         let r = self.next_hop_call(req).await;
         self.counted("NextHop", r)
+    }
+
+    type ClockStream = ClockStream;
+
+    async fn clock(
+        &self,
+        _req: Request<pb::ClockRequest>,
+    ) -> Result<Response<Self::ClockStream>, Status> {
+        let r = self.clock_call().await;
+        self.counted("Clock", r)
     }
 
     async fn detach(

@@ -59,13 +59,14 @@ impl RefusalReason {
 }
 
 /// The gRPC methods of `agdrp.v1.BaseStation` and `agdrp.v1.Admin` (the `method` label).
-pub const GRPC_METHODS: [&str; 8] = [
+pub const GRPC_METHODS: [&str; 9] = [
     "Attach",
     "Grants",
     "Report",
     "ReportStream",
     "NextHop",
     "Detach",
+    "Clock",
     "GetPolicy",
     "SetPolicy",
 ];

@@ -37,6 +37,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
 use tokio::net::TcpListener;
+use tokio_stream::StreamExt;
 use tokio::sync::watch;
 use tonic_health::ServingStatus;
 
@@ -191,7 +192,13 @@ pub async fn run_cell(
         .add_service(bs)
         .add_service(admin)
         .serve_with_incoming_shutdown(
-            tokio_stream::wrappers::TcpListenerStream::new(listeners.grpc),
+            // Small request/answer pairs: Nagle + delayed ACK would add ~40 ms to each.
+            tokio_stream::wrappers::TcpListenerStream::new(listeners.grpc).map(|s| {
+                if let Ok(s) = &s {
+                    let _ = s.set_nodelay(true);
+                }
+                s
+            }),
             signal,
         );
     let grace_expired = async {

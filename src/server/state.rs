@@ -101,6 +101,17 @@ pub(super) struct Inner {
     pub router_since_ms: AtomicI64,
     /// Serialises policy swaps.
     pub swapping: tokio::sync::Mutex<()>,
+    /// The slot clock's ticks (`Clock` streams subscribe; laggards skip ahead).
+    pub clock: tokio::sync::broadcast::Sender<SlotTick>,
+    /// Turns true when shutdown begins (ends the `Clock` streams).
+    pub closing: tokio::sync::watch::Sender<bool>,
+}
+
+/// One tick of the slot clock as the `Clock` stream carries it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlotTick {
+    pub slot: u64,
+    pub grants: u32,
 }
 
 /// A cloneable handle on the live cell.
@@ -185,6 +196,8 @@ impl CellHandle {
             learned: RwLock::new(learned),
             router_since_ms: AtomicI64::new(super::policy::now_ms()),
             swapping: tokio::sync::Mutex::new(()),
+            clock: tokio::sync::broadcast::channel(1024).0,
+            closing: tokio::sync::watch::channel(false).0,
         })))
     }
 
@@ -399,6 +412,11 @@ impl CellHandle {
             }
         }
         c.recent.push_back((slot, row));
+        // No subscriber is not an error.
+        let _ = inner.clock.send(SlotTick {
+            slot,
+            grants: c.grants.len() as u32,
+        });
         inner.counters.slots.fetch_add(1, Relaxed);
         inner
             .counters
@@ -411,8 +429,19 @@ impl CellHandle {
         Ok(slot)
     }
 
-    /// Refuses new work and ends every grant stream (shutdown).
+    /// Subscribes to the slot clock.
+    pub fn clock(&self) -> tokio::sync::broadcast::Receiver<SlotTick> {
+        self.0.clock.subscribe()
+    }
+
+    /// Resolves (`wait_for(|c| *c)`) once shutdown has begun.
+    pub fn closing(&self) -> tokio::sync::watch::Receiver<bool> {
+        self.0.closing.subscribe()
+    }
+
+    /// Refuses new work and ends every grant and clock stream (shutdown).
     pub fn close(&self) {
+        self.0.closing.send_replace(true);
         if let Ok(mut c) = self.cell() {
             c.closed = true;
             c.streams.iter_mut().for_each(|s| *s = None);

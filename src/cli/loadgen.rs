@@ -1,0 +1,109 @@
+//! `agdrp loadgen`: drive a running server with the simulator's fleet (see `crate::loadgen`).
+
+use super::load_scenario;
+use crate::loadgen::{LoadgenConfig, LoadgenReport};
+use anyhow::Context;
+use clap::Args;
+use std::time::Duration;
+
+#[derive(Debug, Args)]
+pub struct LoadgenArgs {
+    /// The server's gRPC address, `http://host:port`.
+    #[arg(long, env = "AGDRP_TARGET", default_value = "http://127.0.0.1:50051")]
+    pub target: String,
+    /// Scenario file or built-in name; must match the server's network.
+    #[arg(long, env = "AGDRP_SCENARIO", default_value = "paper")]
+    pub scenario: String,
+    /// Fleet size (default: the scenario's).
+    #[arg(long)]
+    pub vehicles: Option<usize>,
+    /// Stop after this long: `90`, `90s`, `1500ms`, `10m`, `1h` (default: until the fleet
+    /// has arrived or the scenario's max_steps).
+    #[arg(long, value_parser = parse_duration)]
+    pub duration: Option<Duration>,
+    /// Fleet seed (default: the scenario's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// gRPC connections (default: one per 100 vehicles, at most 256).
+    #[arg(long)]
+    pub connections: Option<usize>,
+    /// Fire reports as unary calls at their scheduled instants, latency from the schedule.
+    #[arg(long)]
+    pub open_loop: bool,
+    /// Vehicle ids are PREFIX-0, PREFIX-1, … (default: lg<pid>).
+    #[arg(long)]
+    pub id_prefix: Option<String>,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
+pub fn parse_duration(s: &str) -> Result<Duration, String> {
+    let s = s.trim();
+    let (num, unit) = match s.find(|c: char| !(c.is_ascii_digit() || c == '.')) {
+        Some(i) => s.split_at(i),
+        None => (s, "s"),
+    };
+    let n: f64 = num
+        .parse()
+        .map_err(|_| format!("{s:?} is not a duration (e.g. 90s, 1500ms, 10m, 1h)"))?;
+    let secs = match unit {
+        "ms" => n / 1000.0,
+        "s" => n,
+        "m" => n * 60.0,
+        "h" => n * 3600.0,
+        u => return Err(format!("{s:?}: unknown unit {u:?} (use ms, s, m or h)")),
+    };
+    Duration::try_from_secs_f64(secs)
+        .ok()
+        .filter(|d| !d.is_zero())
+        .ok_or_else(|| format!("{s:?} must be a positive duration"))
+}
+
+pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    let mut cfg = LoadgenConfig::new(args.target.clone(), scenario);
+    cfg.vehicles = args.vehicles;
+    cfg.duration = args.duration;
+    cfg.seed = args.seed;
+    cfg.connections = args.connections;
+    cfg.open_loop = args.open_loop;
+    if let Some(p) = args.id_prefix {
+        crate::api::convert::vehicle_id("--id-prefix", &p)?;
+        cfg.id_prefix = p;
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("agdrp-loadgen")
+        .build()
+        .context("starting the tokio runtime")?;
+    let report: LoadgenReport = rt.block_on(crate::loadgen::run(cfg))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.render());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_duration;
+    use std::time::Duration;
+
+    #[test]
+    fn durations_take_the_usual_units() {
+        assert_eq!(parse_duration("90"), Ok(Duration::from_secs(90)));
+        assert_eq!(parse_duration("1500ms"), Ok(Duration::from_millis(1500)));
+        assert_eq!(parse_duration("10m"), Ok(Duration::from_secs(600)));
+        assert_eq!(parse_duration("1h"), Ok(Duration::from_secs(3600)));
+    }
+
+    #[test]
+    fn a_bad_duration_names_the_problem() {
+        assert!(parse_duration("ten").unwrap_err().contains("not a duration"));
+        assert!(parse_duration("5d").unwrap_err().contains("unknown unit"));
+        assert!(parse_duration("0s").unwrap_err().contains("positive"));
+    }
+}

@@ -1,0 +1,456 @@
+//! The fleet loop of `agdrp loadgen`: attach, follow the clock, route, move, report.
+
+use super::hist::{Errors, Latency};
+use super::{LoadgenConfig, LoadgenError, LoadgenReport};
+use crate::api::pb;
+use crate::api::pb::base_station_client::BaseStationClient;
+use crate::api::pb::report_request::Position as PbPosition;
+use crate::model::{IntersectionId, Network, Position, VehicleId};
+use crate::policy::{Action, NextHop};
+use crate::sim::Environment;
+use std::collections::{BTreeMap, HashMap};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use tokio::sync::mpsc;
+use tokio::task::JoinSet;
+use tonic::transport::Channel;
+use tonic::{Code, Status, Streaming};
+
+type Client = BaseStationClient<Channel>;
+/// (vehicle index, slot, RB) from a vehicle's grant stream.
+type GrantMsg = (u32, u64, u32);
+
+pub(super) struct Driver {
+    cfg: LoadgenConfig,
+    env: Environment,
+    clients: Vec<Client>,
+    ids: Vec<String>,
+    names: HashMap<String, IntersectionId>,
+    grants: mpsc::Receiver<GrantMsg>,
+    grant_tasks: JoinSet<()>,
+    clock: Streaming<pb::SlotTick>,
+    reports: Vec<mpsc::Sender<pb::ReportRequest>>,
+    report_streams: JoinSet<Result<pb::ReportStreamResponse, Status>>,
+    open_loop_reports: JoinSet<(Result<(), Status>, Duration)>,
+    seq: Vec<u64>,
+    lat: BTreeMap<&'static str, Latency>,
+    errors: Errors,
+    out: LoadgenReport,
+}
+
+fn now_ms() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+fn call_err(call: &'static str, s: &Status) -> LoadgenError {
+    LoadgenError::Call {
+        call,
+        status: format!("{:?}: {}", s.code(), s.message()),
+    }
+}
+
+fn to_pb(net: &Network, p: Position) -> PbPosition {
+    match p {
+        Position::At(m) => PbPosition::AtIntersection(pb::AtIntersection {
+            name: net.intersection(m).name.clone(),
+        }),
+        Position::On { link, offset_m } => PbPosition::OnLink(pb::OnLink {
+            link_id: crate::api::convert::link_name(net, link),
+            offset_m,
+        }),
+    }
+}
+
+impl Driver {
+    /// Connects, builds the fleet, attaches every vehicle and opens its grant stream.
+    pub(super) async fn start(cfg: LoadgenConfig) -> Result<Self, LoadgenError> {
+        let mut sc = cfg.scenario.clone();
+        if let Some(v) = cfg.vehicles {
+            if v == 0 {
+                return Err(LoadgenError::Config("--vehicles must be at least 1".into()));
+            }
+            sc.fleet.vehicles = v;
+        }
+        if let Some(seed) = cfg.seed {
+            sc.seed = seed;
+        }
+        sc.validate().map_err(|e| LoadgenError::Config(e.to_string()))?;
+        let vehicles = sc.fleet.vehicles;
+        let mut env = Environment::new(sc.clone()).map_err(|e| LoadgenError::Config(e.to_string()))?;
+        env.reset(sc.seed);
+        let conns = cfg
+            .connections
+            .unwrap_or(vehicles.div_ceil(100))
+            .clamp(1, 256);
+        let endpoint = Channel::from_shared(cfg.target.clone()).map_err(|e| {
+            LoadgenError::Connect {
+                target: cfg.target.clone(),
+                reason: e.to_string(),
+            }
+        })?;
+        let mut clients = Vec::with_capacity(conns);
+        for _ in 0..conns {
+            let ch = endpoint
+                .clone()
+                .connect()
+                .await
+                .map_err(|e| LoadgenError::Connect {
+                    target: cfg.target.clone(),
+                    reason: format!("{e} ({:?})", std::error::Error::source(&e)),
+                })?;
+            clients.push(BaseStationClient::new(ch));
+        }
+        let net = env.network().clone();
+        let names = (0..net.num_intersections())
+            .map(|i| {
+                let m = IntersectionId::from_index(i);
+                (net.intersection(m).name.clone(), m)
+            })
+            .collect();
+        let ids: Vec<String> = (0..vehicles)
+            .map(|i| format!("{}-{i}", cfg.id_prefix))
+            .collect();
+        let mut lat: BTreeMap<&'static str, Latency> = BTreeMap::new();
+        // Attach in id order (so the server's indices follow the fleet's), several at a time
+        // for large fleets.
+        let window = if vehicles <= 1000 { 1 } else { 256 };
+        let mut attach = Latency::default();
+        let mut set = JoinSet::new();
+        for (i, id) in ids.iter().enumerate() {
+            let bv = env.bs().vehicle(VehicleId::from_index(i));
+            let req = pb::AttachRequest {
+                vehicle_id: id.clone(),
+                origin: net.intersection(bv.origin).name.clone(),
+                destination: net.intersection(bv.destination).name.clone(),
+            };
+            let mut c = clients[i % conns].clone();
+            set.spawn(async move {
+                let t = Instant::now();
+                let r = c.attach(req).await;
+                (r, t.elapsed())
+            });
+            if set.len() >= window {
+                Self::attached(&mut set, &mut attach).await?;
+            }
+        }
+        while !set.is_empty() {
+            Self::attached(&mut set, &mut attach).await?;
+        }
+        lat.insert("attach", attach);
+        let clock = clients[0]
+            .clone()
+            .clock(pb::ClockRequest {})
+            .await
+            .map_err(|s| call_err("Clock", &s))?
+            .into_inner();
+        let (gtx, grants) = mpsc::channel(65_536);
+        let mut grant_tasks = JoinSet::new();
+        for (i, id) in ids.iter().enumerate() {
+            let mut c = clients[i % conns].clone();
+            let stream = c
+                .grants(pb::GrantsRequest {
+                    vehicle_id: id.clone(),
+                })
+                .await
+                .map_err(|s| call_err("Grants", &s))?
+                .into_inner();
+            let tx = gtx.clone();
+            grant_tasks.spawn(async move {
+                let mut stream = stream;
+                while let Ok(Some(g)) = stream.message().await {
+                    if tx.send((i as u32, g.slot, g.rb)).await.is_err() {
+                        break;
+                    }
+                }
+            });
+        }
+        let mut reports = Vec::new();
+        let mut report_streams = JoinSet::new();
+        if !cfg.open_loop {
+            for c in &clients {
+                let (tx, rx) = mpsc::channel(4096);
+                let mut c = c.clone();
+                report_streams.spawn(async move {
+                    c.report_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+                        .await
+                        .map(|r| r.into_inner())
+                });
+                reports.push(tx);
+            }
+        }
+        let out = LoadgenReport {
+            target: cfg.target.clone(),
+            scenario: sc.name.clone(),
+            vehicles,
+            connections: conns,
+            open_loop: cfg.open_loop,
+            ..LoadgenReport::default()
+        };
+        Ok(Driver {
+            seq: vec![0; vehicles],
+            cfg,
+            env,
+            clients,
+            ids,
+            names,
+            grants,
+            grant_tasks,
+            clock,
+            reports,
+            report_streams,
+            open_loop_reports: JoinSet::new(),
+            lat,
+            errors: Errors::default(),
+            out,
+        })
+    }
+
+    async fn attached(
+        set: &mut JoinSet<(Result<tonic::Response<pb::AttachResponse>, Status>, Duration)>,
+        lat: &mut Latency,
+    ) -> Result<(), LoadgenError> {
+        if let Some(r) = set.join_next().await {
+            let (r, took) = r.map_err(|e| LoadgenError::Config(format!("attach task: {e}")))?;
+            r.map_err(|s| call_err("Attach", &s))?;
+            lat.record(took);
+        }
+        Ok(())
+    }
+
+    /// The grants of `slot`: `expected` of them, waiting at most `wait` for stragglers.
+    async fn grants_of(
+        &mut self,
+        slot: u64,
+        expected: usize,
+        wait: Duration,
+        stash: &mut HashMap<u64, Vec<(u32, u32)>>,
+    ) -> Vec<(u32, u32)> {
+        let mut got = stash.remove(&slot).unwrap_or_default();
+        let deadline = tokio::time::Instant::now() + wait;
+        while got.len() < expected {
+            match tokio::time::timeout_at(deadline, self.grants.recv()).await {
+                Ok(Some((v, s, rb))) if s == slot => got.push((v, rb)),
+                Ok(Some((v, s, rb))) if s > slot => stash.entry(s).or_default().push((v, rb)),
+                Ok(Some(_)) => self.out.grants_late += 1,
+                Ok(None) | Err(_) => break,
+            }
+        }
+        stash.retain(|s, _| *s > slot);
+        got
+    }
+
+    /// Runs until the fleet has arrived, `max_steps`, or the configured duration.
+    pub(super) async fn run(mut self) -> Result<LoadgenReport, LoadgenError> {
+        let begun = Instant::now();
+        let net = self.env.network().clone();
+        let mut stash = HashMap::new();
+        let mut last: Option<u64> = None;
+        let mut hops = Latency::default();
+        let mut decided: BTreeMap<String, u64> = BTreeMap::new();
+        let mut action = Action::default();
+        while !self.env.is_done() {
+            if self.cfg.duration.is_some_and(|d| begun.elapsed() >= d) {
+                break;
+            }
+            let tick = match self.clock.message().await {
+                Ok(Some(t)) => t,
+                Ok(None) => return Err(LoadgenError::ClockEnded),
+                Err(s) => return Err(call_err("Clock", &s)),
+            };
+            if let Some(l) = last {
+                self.out.slots_skipped += tick.slot.saturating_sub(l + 1);
+            }
+            last = Some(tick.slot);
+            let period = Duration::from_micros(tick.period_us);
+            let wait = (period / 2).clamp(Duration::from_millis(2), Duration::from_millis(50));
+            let grants = self
+                .grants_of(tick.slot, tick.grants as usize, wait, &mut stash)
+                .await;
+
+            // Next hops for the waiting vehicles, concurrently.
+            action.clear();
+            let mut set = JoinSet::new();
+            for d in self.env.observation().decisions {
+                let i = d.vehicle.index();
+                let req = pb::NextHopRequest {
+                    vehicle_id: self.ids[i].clone(),
+                    at: net.intersection(d.at).name.clone(),
+                };
+                let mut c = self.clients[i % self.clients.len()].clone();
+                let v = d.vehicle;
+                set.spawn(async move {
+                    let t = Instant::now();
+                    let r = c.next_hop(req).await;
+                    (v, r, t.elapsed())
+                });
+            }
+            while let Some(r) = set.join_next().await {
+                let Ok((v, r, took)) = r else { continue };
+                hops.record(took);
+                self.out.next_hop_requests += 1;
+                match r {
+                    Ok(h) => {
+                        let h = h.into_inner();
+                        *decided.entry(h.policy).or_default() += 1;
+                        if let Some(&next) = self.names.get(&h.next_intersection) {
+                            action.next_hops.push(NextHop { vehicle: v, next });
+                        }
+                    }
+                    Err(s) => self.errors.add("NextHop", s.code()),
+                }
+            }
+            let mut used = vec![false; self.env.scenario().radio.rbs];
+            for (v, rb) in grants {
+                let vid = VehicleId::from_index(v as usize);
+                let live = self.env.bs().vehicles().get(v as usize).is_some_and(|b| b.active);
+                if live && (rb as usize) < used.len() && !std::mem::replace(&mut used[rb as usize], true) {
+                    action.grants.push(crate::model::Grant {
+                        vehicle: vid,
+                        rb: crate::model::RbId(rb),
+                    });
+                }
+            }
+            let active_before: Vec<bool> =
+                self.env.bs().vehicles().iter().map(|b| b.active).collect();
+            if let Err(e) = self.env.step(&action) {
+                tracing::warn!(error = %e, "server's answer not applicable; moving without it");
+                action.next_hops.clear();
+                self.env
+                    .step(&action)
+                    .map_err(|e| LoadgenError::Config(format!("fleet step: {e}")))?;
+            }
+            self.out.slots += 1;
+
+            // Arrivals: a last NextHop at the destination detaches the vehicle.
+            let mut arrivals = JoinSet::new();
+            for (i, was) in active_before.iter().enumerate() {
+                let bv = self.env.bs().vehicle(VehicleId::from_index(i));
+                if *was && !bv.active {
+                    let req = pb::NextHopRequest {
+                        vehicle_id: self.ids[i].clone(),
+                        at: net.intersection(bv.destination).name.clone(),
+                    };
+                    let mut c = self.clients[i % self.clients.len()].clone();
+                    arrivals.spawn(async move { c.next_hop(req).await.map(|_| ()) });
+                }
+            }
+            // Reports on this slot's grants, from the new positions.
+            let positions: Vec<(Position, bool)> =
+                self.env.true_positions().map(|(_, p, a)| (p, a)).collect();
+            for g in &action.grants {
+                let i = g.vehicle.index();
+                let (pos, active) = positions[i];
+                if !active {
+                    continue;
+                }
+                self.seq[i] += 1;
+                let req = pb::ReportRequest {
+                    vehicle_id: self.ids[i].clone(),
+                    position: Some(to_pb(&net, pos)),
+                    speed_mps: self.env.scenario().fleet.speed_max_mps,
+                    vehicle_time_ms: now_ms(),
+                    slot: tick.slot,
+                    rb: g.rb.0,
+                    seq: self.seq[i],
+                };
+                self.out.reports_sent += 1;
+                if self.cfg.open_loop {
+                    let mut c = self.clients[i % self.clients.len()].clone();
+                    let scheduled = Instant::now();
+                    self.open_loop_reports.spawn(async move {
+                        let r = c.report(req).await.map(|_| ());
+                        (r, scheduled.elapsed())
+                    });
+                } else {
+                    let k = i % self.reports.len();
+                    if self.reports[k].send(req).await.is_err() {
+                        self.errors.add("ReportStream", Code::Unavailable);
+                    }
+                }
+            }
+            while let Some(r) = arrivals.join_next().await {
+                if let Ok(Err(s)) = r {
+                    self.errors.add("NextHop", s.code());
+                }
+            }
+            while let Some(r) = self.open_loop_reports.try_join_next() {
+                self.count_unary_report(r);
+            }
+        }
+        self.finish(begun, hops, decided).await
+    }
+
+    fn count_unary_report(
+        &mut self,
+        r: Result<(Result<(), Status>, Duration), tokio::task::JoinError>,
+    ) {
+        let Ok((r, took)) = r else { return };
+        self.lat.entry("report").or_default().record(took);
+        match r {
+            Ok(()) => self.out.reports_accepted += 1,
+            Err(s) if s.code() == Code::FailedPrecondition => self.out.reports_refused += 1,
+            Err(s) => self.errors.add("Report", s.code()),
+        }
+    }
+
+    async fn finish(
+        mut self,
+        begun: Instant,
+        hops: Latency,
+        decided: BTreeMap<String, u64>,
+    ) -> Result<LoadgenReport, LoadgenError> {
+        self.reports.clear();
+        while let Some(r) = self.report_streams.join_next().await {
+            match r {
+                Ok(Ok(counts)) => {
+                    self.out.reports_accepted += counts.accepted;
+                    self.out.reports_refused += counts.refused;
+                }
+                Ok(Err(s)) => self.errors.add("ReportStream", s.code()),
+                Err(_) => self.errors.add("ReportStream", Code::Internal),
+            }
+        }
+        while let Some(r) = self.open_loop_reports.join_next().await {
+            self.count_unary_report(r);
+        }
+        let elapsed = begun.elapsed().as_secs_f64();
+        if self.cfg.detach_at_end {
+            let mut set = JoinSet::new();
+            for (i, b) in self.env.bs().vehicles().iter().enumerate() {
+                if b.active {
+                    let mut c = self.clients[i % self.clients.len()].clone();
+                    let id = self.ids[i].clone();
+                    set.spawn(async move { c.detach(pb::DetachRequest { vehicle_id: id }).await });
+                }
+            }
+            while let Some(r) = set.join_next().await {
+                if let Ok(Err(s)) = r {
+                    if s.code() != Code::NotFound {
+                        self.errors.add("Detach", s.code());
+                    }
+                }
+            }
+        }
+        self.grant_tasks.abort_all();
+        let m = self.env.metrics();
+        let mut out = self.out;
+        out.duration_s = elapsed;
+        out.reports_per_s = out.reports_accepted as f64 / elapsed.max(1e-9);
+        let h = hops.summary();
+        out.next_hop_p50_ms = h.p50_ms;
+        out.next_hop_p99_ms = h.p99_ms;
+        out.next_hop_p999_ms = h.p999_ms;
+        self.lat.insert("next_hop", hops);
+        out.latency = self.lat.iter().map(|(k, v)| (*k, v.summary())).collect();
+        out.errors = self.errors.total();
+        out.errors_by_status = self.errors;
+        out.arrived = m.arrived;
+        out.mean_aoi_slots = m.mean_aoi_slots;
+        out.aoi_bound_slots = m.aoi_bound_slots;
+        out.mean_vehicle_travel_time_s = m.mean_vehicle_travel_time_s;
+        out.mean_road_travel_time_s = m.mean_road_travel_time_s;
+        out.decided_by = decided;
+        Ok(out)
+    }
+}
