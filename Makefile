@@ -18,10 +18,12 @@ all: build
 bootstrap:
 	@scripts/bootstrap
 
-# Debian packages the tests need (promtool); idempotent, quiet when already installed.
+# Debian packages the tests need (promtool, PostgreSQL) and a throwaway PostgreSQL on
+# 127.0.0.1:55432 for tests/store.rs; idempotent, quiet when already installed and running.
 test-deps:
 	@scripts/install-test-deps
 	@scripts/install-browser-deps
+	@scripts/start-postgres >/dev/null
 
 build: bootstrap
 	$(CARGO) build --release
@@ -35,7 +37,7 @@ test: bootstrap test-deps
 	$(call section,cargo clippy --all-targets -- -D warnings)
 	$(CARGO) clippy --all-targets -- -D warnings
 	$(call section,cargo test --all-targets)
-	$(CARGO) test --all-targets
+	AGDRP_TEST_POSTGRES_URL="$${AGDRP_TEST_POSTGRES_URL:-postgres://postgres@127.0.0.1:55432/postgres}" $(CARGO) test --all-targets
 	$(call section,cargo test --doc)
 	$(CARGO) test --doc
 	$(call section,scripts/deploy-check)

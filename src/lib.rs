@@ -10,6 +10,7 @@
 //! - [`report`]: experiment summaries and the paper's figures as SVG;
 //! - [`api`]: the gRPC API (`agdrp.v1`) and its validated conversions;
 //! - [`server`]: the base-station server (live cell, slot clock, gRPC service);
+//! - [`store`]: persistence (SQLite or PostgreSQL via sqlx) and the batching store writer;
 //! - [`cli`]: the command-line front end used by the `agdrp` binary.
 
 pub mod agent;
@@ -21,3 +22,4 @@ pub mod policy;
 pub mod report;
 pub mod server;
 pub mod sim;
+pub mod store;

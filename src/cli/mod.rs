@@ -3,6 +3,7 @@
 pub mod evaluate;
 pub mod experiment;
 pub mod loadgen;
+pub mod migrate;
 pub mod serve;
 mod simulate;
 pub mod train;
@@ -35,6 +36,8 @@ pub enum Command {
     Serve(serve::ServeArgs),
     /// Drive a running server with the simulator's fleet as real gRPC clients.
     Loadgen(loadgen::LoadgenArgs),
+    /// Apply the database schema migrations (SQLite file or PostgreSQL) and exit.
+    Migrate(migrate::MigrateArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -83,6 +86,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Experiment(args) => experiment::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Loadgen(args) => loadgen::run(args),
+        Command::Migrate(args) => migrate::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

@@ -1,0 +1,395 @@
+//! The store (`agdrp::store`) against both dialects: every case in `cases` runs once on a fresh
+//! SQLite file (`sqlite::…`) and once on a fresh PostgreSQL database (`postgres::…`).
+//!
+//! PostgreSQL comes from `AGDRP_TEST_POSTGRES_URL`, an admin URL (`make test` starts a
+//! throwaway server with scripts/start-postgres and sets it). Each test creates its own database
+//! `agdrp_test_<random>` and drops it at the end, also when the test fails. Without the variable
+//! the PostgreSQL half is skipped with a warning, except under `CI=true`, where it fails.
+
+use agdrp::store::*;
+use prometheus::Registry;
+use sqlx::Connection;
+use std::future::Future;
+use std::time::{Duration, Instant};
+
+/// The admin URL of the test server, `None` (with a loud warning) when there is none.
+fn postgres_admin_url() -> Option<String> {
+    match std::env::var("AGDRP_TEST_POSTGRES_URL") {
+        Ok(u) if !u.is_empty() => Some(u),
+        _ if std::env::var("CI").is_ok_and(|v| v == "true") => panic!(
+            "AGDRP_TEST_POSTGRES_URL is not set and CI=true: the PostgreSQL tests must run \
+             (scripts/start-postgres prints the URL; `make test` sets it)"
+        ),
+        _ => {
+            // Straight to stderr, past the test harness's capture, once per run.
+            static WARNED: std::sync::Once = std::sync::Once::new();
+            WARNED.call_once(|| {
+                use std::io::Write as _;
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "\n*** SKIPPING the PostgreSQL half of tests/store.rs: \
+                     AGDRP_TEST_POSTGRES_URL is not set (run scripts/start-postgres, or `make test`) ***\n"
+                );
+            });
+            None
+        }
+    }
+}
+
+/// A name no other test uses.
+fn unique_name() -> String {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    format!(
+        "agdrp_test_{:x}_{:x}_{}",
+        std::process::id(),
+        nanos & 0xffff_ffff_ffff,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// `admin` with its database replaced by `db`.
+fn with_database(admin: &str, db: &str) -> String {
+    let (base, query) = admin.split_once('?').unwrap_or((admin, ""));
+    let host = match base.rsplit_once('/') {
+        Some((h, _)) if h.contains("://") && h.len() > h.find("://").unwrap() + 3 => h,
+        _ => base,
+    };
+    let q = if query.is_empty() {
+        String::new()
+    } else {
+        format!("?{query}")
+    };
+    format!("{host}/{db}{q}")
+}
+
+/// Runs `case` on a fresh SQLite file in a temporary directory.
+async fn on_sqlite<F, Fut>(case: F)
+where
+    F: FnOnce(String) -> Fut,
+    Fut: Future<Output = ()>,
+{
+    let dir = tempfile::tempdir().unwrap();
+    case(format!("sqlite://{}/agdrp.db", dir.path().display())).await;
+}
+
+/// Runs `case` on a fresh PostgreSQL database, dropped afterwards whatever happens.
+async fn on_postgres<F, Fut>(case: F)
+where
+    F: FnOnce(String) -> Fut,
+    Fut: Future<Output = ()> + Send + 'static,
+{
+    let Some(admin) = postgres_admin_url() else {
+        return;
+    };
+    let name = unique_name();
+    let mut conn = sqlx::PgConnection::connect(&admin)
+        .await
+        .unwrap_or_else(|e| panic!("cannot connect to AGDRP_TEST_POSTGRES_URL {admin}: {e}"));
+    sqlx::query(&format!("CREATE DATABASE {name}"))
+        .execute(&mut conn)
+        .await
+        .unwrap();
+    let outcome = tokio::spawn(case(with_database(&admin, &name))).await;
+    let dropped = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
+        .execute(&mut conn)
+        .await;
+    let _ = conn.close().await;
+    if let Err(e) = outcome {
+        std::panic::resume_unwind(e.into_panic());
+    }
+    dropped.unwrap();
+}
+
+/// Each case, as a test on each dialect.
+macro_rules! on_both {
+    ($($case:ident),* $(,)?) => {
+        mod sqlite {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $case() {
+                    crate::on_sqlite(crate::cases::$case).await
+                }
+            )*
+        }
+        mod postgres {
+            $(
+                #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+                async fn $case() {
+                    crate::on_postgres(crate::cases::$case).await
+                }
+            )*
+        }
+    };
+}
+
+on_both!(
+    migrations_apply_and_a_second_run_is_a_no_op,
+    a_trip_is_stored_at_attach_and_completed_by_its_first_end,
+    decisions_filter_by_vehicle_and_time,
+    paging_visits_every_row_exactly_once_while_rows_are_added,
+    a_bad_page_token_or_page_size_is_a_clear_error,
+    policy_versions_record_loads_and_unloads_in_order,
+    the_latest_road_snapshot_comes_back_whole_with_non_finite_values_as_null,
+    the_writer_flushes_ten_thousand_accepted_decisions_on_close,
+    dropping_every_writer_flushes_and_ends_the_writer,
+    a_full_queue_drops_snapshots_but_makes_decisions_wait,
+    data_survives_reopening_the_store,
+    an_unreachable_database_is_retried_then_counted_as_lost,
+    a_row_the_database_refuses_is_lost_alone_and_its_batch_is_written,
+);
+
+// ---- helpers shared by the cases ----
+
+const T0: i64 = 1_760_000_000_000;
+
+async fn migrated(url: &str) -> Store {
+    let store = Store::open(url).await.unwrap();
+    store.migrate().await.unwrap();
+    store
+}
+
+fn trip_start(i: usize, vehicle: &str) -> TripStart {
+    TripStart {
+        session_id: format!("s{i}"),
+        vehicle_id: vehicle.into(),
+        origin: "I0".into(),
+        destination: "I8".into(),
+        attached_at_ms: T0 + i as i64 * 1000,
+    }
+}
+
+fn decision(i: usize, vehicle: &str) -> DecisionRow {
+    DecisionRow {
+        session_id: format!("s-{vehicle}"),
+        vehicle_id: vehicle.into(),
+        slot: i as u64,
+        decided_at_ms: T0 + i as i64 * 1000,
+        intersection: format!("I{}", i % 9),
+        link: format!("L{}", i % 24),
+        estimated_link_s: 10.0 + i as f64,
+        estimated_remaining_s: 60.0,
+        uncertainty_s: 1.5,
+        policy: "aoi-aware".into(),
+        latency_us: 120,
+        fallback: i % 7 == 0,
+    }
+}
+
+fn snapshot(slot: u64, links: usize) -> Vec<RoadSnapshotRow> {
+    (0..links)
+        .map(|l| RoadSnapshotRow {
+            taken_at_ms: T0 + slot as i64 * 100,
+            slot,
+            link: format!("L{l:02}"),
+            flow: l as f64,
+            capacity: 20.0,
+            travel_time_s: 12.5,
+            aoi_slots: 3.0,
+        })
+        .collect()
+}
+
+fn fast_writer(capacity: usize) -> WriterConfig {
+    WriterConfig {
+        capacity,
+        max_batch: 500,
+        flush_interval: Duration::from_millis(5),
+    }
+}
+
+/// The value of a counter or gauge sample `name{kind=…}` in `registry`.
+fn metric(registry: &Registry, name: &str, kind: Option<&str>) -> f64 {
+    for family in registry.gather() {
+        if family.name() != name {
+            continue;
+        }
+        for m in family.get_metric() {
+            let label = m.get_label().iter().find(|l| l.name() == "kind");
+            if kind.is_none() || label.map(|l| l.value()) == kind {
+                // The other kind reads 0.
+                return m.get_counter().get_value() + m.get_gauge().get_value();
+            }
+        }
+    }
+    panic!("no metric {name} {kind:?}");
+}
+
+/// A connection holding the write lock of the tables the writer writes, until `release`.
+enum WriteLock {
+    Sqlite(sqlx::SqliteConnection),
+    Postgres(sqlx::PgConnection),
+}
+
+impl WriteLock {
+    async fn take(url: &str) -> WriteLock {
+        if url.starts_with("sqlite:") {
+            let mut c = sqlx::SqliteConnection::connect(url).await.unwrap();
+            sqlx::query("BEGIN IMMEDIATE")
+                .execute(&mut c)
+                .await
+                .unwrap();
+            WriteLock::Sqlite(c)
+        } else {
+            let mut c = sqlx::PgConnection::connect(url).await.unwrap();
+            sqlx::query("BEGIN").execute(&mut c).await.unwrap();
+            sqlx::query("LOCK TABLE road_snapshots, route_decisions IN EXCLUSIVE MODE")
+                .execute(&mut c)
+                .await
+                .unwrap();
+            WriteLock::Postgres(c)
+        }
+    }
+
+    async fn release(self) {
+        match self {
+            WriteLock::Sqlite(mut c) => {
+                sqlx::query("COMMIT").execute(&mut c).await.unwrap();
+                c.close().await.unwrap();
+            }
+            WriteLock::Postgres(mut c) => {
+                sqlx::query("COMMIT").execute(&mut c).await.unwrap();
+                c.close().await.unwrap();
+            }
+        }
+    }
+}
+
+async fn eventually(what: &str, mut cond: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !cond() {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "timed out: {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+#[path = "store/cases.rs"]
+mod cases;
+
+// ---- SQLite paths and URLs (no database server involved) ----
+
+#[tokio::test]
+async fn a_missing_directory_is_a_clear_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("no/such/dir/agdrp.db");
+    let e = Store::open(&format!("sqlite://{}", path.display()))
+        .await
+        .unwrap_err();
+    assert!(matches!(e, StoreError::MissingDirectory { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&path.display().to_string()) && msg.contains("does not exist"),
+        "{msg}"
+    );
+    assert!(!path.exists());
+}
+
+#[tokio::test]
+async fn a_read_only_database_file_is_a_clear_error_naming_it() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("agdrp.db");
+    let url = format!("sqlite://{}", path.display());
+    let store = migrated(&url).await;
+    store.close().await;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o444)).unwrap();
+    let e = Store::open(&url).await.unwrap_err();
+    assert!(matches!(e, StoreError::ReadOnly { .. }), "{e:?}");
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&path.display().to_string()) && msg.contains("read-only"),
+        "{msg}"
+    );
+}
+
+#[tokio::test]
+async fn a_read_only_directory_is_a_clear_error_naming_it() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let ro = dir.path().join("ro");
+    std::fs::create_dir(&ro).unwrap();
+    std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o555)).unwrap();
+    let e = Store::open(&format!("sqlite://{}/agdrp.db", ro.display()))
+        .await
+        .unwrap_err();
+    std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let msg = e.to_string();
+    assert!(matches!(e, StoreError::ReadOnly { .. }), "{e:?}");
+    assert!(msg.contains(&ro.display().to_string()), "{msg}");
+}
+
+#[tokio::test]
+async fn a_database_opened_read_only_serves_reads_and_refuses_writes_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("agdrp.db");
+    migrated(&format!("sqlite://{}", path.display()))
+        .await
+        .close()
+        .await;
+    let store = Store::open(&format!("sqlite://{}?mode=ro", path.display()))
+        .await
+        .unwrap();
+    // Reads work; the schema is current, so there is nothing to write.
+    assert_eq!(store.counts().await.unwrap(), Counts::default());
+    assert!(store.migrate().await.unwrap().is_empty());
+    let e = store
+        .apply(&[Write::TripStarted(trip_start(1, "v1"))])
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&path.display().to_string()) && e.contains("readonly"),
+        "{e}"
+    );
+}
+
+#[tokio::test]
+async fn an_unsupported_scheme_is_named() {
+    let e = Store::open("mysql://root@localhost/agdrp")
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("\"mysql\"") && e.contains("sqlite://"), "{e}");
+    let e = Store::open("agdrp.db").await.unwrap_err().to_string();
+    assert!(e.contains("unsupported scheme"), "{e}");
+}
+
+#[tokio::test]
+async fn an_unreachable_postgres_server_is_a_clear_error_without_its_password() {
+    let start = Instant::now();
+    let e = Store::open("postgres://agdrp:s3cret@127.0.0.1:1/agdrp")
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("127.0.0.1:1") && e.contains("cannot connect") && !e.contains("s3cret"),
+        "{e}"
+    );
+    assert!(
+        start.elapsed() < Duration::from_secs(8),
+        "{:?}",
+        start.elapsed()
+    );
+}
+
+#[test]
+fn the_test_database_url_keeps_the_admin_host() {
+    assert_eq!(
+        with_database("postgres://postgres@127.0.0.1:55432/postgres", "x"),
+        "postgres://postgres@127.0.0.1:55432/x"
+    );
+    assert_eq!(
+        with_database("postgres://postgres@127.0.0.1:55432", "x"),
+        "postgres://postgres@127.0.0.1:55432/x"
+    );
+    assert_eq!(
+        with_database("postgres://u@h/postgres?sslmode=disable", "x"),
+        "postgres://u@h/x?sslmode=disable"
+    );
+}
