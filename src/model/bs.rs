@@ -131,6 +131,33 @@ impl BsView {
         VehicleId::from_index(self.vehicles.len() - 1)
     }
 
+    /// Registers a CV like [`BsView::attach`] but in the record of `v`, a CV that has left
+    /// (so a long-running server's tables do not grow with every trip ever made). Returns
+    /// false, changing nothing, when `v` is still active or unknown.
+    pub fn reattach(
+        &mut self,
+        v: VehicleId,
+        origin: IntersectionId,
+        destination: IntersectionId,
+        a0: u64,
+    ) -> bool {
+        if self.vehicles.get(v.index()).is_none_or(|x| x.active) {
+            return false;
+        }
+        let since = aoi::since_initial(self.slot, a0);
+        self.vehicles[v.index()] = BsVehicle {
+            origin,
+            destination,
+            reported: Position::At(origin),
+            since,
+            active: true,
+            next_hop: None,
+        };
+        self.active += 1;
+        self.active_since_sum += since;
+        true
+    }
+
     /// Removes a CV from the cell (arrival or detach); a no-op if already gone.
     pub fn detach(&mut self, v: VehicleId) {
         let veh = &self.vehicles[v.index()];

@@ -66,6 +66,8 @@ pub(super) struct Cell {
     pub recent: VecDeque<(u64, GrantRow)>,
     /// Each vehicle index's grant stream, if it has one open.
     pub streams: Vec<Option<mpsc::Sender<SlotGrant>>>,
+    /// Records of departed vehicles and the slot they left, oldest first (reused by attach).
+    pub free: VecDeque<(VehicleId, u64)>,
     pub started: bool,
     pub closed: bool,
 }
@@ -166,6 +168,7 @@ impl CellHandle {
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
+            free: VecDeque::new(),
             started: false,
             closed: false,
         };
@@ -250,9 +253,25 @@ impl CellHandle {
                         return Err(CellError::Unavailable);
                     }
                     let a0 = self.0.cfg.scenario.fleet.initial_aoi_slots;
-                    let index = c.bs.attach(origin, destination, a0);
-                    c.streams.push(None);
-                    (index, c.bs.slot())
+                    let now = c.bs.slot();
+                    // Reuse a departed vehicle's record once its grants can no longer be
+                    // reported on (older than the grace), so the tables stay the fleet's size.
+                    let quarantine = self.0.cfg.grant_grace_slots + 2;
+                    let reusable = c
+                        .free
+                        .front()
+                        .is_some_and(|&(_, freed)| freed + quarantine <= now);
+                    let index = match reusable.then(|| c.free.pop_front()).flatten() {
+                        Some((v, _)) if c.bs.reattach(v, origin, destination, a0) => {
+                            c.streams[v.index()] = None;
+                            v
+                        }
+                        _ => {
+                            c.streams.push(None);
+                            c.bs.attach(origin, destination, a0)
+                        }
+                    };
+                    (index, now)
                 };
                 slot.insert(VehicleEntry {
                     index,
@@ -321,7 +340,11 @@ impl CellHandle {
 
     fn detach_index(&self, index: VehicleId) -> Result<(), CellError> {
         let mut c = self.cell()?;
-        c.bs.detach(index);
+        if c.bs.vehicle(index).active {
+            c.bs.detach(index);
+            let now = c.bs.slot();
+            c.free.push_back((index, now));
+        }
         c.streams[index.index()] = None;
         Ok(())
     }

@@ -89,3 +89,35 @@ fn a_router_that_needs_the_truth_or_an_unknown_name_is_a_configuration_error() {
         assert!(CellHandle::new(cfg).is_err(), "{router} {scheduler}");
     }
 }
+
+#[test]
+fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
+    let c = cell(|cfg| cfg.grant_grace_slots = 1);
+    c.tick().unwrap();
+    let first = c.attach("a", "r0c0", "r1c2").unwrap().vehicle_index;
+    c.detach("a").unwrap();
+    // Within the quarantine (grace + 2 slots) a new vehicle gets a new record.
+    let second = c.attach("b", "r0c0", "r1c2").unwrap().vehicle_index;
+    assert_ne!(second, first);
+    for _ in 0..3 {
+        c.tick().unwrap();
+    }
+    let third = c.attach("c", "r0c1", "r1c2").unwrap().vehicle_index;
+    assert_eq!(third, first, "the record of `a` is reused");
+    assert_eq!(c.attached(), 2);
+    // The reused record is a fresh vehicle: at its own origin, no next hop, its own grants.
+    let mut rx = c.subscribe("c").unwrap();
+    let mut got = None;
+    for _ in 0..4 {
+        c.tick().unwrap();
+        if let Ok(g) = rx.try_recv() {
+            got = Some(g);
+            break;
+        }
+    }
+    let g = got.expect("c is granted an RB within 4 slots");
+    let r = report_on(g.slot, g.rb, 1, &c);
+    let mut r = r;
+    r.position = Position::At(c.network().intersection_by_name("r0c1").unwrap());
+    assert_eq!(c.report("c", &r).unwrap().aoi_slots, 0);
+}
