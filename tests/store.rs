@@ -350,6 +350,25 @@ async fn a_database_opened_read_only_serves_reads_and_refuses_writes_naming_it()
 }
 
 #[tokio::test]
+async fn a_live_sqlite_database_backs_up_to_a_file_that_opens() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = migrated(&format!("sqlite://{}/agdrp.db", dir.path().display())).await;
+    store
+        .apply(&[Write::TripStarted(trip_start(1, "v1"))])
+        .await
+        .unwrap();
+    let copy = dir.path().join("backup.db");
+    store.backup_sqlite(&copy).await.unwrap();
+    let restored = Store::open(&format!("sqlite://{}", copy.display()))
+        .await
+        .unwrap();
+    assert!(restored.migrate().await.unwrap().is_empty());
+    assert_eq!(restored.counts().await.unwrap().trips, 1);
+    // Not over an existing file.
+    assert!(store.backup_sqlite(&copy).await.is_err());
+}
+
+#[tokio::test]
 async fn an_unsupported_scheme_is_named() {
     let e = Store::open("mysql://root@localhost/agdrp")
         .await

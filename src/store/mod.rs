@@ -12,7 +12,8 @@
 //!   ([`Trip`], [`Decision`], …) and the queries;
 //! - [`write`]: one batch of [`Write`]s in one transaction ([`Store::apply`]);
 //! - [`read`]: paged, filtered reads for the REST API ([`Store::trips`], [`Store::decisions`], …);
-//! - [`writer`]: the bounded, batching writer that the server's hot path records into.
+//! - [`writer`]: the bounded, batching writer that the server's hot path records into (its
+//!   task and metrics are in the private `task` and `metrics` modules).
 //!
 //! The schema, the durability rule and how to run the tests are in docs/PERSISTENCE.md.
 
@@ -27,8 +28,10 @@ macro_rules! with_pool {
     };
 }
 
+mod metrics;
 mod open;
 pub mod read;
+mod task;
 pub mod types;
 pub mod write;
 pub mod writer;
@@ -43,7 +46,7 @@ pub use writer::{
 use sqlx::migrate::{Migrate, MigrateError, Migrator};
 use sqlx::{PgPool, SqlitePool};
 use std::collections::HashSet;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 static SQLITE_MIGRATOR: Migrator = sqlx::migrate!("./migrations/sqlite");
@@ -207,6 +210,28 @@ impl Store {
             with_pool!(self, pool => sqlx::query_as(sql).fetch_one(pool).await)
                 .map_err(|e| self.err(e))?;
         Ok(v)
+    }
+
+    /// Writes a consistent copy of an SQLite database to `path` (`VACUUM INTO`), while the
+    /// server runs; `path` must not exist. PostgreSQL is backed up with `pg_dump` instead.
+    pub async fn backup_sqlite(&self, path: &Path) -> Result<(), StoreError> {
+        let Backend::Sqlite(pool) = &self.backend else {
+            return Err(StoreError::InvalidArgument {
+                field: "database",
+                reason: "backup_sqlite needs an SQLite database (back PostgreSQL up with pg_dump)"
+                    .into(),
+            });
+        };
+        let target = path.to_str().ok_or_else(|| StoreError::InvalidArgument {
+            field: "path",
+            reason: format!("{} is not valid UTF-8", path.display()),
+        })?;
+        sqlx::query("VACUUM INTO $1")
+            .bind(target)
+            .execute(pool)
+            .await
+            .map_err(|e| self.err(e))?;
+        Ok(())
     }
 
     /// Closes the pool: waits for connections in use to be returned, then closes them all.

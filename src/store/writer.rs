@@ -19,18 +19,17 @@
 //!   by row instead, and only the refused rows are lost. Those two are the only ways accepted
 //!   data is lost; the task then ends with [`StoreError::WritesLost`].
 
-use super::{
-    DecisionRow, Dialect, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart,
-};
-use prometheus::{Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts, Registry};
+use super::metrics::Metrics;
+use super::task::Task;
+use super::{DecisionRow, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart};
+use prometheus::Registry;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::sync::mpsc::error::{TryRecvError, TrySendError};
+use tokio::sync::mpsc::error::TrySendError;
 use tokio::sync::{mpsc, Notify};
 use tokio::task::JoinHandle;
-use tokio::time::Instant;
 
 /// One thing to persist.
 #[derive(Clone, Debug, PartialEq)]
@@ -213,102 +212,16 @@ pub enum Recorded {
     Closed,
 }
 
-/// The store's metrics.
-struct Metrics {
-    writes: IntCounterVec,
-    dropped: IntCounterVec,
-    lost: IntCounterVec,
-    errors: IntCounter,
-    depth: IntGauge,
-    batch_duration: Histogram,
-}
-
-/// Buckets of a batch's transaction time, in seconds: 0.5 ms … 10 s.
-pub const BATCH_BUCKETS: [f64; 12] = [
-    0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0, 2.5, 10.0,
-];
-
-fn register<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
-    if let Err(e) = r.register(Box::new(m.clone())) {
-        tracing::warn!(error = %e, "store metric not registered (a second writer on one registry?)");
-    }
-    m
-}
-
-impl Metrics {
-    fn new(r: &Registry, capacity: usize) -> Metrics {
-        let vec = |name: &str, help: &str| {
-            let v = IntCounterVec::new(Opts::new(name, help), &["kind"]).expect("valid metric");
-            for k in WriteKind::ALL {
-                v.with_label_values(&[k.label()]);
-            }
-            register(r, v)
-        };
-        let capacity_gauge = IntGauge::new(
-            "agdrp_store_queue_capacity",
-            "Writes the store writer's queue holds.",
-        )
-        .expect("valid metric");
-        capacity_gauge.set(i64::try_from(capacity).unwrap_or(i64::MAX));
-        register(r, capacity_gauge);
-        Metrics {
-            writes: vec(
-                "agdrp_store_writes_total",
-                "Rows committed to the database, by kind.",
-            ),
-            dropped: vec(
-                "agdrp_store_dropped_total",
-                "Rows never accepted by the store writer, by kind: snapshots refused by a full queue, anything recorded after the writer closed.",
-            ),
-            lost: vec(
-                "agdrp_store_lost_total",
-                "Accepted rows that were not written (database unreachable after every retry, or the row refused), by kind. Should stay 0.",
-            ),
-            errors: register(
-                r,
-                IntCounter::new(
-                    "agdrp_store_write_errors_total",
-                    "Failed write attempts (a transaction that did not commit).",
-                )
-                .expect("valid metric"),
-            ),
-            depth: register(
-                r,
-                IntGauge::new(
-                    "agdrp_store_queue_depth",
-                    "Writes waiting in the store writer's queue.",
-                )
-                .expect("valid metric"),
-            ),
-            batch_duration: register(
-                r,
-                Histogram::with_opts(
-                    HistogramOpts::new(
-                        "agdrp_store_batch_duration_seconds",
-                        "Time to write one batch in one transaction (committed batches).",
-                    )
-                    .buckets(BATCH_BUCKETS.to_vec()),
-                )
-                .expect("valid metric"),
-            ),
-        }
-    }
-
-    fn count(v: &IntCounterVec, kind: WriteKind, n: u64) {
-        v.with_label_values(&[kind.label()]).inc_by(n);
-    }
-}
-
 /// What the writers and the task share.
-struct Shared {
-    metrics: Metrics,
-    dropped: std::sync::Mutex<KindCounts>,
-    close: Notify,
-    closed: AtomicBool,
+pub(super) struct Shared {
+    pub(super) metrics: Metrics,
+    pub(super) dropped: std::sync::Mutex<KindCounts>,
+    pub(super) close: Notify,
+    pub(super) closed: AtomicBool,
 }
 
 impl Shared {
-    fn drop_rows(&self, kind: WriteKind, n: u64) {
+    pub(super) fn drop_rows(&self, kind: WriteKind, n: u64) {
         Metrics::count(&self.metrics.dropped, kind, n);
         if let Ok(mut d) = self.dropped.lock() {
             d.add(kind, n);
@@ -427,191 +340,5 @@ impl StoreWriter {
             degraded: false,
         };
         (Writer { tx, shared }, tokio::spawn(task.run()))
-    }
-}
-
-struct Task {
-    store: Store,
-    rx: mpsc::Receiver<Write>,
-    shared: Arc<Shared>,
-    max_batch: usize,
-    flush_interval: Duration,
-    retry: RetryPolicy,
-    stats: WriterStats,
-    /// The last batch was lost to an unreachable database: one attempt per batch until a
-    /// write succeeds again.
-    degraded: bool,
-}
-
-impl Task {
-    async fn run(mut self) -> Result<WriterStats, StoreError> {
-        let mut batch = Vec::with_capacity(self.max_batch);
-        let mut closing = false;
-        loop {
-            let first = if closing {
-                self.rx.recv().await
-            } else {
-                tokio::select! {
-                    w = self.rx.recv() => w,
-                    () = self.shared.close.notified() => {
-                        // No more sends; what is queued is still received.
-                        closing = true;
-                        self.rx.close();
-                        continue;
-                    }
-                }
-            };
-            let Some(first) = first else { break };
-            batch.push(first);
-            let deadline = Instant::now() + self.flush_interval;
-            while batch.len() < self.max_batch {
-                match self.rx.try_recv() {
-                    Ok(w) => batch.push(w),
-                    Err(TryRecvError::Disconnected) => break,
-                    Err(TryRecvError::Empty) if closing || self.flush_interval.is_zero() => break,
-                    Err(TryRecvError::Empty) => {
-                        match tokio::time::timeout_at(deadline, self.rx.recv()).await {
-                            Ok(Some(w)) => batch.push(w),
-                            _ => break,
-                        }
-                    }
-                }
-            }
-            self.shared.metrics.depth.set(self.rx.len() as i64);
-            self.flush(&batch).await;
-            batch.clear();
-        }
-        self.shared.metrics.depth.set(0);
-        let mut stats = self.stats;
-        if let Ok(d) = self.shared.dropped.lock() {
-            stats.dropped = *d;
-        }
-        tracing::info!(
-            written = stats.written.total(),
-            dropped = stats.dropped.total(),
-            lost = stats.lost.total(),
-            batches = stats.batches,
-            "store writer stopped"
-        );
-        if stats.lost.total() > 0 {
-            Err(StoreError::WritesLost(Box::new(stats)))
-        } else {
-            Ok(stats)
-        }
-    }
-
-    fn committed(&mut self, written: super::KindCounts, took: Duration) {
-        let m = &self.shared.metrics;
-        m.batch_duration.observe(took.as_secs_f64());
-        for k in WriteKind::ALL {
-            let n = written.get(k);
-            if n > 0 {
-                Metrics::count(&m.writes, k, n);
-                self.stats.written.add(k, n);
-            }
-        }
-        self.stats.batches += 1;
-    }
-
-    fn lose(&mut self, w: &Write) {
-        Metrics::count(&self.shared.metrics.lost, w.kind(), w.rows());
-        self.stats.lost.add(w.kind(), w.rows());
-    }
-
-    fn failed(&mut self) {
-        self.shared.metrics.errors.inc();
-        self.stats.write_errors += 1;
-    }
-
-    /// Writes one batch: retried on a transient error, row by row if the database refuses its
-    /// content, and counted as lost when neither works.
-    async fn flush(&mut self, batch: &[Write]) {
-        let rows: u64 = batch.iter().map(Write::rows).sum();
-        let attempts = if self.degraded {
-            1
-        } else {
-            self.retry.attempts.max(1)
-        };
-        let mut backoff = self.retry.initial_backoff;
-        for attempt in 1..=attempts {
-            let t = Instant::now();
-            match self.store.apply(batch).await {
-                Ok(written) => {
-                    self.committed(written, t.elapsed());
-                    if self.degraded {
-                        tracing::info!("store writes succeed again");
-                        self.degraded = false;
-                    }
-                    return;
-                }
-                Err(e) => {
-                    self.failed();
-                    if refused_content(self.store.dialect(), &e) {
-                        tracing::warn!(error = %e, rows, "store batch refused; writing it row by row");
-                        self.row_by_row(batch).await;
-                        return;
-                    }
-                    if attempt == attempts {
-                        tracing::error!(
-                            error = %e, rows, attempts,
-                            "store write failed on every attempt; the batch is LOST (agdrp_store_lost_total)"
-                        );
-                        for w in batch {
-                            self.lose(w);
-                        }
-                        self.degraded = true;
-                        return;
-                    }
-                    tracing::warn!(error = %e, rows, attempt, attempts, ?backoff, "store write failed; retrying");
-                    tokio::time::sleep(backoff).await;
-                    backoff = (backoff * 2).min(self.retry.max_backoff);
-                }
-            }
-        }
-    }
-
-    /// Writes each write of a refused batch alone; only those refused again are lost.
-    async fn row_by_row(&mut self, batch: &[Write]) {
-        for w in batch {
-            let t = Instant::now();
-            match self.store.apply(std::slice::from_ref(w)).await {
-                Ok(written) => self.committed(written, t.elapsed()),
-                Err(e) => {
-                    self.failed();
-                    tracing::error!(
-                        error = %e, kind = w.kind().label(), write = ?w,
-                        "store write refused by the database; it is LOST (agdrp_store_lost_total)"
-                    );
-                    self.lose(w);
-                }
-            }
-        }
-    }
-}
-
-/// Whether the database refused a write for its content (retrying cannot help), as opposed to
-/// being unreachable, busy or failing.
-fn refused_content(dialect: Dialect, e: &StoreError) -> bool {
-    use sqlx::error::ErrorKind;
-    match e.sqlx() {
-        Some(sqlx::Error::Encode(_)) => true,
-        Some(sqlx::Error::Database(db)) => match db.kind() {
-            ErrorKind::UniqueViolation
-            | ErrorKind::ForeignKeyViolation
-            | ErrorKind::NotNullViolation
-            | ErrorKind::CheckViolation => true,
-            _ => {
-                let code = db.code().unwrap_or_default();
-                match dialect {
-                    // SQLSTATE classes 22 (data exception) and 23 (integrity constraint).
-                    Dialect::Postgres => code.starts_with("22") || code.starts_with("23"),
-                    // SQLITE_TOOBIG, SQLITE_CONSTRAINT, SQLITE_MISMATCH.
-                    Dialect::Sqlite => code
-                        .parse::<i64>()
-                        .is_ok_and(|c| matches!(c & 0xff, 18..=20)),
-                }
-            }
-        },
-        _ => false,
     }
 }
