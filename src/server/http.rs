@@ -32,6 +32,8 @@ pub struct AppState {
     pub(super) cell: CellHandle,
     pub(super) serving: Arc<AtomicBool>,
     pub(super) hub: Hub,
+    /// The database trips and decisions are read from, if the server has one.
+    pub(super) store: Option<crate::store::Store>,
 }
 
 /// One registered route.
@@ -77,6 +79,15 @@ pub static ROUTES: &[Route] = &[
 /// The router; `serving` mirrors the gRPC health (true exactly while SERVING). Starts the
 /// dashboard's event producer on the current runtime; it ends when the cell closes.
 pub fn router(cell: CellHandle, serving: Arc<AtomicBool>) -> Router {
+    router_with_store(cell, serving, None)
+}
+
+/// [`router`] with the database `/api/v1/trips` and `/api/v1/decisions` read from.
+pub fn router_with_store(
+    cell: CellHandle,
+    serving: Arc<AtomicBool>,
+    store: Option<crate::store::Store>,
+) -> Router {
     let hub = super::events::spawn(&cell);
     let mut r: Router<AppState> = Router::new();
     for route in ROUTES {
@@ -85,7 +96,12 @@ pub fn router(cell: CellHandle, serving: Arc<AtomicBool>) -> Router {
     r.method_not_allowed_fallback(method_not_allowed)
         .fallback(no_such_route)
         .layer(DefaultBodyLimit::max(super::rest::MAX_POLICY_BODY))
-        .with_state(AppState { cell, serving, hub })
+        .with_state(AppState {
+            cell,
+            serving,
+            hub,
+            store,
+        })
 }
 
 async fn no_such_route(uri: Uri) -> Problem {

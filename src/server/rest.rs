@@ -503,10 +503,10 @@ fn history_query(raw: Option<&str>) -> Result<HistoryQuery, Problem> {
     let since_ms = q.millis("since_ms")?;
     let until_ms = q.millis("until_ms")?;
     if let (Some(s), Some(u)) = (since_ms, until_ms) {
-        if u < s {
+        if u <= s {
             return Err(Problem::invalid(
                 "until_ms",
-                format!("`until_ms` ({u}) is before `since_ms` ({s})"),
+                format!("`until_ms` ({u}) is not after `since_ms` ({s})"),
             ));
         }
     }
@@ -539,12 +539,12 @@ fn history_query(raw: Option<&str>) -> Result<HistoryQuery, Problem> {
     path = "/api/v1/trips",
     tag = "history",
     summary = "Trips, from the database",
-    description = "Newest first. Filters combine; `since_ms`/`until_ms` bound the attach time \
-        (inclusive, ms since the Unix epoch).",
+    description = "Newest first. Filters combine; `since_ms` (inclusive) and `until_ms` \
+        (exclusive) bound the attach time, in ms since the Unix epoch.",
     params(
         ("vehicle_id" = Option<String>, Query, description = "Only this vehicle's trips"),
         ("since_ms" = Option<i64>, Query, description = "Attached at or after (ms since the epoch)"),
-        ("until_ms" = Option<i64>, Query, description = "Attached at or before (ms since the epoch)"),
+        ("until_ms" = Option<i64>, Query, description = "Attached before (ms since the epoch)"),
         ("page_size" = Option<usize>, Query, description = "1 to 1000 (default 100)", minimum = 1, maximum = 1000),
         ("page_token" = Option<String>, Query, description = "`next_page_token` of the previous page"),
     ),
@@ -564,12 +564,12 @@ pub(crate) async fn trips(State(app): State<AppState>, RawQuery(q): RawQuery) ->
     path = "/api/v1/decisions",
     tag = "history",
     summary = "Route decisions, from the database",
-    description = "Newest first. Filters combine; `since_ms`/`until_ms` bound the decision time \
-        (inclusive, ms since the Unix epoch).",
+    description = "Newest first. Filters combine; `since_ms` (inclusive) and `until_ms` \
+        (exclusive) bound the decision time, in ms since the Unix epoch.",
     params(
         ("vehicle_id" = Option<String>, Query, description = "Only this vehicle's decisions"),
         ("since_ms" = Option<i64>, Query, description = "Decided at or after (ms since the epoch)"),
-        ("until_ms" = Option<i64>, Query, description = "Decided at or before (ms since the epoch)"),
+        ("until_ms" = Option<i64>, Query, description = "Decided before (ms since the epoch)"),
         ("page_size" = Option<usize>, Query, description = "1 to 1000 (default 100)", minimum = 1, maximum = 1000),
         ("page_token" = Option<String>, Query, description = "`next_page_token` of the previous page"),
     ),
