@@ -33,6 +33,10 @@ pub struct LoadgenArgs {
     /// Vehicle ids are PREFIX-0, PREFIX-1, … (default: lg<pid>).
     #[arg(long)]
     pub id_prefix: Option<String>,
+    /// Keep the next-hop latencies of the first N slots apart (`next_hop_warmup`): every
+    /// vehicle asks its first next hop in slot 0, a burst no real fleet makes.
+    #[arg(long, default_value_t = 0)]
+    pub warmup_slots: u64,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
@@ -69,6 +73,7 @@ pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
     cfg.seed = args.seed;
     cfg.connections = args.connections;
     cfg.open_loop = args.open_loop;
+    cfg.warmup_slots = args.warmup_slots;
     if let Some(p) = args.id_prefix {
         crate::api::convert::vehicle_id("--id-prefix", &p)?;
         cfg.id_prefix = p;

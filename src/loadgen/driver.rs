@@ -285,9 +285,14 @@ impl Driver {
                     (v, r, t.elapsed())
                 });
             }
+            let warm = self.out.slots < self.cfg.warmup_slots;
             while let Some(r) = set.join_next().await {
                 let Ok((v, r, took)) = r else { continue };
-                hops.record(took);
+                if warm {
+                    self.lat.entry("next_hop_warmup").or_default().record(took);
+                } else {
+                    hops.record(took);
+                }
                 self.out.next_hop_requests += 1;
                 match r {
                     Ok(h) => {
@@ -436,6 +441,7 @@ impl Driver {
         let m = self.env.metrics();
         let mut out = self.out;
         out.duration_s = elapsed;
+        out.warmup_slots = self.cfg.warmup_slots.min(out.slots);
         out.reports_per_s = out.reports_accepted as f64 / elapsed.max(1e-9);
         let h = hops.summary();
         out.next_hop_p50_ms = h.p50_ms;

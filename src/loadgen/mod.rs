@@ -43,6 +43,9 @@ pub struct LoadgenConfig {
     pub id_prefix: String,
     /// Detach every vehicle still attached at the end.
     pub detach_at_end: bool,
+    /// Latencies of the first this-many slots go to the `warmup` histograms instead (every
+    /// vehicle asks its first next hop in slot 0: a synchronised burst no real fleet makes).
+    pub warmup_slots: u64,
 }
 
 impl LoadgenConfig {
@@ -57,6 +60,7 @@ impl LoadgenConfig {
             open_loop: false,
             id_prefix: format!("lg{}", std::process::id()),
             detach_at_end: true,
+            warmup_slots: 0,
         }
     }
 }
@@ -96,6 +100,8 @@ pub struct LoadgenReport {
     pub next_hop_p50_ms: f64,
     pub next_hop_p99_ms: f64,
     pub next_hop_p999_ms: f64,
+    /// Slots whose latencies were kept apart (`warmup_slots`).
+    pub warmup_slots: u64,
     pub latency: std::collections::BTreeMap<&'static str, hist::LatencySummary>,
     /// Failed calls.
     pub errors: u64,
