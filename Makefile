@@ -11,7 +11,7 @@ SCENARIO ?= scenarios/paper.toml
 # $(call section,Title): a visible header between the steps of a target.
 section = @printf '\n==== %s ====\n' "$(1)"
 
-.PHONY: all bootstrap test-deps build run test bench fmt clean deploy-check
+.PHONY: all bootstrap test-deps build run compare test bench fmt clean deploy-check
 
 all: build
 
@@ -28,7 +28,12 @@ test-deps:
 build: bootstrap
 	$(CARGO) build --release
 
+# The server on its embedded defaults, driven by the bundled fleet (agdrp loadgen) until Ctrl-C.
 run: build
+	SCENARIO=$(SCENARIO) scripts/run-demo
+
+# The offline comparison table of every analytic policy (what `make run` did before the server).
+compare: build
 	./target/release/agdrp simulate --compare --scenario $(SCENARIO)
 
 test: bootstrap test-deps

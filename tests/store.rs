@@ -6,103 +6,13 @@
 //! `agdrp_test_<random>` and drops it at the end, also when the test fails. Without the variable
 //! the PostgreSQL half is skipped with a warning, except under `CI=true`, where it fails.
 
+mod common;
+
 use agdrp::store::*;
+use common::db::{on_postgres, on_sqlite, with_database};
 use prometheus::Registry;
 use sqlx::Connection;
-use std::future::Future;
 use std::time::{Duration, Instant};
-
-/// The admin URL of the test server, `None` (with a loud warning) when there is none.
-fn postgres_admin_url() -> Option<String> {
-    match std::env::var("AGDRP_TEST_POSTGRES_URL") {
-        Ok(u) if !u.is_empty() => Some(u),
-        _ if std::env::var("CI").is_ok_and(|v| v == "true") => panic!(
-            "AGDRP_TEST_POSTGRES_URL is not set and CI=true: the PostgreSQL tests must run \
-             (scripts/start-postgres prints the URL; `make test` sets it)"
-        ),
-        _ => {
-            // Straight to stderr, past the test harness's capture, once per run.
-            static WARNED: std::sync::Once = std::sync::Once::new();
-            WARNED.call_once(|| {
-                use std::io::Write as _;
-                let _ = writeln!(
-                    std::io::stderr(),
-                    "\n*** SKIPPING the PostgreSQL half of tests/store.rs: \
-                     AGDRP_TEST_POSTGRES_URL is not set (run scripts/start-postgres, or `make test`) ***\n"
-                );
-            });
-            None
-        }
-    }
-}
-
-/// A name no other test uses.
-fn unique_name() -> String {
-    use std::sync::atomic::{AtomicU64, Ordering};
-    static N: AtomicU64 = AtomicU64::new(0);
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    format!(
-        "agdrp_test_{:x}_{:x}_{}",
-        std::process::id(),
-        nanos & 0xffff_ffff_ffff,
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-/// `admin` with its database replaced by `db`.
-fn with_database(admin: &str, db: &str) -> String {
-    let (base, query) = admin.split_once('?').unwrap_or((admin, ""));
-    let host = match base.rsplit_once('/') {
-        Some((h, _)) if h.contains("://") && h.len() > h.find("://").unwrap() + 3 => h,
-        _ => base,
-    };
-    let q = if query.is_empty() {
-        String::new()
-    } else {
-        format!("?{query}")
-    };
-    format!("{host}/{db}{q}")
-}
-
-/// Runs `case` on a fresh SQLite file in a temporary directory.
-async fn on_sqlite<F, Fut>(case: F)
-where
-    F: FnOnce(String) -> Fut,
-    Fut: Future<Output = ()>,
-{
-    let dir = tempfile::tempdir().unwrap();
-    case(format!("sqlite://{}/agdrp.db", dir.path().display())).await;
-}
-
-/// Runs `case` on a fresh PostgreSQL database, dropped afterwards whatever happens.
-async fn on_postgres<F, Fut>(case: F)
-where
-    F: FnOnce(String) -> Fut,
-    Fut: Future<Output = ()> + Send + 'static,
-{
-    let Some(admin) = postgres_admin_url() else {
-        return;
-    };
-    let name = unique_name();
-    let mut conn = sqlx::PgConnection::connect(&admin)
-        .await
-        .unwrap_or_else(|e| panic!("cannot connect to AGDRP_TEST_POSTGRES_URL {admin}: {e}"));
-    sqlx::query(&format!("CREATE DATABASE {name}"))
-        .execute(&mut conn)
-        .await
-        .unwrap();
-    let outcome = tokio::spawn(case(with_database(&admin, &name))).await;
-    let dropped = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
-        .execute(&mut conn)
-        .await;
-    let _ = conn.close().await;
-    if let Err(e) = outcome {
-        std::panic::resume_unwind(e.into_panic());
-    }
-    dropped.unwrap();
-}
 
 /// Each case, as a test on each dialect.
 macro_rules! on_both {

@@ -107,7 +107,9 @@ mod tests {
 
     #[test]
     fn a_bad_duration_names_the_problem() {
-        assert!(parse_duration("ten").unwrap_err().contains("not a duration"));
+        assert!(parse_duration("ten")
+            .unwrap_err()
+            .contains("not a duration"));
         assert!(parse_duration("5d").unwrap_err().contains("unknown unit"));
         assert!(parse_duration("0s").unwrap_err().contains("positive"));
     }

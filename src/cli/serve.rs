@@ -65,6 +65,13 @@ pub struct ServeArgs {
     /// Seconds in-flight calls get to finish on shutdown.
     #[arg(long, env = "AGDRP_SHUTDOWN_GRACE_S", default_value_t = 5.0)]
     pub shutdown_grace_s: f64,
+    /// Database for trips, decisions, policy versions and road snapshots: `sqlite://PATH`
+    /// (created, WAL) or `postgres://…`; `none` keeps nothing.
+    #[arg(long, env = "DATABASE_URL", default_value = "sqlite://agdrp.db")]
+    pub database: String,
+    /// Seconds between two per-link road snapshots in the database.
+    #[arg(long, env = "AGDRP_SNAPSHOT_INTERVAL_S", default_value_t = 10.0)]
+    pub snapshot_interval_s: f64,
     /// Log JSON lines instead of text.
     #[arg(long, env = "AGDRP_LOG_JSON")]
     pub log_json: bool,
@@ -111,6 +118,8 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             }
         },
     }
+    cfg.database = (args.database != "none").then(|| args.database.clone());
+    cfg.snapshot_interval = seconds("snapshot-interval-s", args.snapshot_interval_s)?;
     cfg.device = args.device.clone();
     cfg.worker.budget = Duration::try_from_secs_f64(args.policy_budget_ms / 1000.0)
         .ok()
@@ -206,6 +215,7 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
             policy = %cell.policy_info().name,
             fallback = %cfg.router,
             admin = cfg.admin_token.is_some(),
+            database = %cfg.database.as_deref().map_or("none".into(), crate::store::redact_url),
             scheduler = %cfg.scheduler,
             "agdrp serve"
         );

@@ -75,20 +75,21 @@ impl Driver {
         if let Some(seed) = cfg.seed {
             sc.seed = seed;
         }
-        sc.validate().map_err(|e| LoadgenError::Config(e.to_string()))?;
+        sc.validate()
+            .map_err(|e| LoadgenError::Config(e.to_string()))?;
         let vehicles = sc.fleet.vehicles;
-        let mut env = Environment::new(sc.clone()).map_err(|e| LoadgenError::Config(e.to_string()))?;
+        let mut env =
+            Environment::new(sc.clone()).map_err(|e| LoadgenError::Config(e.to_string()))?;
         env.reset(sc.seed);
         let conns = cfg
             .connections
             .unwrap_or(vehicles.div_ceil(100))
             .clamp(1, 256);
-        let endpoint = Channel::from_shared(cfg.target.clone()).map_err(|e| {
-            LoadgenError::Connect {
+        let endpoint =
+            Channel::from_shared(cfg.target.clone()).map_err(|e| LoadgenError::Connect {
                 target: cfg.target.clone(),
                 reason: e.to_string(),
-            }
-        })?;
+            })?;
         let mut clients = Vec::with_capacity(conns);
         for _ in 0..conns {
             let ch = endpoint
@@ -207,7 +208,10 @@ impl Driver {
     }
 
     async fn attached(
-        set: &mut JoinSet<(Result<tonic::Response<pb::AttachResponse>, Status>, Duration)>,
+        set: &mut JoinSet<(
+            Result<tonic::Response<pb::AttachResponse>, Status>,
+            Duration,
+        )>,
         lat: &mut Latency,
     ) -> Result<(), LoadgenError> {
         if let Some(r) = set.join_next().await {
@@ -308,8 +312,16 @@ impl Driver {
             let mut used = vec![false; self.env.scenario().radio.rbs];
             for (v, rb) in grants {
                 let vid = VehicleId::from_index(v as usize);
-                let live = self.env.bs().vehicles().get(v as usize).is_some_and(|b| b.active);
-                if live && (rb as usize) < used.len() && !std::mem::replace(&mut used[rb as usize], true) {
+                let live = self
+                    .env
+                    .bs()
+                    .vehicles()
+                    .get(v as usize)
+                    .is_some_and(|b| b.active);
+                if live
+                    && (rb as usize) < used.len()
+                    && !std::mem::replace(&mut used[rb as usize], true)
+                {
                     action.grants.push(crate::model::Grant {
                         vehicle: vid,
                         rb: crate::model::RbId(rb),

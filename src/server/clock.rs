@@ -49,7 +49,9 @@ pub async fn run(
         }
         n += 1;
         if n % sweep_every == 0 {
-            cell.sweep_silent(Instant::now());
+            for trip in cell.sweep_silent(Instant::now()) {
+                cell.record(crate::store::Write::TripEnded(trip)).await;
+            }
         }
     }
 }

@@ -40,6 +40,12 @@ pub struct ServerConfig {
     pub worker: super::policy::WorkerConfig,
     /// Bearer token of the admin API (`AGDRP_ADMIN_TOKEN`); None: admin calls are refused.
     pub admin_token: Option<String>,
+    /// Database URL (`sqlite://PATH`, `postgres://…`); None: nothing is persisted.
+    pub database: Option<String>,
+    /// How often a per-link snapshot is recorded.
+    pub snapshot_interval: Duration,
+    /// The store writer's queue, batch size and flush interval.
+    pub writer: crate::store::WriterConfig,
 }
 
 impl ServerConfig {
@@ -60,6 +66,9 @@ impl ServerConfig {
             device: "cpu".into(),
             worker: super::policy::WorkerConfig::default(),
             admin_token: None,
+            database: None,
+            snapshot_interval: Duration::from_secs(10),
+            writer: crate::store::WriterConfig::default(),
         }
     }
 
@@ -98,6 +107,12 @@ impl ServerConfig {
                 "AGDRP_ADMIN_TOKEN must be at least 8 characters (or unset to refuse admin calls)"
                     .into(),
             ));
+        }
+        if self.snapshot_interval < Duration::from_millis(100) {
+            return Err(ServerError::Config(format!(
+                "snapshot interval {:?} is below 100 ms",
+                self.snapshot_interval
+            )));
         }
         if self.grant_buffer == 0 {
             return Err(bad("grant_buffer", 0.0));

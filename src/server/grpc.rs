@@ -12,6 +12,7 @@ use super::state::CellHandle;
 use crate::api::convert;
 use crate::api::pb;
 use crate::api::pb::base_station_server::BaseStation;
+use crate::store::{DecisionRow, TripEnd, TripStart, Write};
 use std::pin::Pin;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
@@ -64,15 +65,19 @@ fn report_of(cell: &CellHandle, r: &pb::ReportRequest) -> Result<Report, CellErr
     })
 }
 
-fn one_report(cell: &CellHandle, r: &pb::ReportRequest) -> Result<pb::ReportResponse, CellError> {
+fn one_report(
+    cell: &CellHandle,
+    r: &pb::ReportRequest,
+) -> Result<(pb::ReportResponse, Option<TripEnd>), CellError> {
     convert::vehicle_id("vehicle_id", &r.vehicle_id)?;
     let report = report_of(cell, r)?;
     let a = cell.report(&r.vehicle_id, &report)?;
-    Ok(pb::ReportResponse {
+    let resp = pb::ReportResponse {
         accepted: true,
         aoi_slots: a.aoi_slots,
         arrived: a.arrived,
-    })
+    };
+    Ok((resp, a.trip))
 }
 
 type GrantStream = Pin<Box<dyn Stream<Item = Result<pb::Grant, Status>> + Send + 'static>>;
@@ -89,6 +94,15 @@ impl Service {
             .attach(&r.vehicle_id, &r.origin, &r.destination)
             .map_err(status)?;
         tracing::debug!(vehicle = %r.vehicle_id, index = a.vehicle_index, "attached");
+        self.cell
+            .record(Write::TripStarted(TripStart {
+                session_id: a.session_id.clone(),
+                vehicle_id: r.vehicle_id.clone(),
+                origin: r.origin.clone(),
+                destination: r.destination.clone(),
+                attached_at_ms: crate::server::persist::now_ms(),
+            }))
+            .await;
         Ok(Response::new(pb::AttachResponse {
             session_id: a.session_id,
             vehicle_index: a.vehicle_index,
@@ -117,9 +131,11 @@ impl Service {
         &self,
         req: Request<pb::ReportRequest>,
     ) -> Result<Response<pb::ReportResponse>, Status> {
-        one_report(&self.cell, req.get_ref())
-            .map(Response::new)
-            .map_err(status)
+        let (resp, trip) = one_report(&self.cell, req.get_ref()).map_err(status)?;
+        if let Some(t) = trip {
+            self.cell.record(Write::TripEnded(t)).await;
+        }
+        Ok(Response::new(resp))
     }
 
     async fn report_stream_call(
@@ -131,7 +147,12 @@ impl Service {
         while let Some(msg) = stream.next().await {
             let r = msg?;
             match one_report(&self.cell, &r) {
-                Ok(_) => accepted += 1,
+                Ok((_, trip)) => {
+                    accepted += 1;
+                    if let Some(t) = trip {
+                        self.cell.record(Write::TripEnded(t)).await;
+                    }
+                }
                 Err(CellError::Internal(detail)) => {
                     return Err(status(CellError::Internal(detail)));
                 }
@@ -152,16 +173,39 @@ impl Service {
         req: Request<pb::NextHopRequest>,
     ) -> Result<Response<pb::NextHopResponse>, Status> {
         let r = req.into_inner();
+        let begun = std::time::Instant::now();
         let hop = self
             .cell
             .next_hop(&r.vehicle_id, &r.at)
             .await
             .map_err(status)?;
+        let latency_us = begun.elapsed().as_micros() as u64;
         let net = self.cell.network();
         let (next_intersection, link) = match hop.next {
             Some((m, l)) => (net.intersection(m).name.clone(), convert::link_name(net, l)),
             None => (String::new(), String::new()),
         };
+        if let Some(t) = hop.trip.clone() {
+            self.cell.record(Write::TripEnded(t)).await;
+        }
+        if !hop.arrived {
+            self.cell
+                .record(Write::Decision(DecisionRow {
+                    session_id: hop.session.clone(),
+                    vehicle_id: r.vehicle_id.clone(),
+                    slot: hop.slot,
+                    decided_at_ms: crate::server::persist::now_ms(),
+                    intersection: r.at.clone(),
+                    link: link.clone(),
+                    estimated_link_s: hop.link_travel_time_s,
+                    estimated_remaining_s: hop.remaining_travel_time_s,
+                    uncertainty_s: hop.uncertainty_s,
+                    policy: hop.policy.clone(),
+                    latency_us,
+                    fallback: hop.fallback.is_some(),
+                }))
+                .await;
+        }
         Ok(Response::new(pb::NextHopResponse {
             next_intersection,
             link,
@@ -213,7 +257,8 @@ impl Service {
         req: Request<pb::DetachRequest>,
     ) -> Result<Response<pb::DetachResponse>, Status> {
         let id = req.into_inner().vehicle_id;
-        self.cell.detach(&id).map_err(status)?;
+        let trip = self.cell.detach(&id).map_err(status)?;
+        self.cell.record(Write::TripEnded(trip)).await;
         tracing::debug!(vehicle = %id, "detached");
         Ok(Response::new(pb::DetachResponse {}))
     }

@@ -252,6 +252,11 @@ impl Metrics {
         m
     }
 
+    /// The registry every metric of the cell lives in (the store's writer adds its own).
+    pub fn registry(&self) -> &Registry {
+        &self.registry
+    }
+
     /// Counts one refused report.
     pub fn refused(&self, reason: RefusalReason) {
         self.reports_refused

@@ -20,12 +20,13 @@ pub mod http;
 pub mod metrics;
 pub mod openapi;
 pub mod ops;
+pub mod persist;
 pub mod policy;
 pub mod rest;
 pub mod state;
-pub mod views;
 #[cfg(test)]
 mod tests;
+pub mod views;
 
 pub use config::{CellError, ServerConfig, ServerError};
 pub use state::CellHandle;
@@ -37,8 +38,8 @@ use std::sync::atomic::AtomicBool;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
 use tokio::net::TcpListener;
-use tokio_stream::StreamExt;
 use tokio::sync::watch;
+use tokio_stream::StreamExt;
 use tonic_health::ServingStatus;
 
 /// Largest request the server decodes (a report is well under 1 KiB).
@@ -126,6 +127,20 @@ pub async fn run_cell(
         .map_err(|e| ServerError::Config(format!("reflection: {e}")))?;
     let addr = listeners.grpc_addr()?;
     let grace = cell.config().shutdown_grace;
+    if let Some(url) = cell.config().database.clone() {
+        let p = persist::open(&cell, &url).await?;
+        if cell.0.persist.set(p).is_err() {
+            return Err(ServerError::Config(
+                "the cell already has a database".into(),
+            ));
+        }
+        cell.record(crate::store::Write::PolicyLoaded(cell.policy_version()))
+            .await;
+        tokio::spawn(persist::snapshots(
+            cell.clone(),
+            cell.config().snapshot_interval,
+        ));
+    }
 
     let (stop_clock, clock_stopped) = watch::channel(false);
     let (started_tx, started_rx) = tokio::sync::oneshot::channel();
@@ -166,7 +181,11 @@ pub async fn run_cell(
     let http = match listeners.http {
         Some(l) => {
             let http_addr = l.local_addr()?;
-            let app = http::router(cell.clone(), health.serving.clone());
+            let app = http::router_with_store(
+                cell.clone(),
+                health.serving.clone(),
+                cell.store().cloned(),
+            );
             let mut draining = draining_rx.clone();
             tracing::info!(addr = %http_addr, "HTTP listening");
             Some(tokio::spawn(async move {
@@ -181,10 +200,9 @@ pub async fn run_cell(
     };
     let bs = BaseStationServer::new(grpc::Service::new(cell.clone()))
         .max_decoding_message_size(MAX_REQUEST_BYTES);
-    let admin = crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(
-        cell.clone(),
-    ))
-    .max_decoding_message_size(MAX_REQUEST_BYTES);
+    let admin =
+        crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(cell.clone()))
+            .max_decoding_message_size(MAX_REQUEST_BYTES);
     tracing::info!(%addr, "gRPC listening");
     let serve = tonic::transport::Server::builder()
         .add_service(health_service)
@@ -228,6 +246,8 @@ pub async fn run_cell(
     if let Err(e) = clock.await {
         tracing::error!(error = %e, "slot clock panicked");
     }
+    // Everything accepted reaches the database before we return.
+    cell.flush_store().await;
     let c = cell.counters();
     tracing::info!(
         slots = c.slots.load(Relaxed),

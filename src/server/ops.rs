@@ -33,10 +33,12 @@ pub struct Report {
 }
 
 /// An accepted report's effect.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Accepted {
     pub aoi_slots: u64,
     pub arrived: bool,
+    /// The end of the trip, when the report placed the vehicle at its destination.
+    pub trip: Option<crate::store::TripEnd>,
 }
 
 /// A next-hop answer (`arrived`: the vehicle was at its destination and is now detached).
@@ -51,6 +53,12 @@ pub struct Hop {
     pub policy: String,
     /// Why the learned policy did not decide, if it was asked and could not.
     pub fallback: Option<Fallback>,
+    /// The vehicle's session (the decision's key in the database).
+    pub session: String,
+    /// The slot it was decided in.
+    pub slot: u64,
+    /// The end of the trip, when `at` was the destination.
+    pub trip: Option<crate::store::TripEnd>,
 }
 
 fn refuse(counted: &CellHandle, why: RefusalReason, reason: String) -> CellError {
@@ -168,17 +176,27 @@ impl CellHandle {
         self.counters().reports_accepted.fetch_add(1, Relaxed);
         self.metrics().reports_accepted.inc();
         let arrived = r.position == Position::At(destination);
-        if arrived {
-            self.arrive(id, index)?;
-        }
-        Ok(Accepted { aoi_slots, arrived })
+        let trip = if arrived {
+            self.arrive(id, index)?
+        } else {
+            None
+        };
+        Ok(Accepted {
+            aoi_slots,
+            arrived,
+            trip,
+        })
     }
 
-    fn arrive(&self, id: &str, index: VehicleId) -> Result<(), CellError> {
-        self.detach_if(id, index)?;
+    fn arrive(
+        &self,
+        id: &str,
+        index: VehicleId,
+    ) -> Result<Option<crate::store::TripEnd>, CellError> {
+        let trip = self.detach_if(id, index, crate::store::TripOutcome::Arrived)?;
         self.counters().arrived.fetch_add(1, Relaxed);
         tracing::debug!(vehicle = %id, "arrived");
-        Ok(())
+        Ok(trip)
     }
 
     /// The next hop for `id` standing at the intersection named `at` (timed into
@@ -210,14 +228,14 @@ impl CellHandle {
     async fn next_hop_untimed(&self, id: &str, at: &str) -> Result<Hop, CellError> {
         let net = self.network();
         let at = convert::intersection(net, "at", at)?;
-        let (index, destination) = {
+        let (index, destination, session) = {
             let mut e = self
                 .0
                 .vehicles
                 .get_mut(id)
                 .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
             e.last_heard = Instant::now();
-            (e.index, e.destination)
+            (e.index, e.destination, e.session.clone())
         };
         let learned = self.learned();
         // 1. Under the cell lock: check, and encode the decision for a learned policy.
@@ -239,8 +257,9 @@ impl CellHandle {
                 let policy = learned
                     .as_ref()
                     .map_or_else(|| c.router.name().to_owned(), |w| w.info.name.clone());
+                let slot = c.bs.slot();
                 drop(guard);
-                self.arrive(id, index)?;
+                let trip = self.arrive(id, index)?;
                 return Ok(Hop {
                     arrived: true,
                     next: None,
@@ -249,6 +268,9 @@ impl CellHandle {
                     uncertainty_s: 0.0,
                     policy,
                     fallback: None,
+                    session,
+                    slot,
+                    trip,
                 });
             }
             if c.estimates.len() != net.num_links() {
@@ -327,7 +349,11 @@ impl CellHandle {
         let est = c.estimates[link.index()];
         let remaining = c.sp.costs_to(net, destination, &c.costs)[next.index()];
         c.bs.set_next_hop(index, next);
+        let slot = c.bs.slot();
         drop(guard);
+        if let Some(mut e) = self.0.vehicles.get_mut(id) {
+            e.hops += 1;
+        }
         self.counters().next_hops.fetch_add(1, Relaxed);
         let m = self.metrics();
         m.decisions.with_label_values(&[policy.as_str()]).inc();
@@ -342,6 +368,9 @@ impl CellHandle {
             uncertainty_s: est.travel_time_std_s,
             policy,
             fallback,
+            session,
+            slot,
+            trip: None,
         })
     }
 }

@@ -351,6 +351,7 @@ impl super::CellHandle {
     /// on the old one. Returns the new policy.
     pub async fn swap_policy(&self, spec: &str) -> Result<PolicyInfo, SwapError> {
         let _one_at_a_time = self.0.swapping.lock().await;
+        let old = self.policy_info().name;
         if self.cell().map(|c| c.closed).unwrap_or(true) {
             return Err(SwapError::Unavailable);
         }
@@ -396,6 +397,13 @@ impl super::CellHandle {
         }
         let info = self.policy_info();
         tracing::info!(policy = %info.name, kind = info.kind, "policy swapped");
+        self.record(crate::store::Write::PolicyUnloaded {
+            name: old,
+            unloaded_at_ms: now_ms(),
+        })
+        .await;
+        self.record(crate::store::Write::PolicyLoaded(self.policy_version()))
+            .await;
         Ok(info)
     }
 

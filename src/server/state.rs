@@ -18,6 +18,7 @@ use crate::model::routing::Dijkstra;
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Observation, Router, Scheduler};
+use crate::store::{TripEnd, TripOutcome};
 use dashmap::mapref::entry::Entry;
 use dashmap::DashMap;
 use std::collections::VecDeque;
@@ -37,9 +38,15 @@ pub struct SlotGrant {
 
 /// What the server keeps per attached vehicle (the model keeps the rest, by `index`).
 #[derive(Clone, Debug)]
-pub(super) struct VehicleEntry {
+pub struct VehicleEntry {
     pub index: VehicleId,
     pub destination: IntersectionId,
+    /// The attachment's session id (the trip's key in the database).
+    pub session: String,
+    /// The slot it attached in (its trip's travel time counts from here).
+    pub attached_slot: u64,
+    /// Next hops answered on this trip.
+    pub hops: u32,
     pub last_seq: Option<u64>,
     pub last_heard: Instant,
 }
@@ -107,6 +114,8 @@ pub(super) struct Inner {
     pub clock: tokio::sync::broadcast::Sender<SlotTick>,
     /// Turns true when shutdown begins (ends the `Clock` streams).
     pub closing: tokio::sync::watch::Sender<bool>,
+    /// The database and its writer, once `run_cell` has opened them.
+    pub persist: std::sync::OnceLock<super::persist::Persist>,
 }
 
 /// One tick of the slot clock as the `Clock` stream carries it.
@@ -201,6 +210,7 @@ impl CellHandle {
             swapping: tokio::sync::Mutex::new(()),
             clock: tokio::sync::broadcast::channel(1024).0,
             closing: tokio::sync::watch::channel(false).0,
+            persist: std::sync::OnceLock::new(),
         })))
     }
 
@@ -273,15 +283,19 @@ impl CellHandle {
                     };
                     (index, now)
                 };
+                let n = self.0.sessions.fetch_add(1, Relaxed);
+                let session = format!("{:x}-{n}", self.0.epoch);
                 slot.insert(VehicleEntry {
                     index,
                     destination,
+                    session: session.clone(),
+                    attached_slot: current_slot,
+                    hops: 0,
                     last_seq: None,
                     last_heard: Instant::now(),
                 });
-                let n = self.0.sessions.fetch_add(1, Relaxed);
                 Ok(Attached {
-                    session_id: format!("{:x}-{n}", self.0.epoch),
+                    session_id: session,
                     vehicle_index: index.0,
                     current_slot,
                 })
@@ -315,30 +329,41 @@ impl CellHandle {
         Ok(e.index)
     }
 
-    /// Detaches `id` on request.
-    pub fn detach(&self, id: &str) -> Result<(), CellError> {
+    /// Detaches `id` on request; returns the end of its trip.
+    pub fn detach(&self, id: &str) -> Result<TripEnd, CellError> {
         let (_, e) = self
             .0
             .vehicles
             .remove(id)
             .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
-        self.detach_index(e.index)
+        let slot = self.detach_index(e.index)?;
+        Ok(self.trip_end(&e, TripOutcome::Detached, slot, super::persist::now_ms()))
     }
 
-    /// Detaches `id` if it is still the attachment with model index `index`.
-    pub(super) fn detach_if(&self, id: &str, index: VehicleId) -> Result<(), CellError> {
-        if self
-            .0
-            .vehicles
-            .remove_if(id, |_, e| e.index == index)
-            .is_some()
-        {
-            self.detach_index(index)?;
+    /// Detaches `id` if it is still the attachment with model index `index`, as `outcome`;
+    /// returns the end of its trip.
+    pub(super) fn detach_if(
+        &self,
+        id: &str,
+        index: VehicleId,
+        outcome: TripOutcome,
+    ) -> Result<Option<TripEnd>, CellError> {
+        match self.0.vehicles.remove_if(id, |_, e| e.index == index) {
+            Some((_, e)) => {
+                let slot = self.detach_index(index)?;
+                Ok(Some(self.trip_end(
+                    &e,
+                    outcome,
+                    slot,
+                    super::persist::now_ms(),
+                )))
+            }
+            None => Ok(None),
         }
-        Ok(())
     }
 
-    fn detach_index(&self, index: VehicleId) -> Result<(), CellError> {
+    /// Removes `index` from the model; returns the slot it left in.
+    fn detach_index(&self, index: VehicleId) -> Result<u64, CellError> {
         let mut c = self.cell()?;
         if c.bs.vehicle(index).active {
             c.bs.detach(index);
@@ -346,11 +371,12 @@ impl CellHandle {
             c.free.push_back((index, now));
         }
         c.streams[index.index()] = None;
-        Ok(())
+        Ok(c.bs.slot())
     }
 
-    /// Detaches every vehicle silent for longer than the configured timeout; returns how many.
-    pub fn sweep_silent(&self, now: Instant) -> usize {
+    /// Detaches every vehicle silent for longer than the configured timeout; returns the ends
+    /// of their trips.
+    pub fn sweep_silent(&self, now: Instant) -> Vec<TripEnd> {
         let limit = self.0.cfg.silence_timeout;
         let silent: Vec<(String, VehicleId)> = self
             .0
@@ -359,17 +385,26 @@ impl CellHandle {
             .filter(|e| now.saturating_duration_since(e.last_heard) > limit)
             .map(|e| (e.key().clone(), e.index))
             .collect();
+        let mut ended = Vec::new();
         for (id, index) in &silent {
             // Re-check under the entry: it may have been heard from since.
             let removed = self.0.vehicles.remove_if(id, |_, e| {
                 e.index == *index && now.saturating_duration_since(e.last_heard) > limit
             });
-            if removed.is_some() && self.detach_index(*index).is_ok() {
-                self.0.counters.detached_silent.fetch_add(1, Relaxed);
-                tracing::info!(vehicle = %id, "detached after silence");
+            if let Some((_, e)) = removed {
+                if let Ok(slot) = self.detach_index(*index) {
+                    self.0.counters.detached_silent.fetch_add(1, Relaxed);
+                    tracing::info!(vehicle = %id, "detached after silence");
+                    ended.push(self.trip_end(
+                        &e,
+                        TripOutcome::Silent,
+                        slot,
+                        super::persist::now_ms(),
+                    ));
+                }
             }
         }
-        silent.len()
+        ended
     }
 
     /// Runs one slot: advance the BS (after the first), grant RBs, record and push the grants.

@@ -67,11 +67,11 @@ fn a_vehicle_silent_past_the_timeout_is_detached() {
     let c = cell(|cfg| cfg.silence_timeout = Duration::from_millis(50));
     c.attach("quiet", "r0c0", "r1c2").unwrap();
     c.attach("chatty", "r0c0", "r1c2").unwrap();
-    assert_eq!(c.sweep_silent(Instant::now()), 0);
+    assert_eq!(c.sweep_silent(Instant::now()).len(), 0);
     let later = Instant::now() + Duration::from_millis(100);
     c.touch("chatty").unwrap();
     // Both look silent from `later` unless heard from after it; only a re-check saves one.
-    assert_eq!(c.sweep_silent(later), 2);
+    assert_eq!(c.sweep_silent(later).len(), 2);
     assert_eq!(c.attached(), 0);
     assert!(matches!(c.detach("quiet"), Err(CellError::NotFound(_))));
 }

@@ -1,4 +1,7 @@
 //! Helpers shared by the integration tests.
+#![allow(dead_code)]
+
+pub mod db;
 
 /// The keys `agdrp simulate --json` and `agdrp evaluate --json` must both carry (issue #2's
 /// JSON contract, which `evaluate` repeats averaged over seeds).

@@ -1,0 +1,246 @@
+//! The server's database, end to end: a loadgen run on `tiny` against the real server writes
+//! the trips, decisions and policy version it should, on SQLite and on PostgreSQL; a restart
+//! keeps them (and serves them over REST); a graceful shutdown under load loses nothing the
+//! server accepted; a database path that cannot be used is a clear start-up error.
+
+mod common;
+
+use agdrp::cli::load_scenario;
+use agdrp::loadgen::LoadgenConfig;
+use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use agdrp::store::{DecisionQuery, Store, TripOutcome, TripQuery};
+use common::db::{on_postgres, on_sqlite};
+use std::time::Duration;
+use tokio::sync::oneshot;
+
+fn config(db: &str, scenario: &str) -> ServerConfig {
+    let mut cfg = ServerConfig::new(load_scenario(scenario).unwrap());
+    cfg.time_scale = 20.0;
+    cfg.grant_grace_slots = 50;
+    cfg.shutdown_grace = Duration::from_secs(2);
+    cfg.database = Some(db.to_owned());
+    cfg.snapshot_interval = Duration::from_millis(200);
+    cfg
+}
+
+struct Running {
+    grpc: std::net::SocketAddr,
+    http: std::net::SocketAddr,
+    cell: CellHandle,
+    stop: oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<Result<(), ServerError>>,
+}
+
+async fn start(cfg: ServerConfig) -> Running {
+    let any = "127.0.0.1:0".parse().unwrap();
+    let listeners = Listeners::bind_with_http(any, any).await.unwrap();
+    let grpc = listeners.grpc_addr().unwrap();
+    let http = listeners.http_addr().unwrap().unwrap();
+    let cell = CellHandle::new(cfg).unwrap();
+    let (stop, stopped) = oneshot::channel::<()>();
+    let task = tokio::spawn(agdrp::server::run_cell(cell.clone(), listeners, async {
+        let _ = stopped.await;
+    }));
+    // Ready once the database is open and the first slot ran.
+    for _ in 0..200 {
+        if std::net::TcpStream::connect(http).is_ok() && cell.store().is_some() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+    Running {
+        grpc,
+        http,
+        cell,
+        stop,
+        task,
+    }
+}
+
+impl Running {
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        tokio::time::timeout(Duration::from_secs(30), self.task)
+            .await
+            .expect("shut down within 30 s")
+            .unwrap()
+            .unwrap();
+    }
+}
+
+async fn get_json(addr: std::net::SocketAddr, path: &str) -> serde_json::Value {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.unwrap();
+    let text = String::from_utf8(buf).unwrap();
+    let body = text.split_once("\r\n\r\n").unwrap().1;
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("{path}: {e}: {text}"))
+}
+
+async fn a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them(url: String) {
+    let server = start(config(&url, "tiny")).await;
+    let mut lg = LoadgenConfig::new(
+        format!("http://{}", server.grpc),
+        load_scenario("tiny").unwrap(),
+    );
+    lg.id_prefix = "car".into();
+    lg.duration = Some(Duration::from_secs(60));
+    let report = agdrp::loadgen::run(lg).await.unwrap();
+    assert_eq!(report.arrived, 6, "{report:#?}");
+    let made = server
+        .cell
+        .counters()
+        .next_hops
+        .load(std::sync::atomic::Ordering::Relaxed);
+    server.stop().await;
+
+    let store = Store::open(&url).await.unwrap();
+    let trips = store
+        .trips(&TripQuery {
+            page_size: 100,
+            ..TripQuery::default()
+        })
+        .await
+        .unwrap();
+    assert_eq!(trips.items.len(), 6, "{trips:#?}");
+    for t in &trips.items {
+        assert_eq!(t.outcome, Some(TripOutcome::Arrived), "{t:?}");
+        let tt = t.travel_time_s.expect("an arrived trip has a travel time");
+        assert!(tt > 0.0 && tt < 600.0, "{t:?}");
+        assert!(t.hops >= 1, "{t:?}");
+    }
+    let mean: f64 = trips
+        .items
+        .iter()
+        .filter_map(|t| t.travel_time_s)
+        .sum::<f64>()
+        / trips.items.len() as f64;
+    // The server counts from the attach slot, the fleet from its first move: within a second.
+    assert!(
+        (mean - report.mean_vehicle_travel_time_s).abs() < 1.0,
+        "server {mean} vs loadgen {}",
+        report.mean_vehicle_travel_time_s
+    );
+    let decisions = store
+        .decisions(&DecisionQuery {
+            page_size: 1000,
+            ..DecisionQuery::default()
+        })
+        .await
+        .unwrap();
+    assert_eq!(decisions.items.len() as u64, made);
+    assert_eq!(decisions.items.len() as u64, report.next_hop_requests);
+    let car0 = store
+        .decisions(&DecisionQuery {
+            vehicle_id: Some("car-0".into()),
+            page_size: 1000,
+            ..DecisionQuery::default()
+        })
+        .await
+        .unwrap();
+    assert!(!car0.items.is_empty());
+    assert!(car0.items.iter().all(|d| d.vehicle_id == "car-0"));
+    let policies = store.policy_versions().await.unwrap();
+    assert_eq!(policies.len(), 1);
+    assert_eq!(policies[0].name, "aoi-aware");
+    assert!(policies[0].unloaded_at_ms.is_some(), "unloaded at shutdown");
+    assert!(!store.latest_road_snapshot().await.unwrap().is_empty());
+    store.close().await;
+
+    // A restart keeps them, and serves them.
+    let server = start(config(&url, "tiny")).await;
+    let page = get_json(server.http, "/api/v1/trips?vehicle_id=car-3").await;
+    let items = page["trips"].as_array().unwrap();
+    assert_eq!(items.len(), 1, "{page}");
+    assert_eq!(items[0]["outcome"], "arrived");
+    server.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_sqlite_a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them() {
+    on_sqlite(a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_postgres_a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them() {
+    on_postgres(a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them).await;
+}
+
+async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
+    let server = start(config(&url, "paper")).await;
+    let target = format!("http://{}", server.grpc);
+    let fleet = tokio::spawn(async move {
+        let mut lg = LoadgenConfig::new(target, load_scenario("paper").unwrap());
+        lg.vehicles = Some(200);
+        lg.detach_at_end = false;
+        agdrp::loadgen::run(lg).await
+    });
+    // Let the fleet attach and drive a while, then pull the plug mid-run.
+    for _ in 0..400 {
+        if server
+            .cell
+            .counters()
+            .next_hops
+            .load(std::sync::atomic::Ordering::Relaxed)
+            > 250
+        {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let cell = server.cell.clone();
+    server.stop().await;
+    let _ = fleet.await; // the fleet sees the server go away: an error is expected
+    let made = cell
+        .counters()
+        .next_hops
+        .load(std::sync::atomic::Ordering::Relaxed);
+    assert!(made > 250);
+
+    let store = Store::open(&url).await.unwrap();
+    let counts = store.counts().await.unwrap();
+    assert_eq!(
+        counts.decisions, made,
+        "every decision made is stored: {counts:?}"
+    );
+    assert_eq!(counts.trips, 200, "{counts:?}");
+    assert_eq!(
+        counts.open_trips, 0,
+        "every open trip was ended at shutdown"
+    );
+    store.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_sqlite_a_shutdown_under_load_loses_nothing_accepted() {
+    on_sqlite(a_shutdown_under_load_loses_nothing_accepted).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_postgres_a_shutdown_under_load_loses_nothing_accepted() {
+    on_postgres(a_shutdown_under_load_loses_nothing_accepted).await;
+}
+
+#[tokio::test]
+async fn a_missing_or_read_only_database_path_is_a_clear_start_up_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = format!("sqlite://{}/no/such/dir/agdrp.db", dir.path().display());
+    let ro = dir.path().join("ro.db");
+    std::fs::write(&ro, b"").unwrap();
+    let mut perm = std::fs::metadata(&ro).unwrap().permissions();
+    perm.set_readonly(true);
+    std::fs::set_permissions(&ro, perm).unwrap();
+    let read_only = format!("sqlite://{}", ro.display());
+    for (url, want) in [(missing, "does not exist"), (read_only, "read-only")] {
+        let any = "127.0.0.1:0".parse().unwrap();
+        let listeners = Listeners::bind(any).await.unwrap();
+        let e = agdrp::server::run(config(&url, "tiny"), listeners, std::future::pending())
+            .await
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("database") && e.contains(want), "{url}: {e}");
+    }
+}
