@@ -87,6 +87,8 @@ pub struct Network {
     out: Vec<[Option<LinkId>; 4]>,
     /// Outgoing links per intersection (compact, direction order).
     out_list: Vec<Vec<LinkId>>,
+    /// Intersection ids by external name (the server resolves names on every report).
+    by_name: std::collections::HashMap<String, IntersectionId>,
 }
 
 /// Parameters of the 3GPP TR 36.885 Annex A urban grid.
@@ -199,7 +201,13 @@ impl Network {
             .iter()
             .map(|dirs| dirs.iter().flatten().copied().collect())
             .collect();
+        let by_name = intersections
+            .iter()
+            .enumerate()
+            .map(|(i, x)| (x.name.clone(), IntersectionId::from_index(i)))
+            .collect();
         let net = Network {
+            by_name,
             intersections,
             links,
             road_names: roads.into_iter().map(|r| r.name).collect(),
@@ -324,10 +332,7 @@ impl Network {
     }
     /// Looks an intersection up by its external name.
     pub fn intersection_by_name(&self, name: &str) -> Option<IntersectionId> {
-        self.intersections
-            .iter()
-            .position(|i| i.name == name)
-            .map(IntersectionId::from_index)
+        self.by_name.get(name).copied()
     }
     /// Mean free-flow time over roads: the natural time scale of the reward.
     pub fn mean_free_flow_s(&self) -> f64 {

@@ -13,7 +13,7 @@
 use super::config::CellError;
 use super::metrics::RefusalReason;
 use super::policy::Fallback;
-use super::state::{describe, CellHandle};
+use super::state::{describe, Cell, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
 use crate::policy::encoding::{masked_argmax, PER_VEHICLE_OBS_DIM};
@@ -280,6 +280,7 @@ impl CellHandle {
                 c.costs
                     .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
                 c.encoder.refresh_from(&c.estimates);
+                c.to_dest.clear();
             }
             learned.as_ref().map(|_| {
                 let mut x = [0f32; PER_VEHICLE_OBS_DIM];
@@ -347,7 +348,14 @@ impl CellHandle {
             CellError::Internal(format!("policy {policy} chose a non-adjacent intersection"))
         })?;
         let est = c.estimates[link.index()];
-        let remaining = c.sp.costs_to(net, destination, &c.costs)[next.index()];
+        let remaining = {
+            let Cell {
+                sp, costs, to_dest, ..
+            } = c;
+            to_dest
+                .entry(destination)
+                .or_insert_with(|| sp.costs_to(net, destination, costs).to_vec())[next.index()]
+        };
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();
         drop(guard);

@@ -67,6 +67,8 @@ pub(super) struct Cell {
     /// `max(T̂, 0)` per link, for the rest-of-route estimate.
     pub costs: Vec<f64>,
     pub sp: Dijkstra,
+    /// T̂ cost-to-go to each destination asked for in this slot (cleared every tick).
+    pub to_dest: std::collections::HashMap<IntersectionId, Vec<f64>>,
     /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
     pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
@@ -174,6 +176,7 @@ impl CellHandle {
             estimates: Vec::new(),
             costs: Vec::new(),
             sp: Dijkstra::default(),
+            to_dest: std::collections::HashMap::new(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
@@ -422,6 +425,7 @@ impl CellHandle {
         c.costs
             .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
         c.encoder.refresh_from(&c.estimates);
+        c.to_dest.clear();
         c.grants.clear();
         let obs = Observation {
             network: &inner.network,
@@ -449,41 +453,53 @@ impl CellHandle {
         };
         row.clear();
         row.resize(inner.rbs, (None, false));
+        // Grants go out after the lock is released: reports and next hops wait only for the
+        // scheduling, not for waking thousands of streams.
+        let mut outbox = Vec::with_capacity(c.grants.len());
         for g in &c.grants {
             row[g.rb.index()] = (Some(g.vehicle), false);
-            let Some(tx) = &c.streams[g.vehicle.index()] else {
-                continue;
-            };
-            let msg = SlotGrant {
-                slot,
-                rb: g.rb.0,
-                aoi_slots: c.bs.aoi(g.vehicle),
-            };
+            if let Some(tx) = &c.streams[g.vehicle.index()] {
+                let msg = SlotGrant {
+                    slot,
+                    rb: g.rb.0,
+                    aoi_slots: c.bs.aoi(g.vehicle),
+                };
+                outbox.push((g.vehicle, tx.clone(), msg));
+            }
+        }
+        c.recent.push_back((slot, row));
+        let granted = c.grants.len();
+        drop(guard);
+        let mut closed = Vec::new();
+        for (v, tx, msg) in outbox {
             match tx.try_send(msg) {
                 Ok(()) => {}
                 Err(mpsc::error::TrySendError::Full(_)) => {
                     inner.counters.grants_dropped.fetch_add(1, Relaxed);
                 }
-                Err(mpsc::error::TrySendError::Closed(_)) => {
-                    c.streams[g.vehicle.index()] = None;
+                Err(mpsc::error::TrySendError::Closed(_)) => closed.push(v),
+            }
+        }
+        if !closed.is_empty() {
+            let mut c = self.cell()?;
+            for v in closed {
+                // Only if it is still that closed stream (not one opened since).
+                if c.streams[v.index()].as_ref().is_some_and(|s| s.is_closed()) {
+                    c.streams[v.index()] = None;
                 }
             }
         }
-        c.recent.push_back((slot, row));
         // No subscriber is not an error.
         let _ = inner.clock.send(SlotTick {
             slot,
-            grants: c.grants.len() as u32,
+            grants: granted as u32,
         });
         inner.counters.slots.fetch_add(1, Relaxed);
-        inner
-            .counters
-            .grants
-            .fetch_add(c.grants.len() as u64, Relaxed);
+        inner.counters.grants.fetch_add(granted as u64, Relaxed);
         inner
             .metrics
             .rb_utilisation
-            .set(c.grants.len() as f64 / inner.rbs.max(1) as f64);
+            .set(granted as f64 / inner.rbs.max(1) as f64);
         Ok(slot)
     }
 
