@@ -87,7 +87,8 @@ COPY deploy/healthcheck /usr/local/bin/agdrp-healthcheck
 ENV LD_LIBRARY_PATH=/opt/agdrp/lib \
     AGDRP_GRPC=0.0.0.0:50051 \
     AGDRP_HTTP=0.0.0.0:8080 \
-    AGDRP_SCENARIO=/opt/agdrp/scenarios/paper.toml
+    AGDRP_SCENARIO=/opt/agdrp/scenarios/paper.toml \
+    AGDRP_POLICY=/opt/agdrp/policies/sac-agdrp-per-vehicle-paper.safetensors
 LABEL io.agdrp.cuda="${AGDRP_CUDA}"
 # Fail the build, not the first start, if a library is missing.
 RUN if ldd /usr/local/bin/agdrp | grep 'not found'; then \
