@@ -88,7 +88,16 @@
     roads.replaceChildren();
     nodes.replaceChildren();
     bs.replaceChildren();
-    const width = Math.max(p.ext * 0.012, 1);
+    // Sized by the shortest link, so a 20×20 city is drawn as finely as a 4×4 grid.
+    let shortest = Infinity;
+    for (const l of net.links) {
+      const a = net.intersections[l.from], b = net.intersections[l.to];
+      const d = Math.hypot(p.x(b.x_m) - p.x(a.x_m), p.y(b.y_m) - p.y(a.y_m));
+      if (d > 0) shortest = Math.min(shortest, d);
+    }
+    if (!Number.isFinite(shortest)) shortest = p.ext;
+    state.unit = shortest;
+    const width = Math.max(Math.min(p.ext * 0.012, shortest * 0.05), 0.5);
     const side = width * 0.65;
     const r = width * 1.4;
     state.roadEls = net.links.map((l) => {
@@ -215,7 +224,7 @@
     const canvas = $("dots-canvas");
     const ctx = canvas.getContext("2d");
     ctx.clearRect(0, 0, canvas.width, canvas.height);
-    const r = Math.max(p.ext * 0.0065, 1);
+    const r = Math.max(Math.min(p.ext * 0.0065, (state.unit || p.ext) * 0.03), 0.5);
     const counter = $("vehicle-count");
     if (dots.length <= SVG_DOTS_MAX) {
       while (state.dotEls.length < dots.length) {
