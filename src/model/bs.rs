@@ -117,17 +117,8 @@ impl BsView {
         destination: IntersectionId,
         a0: u64,
     ) -> VehicleId {
-        let since = aoi::since_initial(self.slot, a0);
-        self.vehicles.push(BsVehicle {
-            origin,
-            destination,
-            reported: Position::At(origin),
-            since,
-            active: true,
-            next_hop: None,
-        });
-        self.active += 1;
-        self.active_since_sum += since;
+        let v = self.enter(origin, destination, a0);
+        self.vehicles.push(v);
         VehicleId::from_index(self.vehicles.len() - 1)
     }
 
@@ -144,18 +135,23 @@ impl BsView {
         if self.vehicles.get(v.index()).is_none_or(|x| x.active) {
             return false;
         }
+        self.vehicles[v.index()] = self.enter(origin, destination, a0);
+        true
+    }
+
+    /// A new CV's record at `origin` with initial AoI `a0`, counted as active.
+    fn enter(&mut self, origin: IntersectionId, destination: IntersectionId, a0: u64) -> BsVehicle {
         let since = aoi::since_initial(self.slot, a0);
-        self.vehicles[v.index()] = BsVehicle {
+        self.active += 1;
+        self.active_since_sum += since;
+        BsVehicle {
             origin,
             destination,
             reported: Position::At(origin),
             since,
             active: true,
             next_hop: None,
-        };
-        self.active += 1;
-        self.active_since_sum += since;
-        true
+        }
     }
 
     /// Removes a CV from the cell (arrival or detach); a no-op if already gone.
