@@ -44,3 +44,11 @@ groups:
           severity: warning
         annotations:
           summary: "agdrp {{ $labels.instance }}: next-hop p99 above 10 ms"
+      - alert: AgdrpStoreLostWrites
+        expr: increase(agdrp_store_lost_total[10m]) > 0
+        labels:
+          severity: critical
+        annotations:
+          summary: >-
+            agdrp {{ $labels.instance }} lost accepted {{ $labels.kind }} rows:
+            the database refused them or was unreachable through every retry

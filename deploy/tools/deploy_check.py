@@ -514,7 +514,10 @@ def start_server(binary):
     env = {k: v for k, v in os.environ.items() if not k.startswith("AGDRP_") and k != "DATABASE_URL"}
     env["AGDRP_LOG"] = "info"
     log = tempfile.NamedTemporaryFile("w+", prefix="agdrp-deploy-check-", suffix=".log", delete=False)
-    proc = subprocess.Popen([binary, "serve", "--scenario", "tiny", "--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0"],
+    # A throwaway SQLite database, so the store's metrics are in the scrape too.
+    db = os.path.join(tempfile.mkdtemp(prefix="agdrp-deploy-check-db-"), "agdrp.db")
+    proc = subprocess.Popen([binary, "serve", "--scenario", "tiny", "--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0",
+                             "--database", f"sqlite://{db}"],
                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
     deadline = time.time() + 60
     http = None
