@@ -244,20 +244,20 @@ async fn a_policy_swap_under_load_drops_no_request() {
 #[tokio::test]
 async fn a_policy_over_its_latency_budget_falls_back_to_the_router_and_is_counted() {
     let server = Server::start(|cfg| {
-        cfg.worker.budget = Duration::from_nanos(1);
+        // The policy thread waits 300 ms to batch; a 5 ms budget always runs out first.
+        cfg.worker.batch_window = Duration::from_millis(300);
+        cfg.worker.budget = Duration::from_millis(5);
         cfg.router = "travel-time".into();
     })
     .await;
     let mut c = server.client().await;
     attach(&mut c, "car-1").await;
     let mut fell_back = 0;
-    for _ in 0..20 {
+    for _ in 0..5 {
         let h = hop(&mut c, "car-1").await.unwrap();
-        if h.policy == "travel-time" {
-            fell_back += 1;
-        }
+        assert_eq!(h.policy, "travel-time", "the fallback answered");
+        fell_back += 1;
     }
-    assert!(fell_back > 0, "a 1 ns budget is always missed in practice");
     let scrape = server.cell.render_metrics();
     let line = scrape
         .lines()

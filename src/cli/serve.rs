@@ -49,6 +49,10 @@ pub struct ServeArgs {
     /// Most decisions the learned policy's thread runs as one batch.
     #[arg(long, env = "AGDRP_POLICY_BATCH", default_value_t = 256)]
     pub policy_batch: usize,
+    /// Wait up to this many ms after a learned decision is queued for more to batch with it
+    /// (0: run what is queued at once).
+    #[arg(long, env = "AGDRP_POLICY_BATCH_WINDOW_MS", default_value_t = 0.0)]
+    pub policy_batch_window_ms: f64,
     /// RB scheduler run every slot.
     #[arg(long, env = "AGDRP_SCHEDULER", default_value = "round-robin",
           value_parser = PossibleValuesParser::new(SCHEDULERS))]
@@ -128,6 +132,13 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             anyhow::anyhow!("--policy-budget-ms = {} must be > 0", args.policy_budget_ms)
         })?;
     cfg.worker.max_batch = args.policy_batch;
+    cfg.worker.batch_window = Duration::try_from_secs_f64(args.policy_batch_window_ms / 1000.0)
+        .map_err(|_| {
+            anyhow::anyhow!(
+                "--policy-batch-window-ms = {} is out of range",
+                args.policy_batch_window_ms
+            )
+        })?;
     cfg.admin_token = std::env::var("AGDRP_ADMIN_TOKEN")
         .ok()
         .filter(|t| !t.is_empty());

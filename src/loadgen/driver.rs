@@ -8,6 +8,7 @@ use crate::api::pb::report_request::Position as PbPosition;
 use crate::model::{IntersectionId, Network, Position, VehicleId};
 use crate::policy::{Action, NextHop};
 use crate::sim::Environment;
+use futures_util::StreamExt as _;
 use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use tokio::sync::mpsc;
@@ -146,7 +147,9 @@ impl Driver {
             .map_err(|s| call_err("Clock", &s))?
             .into_inner();
         let (gtx, grants) = mpsc::channel(65_536);
-        let mut grant_tasks = JoinSet::new();
+        // One task per connection reads all of its vehicles' grant streams, merged (a task per
+        // vehicle costs a wake-up per grant: at 10,000 vehicles that was loadgen's main cost).
+        let mut per_conn: Vec<Vec<_>> = (0..conns).map(|_| Vec::new()).collect();
         for (i, id) in ids.iter().enumerate() {
             let mut c = clients[i % conns].clone();
             let stream = c
@@ -156,12 +159,20 @@ impl Driver {
                 .await
                 .map_err(|s| call_err("Grants", &s))?
                 .into_inner();
+            let v = i as u32;
+            per_conn[i % conns].push(stream.map(move |g| g.map(|g| (v, g.slot, g.rb))).boxed());
+        }
+        let mut grant_tasks = JoinSet::new();
+        for streams in per_conn {
             let tx = gtx.clone();
             grant_tasks.spawn(async move {
-                let mut stream = stream;
-                while let Ok(Some(g)) = stream.message().await {
-                    if tx.send((i as u32, g.slot, g.rb)).await.is_err() {
-                        break;
+                let mut merged = futures_util::stream::select_all(streams);
+                // A stream that ends or fails (its vehicle detached) just leaves the merge.
+                while let Some(item) = merged.next().await {
+                    if let Ok(g) = item {
+                        if tx.send(g).await.is_err() {
+                            break;
+                        }
                     }
                 }
             });

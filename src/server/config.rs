@@ -92,6 +92,12 @@ impl ServerConfig {
                 self.slot_period()
             )));
         }
+        if self.worker.batch_window > Duration::from_secs(1) {
+            return Err(ServerError::Config(format!(
+                "policy batch window {:?} is above 1 s",
+                self.worker.batch_window
+            )));
+        }
         if self.worker.budget.is_zero() || self.worker.queue == 0 || self.worker.max_batch == 0 {
             return Err(ServerError::Config(format!(
                 "policy worker: budget {:?}, queue {}, max_batch {} must all be > 0",

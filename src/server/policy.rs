@@ -90,6 +90,9 @@ pub struct WorkerConfig {
     pub max_batch: usize,
     /// A decision not answered within this falls back.
     pub budget: Duration,
+    /// After the first queued decision, wait up to this long for more before running the
+    /// batch (0: run what is queued at once). Trades latency for larger batches.
+    pub batch_window: Duration,
 }
 
 impl Default for WorkerConfig {
@@ -98,6 +101,7 @@ impl Default for WorkerConfig {
             queue: 4096,
             max_batch: 256,
             budget: Duration::from_millis(20),
+            batch_window: Duration::ZERO,
         }
     }
 }
@@ -157,7 +161,7 @@ impl LearnedWorker {
         let max_batch = cfg.max_batch.max(1);
         std::thread::Builder::new()
             .name(format!("agdrp-policy-{}", info.name))
-            .spawn(move || serve(policy, rx, max_batch, &st))
+            .spawn(move || serve(policy, rx, max_batch, cfg.batch_window, &st))
             .map_err(|e| format!("cannot start the policy thread: {e}"))?;
         Ok(LearnedWorker {
             tx,
@@ -185,17 +189,27 @@ impl LearnedWorker {
     }
 }
 
-/// The worker thread: block for one job, take every queued one up to `max_batch`, run them
-/// as one batch, answer each. Ends when every sender is gone and the queue is empty.
-fn serve(policy: LearnedPolicy, mut rx: mpsc::Receiver<Job>, max_batch: usize, st: &WorkerStats) {
+/// The worker thread: block for one job, take every queued one (waiting up to `window` for
+/// more) up to `max_batch`, run them as one batch, answer each. Ends when every sender is gone and the queue is empty.
+fn serve(
+    policy: LearnedPolicy,
+    mut rx: mpsc::Receiver<Job>,
+    max_batch: usize,
+    window: Duration,
+    st: &WorkerStats,
+) {
     use std::sync::atomic::Ordering::Relaxed;
     let mut batch: Vec<Job> = Vec::with_capacity(max_batch);
     let mut x: Vec<f32> = Vec::with_capacity(max_batch * PER_VEHICLE_OBS_DIM);
     while let Some(job) = rx.blocking_recv() {
         batch.push(job);
+        let until = Instant::now() + window;
         while batch.len() < max_batch {
             match rx.try_recv() {
                 Ok(j) => batch.push(j),
+                Err(mpsc::error::TryRecvError::Empty) if Instant::now() < until => {
+                    std::thread::sleep(Duration::from_micros(50));
+                }
                 Err(_) => break,
             }
         }
