@@ -8,37 +8,28 @@
 //! fleet attached, and its estimates are refreshed once per slot from the reports it has
 //! received by then (docs/API.md, "Load generator").
 
+mod common;
+
 use agdrp::cli::load_scenario;
 use agdrp::loadgen::{LoadgenConfig, LoadgenReport};
-use agdrp::server::{Listeners, ServerConfig};
 use agdrp::sim::runner::run_episode;
 use agdrp::sim::Environment;
+use common::server::Server;
 use std::time::Duration;
-use tokio::sync::oneshot;
 
 async fn serve_and_load(edit: impl FnOnce(&mut LoadgenConfig)) -> LoadgenReport {
-    let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
+    let mut cfg = common::server::tiny();
+    // 5 ms slots; a grant stays usable for 50 of them (0.25 s) on a loaded machine.
     cfg.time_scale = 20.0;
-    // 5 ms slots on a loaded 2-core machine: let a report use its grant up to 0.25 s late.
-    cfg.grant_grace_slots = 50;
-    cfg.shutdown_grace = Duration::from_millis(500);
-    let listeners = Listeners::bind("127.0.0.1:0".parse().unwrap())
-        .await
-        .unwrap();
-    let addr = listeners.grpc_addr().unwrap();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let server = tokio::spawn(agdrp::server::run(cfg, listeners, async {
-        let _ = stopped.await;
-    }));
-    let mut lg = LoadgenConfig::new(format!("http://{addr}"), load_scenario("tiny").unwrap());
+    let server = Server::start_with(cfg).await;
+    let mut lg = LoadgenConfig::new(server.url(), load_scenario("tiny").unwrap());
     lg.duration = Some(Duration::from_secs(60));
     edit(&mut lg);
     let report = tokio::time::timeout(Duration::from_secs(90), agdrp::loadgen::run(lg))
         .await
         .expect("loadgen finished within 90 s")
         .unwrap();
-    let _ = stop.send(());
-    server.await.unwrap().unwrap();
+    server.shutdown().await;
     report
 }
 

@@ -5,20 +5,18 @@
 //! Same set-up as tests/server.rs: the `tiny` scenario (2×3 grid, 2 RBs), 100 ms slots run 10×
 //! fast, every await bounded by [`within`], no fixed sleeps.
 
+mod common;
+
 use agdrp::api::pb;
-use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
-use agdrp::cli::load_scenario;
-use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use agdrp::server::CellHandle;
+use common::server::Server;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
-use tonic::transport::Channel;
 use tonic::{Code, Streaming};
 
 const LIMIT: Duration = Duration::from_secs(10);
@@ -29,44 +27,9 @@ async fn within<T>(f: impl Future<Output = T>) -> T {
         .expect("timed out after 10 s")
 }
 
-fn config() -> ServerConfig {
-    let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
-    cfg.slot_ms = 100.0;
-    cfg.time_scale = 10.0;
-    cfg.grant_grace_slots = 50;
-    cfg.shutdown_grace = Duration::from_millis(500);
-    cfg
-}
-
-struct Server {
-    grpc: SocketAddr,
-    http: SocketAddr,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<(), ServerError>>,
-}
-
 impl Server {
     async fn start() -> Server {
-        let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
-        let listeners = Listeners::bind_with_http(any, any).await.unwrap();
-        let grpc = listeners.grpc_addr().unwrap();
-        let http = listeners.http_addr().unwrap().expect("an HTTP listener");
-        let (tx, rx) = oneshot::channel::<()>();
-        let task = tokio::spawn(agdrp::server::run(config(), listeners, async {
-            let _ = rx.await;
-        }));
-        Server {
-            grpc,
-            http,
-            stop: Some(tx),
-            task,
-        }
-    }
-
-    async fn client(&self) -> BaseStationClient<Channel> {
-        within(BaseStationClient::connect(format!("http://{}", self.grpc)))
-            .await
-            .unwrap()
+        Server::start_with(common::server::tiny()).await
     }
 
     /// Waits (bounded) until `/readyz` answers 200.
@@ -80,11 +43,6 @@ impl Server {
             }
         })
         .await
-    }
-
-    async fn shutdown(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        within(self.task).await.unwrap().unwrap();
     }
 }
 
@@ -223,7 +181,7 @@ async fn healthz_and_readyz_follow_the_process_and_the_grpc_health() {
     );
 
     // Not SERVING (before the first slot, or while draining) reads 503.
-    let cell = CellHandle::new(config()).unwrap();
+    let cell = CellHandle::new(common::server::tiny()).unwrap();
     let app = agdrp::server::http::router(cell, Arc::new(AtomicBool::new(false)));
     let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = l.local_addr().unwrap();

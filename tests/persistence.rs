@@ -7,65 +7,32 @@ mod common;
 
 use agdrp::cli::load_scenario;
 use agdrp::loadgen::LoadgenConfig;
-use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use agdrp::server::{Listeners, ServerConfig};
 use agdrp::store::{DecisionQuery, Store, TripOutcome, TripQuery};
 use common::db::{on_postgres, on_sqlite};
+use common::server::Server;
 use std::time::Duration;
-use tokio::sync::oneshot;
 
 fn config(db: &str, scenario: &str) -> ServerConfig {
-    let mut cfg = ServerConfig::new(load_scenario(scenario).unwrap());
+    let mut cfg = common::server::tiny();
+    cfg.scenario = load_scenario(scenario).unwrap();
     cfg.time_scale = 20.0;
-    cfg.grant_grace_slots = 50;
     cfg.shutdown_grace = Duration::from_secs(2);
     cfg.database = Some(db.to_owned());
     cfg.snapshot_interval = Duration::from_millis(200);
     cfg
 }
 
-struct Running {
-    grpc: std::net::SocketAddr,
-    http: std::net::SocketAddr,
-    cell: CellHandle,
-    stop: oneshot::Sender<()>,
-    task: tokio::task::JoinHandle<Result<(), ServerError>>,
-}
-
-async fn start(cfg: ServerConfig) -> Running {
-    let any = "127.0.0.1:0".parse().unwrap();
-    let listeners = Listeners::bind_with_http(any, any).await.unwrap();
-    let grpc = listeners.grpc_addr().unwrap();
-    let http = listeners.http_addr().unwrap().unwrap();
-    let cell = CellHandle::new(cfg).unwrap();
-    let (stop, stopped) = oneshot::channel::<()>();
-    let task = tokio::spawn(agdrp::server::run_cell(cell.clone(), listeners, async {
-        let _ = stopped.await;
-    }));
-    // Ready once the database is open and the first slot ran.
-    for _ in 0..200 {
-        if std::net::TcpStream::connect(http).is_ok() && cell.store().is_some() {
+/// A server on `cfg`, once its database is open and HTTP answers.
+async fn start(cfg: ServerConfig) -> Server {
+    let server = Server::start_with(cfg).await;
+    for _ in 0..400 {
+        if server.cell.store().is_some() && std::net::TcpStream::connect(server.http).is_ok() {
             break;
         }
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
-    Running {
-        grpc,
-        http,
-        cell,
-        stop,
-        task,
-    }
-}
-
-impl Running {
-    async fn stop(self) {
-        let _ = self.stop.send(());
-        tokio::time::timeout(Duration::from_secs(30), self.task)
-            .await
-            .expect("shut down within 30 s")
-            .unwrap()
-            .unwrap();
-    }
+    server
 }
 
 async fn get_json(addr: std::net::SocketAddr, path: &str) -> serde_json::Value {
@@ -95,7 +62,7 @@ async fn a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them(u
         .counters()
         .next_hops
         .load(std::sync::atomic::Ordering::Relaxed);
-    server.stop().await;
+    server.shutdown().await;
 
     let store = Store::open(&url).await.unwrap();
     let trips = store
@@ -156,7 +123,7 @@ async fn a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them(u
     let items = page["trips"].as_array().unwrap();
     assert_eq!(items.len(), 1, "{page}");
     assert_eq!(items[0]["outcome"], "arrived");
-    server.stop().await;
+    server.shutdown().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -171,7 +138,7 @@ async fn on_postgres_a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_
 
 async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
     let server = start(config(&url, "paper")).await;
-    let target = format!("http://{}", server.grpc);
+    let target = server.url();
     let fleet = tokio::spawn(async move {
         let mut lg = LoadgenConfig::new(target, load_scenario("paper").unwrap());
         lg.vehicles = Some(200);
@@ -192,7 +159,7 @@ async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
     let cell = server.cell.clone();
-    server.stop().await;
+    server.shutdown().await;
     let _ = fleet.await; // the fleet sees the server go away: an error is expected
     let made = cell
         .counters()

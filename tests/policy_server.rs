@@ -3,17 +3,16 @@
 //! refuses a bad policy file without changing anything, and a policy that misses its latency
 //! budget is answered by the fallback router and counted.
 
+mod common;
+
 use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
 use agdrp::api::pb::base_station_client::BaseStationClient;
-use agdrp::cli::load_scenario;
-use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
+use agdrp::server::ServerConfig;
+use common::server::Server;
 use std::future::Future;
-use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::time::Duration;
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 
@@ -30,53 +29,18 @@ fn shipped() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(agdrp::cli::serve::SHIPPED_POLICY)
 }
 
-struct Server {
-    addr: SocketAddr,
-    cell: CellHandle,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<(), ServerError>>,
+/// `tiny` 10× fast with the shipped policy and an admin token, edited by `edit`.
+async fn start(edit: impl FnOnce(&mut ServerConfig)) -> Server {
+    let mut cfg = common::server::tiny();
+    cfg.policy = Some(shipped());
+    cfg.admin_token = Some(TOKEN.into());
+    edit(&mut cfg);
+    Server::start_with(cfg).await
 }
 
 impl Server {
-    async fn start(edit: impl FnOnce(&mut ServerConfig)) -> Server {
-        let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
-        cfg.time_scale = 10.0;
-        cfg.shutdown_grace = Duration::from_millis(500);
-        cfg.policy = Some(shipped());
-        cfg.admin_token = Some(TOKEN.into());
-        edit(&mut cfg);
-        let cell = CellHandle::new(cfg).unwrap();
-        let listeners = Listeners::bind("127.0.0.1:0".parse().unwrap())
-            .await
-            .unwrap();
-        let addr = listeners.grpc_addr().unwrap();
-        let (tx, rx) = oneshot::channel::<()>();
-        let task = tokio::spawn(agdrp::server::run_cell(cell.clone(), listeners, async {
-            let _ = rx.await;
-        }));
-        Server {
-            addr,
-            cell,
-            stop: Some(tx),
-            task,
-        }
-    }
-
-    async fn client(&self) -> BaseStationClient<Channel> {
-        within(BaseStationClient::connect(format!("http://{}", self.addr)))
-            .await
-            .unwrap()
-    }
-
     async fn admin(&self) -> AdminClient<Channel> {
-        within(AdminClient::connect(format!("http://{}", self.addr)))
-            .await
-            .unwrap()
-    }
-
-    async fn shutdown(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        within(self.task).await.unwrap().unwrap();
+        within(AdminClient::connect(self.url())).await.unwrap()
     }
 }
 
@@ -125,7 +89,7 @@ async fn set_policy(
 
 #[tokio::test]
 async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
-    let server = Server::start(|_| {}).await;
+    let server = start(|_| {}).await;
     let mut c = server.client().await;
     attach(&mut c, "car-1").await;
     let h = hop(&mut c, "car-1").await.unwrap();
@@ -145,7 +109,7 @@ async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
 
 #[tokio::test]
 async fn admin_calls_need_the_configured_bearer_token() {
-    let server = Server::start(|_| {}).await;
+    let server = start(|_| {}).await;
     let mut a = server.admin().await;
     let s = within(a.get_policy(pb::GetPolicyRequest {}))
         .await
@@ -162,7 +126,7 @@ async fn admin_calls_need_the_configured_bearer_token() {
     assert_eq!(p.kind, "learned");
     server.shutdown().await;
 
-    let server = Server::start(|cfg| cfg.admin_token = None).await;
+    let server = start(|cfg| cfg.admin_token = None).await;
     let mut a = server.admin().await;
     let s = within(a.set_policy(authed(
         pb::SetPolicyRequest {
@@ -180,7 +144,7 @@ async fn admin_calls_need_the_configured_bearer_token() {
 
 #[tokio::test]
 async fn a_policy_that_cannot_be_loaded_is_refused_and_changes_nothing() {
-    let server = Server::start(|_| {}).await;
+    let server = start(|_| {}).await;
     let mut a = server.admin().await;
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("broken.safetensors");
@@ -201,7 +165,7 @@ async fn a_policy_that_cannot_be_loaded_is_refused_and_changes_nothing() {
 
 #[tokio::test]
 async fn a_policy_swap_under_load_drops_no_request() {
-    let server = Server::start(|_| {}).await;
+    let server = start(|_| {}).await;
     let mut load = Vec::new();
     for w in 0..4 {
         let mut c = server.client().await;
@@ -243,7 +207,7 @@ async fn a_policy_swap_under_load_drops_no_request() {
 
 #[tokio::test]
 async fn a_policy_over_its_latency_budget_falls_back_to_the_router_and_is_counted() {
-    let server = Server::start(|cfg| {
+    let server = start(|cfg| {
         // The policy thread waits 300 ms to batch; a 5 ms budget always runs out first.
         cfg.worker.batch_window = Duration::from_millis(300);
         cfg.worker.budget = Duration::from_millis(5);

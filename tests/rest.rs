@@ -4,19 +4,19 @@
 //! Same set-up as tests/server.rs: the `tiny` scenario (2×3 grid, 14 links, 2 RBs), 100 ms
 //! slots run 10× fast, every await bounded by [`within`], no fixed sleeps (polls are bounded).
 
+mod common;
+
 use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
-use agdrp::cli::load_scenario;
-use agdrp::server::{Listeners, ServerConfig, ServerError};
+use agdrp::server::ServerConfig;
+use common::server::Server;
 use serde_json::Value;
 use std::collections::{BTreeSet, HashSet};
 use std::future::Future;
 use std::net::SocketAddr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 use tonic::Streaming;
 
@@ -30,38 +30,14 @@ async fn within<T>(f: impl Future<Output = T>) -> T {
 }
 
 fn config(token: Option<&str>) -> ServerConfig {
-    let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
-    cfg.slot_ms = 100.0;
-    cfg.time_scale = 10.0;
-    cfg.grant_grace_slots = 50;
-    cfg.shutdown_grace = Duration::from_millis(500);
+    let mut cfg = common::server::tiny();
     cfg.admin_token = token.map(str::to_owned);
     cfg
 }
 
-struct Server {
-    grpc: SocketAddr,
-    http: SocketAddr,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<(), ServerError>>,
-}
-
 impl Server {
     async fn start(token: Option<&str>) -> Server {
-        let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
-        let listeners = Listeners::bind_with_http(any, any).await.unwrap();
-        let grpc = listeners.grpc_addr().unwrap();
-        let http = listeners.http_addr().unwrap().expect("an HTTP listener");
-        let (tx, rx) = oneshot::channel::<()>();
-        let task = tokio::spawn(agdrp::server::run(config(token), listeners, async {
-            let _ = rx.await;
-        }));
-        let s = Server {
-            grpc,
-            http,
-            stop: Some(tx),
-            task,
-        };
+        let s = Server::start_with(config(token)).await;
         within(async {
             while get(s.http, "/readyz").await.status != 200 {
                 tokio::time::sleep(Duration::from_millis(5)).await;
@@ -71,22 +47,11 @@ impl Server {
         s
     }
 
-    async fn client(&self) -> BaseStationClient<Channel> {
-        within(BaseStationClient::connect(format!("http://{}", self.grpc)))
-            .await
-            .unwrap()
-    }
-
     async fn json(&self, path: &str) -> Value {
         let r = get(self.http, path).await;
         assert_eq!(r.status, 200, "GET {path}: {}", r.body);
         assert_eq!(r.header("content-type"), Some("application/json"), "{path}");
         serde_json::from_str(&r.body).unwrap()
-    }
-
-    async fn shutdown(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        within(self.task).await.unwrap().unwrap();
     }
 }
 

@@ -4,16 +4,15 @@
 //! run 10× fast (10 ms of wall time per slot), talks to it over loopback, and shuts it down.
 //! Every await is bounded by [`within`]; there are no fixed sleeps.
 
+mod common;
+
 use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
-use agdrp::cli::load_scenario;
-use agdrp::server::{Listeners, ServerConfig, ServerError};
+use common::server::Server;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
-use tokio::sync::oneshot;
-use tokio::task::JoinHandle;
 use tonic::transport::Channel;
 use tonic::{Code, Status, Streaming};
 
@@ -25,48 +24,9 @@ async fn within<T>(f: impl Future<Output = T>) -> T {
         .expect("timed out after 10 s")
 }
 
-struct Server {
-    addr: SocketAddr,
-    stop: Option<oneshot::Sender<()>>,
-    task: JoinHandle<Result<(), ServerError>>,
-}
-
 impl Server {
     async fn start() -> Server {
-        let mut cfg = ServerConfig::new(load_scenario("tiny").unwrap());
-        cfg.slot_ms = 100.0;
-        cfg.time_scale = 10.0;
-        // 10 ms slots on a loaded machine: let a report use a grant up to 0.5 s late.
-        cfg.grant_grace_slots = 50;
-        cfg.shutdown_grace = Duration::from_millis(500);
-        let listeners = Listeners::bind("127.0.0.1:0".parse().unwrap())
-            .await
-            .unwrap();
-        let addr = listeners.grpc_addr().unwrap();
-        let (tx, rx) = oneshot::channel::<()>();
-        let task = tokio::spawn(agdrp::server::run(cfg, listeners, async {
-            let _ = rx.await;
-        }));
-        Server {
-            addr,
-            stop: Some(tx),
-            task,
-        }
-    }
-
-    fn url(&self) -> String {
-        format!("http://{}", self.addr)
-    }
-
-    async fn client(&self) -> BaseStationClient<Channel> {
-        within(BaseStationClient::connect(self.url()))
-            .await
-            .unwrap()
-    }
-
-    async fn shutdown(mut self) {
-        let _ = self.stop.take().unwrap().send(());
-        within(self.task).await.unwrap().unwrap();
+        Server::start_with(common::server::tiny()).await
     }
 }
 
@@ -424,11 +384,11 @@ async fn health_goes_serving_and_reflection_lists_the_services() {
     assert!(names.contains(&"grpc.health.v1.Health"), "{names:?}");
 
     // Shutdown: health turns NOT_SERVING first, then the server stops within its grace.
-    let Server { stop, task, .. } = server;
-    let _ = stop.unwrap().send(());
+    let mut server = server;
+    server.begin_shutdown();
     let s = within(watch.message()).await.unwrap().unwrap();
     assert_eq!(s.status, ServingStatus::NotServing as i32);
-    within(task).await.unwrap().unwrap();
+    server.shutdown().await;
 }
 
 #[tokio::test]
@@ -449,6 +409,7 @@ fn agdrp_serve_logs_its_bound_address_serves_and_exits_zero_on_sigterm() {
     use std::process::{Command, Stdio};
     let mut child = Command::new(env!("CARGO_BIN_EXE_agdrp"))
         .args(["serve", "--scenario", "tiny", "--grpc", "127.0.0.1:0"])
+        .args(["--database", "none"])
         .args(["--time-scale", "10"])
         .env("AGDRP_LOG", "info")
         .stdout(Stdio::piped())

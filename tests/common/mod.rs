@@ -2,6 +2,7 @@
 #![allow(dead_code)]
 
 pub mod db;
+pub mod server;
 
 /// The keys `agdrp simulate --json` and `agdrp evaluate --json` must both carry (issue #2's
 /// JSON contract, which `evaluate` repeats averaged over seeds).
