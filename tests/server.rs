@@ -9,6 +9,7 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
+use agdrp::cli::load_scenario;
 use common::server::Server;
 use std::future::Future;
 use std::net::SocketAddr;
@@ -461,4 +462,48 @@ fn agdrp_serve_logs_its_bound_address_serves_and_exits_zero_on_sigterm() {
     let mut out = String::new();
     std::io::Read::read_to_string(&mut child.stdout.take().unwrap(), &mut out).unwrap();
     assert!(out.is_empty(), "serve printed on stdout: {out}");
+}
+
+#[tokio::test]
+async fn a_report_by_coordinates_is_matched_to_the_road_and_off_road_points_are_refused() {
+    let server = Server::start().await;
+    let net = load_scenario("tiny").unwrap().build_network().unwrap();
+    let (a, b) = (
+        net.intersection(net.intersection_by_name("r0c0").unwrap()),
+        net.intersection(net.intersection_by_name("r0c1").unwrap()),
+    );
+    let point = |f: f64, off: f64| {
+        Some(Position::Coordinates(pb::Coordinates {
+            x_m: a.x_m + f * (b.x_m - a.x_m),
+            y_m: a.y_m + f * (b.y_m - a.y_m) + off,
+        }))
+    };
+    let mut c = server.client().await;
+    attach(&mut c, "gnss-1", "r0c0", "r1c2").await;
+    let mut stream = grants(&mut c, "gnss-1").await;
+    // 40% along r0c0–r0c1, 3 m beside the road: on r0c0->r0c1 (it stood at r0c0).
+    let g = next_grant(&mut stream).await;
+    let ok = send(&mut c, report("gnss-1", &g, 1, point(0.4, 3.0)))
+        .await
+        .unwrap();
+    assert_eq!(ok.aoi_slots, 0);
+    // So the BS believes it reaches r0c1 next: a next hop there is answered.
+    let h = hop(&mut c, "gnss-1", "r0c1").await.unwrap();
+    assert!(!h.next_intersection.is_empty(), "{h:?}");
+    // A point in the middle of a block is off the network; NaN names its field.
+    let g = next_grant(&mut stream).await;
+    let s = send(&mut c, report("gnss-1", &g, 2, point(0.5, 120.0)))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::InvalidArgument, "position.coordinates");
+    assert!(s.message().contains("off the road network"), "{s:?}");
+    let nan = Some(Position::Coordinates(pb::Coordinates {
+        x_m: f64::NAN,
+        y_m: 0.0,
+    }));
+    let s = send(&mut c, report("gnss-1", &g, 2, nan))
+        .await
+        .unwrap_err();
+    assert_code(&s, Code::InvalidArgument, "position.coordinates.x_m");
+    server.shutdown().await;
 }

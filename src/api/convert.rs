@@ -127,7 +127,27 @@ pub fn position(
             }
             Ok(Position::On { link: l, offset_m })
         }
+        Some(P::Coordinates(_)) => Err(FieldError::new(
+            "position.coordinates",
+            "a point is matched to the network by the cell (it needs the vehicle's last place)",
+        )),
     }
+}
+
+/// A reported point's coordinates, checked finite.
+pub fn point(c: &pb::Coordinates) -> Result<(f64, f64), FieldError> {
+    for (field, v) in [
+        ("position.coordinates.x_m", c.x_m),
+        ("position.coordinates.y_m", c.y_m),
+    ] {
+        if !v.is_finite() {
+            return Err(FieldError::new(
+                field,
+                format!("{v} is not a finite number"),
+            ));
+        }
+    }
+    Ok((c.x_m, c.y_m))
 }
 
 /// The prost form of a model position (for clients and tests built on this crate).

@@ -69,6 +69,10 @@ pub struct ServeArgs {
     /// Seconds in-flight calls get to finish on shutdown.
     #[arg(long, env = "AGDRP_SHUTDOWN_GRACE_S", default_value_t = 5.0)]
     pub shutdown_grace_s: f64,
+    /// A reported point (`position.coordinates`) farther than this from every road, in
+    /// metres, is refused.
+    #[arg(long, env = "AGDRP_SNAP_TOLERANCE_M", default_value_t = 15.0)]
+    pub snap_tolerance_m: f64,
     /// Database for trips, decisions, policy versions and road snapshots: `sqlite://PATH`
     /// (created, WAL) or `postgres://…`; `none` keeps nothing.
     #[arg(long, env = "DATABASE_URL", default_value = "sqlite://agdrp.db")]
@@ -124,6 +128,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     }
     cfg.database = (args.database != "none").then(|| args.database.clone());
     cfg.snapshot_interval = seconds("snapshot-interval-s", args.snapshot_interval_s)?;
+    cfg.snap_tolerance_m = args.snap_tolerance_m;
     cfg.device = args.device.clone();
     cfg.worker.budget = Duration::try_from_secs_f64(args.policy_budget_ms / 1000.0)
         .ok()

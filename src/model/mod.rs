@@ -13,6 +13,7 @@ pub mod network_json;
 pub mod radio;
 pub mod rng;
 pub mod routing;
+pub mod snap;
 pub mod traffic;
 
 pub use bs::{BsConfig, BsVehicle, BsView, Position};

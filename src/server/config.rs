@@ -42,6 +42,8 @@ pub struct ServerConfig {
     pub admin_token: Option<String>,
     /// Database URL (`sqlite://PATH`, `postgres://…`); None: nothing is persisted.
     pub database: Option<String>,
+    /// A reported point farther than this from every road is refused (map matching).
+    pub snap_tolerance_m: f64,
     /// How often a per-link snapshot is recorded.
     pub snapshot_interval: Duration,
     /// The store writer's queue, batch size and flush interval.
@@ -68,6 +70,7 @@ impl ServerConfig {
             admin_token: None,
             database: None,
             snapshot_interval: Duration::from_secs(10),
+            snap_tolerance_m: 15.0,
             writer: crate::store::WriterConfig::default(),
         }
     }
@@ -113,6 +116,9 @@ impl ServerConfig {
                 "AGDRP_ADMIN_TOKEN must be at least 8 characters (or unset to refuse admin calls)"
                     .into(),
             ));
+        }
+        if !(self.snap_tolerance_m.is_finite() && self.snap_tolerance_m > 0.0) {
+            return Err(bad("snap_tolerance_m", self.snap_tolerance_m));
         }
         if self.snapshot_interval < Duration::from_millis(100) {
             return Err(ServerError::Config(format!(

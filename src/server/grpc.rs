@@ -55,8 +55,15 @@ pub fn status(e: CellError) -> Status {
 }
 
 fn report_of(cell: &CellHandle, r: &pb::ReportRequest) -> Result<Report, CellError> {
+    let position = match &r.position {
+        Some(pb::report_request::Position::Coordinates(c)) => {
+            let (x, y) = convert::point(c)?;
+            cell.snap_point(&r.vehicle_id, x, y)?
+        }
+        p => convert::position(cell.network(), p.as_ref())?,
+    };
     Ok(Report {
-        position: convert::position(cell.network(), r.position.as_ref())?,
+        position,
         speed_mps: r.speed_mps,
         vehicle_time_ms: r.vehicle_time_ms,
         slot: r.slot,

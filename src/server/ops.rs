@@ -61,6 +61,9 @@ pub struct Hop {
     pub trip: Option<crate::store::TripEnd>,
 }
 
+/// A reported point this close to an intersection is at it.
+pub const SNAP_AT_INTERSECTION_M: f64 = 5.0;
+
 fn refuse(counted: &CellHandle, why: RefusalReason, reason: String) -> CellError {
     counted.counters().reports_refused.fetch_add(1, Relaxed);
     counted.metrics().refused(why);
@@ -74,6 +77,43 @@ fn now_ms() -> i64 {
 }
 
 impl CellHandle {
+    /// Matches a reported point of `id` to the road network (`crate::model::snap`): at an
+    /// intersection within 5 m, else on the nearest link within the snap tolerance, in the
+    /// direction the vehicle was last placed on or sent along.
+    pub fn snap_point(&self, id: &str, x: f64, y: f64) -> Result<Position, CellError> {
+        use crate::model::snap::{choose, snap, Snap};
+        let index = self
+            .0
+            .vehicles
+            .get(id)
+            .map(|e| e.index)
+            .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+        let net = self.network();
+        let tol = self.config().snap_tolerance_m;
+        match snap(net, x, y, tol, SNAP_AT_INTERSECTION_M) {
+            Snap::At(m) => Ok(Position::At(m)),
+            Snap::On(cands) => {
+                let (last, next) = {
+                    let c = self.cell()?;
+                    let v = c.bs.vehicle(index);
+                    (v.reported, v.next_hop)
+                };
+                let c = choose(net, &cands, last, next);
+                Ok(Position::On {
+                    link: c.link,
+                    offset_m: c.offset_m,
+                })
+            }
+            Snap::Off { nearest_m } => Err(convert::FieldError::new(
+                "position.coordinates",
+                format!(
+                    "({x}, {y}) is off the road network: {nearest_m:.1} m from the nearest road (tolerance {tol} m)"
+                ),
+            )
+            .into()),
+        }
+    }
+
     /// Checks and applies a report from `id`.
     pub fn report(&self, id: &str, r: &Report) -> Result<Accepted, CellError> {
         convert::non_negative("speed_mps", r.speed_mps)?;
