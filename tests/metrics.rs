@@ -10,22 +10,13 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::report_request::Position;
 use agdrp::server::CellHandle;
-use common::server::Server;
-use std::future::Future;
+use common::server::{next_grant, now_ms, within, Server};
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tonic::{Code, Streaming};
-
-const LIMIT: Duration = Duration::from_secs(10);
-
-async fn within<T>(f: impl Future<Output = T>) -> T {
-    tokio::time::timeout(LIMIT, f)
-        .await
-        .expect("timed out after 10 s")
-}
+use tonic::Code;
 
 impl Server {
     async fn start() -> Server {
@@ -85,13 +76,6 @@ fn sample(scrape: &str, series: &str) -> f64 {
         .unwrap_or_else(|| panic!("{series} not in the scrape:\n{scrape}"))
 }
 
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
-}
-
 fn report(id: &str, g: &pb::Grant, seq: u64, position: Position) -> pb::ReportRequest {
     pb::ReportRequest {
         vehicle_id: id.into(),
@@ -102,13 +86,6 @@ fn report(id: &str, g: &pb::Grant, seq: u64, position: Position) -> pb::ReportRe
         rb: g.rb,
         seq,
     }
-}
-
-async fn next_grant(s: &mut Streaming<pb::Grant>) -> pb::Grant {
-    within(s.message())
-        .await
-        .unwrap()
-        .expect("grant stream ended")
 }
 
 /// Attach, grants, two good reports (at the origin, then on the chosen link), a refused report

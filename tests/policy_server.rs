@@ -9,21 +9,13 @@ use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::server::ServerConfig;
-use common::server::Server;
-use std::future::Future;
+use common::server::{within, Server};
 use std::path::PathBuf;
 use std::time::Duration;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 
-const LIMIT: Duration = Duration::from_secs(20);
 const TOKEN: &str = "test-admin-token";
-
-async fn within<T>(f: impl Future<Output = T>) -> T {
-    tokio::time::timeout(LIMIT, f)
-        .await
-        .expect("timed out after 20 s")
-}
 
 fn shipped() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(agdrp::cli::serve::SHIPPED_POLICY)

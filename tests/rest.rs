@@ -10,24 +10,15 @@ use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
 use agdrp::server::ServerConfig;
-use common::server::Server;
+use common::server::{grants, now_ms, within, Server};
 use serde_json::Value;
 use std::collections::{BTreeSet, HashSet};
-use std::future::Future;
 use std::net::SocketAddr;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tonic::transport::Channel;
-use tonic::Streaming;
 
-const LIMIT: Duration = Duration::from_secs(20);
 const TOKEN: &str = "s3cret-admin-token";
-
-async fn within<T>(f: impl Future<Output = T>) -> T {
-    tokio::time::timeout(LIMIT, f)
-        .await
-        .expect("timed out after 20 s")
-}
 
 fn config(token: Option<&str>) -> ServerConfig {
     let mut cfg = common::server::tiny();
@@ -246,13 +237,6 @@ impl Events {
     }
 }
 
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
-}
-
 async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &str) {
     within(c.attach(pb::AttachRequest {
         vehicle_id: id.into(),
@@ -261,15 +245,6 @@ async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &s
     }))
     .await
     .unwrap();
-}
-
-async fn grants(c: &mut BaseStationClient<Channel>, id: &str) -> Streaming<pb::Grant> {
-    within(c.grants(pb::GrantsRequest {
-        vehicle_id: id.into(),
-    }))
-    .await
-    .unwrap()
-    .into_inner()
 }
 
 async fn report_on_next_grant(c: &mut BaseStationClient<Channel>, id: &str, seq: u64, p: Position) {

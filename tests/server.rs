@@ -10,20 +10,14 @@ use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
 use agdrp::cli::load_scenario;
-use common::server::Server;
-use std::future::Future;
+use common::server::{grants, next_grant, now_ms, within, Server};
 use std::net::SocketAddr;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 use tonic::transport::Channel;
-use tonic::{Code, Status, Streaming};
+use tonic::{Code, Status};
 
+/// Bound of the blocking waits of the `agdrp serve` process test.
 const LIMIT: Duration = Duration::from_secs(10);
-
-async fn within<T>(f: impl Future<Output = T>) -> T {
-    tokio::time::timeout(LIMIT, f)
-        .await
-        .expect("timed out after 10 s")
-}
 
 impl Server {
     async fn start() -> Server {
@@ -42,29 +36,6 @@ async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &s
         Ok(_) => Status::ok(""),
         Err(s) => s,
     }
-}
-
-async fn grants(c: &mut BaseStationClient<Channel>, id: &str) -> Streaming<pb::Grant> {
-    within(c.grants(pb::GrantsRequest {
-        vehicle_id: id.into(),
-    }))
-    .await
-    .unwrap()
-    .into_inner()
-}
-
-async fn next_grant(s: &mut Streaming<pb::Grant>) -> pb::Grant {
-    within(s.message())
-        .await
-        .unwrap()
-        .expect("grant stream ended")
-}
-
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap()
-        .as_millis() as i64
 }
 
 fn at(name: &str) -> Option<Position> {

@@ -10,7 +10,7 @@ pub mod encoding;
 pub mod routers;
 pub mod schedulers;
 
-use crate::model::{BsView, Grant, IntersectionId, LinkId, Network, VehicleId};
+use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, LinkId, Network, VehicleId};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -61,6 +61,9 @@ pub struct Observation<'a> {
     /// CVs waiting at an intersection for a next hop.
     pub decisions: &'a [Decision],
     pub truth: Option<Truth<'a>>,
+    /// `bs.estimate_all` for this slot, when the caller already has it (the server computes
+    /// it once per slot); None: a policy that needs it computes it.
+    pub estimates: Option<&'a [LinkEstimate]>,
 }
 
 impl Observation<'_> {

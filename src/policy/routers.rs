@@ -91,6 +91,20 @@ impl Dijkstra {
         Self::with(CostKind::Truth)
     }
 
+    /// The slot's estimates: the observation's, else computed into `buf`.
+    fn estimates<'s, 'b: 's>(
+        obs: &Observation<'b>,
+        buf: &'s mut Vec<LinkEstimate>,
+    ) -> &'s [LinkEstimate] {
+        match obs.estimates {
+            Some(e) => e,
+            None => {
+                obs.bs.estimate_all(obs.network, buf);
+                buf
+            }
+        }
+    }
+
     fn fill_costs(&mut self, obs: &Observation<'_>) -> Result<(), PolicyError> {
         let net = obs.network;
         self.cost.clear();
@@ -102,17 +116,15 @@ impl Dijkstra {
                 self.cost.extend_from_slice(truth.link_travel_time_s);
             }
             CostKind::Estimate => {
-                obs.bs.estimate_all(net, &mut self.estimates);
-                self.cost
-                    .extend(self.estimates.iter().map(|e| e.travel_time_s));
+                let est = Self::estimates(obs, &mut self.estimates);
+                self.cost.extend(est.iter().map(|e| e.travel_time_s));
             }
             CostKind::AoiAware(lambda) => {
-                obs.bs.estimate_all(net, &mut self.estimates);
+                let est = Self::estimates(obs, &mut self.estimates);
                 let slot_s = obs.bs.config().slot_s;
-                self.cost
-                    .extend(self.estimates.iter().zip(net.links()).map(|(e, l)| {
-                        e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
-                    }));
+                self.cost.extend(est.iter().zip(net.links()).map(|(e, l)| {
+                    e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
+                }));
             }
         }
         Ok(())

@@ -89,8 +89,7 @@ impl Admin for AdminService {
         req: Request<pb::GetPolicyRequest>,
     ) -> Result<Response<pb::PolicyInfo>, Status> {
         let r = check(&self.cell, &req).map(|()| Response::new(to_pb(self.cell.policy_info())));
-        self.cell.metrics().grpc("GetPolicy", code_of(&r));
-        r
+        self.cell.metrics().counted("GetPolicy", r)
     }
 
     async fn set_policy(
@@ -110,15 +109,7 @@ impl Admin for AdminService {
             }
         }
         .await;
-        self.cell.metrics().grpc("SetPolicy", code_of(&r));
-        r
-    }
-}
-
-fn code_of<T>(r: &Result<T, Status>) -> tonic::Code {
-    match r {
-        Ok(_) => tonic::Code::Ok,
-        Err(s) => s.code(),
+        self.cell.metrics().counted("SetPolicy", r)
     }
 }
 

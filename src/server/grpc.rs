@@ -30,12 +30,7 @@ impl Service {
 
     /// Counts a call's outcome in `agdrp_grpc_requests_total`.
     fn counted<T>(&self, method: &'static str, r: Result<T, Status>) -> Result<T, Status> {
-        let code = match &r {
-            Ok(_) => tonic::Code::Ok,
-            Err(s) => s.code(),
-        };
-        self.cell.metrics().grpc(method, code);
-        r
+        self.cell.metrics().counted(method, r)
     }
 }
 

@@ -8,7 +8,7 @@
 
 use super::http::AppState;
 use super::rest::{HistoryQuery, Kind, Problem};
-use crate::store::{Decision, DecisionQuery, StoreError, Trip, TripQuery};
+use crate::store::{Decision, ListQuery, StoreError, Trip};
 use serde::Serialize;
 use utoipa::ToSchema;
 
@@ -141,18 +141,20 @@ fn store_problem(e: StoreError) -> Problem {
     }
 }
 
+/// The store's form of a validated REST query.
+fn list_query(q: &HistoryQuery) -> ListQuery {
+    ListQuery {
+        vehicle_id: q.vehicle_id.clone(),
+        since_ms: q.since_ms,
+        until_ms: q.until_ms,
+        page_size: q.page_size as u32,
+        page_token: q.page_token.clone(),
+    }
+}
+
 pub(super) async fn trips(app: &AppState, q: &HistoryQuery) -> Result<TripPage, Problem> {
     let store = app.store.as_ref().ok_or_else(no_store)?;
-    let page = store
-        .trips(&TripQuery {
-            vehicle_id: q.vehicle_id.clone(),
-            since_ms: q.since_ms,
-            until_ms: q.until_ms,
-            page_size: q.page_size as u32,
-            page_token: q.page_token.clone(),
-        })
-        .await
-        .map_err(store_problem)?;
+    let page = store.trips(&list_query(q)).await.map_err(store_problem)?;
     Ok(TripPage {
         trips: page.items.into_iter().map(TripView::from).collect(),
         next_page_token: page.next_page_token,
@@ -162,13 +164,7 @@ pub(super) async fn trips(app: &AppState, q: &HistoryQuery) -> Result<TripPage, 
 pub(super) async fn decisions(app: &AppState, q: &HistoryQuery) -> Result<DecisionPage, Problem> {
     let store = app.store.as_ref().ok_or_else(no_store)?;
     let page = store
-        .decisions(&DecisionQuery {
-            vehicle_id: q.vehicle_id.clone(),
-            since_ms: q.since_ms,
-            until_ms: q.until_ms,
-            page_size: q.page_size as u32,
-            page_token: q.page_token.clone(),
-        })
+        .decisions(&list_query(q))
         .await
         .map_err(store_problem)?;
     Ok(DecisionPage {

@@ -264,6 +264,20 @@ impl Metrics {
             .inc();
     }
 
+    /// Counts a call's outcome (its status code, OK on success) and passes it through.
+    pub fn counted<T>(
+        &self,
+        method: &'static str,
+        r: Result<T, tonic::Status>,
+    ) -> Result<T, tonic::Status> {
+        let code = match &r {
+            Ok(_) => tonic::Code::Ok,
+            Err(s) => s.code(),
+        };
+        self.grpc(method, code);
+        r
+    }
+
     /// Counts one gRPC call that ended with `code`.
     pub fn grpc(&self, method: &'static str, code: tonic::Code) {
         self.grpc_requests
@@ -311,10 +325,13 @@ impl CellHandle {
             });
             m.aoi_bound
                 .set(crate::model::aoi::aoi_bound_slots(active, self.0.rbs));
-            c.bs.estimate_all(net, &mut c.estimates);
+            // Scrape-time estimates into a buffer of their own: the slot's (`c.estimates`)
+            // are what next hops answer with until the next tick.
+            let mut est = Vec::with_capacity(net.num_links());
+            c.bs.estimate_all(net, &mut est);
             for (r, aoi) in road_aoi.iter().enumerate() {
                 let name = net.road_name(RoadId::from_index(r));
-                let (ef, er) = (c.estimates[2 * r], c.estimates[2 * r + 1]);
+                let (ef, er) = (est[2 * r], est[2 * r + 1]);
                 m.road_aoi.with_label_values(&[name]).set(*aoi as f64);
                 m.road_flow
                     .with_label_values(&[name])

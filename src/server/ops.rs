@@ -330,6 +330,7 @@ impl CellHandle {
                     rbs: self.0.rbs,
                     decisions: &[],
                     truth: None,
+                    estimates: Some(&c.estimates),
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
                 x
@@ -368,6 +369,7 @@ impl CellHandle {
                     rbs: self.0.rbs,
                     decisions: &decision,
                     truth: None,
+                    estimates: Some(&c.estimates),
                 };
                 c.hops.clear();
                 c.router

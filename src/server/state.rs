@@ -433,6 +433,7 @@ impl CellHandle {
             rbs: inner.rbs,
             decisions: &[],
             truth: None,
+            estimates: Some(&c.estimates),
         };
         c.scheduler.schedule(&obs, &mut c.grants);
         let bs = &c.bs;

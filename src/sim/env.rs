@@ -253,6 +253,7 @@ impl Environment {
             truth: self.expose_truth.then_some(Truth {
                 link_travel_time_s: &self.link_tt,
             }),
+            estimates: None,
         }
     }
 

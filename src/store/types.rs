@@ -207,11 +207,11 @@ pub struct Page<T> {
     pub next_page_token: Option<String>,
 }
 
-/// Filters and paging of [`crate::store::Store::trips`]. Times filter `attached_at_ms`:
-/// `since_ms` inclusive, `until_ms` exclusive. `page_size` 0 means
+/// Filters and paging of a listing (trips, decisions): `since_ms` inclusive, `until_ms`
+/// exclusive, on the row's own time (`attached_at_ms`, `decided_at_ms`). `page_size` 0 means
 /// [`crate::store::DEFAULT_PAGE_SIZE`].
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct TripQuery {
+pub struct ListQuery {
     pub vehicle_id: Option<String>,
     pub since_ms: Option<i64>,
     pub until_ms: Option<i64>,
@@ -219,16 +219,10 @@ pub struct TripQuery {
     pub page_token: Option<String>,
 }
 
-/// Filters and paging of [`crate::store::Store::decisions`]; as [`TripQuery`], with times
-/// filtering `decided_at_ms`.
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct DecisionQuery {
-    pub vehicle_id: Option<String>,
-    pub since_ms: Option<i64>,
-    pub until_ms: Option<i64>,
-    pub page_size: u32,
-    pub page_token: Option<String>,
-}
+/// The query of [`crate::store::Store::trips`] (times filter `attached_at_ms`).
+pub type TripQuery = ListQuery;
+/// The query of [`crate::store::Store::decisions`] (times filter `decided_at_ms`).
+pub type DecisionQuery = ListQuery;
 
 /// Rows per table.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]

@@ -4,6 +4,7 @@
 //! on a cell built from the given config (the test keeps a handle on it), and
 //! [`Server::shutdown`] stops it gracefully and checks it returned `Ok`. Every wait is bounded.
 
+use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::cli::load_scenario;
 use agdrp::server::{CellHandle, Listeners, ServerConfig, ServerError};
@@ -12,9 +13,17 @@ use std::time::Duration;
 use tokio::sync::oneshot;
 use tokio::task::JoinHandle;
 use tonic::transport::Channel;
+use tonic::Streaming;
 
 /// How long any one step of a test may take before it fails.
 const STEP: Duration = Duration::from_secs(30);
+
+/// `f`, or a panic if it takes longer than 20 s (every await of a server test is bounded).
+pub async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
+    tokio::time::timeout(Duration::from_secs(20), f)
+        .await
+        .expect("timed out after 20 s")
+}
 
 /// `tiny` with 100 ms slots run 10× fast (10 ms of wall time per slot), a grant usable for 50
 /// slots (0.5 s: these machines are loaded) and a 500 ms shutdown grace.
@@ -93,4 +102,30 @@ impl Server {
             .expect("the server task did not panic")
             .expect("the server returned Ok");
     }
+}
+
+/// The wall clock in ms since the Unix epoch (a report's `vehicle_time_ms`).
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .expect("the clock is after 1970")
+        .as_millis() as i64
+}
+
+/// Opens `id`'s grant stream.
+pub async fn grants(c: &mut BaseStationClient<Channel>, id: &str) -> Streaming<pb::Grant> {
+    within(c.grants(pb::GrantsRequest {
+        vehicle_id: id.into(),
+    }))
+    .await
+    .expect("the grant stream opens")
+    .into_inner()
+}
+
+/// The next grant on `s`.
+pub async fn next_grant(s: &mut Streaming<pb::Grant>) -> pb::Grant {
+    within(s.message())
+        .await
+        .expect("the grant stream is healthy")
+        .expect("grant stream ended")
 }
