@@ -145,6 +145,12 @@ fn an_experiment_trains_evaluates_reports_and_plots_then_resumes_on_a_second_run
     assert!(report.contains("best learned"));
 
     let plots = out.join("plots");
+    // PNG copies beside the SVGs (`make test` installs the font they need).
+    for fig in ["fig3_reward", "fig4_aoi", "fig5_road_tt", "fig6_vehicle_tt"] {
+        let png = std::fs::read(plots.join(format!("{fig}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{fig}.png");
+        assert!(png.len() > 10_000, "{fig}.png is {} bytes", png.len());
+    }
     assert_svg(
         &plots.join("fig3_reward.svg"),
         &["Training episode", "Mean reward per step", "sac-agdrp"],

@@ -15,7 +15,7 @@ use super::train::EncodingKind;
 use crate::model::rng::Rng;
 use crate::model::Network;
 use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, PER_VEHICLE_ACT_DIM,
+    active_rows, decode_central, decode_per_vehicle, Encoder, RbDecoding, PER_VEHICLE_ACT_DIM,
     PER_VEHICLE_OBS_DIM,
 };
 use crate::policy::{Action, Observation, Policy, PolicyError};
@@ -52,6 +52,7 @@ pub struct LearnedPolicy {
     _vs: Option<nn::VarStore>,
     device: Device,
     encoder: Encoder,
+    rb_decoding: RbDecoding,
     /// The file's metadata (None for TorchScript modules).
     pub meta: Option<PolicyMeta>,
     /// Set when the policy was trained on another scenario than the one it acts in.
@@ -162,6 +163,7 @@ impl LearnedPolicy {
             _vs: Some(vs),
             device,
             encoder: encoder_for(scenario, net),
+            rb_decoding: m.rb_decoding,
             meta: Some(file.meta.clone()),
             note,
         })
@@ -203,6 +205,7 @@ impl LearnedPolicy {
             _vs: None,
             device,
             encoder: encoder_for(scenario, net),
+            rb_decoding: RbDecoding::Priority,
             meta: None,
             note: None,
         })
@@ -288,7 +291,7 @@ impl Policy for LearnedPolicy {
                         ),
                     });
                 }
-                decode_per_vehicle(obs, &rows, &waiting, &y, action);
+                decode_per_vehicle(obs, &rows, &waiting, &y, self.rb_decoding, action);
             }
             EncodingKind::Central => {
                 let mut x = vec![0f32; self.obs_dim];

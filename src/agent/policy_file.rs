@@ -12,6 +12,7 @@ use super::config::Algo;
 use super::train::{EncodingKind, Objective};
 use super::NamedArray;
 use crate::model::Network;
+use crate::policy::encoding::RbDecoding;
 use crate::sim::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -54,6 +55,9 @@ pub struct PolicyMeta {
     pub intersections: usize,
     pub links: usize,
     pub episodes: u64,
+    /// How the RB output ranks CVs (per-vehicle; files without it: the paper's `priority`).
+    #[serde(default)]
+    pub rb_decoding: RbDecoding,
 }
 
 /// Why a policy file cannot be used.

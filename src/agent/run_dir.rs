@@ -212,6 +212,7 @@ pub fn policy_file(t: &Trainer) -> PolicyFile {
             intersections: net.num_intersections(),
             links: net.num_links(),
             episodes: t.episode,
+            rb_decoding: cfg.rb_decoding,
         },
         arrays: t.agent.actor_state(),
     }

@@ -14,7 +14,7 @@ use super::replay::ReplayBuffer;
 use super::{Agent, UpdateStats};
 use crate::model::rng::Rng;
 use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, PER_VEHICLE_ACT_DIM,
+    active_rows, decode_central, decode_per_vehicle, Encoder, RbDecoding, PER_VEHICLE_ACT_DIM,
     PER_VEHICLE_OBS_DIM,
 };
 use crate::policy::Action;
@@ -98,6 +98,19 @@ pub struct TrainConfig {
     /// `None` keeps every CV's transition.
     #[serde(default = "default_idle")]
     pub idle_transitions_per_step: Option<usize>,
+    /// Per-vehicle only: weight λ of the CV's own AoI in its reward, `−λ·w′·AoI_v(t+1)/(V/N)`
+    /// (feature 0 of the next state; 0 once it arrived), added to the team reward. The team
+    /// AoI term moves by ~1/V when one CV's RB priority changes, so with V = 200 a shared actor
+    /// hardly sees what its priority does; the own term credits the CV that was (or was not)
+    /// granted. Not potential-based: each CV is pushed to want a grant, and the decoder then
+    /// serves equal priorities stalest first. Zero under the `travel-time` objective (w′ = 0)
+    /// and in files written before it existed; 0 disables it.
+    #[serde(default)]
+    pub aoi_credit: f64,
+    /// Per-vehicle only: how the RB output ranks CVs ([`RbDecoding`]); saved in the policy
+    /// file. Run directories written before it existed used the paper's `priority`.
+    #[serde(default)]
+    pub rb_decoding: RbDecoding,
 }
 
 fn default_shaping() -> f64 {
@@ -242,6 +255,11 @@ impl Trainer {
         } else {
             0.0
         };
+        let credit = if per_vehicle {
+            (self.cfg.aoi_credit * self.env.scenario().reward.w_aoi) as f32
+        } else {
+            0.0
+        };
         // Which idle (non-deciding) rows to keep: a seeded sample without replacement.
         let mut keep = vec![true; p.rows.len()];
         if let (true, Some(k)) = (per_vehicle, self.cfg.idle_transitions_per_step) {
@@ -272,7 +290,7 @@ impl Trainer {
                 let s2 = &next_obs[j * od..(j + 1) * od];
                 let r = p.reward
                     + if per_vehicle {
-                        shaping * (s[3] - s2[3])
+                        shaping * (s[3] - s2[3]) - credit * s2[0]
                     } else {
                         0.0
                     };
@@ -332,7 +350,14 @@ impl Trainer {
                         .iter()
                         .map(|&i| crate::model::VehicleId::from_index(i))
                         .collect();
-                    decode_per_vehicle(&o, &vids, &waiting, &act, &mut action);
+                    decode_per_vehicle(
+                        &o,
+                        &vids,
+                        &waiting,
+                        &act,
+                        self.cfg.rb_decoding,
+                        &mut action,
+                    );
                 }
                 EncodingKind::Central => decode_central(&o, &act, &mut action),
             }
@@ -469,6 +494,8 @@ mod tests {
             },
             progress_shaping: 1.0,
             idle_transitions_per_step: idle,
+            aoi_credit: 0.0,
+            rb_decoding: RbDecoding::Priority,
         }
     }
 
@@ -510,5 +537,34 @@ mod tests {
         let mut t = trainer(None);
         assert!(t.run_episode(&AtomicBool::new(true)).is_none());
         assert_eq!(t.episode, 0);
+    }
+
+    #[test]
+    fn the_aoi_credit_charges_each_cv_its_own_next_aoi() {
+        let mut plain = trainer(None);
+        let mut credited = trainer(None);
+        credited.cfg.aoi_credit = 2.0;
+        plain.run_episode(&AtomicBool::new(false)).unwrap();
+        credited.run_episode(&AtomicBool::new(false)).unwrap();
+        assert_eq!(plain.replay.len(), credited.replay.len());
+        let a = plain.replay.sample(256, &mut Rng::new(9, 0));
+        let b = credited.replay.sample(256, &mut Rng::new(9, 0));
+        let od = PER_VEHICLE_OBS_DIM;
+        let mut charged = 0;
+        for i in 0..a.n {
+            let own_next_aoi = b.next_obs[i * od];
+            // w' = 1: r = r_team + shaping − 2·AoI_v(t+1)/(V/N); terminal rows are not charged.
+            let want = a.rew[i]
+                - if b.done[i] > 0.5 {
+                    0.0
+                } else {
+                    2.0 * own_next_aoi
+                };
+            // Observations are stored as f16: allow its rounding of the AoI feature.
+            let tol = 1e-3 + 0.01 * own_next_aoi.abs();
+            assert!((b.rew[i] - want).abs() < tol, "{} vs {want}", b.rew[i]);
+            charged += (own_next_aoi > 0.0) as usize;
+        }
+        assert!(charged > a.n / 2, "most sampled CVs carry some AoI");
     }
 }

@@ -58,6 +58,10 @@ pub struct ExperimentArgs {
     /// Training seed (fleet draw of every training episode, network init, exploration).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// A new fleet draw per training episode (seed + episode) instead of the paper's one fixed
+    /// fleet: what lets a policy generalise to the held-out evaluation seeds.
+    #[arg(long)]
+    pub vary_seed: bool,
     /// The training knobs of `agdrp train` (`--set` applies to all four runs; `--device` to
     /// training and the learned policies).
     #[command(flatten)]
@@ -77,6 +81,13 @@ pub const RUNS: [(Algo, Objective); 4] = [
 
 /// Checkpoint interval of the runs (the `train` default).
 pub const CHECKPOINT_EVERY: u64 = 10;
+/// The figures in `DIR/plots/`, each as SVG and (with a system font) PNG.
+pub const FIGURES: [&str; 4] = [
+    "fig3_reward.svg",
+    "fig4_aoi.svg",
+    "fig5_road_tt.svg",
+    "fig6_vehicle_tt.svg",
+];
 /// The analytic baseline drawn in Figs. 4 and 5.
 pub const BASELINE: &str = "travel-time+round-robin";
 /// The reference drawn dashed in Figs. 5 and 6.
@@ -119,12 +130,14 @@ pub fn train_config(
         episodes: args.episodes,
         steps_per_episode: args.steps_per_episode,
         checkpoint_every: CHECKPOINT_EVERY,
-        vary_seed: false,
+        vary_seed: args.vary_seed,
         scenario_sha256: scenario_sha256(scenario),
         scenario: scenario.clone(),
         agent,
         progress_shaping,
         idle_transitions_per_step,
+        aoi_credit: args.knobs.aoi_credit,
+        rb_decoding: args.knobs.rb_decoding,
     })
 }
 
@@ -467,10 +480,14 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         .map(|&(a, o)| Ok((run_name(a, o), a, o, train_config(&scenario, a, o, &args)?)))
         .collect::<anyhow::Result<_>>()?;
     let mut notes = Vec::new();
-    if seeds.contains(&args.seed) {
+    let training_seeds = if args.vary_seed {
+        args.seed..args.seed.saturating_add(args.episodes)
+    } else {
+        args.seed..args.seed.saturating_add(1)
+    };
+    if let Some(s) = seeds.iter().find(|s| training_seeds.contains(s)) {
         let n = format!(
-            "The evaluation seeds include the training seed {}: that evaluation episode is not held out.",
-            args.seed
+            "The evaluation seeds include the training seed {s}: that evaluation episode is not held out."
         );
         eprintln!("warning: {n}");
         notes.push(n);
@@ -500,10 +517,17 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--episodes {}", args.episodes),
             format!("--steps-per-episode {}", args.steps_per_episode),
             format!("--seed {}", args.seed),
+        ];
+        if args.vary_seed {
+            cmd.push("--vary-seed".to_string());
+        }
+        cmd.extend([
             format!("--checkpoint-every {CHECKPOINT_EVERY}"),
             format!("--progress-shaping {}", args.knobs.progress_shaping),
             format!("--idle-transitions {}", args.knobs.idle_transitions),
-        ];
+            format!("--aoi-credit {}", args.knobs.aoi_credit),
+            format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
+        ]);
         cmd.extend(
             args.knobs
                 .set
@@ -708,6 +732,17 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         &fig6,
         reference.as_ref(),
     )?;
+    match crate::report::png::Rasteriser::new(2.0) {
+        Ok(r) => {
+            for f in FIGURES {
+                r.convert(&plots_dir.join(f))?;
+            }
+        }
+        Err(e) => {
+            eprintln!("warning: {e}");
+            notes.push(format!("{e}."));
+        }
+    }
 
     let eval_commands: Vec<&Value> = results.iter().map(|e| &e.json["command"]).collect();
     let summary = json!({
@@ -715,6 +750,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         "scenario_spec": args.scenario,
         "seeds": seeds,
         "training_seed": args.seed,
+        "vary_seed": args.vary_seed,
         "episodes": args.episodes,
         "steps_per_episode": args.steps_per_episode,
         "encoding": args.encoding.name(),
@@ -762,11 +798,22 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         scenario_description: scenario.description.clone(),
         training: format!(
             "DDPG and SAC × objectives `agdrp` and `travel-time`; {} × {} steps, {} \
-             encoding, training seed {} (the same fleet every episode, as in the paper)",
+             encoding, training seed {}",
             episodes(args.episodes),
             args.steps_per_episode,
             args.encoding.name(),
-            args.seed
+            if args.vary_seed {
+                format!(
+                    "{}..{} (a new fleet each episode)",
+                    args.seed,
+                    args.seed.saturating_add(args.episodes.saturating_sub(1))
+                )
+            } else {
+                format!(
+                    "{} (the same fleet every episode, as in the paper)",
+                    args.seed
+                )
+            }
         ),
         seeds: seeds.clone(),
         seeds_text: seeds_str.clone(),
@@ -841,12 +888,15 @@ mod tests {
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
+            vary_seed: false,
             knobs: Knobs {
                 set: vec![],
                 device: "cpu".into(),
                 torch_threads: 1,
                 progress_shaping: 1.0,
                 idle_transitions: 4,
+                aoi_credit: 1.0,
+                rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
             },
             quiet: true,
         };
@@ -876,12 +926,15 @@ mod tests {
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
+            vary_seed: false,
             knobs: Knobs {
                 set: vec!["algo=ddpg".into()],
                 device: "cpu".into(),
                 torch_threads: 1,
                 progress_shaping: 1.0,
                 idle_transitions: 4,
+                aoi_credit: 1.0,
+                rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
             },
             quiet: true,
         };

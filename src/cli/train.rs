@@ -5,6 +5,7 @@ use crate::agent::policy_file::scenario_sha256;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
 use crate::agent::{run_dir, AgentConfig, Algo};
+use crate::policy::encoding::RbDecoding;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -76,6 +77,14 @@ pub struct Knobs {
     /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all).
     #[arg(long, default_value_t = 4)]
     pub idle_transitions: usize,
+    /// Per-vehicle, `agdrp` objective: weight of each CV's own AoI in its reward, which
+    /// credits RB priorities to the CV they concern (docs/TRAINING.md; 0 = team reward only).
+    #[arg(long, default_value_t = 1.0)]
+    pub aoi_credit: f64,
+    /// Per-vehicle: how the RB output ranks CVs: `aoi-weighted` ((AoI + 1)·e^o, max-age-first
+    /// at o = 0) or the paper's raw `priority` (docs/TRAINING.md).
+    #[arg(long, default_value = "aoi-weighted")]
+    pub rb_decoding: RbDecoding,
 }
 
 impl Knobs {
@@ -86,6 +95,9 @@ impl Knobs {
                 "--progress-shaping {}: must be finite and >= 0",
                 self.progress_shaping
             );
+        }
+        if !(self.aoi_credit.is_finite() && self.aoi_credit >= 0.0) {
+            bail!("--aoi-credit {}: must be finite and >= 0", self.aoi_credit);
         }
         Ok((
             self.progress_shaping,
@@ -170,6 +182,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 agent,
                 progress_shaping,
                 idle_transitions_per_step,
+                aoi_credit: args.knobs.aoi_credit,
+                rb_decoding: args.knobs.rb_decoding,
             };
             (dir, cfg, false)
         }

@@ -123,27 +123,36 @@ pub fn greedy_matching(scores: &[f64], eligible: &[bool], rbs: usize, out: &mut 
 }
 
 /// Grants RBs 0, 1, … to the eligible CVs of highest priority (one score per CV, as the
-/// per-vehicle encoding outputs). Ties go to the lower vehicle id.
-pub fn greedy_by_priority(priority: &[f64], eligible: &[bool], rbs: usize, out: &mut Vec<Grant>) {
+/// per-vehicle encoding outputs). Ties go to the higher `tiebreak` (the decoders pass each CV's
+/// AoI, so a saturated priority — tanh outputs exactly ±1 in f32 far from 0 — serves the
+/// stalest CVs first instead of always the same low ids), then to the lower vehicle id.
+pub fn greedy_by_priority(
+    priority: &[f64],
+    tiebreak: &[f64],
+    eligible: &[bool],
+    rbs: usize,
+    out: &mut Vec<Grant>,
+) {
     assert_eq!(priority.len(), eligible.len());
+    assert_eq!(tiebreak.len(), eligible.len());
     out.clear();
     let mut idx: Vec<u32> = (0..priority.len() as u32)
         .filter(|&v| eligible[v as usize])
         .collect();
-    let key = |v: u32| {
-        let p = priority[v as usize];
-        if p.is_nan() {
-            f64::NEG_INFINITY
-        } else {
-            p
-        }
+    let key = |x: f64| if x.is_nan() { f64::NEG_INFINITY } else { x };
+    let order = |a: &u32, b: &u32| {
+        let (a, b) = (*a as usize, *b as usize);
+        key(priority[b])
+            .total_cmp(&key(priority[a]))
+            .then(key(tiebreak[b]).total_cmp(&key(tiebreak[a])))
+            .then(a.cmp(&b))
     };
     let k = rbs.min(idx.len());
     if k < idx.len() && k > 0 {
-        idx.select_nth_unstable_by(k - 1, |&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
+        idx.select_nth_unstable_by(k - 1, order);
     }
     let top = &mut idx[..k];
-    top.sort_by(|&a, &b| key(b).total_cmp(&key(a)).then(a.cmp(&b)));
+    top.sort_by(order);
     out.extend(top.iter().enumerate().map(|(n, &v)| Grant {
         vehicle: VehicleId(v),
         rb: RbId::from_index(n),
@@ -183,7 +192,7 @@ mod tests {
         ) {
             let eligible = vec![true; prio.len()];
             let mut out = Vec::new();
-            greedy_by_priority(&prio, &eligible, n, &mut out);
+            greedy_by_priority(&prio, &vec![0.0; prio.len()], &eligible, n, &mut out);
             prop_assert!(holds_c1_c2(&out, n, prio.len(), &eligible));
             prop_assert_eq!(out.len(), n.min(prio.len()));
             let worst_granted = out.iter().map(|g| prio[g.vehicle.index()]).fold(f64::INFINITY, f64::min);
@@ -223,5 +232,15 @@ mod tests {
             Err(GrantError::InactiveVehicle(VehicleId(1)))
         );
         assert_eq!(c.check(&[g(0, 0), g(1, 1)], 2, 3, ok), Ok(()));
+    }
+
+    #[test]
+    fn equal_priorities_go_to_the_stalest_cvs_then_the_lowest_ids() {
+        let prio = [1.0, 1.0, 1.0, 1.0, 0.5];
+        let age = [3.0, 9.0, 1.0, 9.0, 99.0];
+        let mut out = Vec::new();
+        greedy_by_priority(&prio, &age, &[true; 5], 3, &mut out);
+        let got: Vec<u32> = out.iter().map(|g| g.vehicle.0).collect();
+        assert_eq!(got, vec![1, 3, 0], "priority first, then AoI, then id");
     }
 }

@@ -18,6 +18,7 @@ use super::{Action, Decision, NextHop, Observation};
 use crate::model::radio::{greedy_by_priority, greedy_matching};
 use crate::model::routing::free_flow_table;
 use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network, Position, VehicleId};
+use serde::{Deserialize, Serialize};
 
 /// Own-state features of the per-vehicle encoding.
 pub const PER_VEHICLE_OWN: usize = 6;
@@ -254,6 +255,53 @@ impl Encoder {
     }
 }
 
+/// How the per-vehicle actor's fifth output `o ∈ [−1, 1]` ranks CVs for RBs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RbDecoding {
+    /// The paper's: `o` is the priority itself. From scratch a shared actor maps most CVs to
+    /// nearly the same priority, and with 100 CVs per RB (`congested`) it starves some of them:
+    /// measured mean AoI 2× the round-robin bound after 24,000 SAC updates (docs/RESULTS.md).
+    #[default]
+    Priority,
+    /// `o` scales the CV's staleness: priority = `(A_v + 1)·e^o`. An actor that outputs 0 is
+    /// max-age-first — AoI-optimal while the fleet is whole — and the learned part is a
+    /// departure from it (a CV ranked as if up to e ≈ 2.7× staler or fresher), e.g. to refresh
+    /// CVs on links where a stale picture misleads routing.
+    AoiWeighted,
+}
+
+impl RbDecoding {
+    /// The CLI and file name of the decoding.
+    pub fn name(self) -> &'static str {
+        match self {
+            RbDecoding::Priority => "priority",
+            RbDecoding::AoiWeighted => "aoi-weighted",
+        }
+    }
+
+    /// The RB priority of a CV of AoI `aoi_slots` for actor output `o`.
+    pub fn priority(self, o: f32, aoi_slots: u64) -> f64 {
+        match self {
+            RbDecoding::Priority => o as f64,
+            RbDecoding::AoiWeighted => (aoi_slots as f64 + 1.0) * (o as f64).exp(),
+        }
+    }
+}
+
+impl std::str::FromStr for RbDecoding {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "priority" => Ok(RbDecoding::Priority),
+            "aoi-weighted" => Ok(RbDecoding::AoiWeighted),
+            _ => Err(format!(
+                "unknown RB decoding {s:?} (expected priority or aoi-weighted)"
+            )),
+        }
+    }
+}
+
 /// The feasible direction with the highest score at `at` (NaN scores rank lowest; ties go
 /// N, E, S, W). `None` only if `at` has no outgoing link.
 pub fn masked_argmax(
@@ -279,12 +327,13 @@ pub fn masked_argmax(
 }
 
 /// Decodes per-vehicle actor outputs into an action. `rows[i]` is the vehicle whose output is
-/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any.
+/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any; `rb` how output 5 ranks CVs.
 pub fn decode_per_vehicle(
     obs: &Observation<'_>,
     rows: &[VehicleId],
     waiting: &[Option<IntersectionId>],
     out: &[f32],
+    rb: RbDecoding,
     action: &mut Action,
 ) {
     assert_eq!(
@@ -295,6 +344,7 @@ pub fn decode_per_vehicle(
     action.clear();
     let n = obs.bs.vehicles().len();
     let mut priority = vec![f64::NEG_INFINITY; n];
+    let mut staleness = vec![0.0; n];
     let mut eligible = vec![false; n];
     for (i, (&v, w)) in rows.iter().zip(waiting).enumerate() {
         let o = &out[i * PER_VEHICLE_ACT_DIM..(i + 1) * PER_VEHICLE_ACT_DIM];
@@ -303,10 +353,18 @@ pub fn decode_per_vehicle(
                 action.next_hops.push(NextHop { vehicle: v, next });
             }
         }
-        priority[v.index()] = o[4] as f64;
+        let aoi = obs.bs.aoi(v);
+        priority[v.index()] = rb.priority(o[4], aoi);
+        staleness[v.index()] = aoi as f64;
         eligible[v.index()] = obs.bs.vehicle(v).active;
     }
-    greedy_by_priority(&priority, &eligible, obs.rbs, &mut action.grants);
+    greedy_by_priority(
+        &priority,
+        &staleness,
+        &eligible,
+        obs.rbs,
+        &mut action.grants,
+    );
 }
 
 /// Decodes the central actor output (`V·(4 + N)`: per CV 4 direction scores then N RB scores).
@@ -379,12 +437,16 @@ mod tests {
 
     proptest! {
         #[test]
-        fn decoded_actions_are_always_valid(out in proptest::collection::vec(-1.0f32..1.0, 40 * 5)) {
+        fn decoded_actions_are_always_valid(
+            out in proptest::collection::vec(-1.0f32..1.0, 40 * 5),
+            weighted in any::<bool>(),
+        ) {
+            let rb = if weighted { RbDecoding::AoiWeighted } else { RbDecoding::Priority };
             let mut e = env();
             let obs = e.observation();
             let (rows, waiting) = active_rows(&obs);
             let mut a = Action::default();
-            decode_per_vehicle(&obs, &rows, &waiting, &out, &mut a);
+            decode_per_vehicle(&obs, &rows, &waiting, &out, rb, &mut a);
             prop_assert_eq!(a.next_hops.len(), obs.decisions.len());
             prop_assert_eq!(a.grants.len(), 10);
             let bs = obs.bs;
@@ -486,5 +548,78 @@ mod tests {
         }
         assert_eq!(Encoder::central_obs_dim(40, &net), 40 * 8 + 48 * 3);
         assert_eq!(Encoder::central_act_dim(40, 10), 560);
+    }
+
+    #[test]
+    fn aoi_weighted_decoding_of_a_zero_output_is_max_age_first() {
+        let mut e = env();
+        let mut a = Action::default();
+        // Grant CVs 0..9 for a few slots so the fleet's ages differ.
+        for _ in 0..3 {
+            let obs = e.observation();
+            a.clear();
+            a.grants = (0..10)
+                .map(|i| crate::model::radio::Grant {
+                    vehicle: VehicleId(i),
+                    rb: crate::model::RbId::from_index(i as usize),
+                })
+                .collect();
+            use crate::policy::Policy;
+            let hops = crate::policy::analytic(
+                "travel-time",
+                "round-robin",
+                e.network(),
+                crate::policy::RouterParams { aoi_penalty: 0.5 },
+                1,
+            )
+            .unwrap()
+            .act(&obs)
+            .unwrap()
+            .next_hops;
+            a.next_hops = hops;
+            e.step(&a).unwrap();
+        }
+        let obs = e.observation();
+        let (rows, waiting) = active_rows(&obs);
+        let zeros = vec![0f32; rows.len() * PER_VEHICLE_ACT_DIM];
+        decode_per_vehicle(
+            &obs,
+            &rows,
+            &waiting,
+            &zeros,
+            RbDecoding::AoiWeighted,
+            &mut a,
+        );
+        let min_granted = a
+            .grants
+            .iter()
+            .map(|g| obs.bs.aoi(g.vehicle))
+            .min()
+            .unwrap();
+        let max_left = rows
+            .iter()
+            .filter(|v| !a.grants.iter().any(|g| g.vehicle == **v))
+            .map(|v| obs.bs.aoi(*v))
+            .max()
+            .unwrap();
+        assert!(min_granted >= max_left, "{min_granted} < {max_left}");
+        assert!(
+            a.grants.iter().all(|g| g.vehicle.0 >= 10),
+            "the fresh CVs wait"
+        );
+        // A large output lifts a fresh CV above stale ones.
+        let mut out = zeros.clone();
+        out[4] = 1.0; // row 0: CV 0, AoI 0 → (0 + 1)·e ≈ 2.7 vs the stale CVs' (8 + 1)·1
+        decode_per_vehicle(&obs, &rows, &waiting, &out, RbDecoding::AoiWeighted, &mut a);
+        assert!(
+            !a.grants.iter().any(|g| g.vehicle.0 == 0),
+            "e^1 does not lift AoI 0 past AoI 8"
+        );
+        assert_eq!(RbDecoding::AoiWeighted.priority(1.0, 2), 3.0 * 1f64.exp());
+        assert_eq!(
+            "aoi-weighted".parse::<RbDecoding>(),
+            Ok(RbDecoding::AoiWeighted)
+        );
+        assert!("fifo".parse::<RbDecoding>().unwrap_err().contains("fifo"));
     }
 }

@@ -3,6 +3,7 @@
 //! out; no tch, no simulator.
 
 pub mod plots;
+pub mod png;
 
 use serde::Serialize;
 use std::fmt::Write as _;
