@@ -732,16 +732,15 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         &fig6,
         reference.as_ref(),
     )?;
-    match crate::report::png::Rasteriser::new(2.0) {
-        Ok(r) => {
-            for f in FIGURES {
-                r.convert(&plots_dir.join(f))?;
-            }
-        }
-        Err(e) => {
-            eprintln!("warning: {e}");
-            notes.push(format!("{e}."));
-        }
+    // PNG copies are a convenience: a failure is a note in the report, never a lost run.
+    let pngs = crate::report::png::Rasteriser::new(2.0).and_then(|r| {
+        FIGURES
+            .iter()
+            .try_for_each(|f| r.convert(&plots_dir.join(f)).map(drop))
+    });
+    if let Err(e) = pngs {
+        eprintln!("warning: {e}");
+        notes.push(format!("No PNG copies of the figures: {e}."));
     }
 
     let eval_commands: Vec<&Value> = results.iter().map(|e| &e.json["command"]).collect();
