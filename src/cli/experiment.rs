@@ -81,12 +81,12 @@ pub const RUNS: [(Algo, Objective); 4] = [
 
 /// Checkpoint interval of the runs (the `train` default).
 pub const CHECKPOINT_EVERY: u64 = 10;
-/// The figures in `DIR/plots/`, each as SVG and (with a system font) PNG.
-pub const FIGURES: [&str; 4] = [
-    "fig3_reward.svg",
-    "fig4_aoi.svg",
-    "fig5_road_tt.svg",
-    "fig6_vehicle_tt.svg",
+/// The figures in `DIR/plots/` (file, title), each as SVG and (with a system font) PNG.
+pub const FIGURES: [(&str, &str); 4] = [
+    ("fig3_reward.svg", "Fig. 3: training reward"),
+    ("fig4_aoi.svg", "Fig. 4: mean AoI over time"),
+    ("fig5_road_tt.svg", "Fig. 5: travel time per road"),
+    ("fig6_vehicle_tt.svg", "Fig. 6: vehicle travel time"),
 ];
 /// The analytic baseline drawn in Figs. 4 and 5.
 pub const BASELINE: &str = "travel-time+round-robin";
@@ -688,7 +688,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             dashed: false,
         });
     }
-    plots::reward_curves(&plots_dir.join("fig3_reward.svg"), &curves)?;
+    plots::reward_curves(&plots_dir.join(FIGURES[0].0), &curves)?;
 
     let slot_ms = scenario.slot_ms;
     let aoi_series = |e: &Evaluated| Series {
@@ -703,7 +703,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let mut fig4: Vec<Series> = learned.iter().map(|e| aoi_series(e)).collect();
     fig4.extend(by_name(BASELINE).map(aoi_series));
     let bound_ms = scenario.aoi_bound_slots() * slot_ms;
-    plots::aoi_over_time(&plots_dir.join("fig4_aoi.svg"), &fig4, Some(bound_ms))?;
+    plots::aoi_over_time(&plots_dir.join(FIGURES[1].0), &fig4, Some(bound_ms))?;
 
     let road_series = |e: &Evaluated, dashed: bool| RoadSeries {
         label: e.row.policy.clone(),
@@ -713,7 +713,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let mut fig5: Vec<RoadSeries> = learned.iter().map(|e| road_series(e, false)).collect();
     fig5.extend(by_name(BASELINE).map(|e| road_series(e, false)));
     fig5.extend(by_name(ORACLE).map(|e| road_series(e, true)));
-    plots::road_travel_times(&plots_dir.join("fig5_road_tt.svg"), &fig5)?;
+    plots::road_travel_times(&plots_dir.join(FIGURES[2].0), &fig5)?;
 
     let fig6: Vec<Interval> = rows
         .iter()
@@ -727,16 +727,12 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         label: ORACLE.to_string(),
         value: e.row.mean_vehicle_travel_time_s.mean,
     });
-    plots::vehicle_travel_times(
-        &plots_dir.join("fig6_vehicle_tt.svg"),
-        &fig6,
-        reference.as_ref(),
-    )?;
+    plots::vehicle_travel_times(&plots_dir.join(FIGURES[3].0), &fig6, reference.as_ref())?;
     // PNG copies are a convenience: a failure is a note in the report, never a lost run.
     let pngs = crate::report::png::Rasteriser::new(2.0).and_then(|r| {
         FIGURES
             .iter()
-            .try_for_each(|f| r.convert(&plots_dir.join(f)).map(drop))
+            .try_for_each(|(f, _)| r.convert(&plots_dir.join(f)).map(drop))
     });
     if let Err(e) = pngs {
         eprintln!("warning: {e}");
@@ -818,24 +814,10 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         seeds_text: seeds_str.clone(),
         slot_ms,
         aoi_bound_slots: scenario.aoi_bound_slots(),
-        plots: vec![
-            (
-                "Fig. 3: training reward".into(),
-                "plots/fig3_reward.svg".into(),
-            ),
-            (
-                "Fig. 4: mean AoI over time".into(),
-                "plots/fig4_aoi.svg".into(),
-            ),
-            (
-                "Fig. 5: travel time per road".into(),
-                "plots/fig5_road_tt.svg".into(),
-            ),
-            (
-                "Fig. 6: vehicle travel time".into(),
-                "plots/fig6_vehicle_tt.svg".into(),
-            ),
-        ],
+        plots: FIGURES
+            .iter()
+            .map(|(f, title)| (title.to_string(), format!("plots/{f}")))
+            .collect(),
         notes,
     };
     let report_path = write("REPORT.md", &report::report_markdown(&info, &rows))?;

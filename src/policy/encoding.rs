@@ -552,8 +552,17 @@ mod tests {
 
     #[test]
     fn aoi_weighted_decoding_of_a_zero_output_is_max_age_first() {
+        use crate::policy::Policy;
         let mut e = env();
         let mut a = Action::default();
+        let mut router = crate::policy::analytic(
+            "travel-time",
+            "round-robin",
+            e.network(),
+            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            1,
+        )
+        .unwrap();
         // Grant CVs 0..9 for a few slots so the fleet's ages differ.
         for _ in 0..3 {
             let obs = e.observation();
@@ -564,19 +573,7 @@ mod tests {
                     rb: crate::model::RbId::from_index(i as usize),
                 })
                 .collect();
-            use crate::policy::Policy;
-            let hops = crate::policy::analytic(
-                "travel-time",
-                "round-robin",
-                e.network(),
-                crate::policy::RouterParams { aoi_penalty: 0.5 },
-                1,
-            )
-            .unwrap()
-            .act(&obs)
-            .unwrap()
-            .next_hops;
-            a.next_hops = hops;
+            a.next_hops = router.act(&obs).unwrap().next_hops;
             e.step(&a).unwrap();
         }
         let obs = e.observation();
@@ -607,7 +604,8 @@ mod tests {
             a.grants.iter().all(|g| g.vehicle.0 >= 10),
             "the fresh CVs wait"
         );
-        // A large output lifts a fresh CV above stale ones.
+        // The learned part is bounded: the largest output does not lift a fresh CV above
+        // much staler ones.
         let mut out = zeros.clone();
         out[4] = 1.0; // row 0: CV 0, AoI 0 → (0 + 1)·e ≈ 2.7 vs the stale CVs' (8 + 1)·1
         decode_per_vehicle(&obs, &rows, &waiting, &out, RbDecoding::AoiWeighted, &mut a);

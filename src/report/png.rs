@@ -92,11 +92,7 @@ mod tests {
 
     #[test]
     fn an_svg_with_text_becomes_a_png_of_the_scaled_size() {
-        let r = match Rasteriser::new(2.0) {
-            Ok(r) => r,
-            Err(PngError::NoFonts) => panic!("no fonts: run scripts/bootstrap"),
-            Err(e) => panic!("{e}"),
-        };
+        let r = Rasteriser::new(2.0).expect("a system font (scripts/install-test-deps)");
         let dir = tempfile::tempdir().unwrap();
         let svg = dir.path().join("f.svg");
         std::fs::write(
@@ -117,7 +113,7 @@ mod tests {
 
     #[test]
     fn a_corrupt_svg_is_an_error_naming_the_file() {
-        let Ok(r) = Rasteriser::new(1.0) else { return };
+        let r = Rasteriser::new(1.0).expect("a system font (scripts/install-test-deps)");
         let dir = tempfile::tempdir().unwrap();
         let svg = dir.path().join("bad.svg");
         std::fs::write(&svg, "<svg").unwrap();
