@@ -18,6 +18,7 @@ use crate::policy::encoding::{
     active_rows, decode_central, decode_per_vehicle, Encoder, RbDecoding, PER_VEHICLE_ACT_DIM,
     PER_VEHICLE_OBS_DIM,
 };
+use crate::policy::potential::{Potential, ProgressPotential};
 use crate::policy::Action;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
@@ -88,12 +89,17 @@ pub struct TrainConfig {
     pub scenario_sha256: String,
     pub agent: AgentConfig,
     /// Per-vehicle only: weight of the progress term added to each CV's reward,
-    /// `Φ(s) − Φ(s')` with `Φ` = the CV's remaining free-flow time to its destination / τ_T
-    /// (feature 3). Zero along shortest free-flow paths, negative for detours: it gives a
-    /// routing choice an immediate signal that γ = 0.9 over 100 ms slots otherwise could not
-    /// carry. 0 disables it. The logged reward is always the scenario's team reward.
+    /// `Φ(s) − Φ(s')` with `Φ` = the CV's remaining time to its destination / τ_T as
+    /// `progress_potential` estimates it. Negative for detours: it gives a routing choice an
+    /// immediate signal that γ = 0.9 over 100 ms slots otherwise could not carry. 0 disables
+    /// it. The logged reward is always the scenario's team reward.
     #[serde(default = "default_shaping")]
     pub progress_shaping: f64,
+    /// Per-vehicle only: the remaining-time estimate behind the progress term
+    /// ([`ProgressPotential`]: free-flow or on the BS's T̂; with T̂, s and s′ are both valued
+    /// on slot t's estimates). Run directories written before it existed used `free-flow`.
+    #[serde(default)]
+    pub progress_potential: ProgressPotential,
     /// Per-vehicle only: transitions kept per slot from CVs that are not deciding a next hop
     /// (all deciding CVs are kept), so routing decisions are not drowned in the replay buffer.
     /// `None` keeps every CV's transition.
@@ -157,6 +163,10 @@ pub struct Trainer {
     pub cfg: TrainConfig,
     pub env: Environment,
     pub encoder: Encoder,
+    /// Φ of the progress term on this slot's estimates and on the previous slot's (derived
+    /// from `cfg`, not saved: an episode never resumes midway).
+    pub potential: Potential,
+    prev_potential: Potential,
     pub agent: Box<dyn Agent>,
     pub replay: ReplayBuffer,
     pub noise: NoiseProcess,
@@ -167,9 +177,25 @@ pub struct Trainer {
     pub updates: u64,
 }
 
+/// One slot's encoding, buffers reused across slots.
+#[derive(Default)]
+struct Encoded {
+    /// Vehicle index per row (per-vehicle) or `[0]` (central, while any CV is active).
+    rows: Vec<usize>,
+    obs: Vec<f32>,
+    waiting: Vec<Option<crate::model::IntersectionId>>,
+    /// Φ per row (per-vehicle only).
+    phi: Vec<f32>,
+    /// Φ per row on the previous slot's link estimates, so a transition's progress term
+    /// values s and s′ on the same picture of the roads (per-vehicle only).
+    phi_prev: Vec<f32>,
+}
+
 struct Pending {
     rows: Vec<usize>,
     obs: Vec<f32>,
+    /// Φ per row (per-vehicle encoding only).
+    phi: Vec<f32>,
     act: Vec<f32>,
     reward: f32,
 }
@@ -185,16 +211,21 @@ impl Trainer {
             "agent dimensions"
         );
         let s = env.scenario();
+        let time_scale_s = s
+            .reward
+            .time_scale_s
+            .unwrap_or_else(|| env.network().mean_free_flow_s());
         let encoder = Encoder::new(
             env.network(),
-            s.reward
-                .time_scale_s
-                .unwrap_or_else(|| env.network().mean_free_flow_s()),
+            time_scale_s,
             s.reward
                 .aoi_scale_slots
                 .unwrap_or(s.fleet.vehicles as f64 / s.radio.rbs as f64),
         );
+        let potential = Potential::new(env.network(), cfg.progress_potential, time_scale_s);
         Ok(Trainer {
+            prev_potential: potential.clone(),
+            potential,
             replay: ReplayBuffer::new(obs_dim, act_dim, cfg.agent.replay_capacity),
             noise: NoiseProcess::new(&cfg.agent.noise),
             rng: Rng::new(cfg.agent.seed, 0x7EA1),
@@ -208,21 +239,30 @@ impl Trainer {
         })
     }
 
-    fn encode(
-        &mut self,
-        rows_out: &mut Vec<usize>,
-        obs_out: &mut Vec<f32>,
-        waiting_out: &mut Vec<Option<crate::model::IntersectionId>>,
-    ) {
+    /// Encodes the slot: the active rows, their features and waiting intersections, and (per
+    /// vehicle) each row's Φ for the progress term.
+    fn encode(&mut self, out: &mut Encoded) {
         let obs = self.env.observation();
         self.encoder.refresh(&obs);
+        let Encoded {
+            rows: rows_out,
+            obs: obs_out,
+            waiting: waiting_out,
+            phi: phi_out,
+            phi_prev: phi_prev_out,
+        } = out;
         rows_out.clear();
         obs_out.clear();
         waiting_out.clear();
+        phi_out.clear();
+        phi_prev_out.clear();
         match self.cfg.encoding {
             EncodingKind::PerVehicle => {
                 let (rows, waiting) = active_rows(&obs);
                 obs_out.resize(rows.len() * PER_VEHICLE_OBS_DIM, 0.0);
+                std::mem::swap(&mut self.potential, &mut self.prev_potential);
+                self.potential
+                    .refresh(obs.network, self.encoder.estimates());
                 for (i, (v, w)) in rows.iter().zip(&waiting).enumerate() {
                     self.encoder.per_vehicle(
                         &obs,
@@ -230,6 +270,16 @@ impl Trainer {
                         *w,
                         &mut obs_out[i * PER_VEHICLE_OBS_DIM..(i + 1) * PER_VEHICLE_OBS_DIM],
                     );
+                    phi_out.push(self.potential.phi(&obs, *v, *w));
+                    phi_prev_out.push(match self.potential.kind() {
+                        ProgressPotential::FreeFlow => phi_out[i],
+                        // The first slot of a run has no previous picture (nor a
+                        // pending transition that would read it).
+                        ProgressPotential::Estimated if self.prev_potential.is_ready() => {
+                            self.prev_potential.phi(&obs, *v, *w)
+                        }
+                        _ => phi_out[i],
+                    });
                 }
                 rows_out.extend(rows.iter().map(|v| v.index()));
                 waiting_out.extend(waiting);
@@ -248,7 +298,8 @@ impl Trainer {
     /// Pushes the pending transitions now that the next observation is known: a row still
     /// active bootstraps from its next features; a row gone (its CV arrived; for the central
     /// encoding, the whole fleet) is terminal.
-    fn complete(&mut self, p: &Pending, next_rows: &[usize], next_obs: &[f32]) {
+    fn complete(&mut self, p: &Pending, next: &Encoded) {
+        let (next_rows, next_obs) = (&next.rows[..], &next.obs[..]);
         let (od, ad) = (self.agent.obs_dim(), self.agent.act_dim());
         let per_vehicle = self.cfg.encoding == EncodingKind::PerVehicle;
         let shaping = if per_vehicle {
@@ -291,13 +342,13 @@ impl Trainer {
                 let s2 = &next_obs[j * od..(j + 1) * od];
                 let r = p.reward
                     + if per_vehicle {
-                        shaping * (s[3] - s2[3]) - credit * s2[0]
+                        shaping * (p.phi[i] - next.phi_prev[j]) - credit * s2[0]
                     } else {
                         0.0
                     };
                 self.replay.push(s, a, r, s2, false);
             } else {
-                let r = p.reward + if per_vehicle { shaping * s[3] } else { 0.0 };
+                let r = p.reward + if per_vehicle { shaping * p.phi[i] } else { 0.0 };
                 self.replay.push(s, a, r, s, true);
             }
         }
@@ -314,7 +365,7 @@ impl Trainer {
         self.env.reset(seed);
         self.noise.reset();
         let ad = self.agent.act_dim();
-        let (mut rows, mut obs, mut waiting) = (Vec::new(), Vec::new(), Vec::new());
+        let mut enc = Encoded::default();
         let mut action = Action::default();
         let mut pending: Option<Pending> = None;
         let (mut n_upd, mut stats_sum) = (0u64, UpdateStats::default());
@@ -324,19 +375,26 @@ impl Trainer {
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            self.encode(&mut rows, &mut obs, &mut waiting);
+            self.encode(&mut enc);
             if let Some(p) = pending.take() {
-                self.complete(&p, &rows, &obs);
+                self.complete(&p, &enc);
             }
+            let Encoded {
+                rows,
+                obs,
+                waiting,
+                phi,
+                ..
+            } = &enc;
             let n = rows.len();
             let mut act = if self.env_steps < self.cfg.agent.warmup_steps {
                 (0..n * ad)
                     .map(|_| self.rng.uniform(-1.0, 1.0) as f32)
                     .collect()
             } else {
-                let mut a = self.agent.act(&obs, n, true, &mut self.rng);
+                let mut a = self.agent.act(obs, n, true, &mut self.rng);
                 if self.cfg.agent.algo == Algo::Ddpg {
-                    let noise = self.noise.sample(&rows, ad, &mut self.rng);
+                    let noise = self.noise.sample(rows, ad, &mut self.rng);
                     for (x, e) in a.iter_mut().zip(noise) {
                         *x = (*x + e).clamp(-1.0, 1.0);
                     }
@@ -351,14 +409,7 @@ impl Trainer {
                         .iter()
                         .map(|&i| crate::model::VehicleId::from_index(i))
                         .collect();
-                    decode_per_vehicle(
-                        &o,
-                        &vids,
-                        &waiting,
-                        &act,
-                        self.cfg.rb_decoding,
-                        &mut action,
-                    );
+                    decode_per_vehicle(&o, &vids, waiting, &act, self.cfg.rb_decoding, &mut action);
                 }
                 EncodingKind::Central => decode_central(&o, &act, &mut action),
             }
@@ -372,6 +423,7 @@ impl Trainer {
             pending = Some(Pending {
                 rows: rows.clone(),
                 obs: obs.clone(),
+                phi: phi.clone(),
                 act,
                 reward: reward as f32,
             });
@@ -389,8 +441,8 @@ impl Trainer {
             }
         }
         if let Some(p) = pending.take() {
-            self.encode(&mut rows, &mut obs, &mut waiting);
-            self.complete(&p, &rows, &obs);
+            self.encode(&mut enc);
+            self.complete(&p, &enc);
         }
         self.updates += n_upd;
         self.episode += 1;
@@ -494,6 +546,7 @@ mod tests {
                 ..AgentConfig::default()
             },
             progress_shaping: 1.0,
+            progress_potential: ProgressPotential::FreeFlow,
             idle_transitions_per_step: idle,
             aoi_credit: 0.0,
             rb_decoding: RbDecoding::Priority,
@@ -567,5 +620,34 @@ mod tests {
             charged += (own_next_aoi > 0.0) as usize;
         }
         assert!(charged > a.n / 2, "most sampled CVs carry some AoI");
+    }
+
+    #[test]
+    fn the_estimated_potential_trains_and_shapes_differently_from_free_flow() {
+        let make = |potential| {
+            let mut cfg = config(None);
+            cfg.progress_shaping = 5.0;
+            cfg.progress_potential = potential;
+            let agent = Box::new(Constant {
+                obs: PER_VEHICLE_OBS_DIM,
+                act: PER_VEHICLE_ACT_DIM,
+                updates: 0,
+            });
+            let mut t = Trainer::new(cfg, agent).unwrap();
+            t.run_episode(&AtomicBool::new(false)).unwrap();
+            t
+        };
+        let (ff, est) = (
+            make(ProgressPotential::FreeFlow),
+            make(ProgressPotential::Estimated),
+        );
+        // Same seed and the same constant actions: the same transitions, other rewards.
+        assert_eq!(ff.replay.len(), est.replay.len());
+        let a = ff.replay.sample(256, &mut Rng::new(9, 0));
+        let b = est.replay.sample(256, &mut Rng::new(9, 0));
+        assert_eq!(a.obs, b.obs);
+        assert!(b.rew.iter().all(|r| r.is_finite()));
+        let differ = a.rew.iter().zip(&b.rew).filter(|(x, y)| x != y).count();
+        assert!(differ > 0, "T̂ never moved the progress term");
     }
 }

@@ -137,6 +137,7 @@ pub fn train_config(
         progress_shaping,
         idle_transitions_per_step,
         aoi_credit: args.knobs.aoi_credit,
+        progress_potential: args.knobs.progress_potential,
         rb_decoding: args.knobs.rb_decoding,
     })
 }
@@ -524,6 +525,10 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         cmd.extend([
             format!("--checkpoint-every {CHECKPOINT_EVERY}"),
             format!("--progress-shaping {}", args.knobs.progress_shaping),
+            format!(
+                "--progress-potential {}",
+                args.knobs.progress_potential.name()
+            ),
             format!("--idle-transitions {}", args.knobs.idle_transitions),
             format!("--aoi-credit {}", args.knobs.aoi_credit),
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
@@ -877,6 +882,7 @@ mod tests {
                 progress_shaping: 1.0,
                 idle_transitions: 4,
                 aoi_credit: 1.0,
+                progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
             },
             quiet: true,
@@ -915,6 +921,7 @@ mod tests {
                 progress_shaping: 1.0,
                 idle_transitions: 4,
                 aoi_credit: 1.0,
+                progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
             },
             quiet: true,

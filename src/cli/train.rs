@@ -6,6 +6,7 @@ use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
 use crate::agent::{run_dir, AgentConfig, Algo};
 use crate::policy::encoding::RbDecoding;
+use crate::policy::potential::ProgressPotential;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -71,9 +72,14 @@ pub struct Knobs {
     /// OpenMP threads spin against other work on a small machine.
     #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
     pub torch_threads: i32,
-    /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md).
-    #[arg(long, default_value_t = 1.0)]
+    /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md;
+    /// 10 since it was measured against 1 on `congested`, docs/RESULTS.md).
+    #[arg(long, default_value_t = 10.0)]
     pub progress_shaping: f64,
+    /// Per-vehicle: the remaining-time estimate Φ behind the progress term: `free-flow` or
+    /// `estimated` (on the BS's T̂; docs/TRAINING.md).
+    #[arg(long, default_value = "free-flow")]
+    pub progress_potential: ProgressPotential,
     /// Per-vehicle: transitions kept per slot from CVs not deciding a next hop (0 = all).
     #[arg(long, default_value_t = 4)]
     pub idle_transitions: usize,
@@ -183,6 +189,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 progress_shaping,
                 idle_transitions_per_step,
                 aoi_credit: args.knobs.aoi_credit,
+                progress_potential: args.knobs.progress_potential,
                 rb_decoding: args.knobs.rb_decoding,
             };
             (dir, cfg, false)

@@ -38,7 +38,7 @@ pub const CENTRAL_PER_LINK: usize = 3;
 pub const FEATURE_CLIP: f32 = 1000.0;
 
 #[inline]
-fn feature(x: f64) -> f32 {
+pub(crate) fn feature(x: f64) -> f32 {
     (x as f32).clamp(-FEATURE_CLIP, FEATURE_CLIP)
 }
 
@@ -82,39 +82,49 @@ impl Encoder {
         self.estimates.extend_from_slice(estimates);
     }
 
-    /// Where `v` decides next, and the free-flow time until it gets there. A waiting CV decides
-    /// where it stands. Otherwise the BS dead-reckons from what it knows — the last report and
-    /// the last next hop it gave: reported at `m` and told to go to `n` ⇒ on `m→n`; reported
-    /// on `a→b` and told `c ≠ b` (given at `b`) ⇒ past `b`, on `b→c`; else on the reported
-    /// link, `(1 − offset/length)·ft` from its end. Without this a next hop would change the
-    /// features only at the CV's next report, long after the decision that caused it.
-    fn decision_point(
+    /// Where `v` decides next, the free-flow time until it gets there, and the link that time
+    /// is on (`None` when it is 0). A waiting CV decides where it stands. Otherwise the BS
+    /// dead-reckons from what it knows — the last report and the last next hop it gave:
+    /// reported at `m` and told to go to `n` ⇒ on `m→n`; reported on `a→b` and told `c ≠ b`
+    /// (given at `b`) ⇒ past `b`, on `b→c`; else on the reported link, `(1 − offset/length)·ft`
+    /// from its end. Without this a next hop would change the features only at the CV's next
+    /// report, long after the decision that caused it.
+    pub(crate) fn decision_point(
         obs: &Observation<'_>,
         v: VehicleId,
         waiting_at: Option<IntersectionId>,
-    ) -> (IntersectionId, f64) {
+    ) -> (IntersectionId, f64, Option<LinkId>) {
         if let Some(at) = waiting_at {
-            return (at, 0.0);
+            return (at, 0.0, None);
         }
         let net = obs.network;
         let veh = obs.bs.vehicle(v);
         let full = |from: IntersectionId, to: IntersectionId| {
             net.link_between(from, to)
-                .map(|l| (to, net.link(l).free_flow_s))
+                .map(|l| (to, net.link(l).free_flow_s, Some(l)))
         };
         match veh.reported {
-            Position::At(m) => veh.next_hop.and_then(|n| full(m, n)).unwrap_or((m, 0.0)),
+            Position::At(m) => veh
+                .next_hop
+                .and_then(|n| full(m, n))
+                .unwrap_or((m, 0.0, None)),
             Position::On { link, offset_m } => {
                 let l = net.link(link);
                 match veh.next_hop {
-                    Some(c) if c != l.to => full(l.to, c).unwrap_or((l.to, 0.0)),
+                    Some(c) if c != l.to => full(l.to, c).unwrap_or((l.to, 0.0, None)),
                     _ => (
                         l.to,
                         (1.0 - offset_m / l.length_m).clamp(0.0, 1.0) * l.free_flow_s,
+                        Some(link),
                     ),
                 }
             }
         }
+    }
+
+    /// The BS link estimates of the slot (after [`Encoder::refresh`]).
+    pub fn estimates(&self) -> &[LinkEstimate] {
+        &self.estimates
     }
 
     /// Writes the per-vehicle features of `v` into `out` (length [`PER_VEHICLE_OBS_DIM`]).
@@ -137,7 +147,7 @@ impl Encoder {
         let bs = obs.bs;
         let veh = bs.vehicle(v);
         let ts = self.time_scale_s;
-        let (point, to_point_s) = Self::decision_point(obs, v, waiting_at);
+        let (point, to_point_s, _) = Self::decision_point(obs, v, waiting_at);
         let offset_frac = match veh.reported {
             Position::On { link, offset_m } => offset_m / net.link(link).length_m,
             Position::At(_) => 0.0,

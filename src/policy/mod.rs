@@ -7,6 +7,7 @@
 //! [`Scheduler`] ([`Composite`]); learned policies implement [`Policy`] directly.
 
 pub mod encoding;
+pub mod potential;
 pub mod routers;
 pub mod schedulers;
 
