@@ -165,7 +165,7 @@ pub struct Trainer {
     pub encoder: Encoder,
     /// Φ of the progress term on this slot's estimates and on the previous slot's (derived
     /// from `cfg`, not saved: an episode never resumes midway).
-    pub potential: Potential,
+    potential: Potential,
     prev_potential: Potential,
     pub agent: Box<dyn Agent>,
     pub replay: ReplayBuffer,
