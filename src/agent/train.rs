@@ -270,16 +270,26 @@ impl Trainer {
                         *w,
                         &mut obs_out[i * PER_VEHICLE_OBS_DIM..(i + 1) * PER_VEHICLE_OBS_DIM],
                     );
-                    phi_out.push(self.potential.phi(&obs, *v, *w));
-                    phi_prev_out.push(match self.potential.kind() {
-                        ProgressPotential::FreeFlow => phi_out[i],
-                        // The first slot of a run has no previous picture (nor a
-                        // pending transition that would read it).
-                        ProgressPotential::Estimated if self.prev_potential.is_ready() => {
-                            self.prev_potential.phi(&obs, *v, *w)
+                    // Free-flow Φ is feature 3 (a test holds them equal): not computed twice.
+                    let (phi, phi_prev) = match self.potential.kind() {
+                        ProgressPotential::FreeFlow => {
+                            let f = obs_out[i * PER_VEHICLE_OBS_DIM + 3];
+                            (f, f)
                         }
-                        _ => phi_out[i],
-                    });
+                        ProgressPotential::Estimated => {
+                            let phi = self.potential.phi(&obs, *v, *w);
+                            // The first slot of a run has no previous picture (nor a
+                            // pending transition that would read it).
+                            let prev = if self.prev_potential.is_ready() {
+                                self.prev_potential.phi(&obs, *v, *w)
+                            } else {
+                                phi
+                            };
+                            (phi, prev)
+                        }
+                    };
+                    phi_out.push(phi);
+                    phi_prev_out.push(phi_prev);
                 }
                 rows_out.extend(rows.iter().map(|v| v.index()));
                 waiting_out.extend(waiting);
