@@ -87,8 +87,21 @@ fn sac_and_ddpg_train_write_metrics_checkpoints_and_a_policy_that_evaluates() {
     for algo in ["sac", "ddpg"] {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
-        train(&dir, algo, "per-vehicle", "2", &[]);
+        // DDPG under the residual next-hop decoding, which the policy file then carries.
+        let extra: &[&str] = if algo == "ddpg" {
+            &["--route-decoding", "residual"]
+        } else {
+            &[]
+        };
+        train(&dir, algo, "per-vehicle", "2", extra);
         assert_eq!(metrics_rows(&dir), 2);
+        let header = std::fs::read(dir.join("policy.safetensors")).unwrap();
+        let header = String::from_utf8_lossy(&header[..header.len().min(8192)]);
+        let want = if algo == "ddpg" { "residual" } else { "argmax" };
+        assert!(
+            header.contains(want),
+            "{algo}: route decoding {want} not in the file"
+        );
         for f in [
             "config.json",
             "policy.safetensors",
@@ -224,7 +237,8 @@ fn bad_policy_files_and_mismatched_central_policies_are_clear_errors() {
     ]));
     assert!(e.contains("--resume"), "refuses to overwrite a run: {e}");
     // Bad hyperparameters and devices are refused before anything is written.
-    let bad: [(&str, [&str; 2], &str); 3] = [
+    let bad: [(&str, [&str; 2], &str); 4] = [
+        ("w", ["--route-decoding", "dijkstra"], "dijkstra"),
         ("x", ["--set", "gamma=7"], "gamma"),
         ("y", ["--set", "gama=0.5"], "gama"),
         ("z", ["--device", "tpu"], "tpu"),

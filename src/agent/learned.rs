@@ -15,9 +15,10 @@ use super::train::EncodingKind;
 use crate::model::rng::Rng;
 use crate::model::Network;
 use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, RbDecoding, PER_VEHICLE_ACT_DIM,
-    PER_VEHICLE_OBS_DIM,
+    active_rows, decode_central, decode_per_vehicle, Encoder, PerVehicleDecoding, RbDecoding,
+    PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
 };
+use crate::policy::route_decoding::RouteDecoding;
 use crate::policy::{Action, Observation, Policy, PolicyError};
 use crate::sim::Scenario;
 use std::path::Path;
@@ -52,7 +53,7 @@ pub struct LearnedPolicy {
     _vs: Option<nn::VarStore>,
     device: Device,
     encoder: Encoder,
-    rb_decoding: RbDecoding,
+    decoding: PerVehicleDecoding,
     /// The file's metadata (None for TorchScript modules).
     pub meta: Option<PolicyMeta>,
     /// Set when the policy was trained on another scenario than the one it acts in.
@@ -163,7 +164,7 @@ impl LearnedPolicy {
             _vs: Some(vs),
             device,
             encoder: encoder_for(scenario, net),
-            rb_decoding: m.rb_decoding,
+            decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding),
             meta: Some(file.meta.clone()),
             note,
         })
@@ -205,7 +206,7 @@ impl LearnedPolicy {
             _vs: None,
             device,
             encoder: encoder_for(scenario, net),
-            rb_decoding: RbDecoding::Priority,
+            decoding: PerVehicleDecoding::new(RbDecoding::Priority, RouteDecoding::Argmax),
             meta: None,
             note: None,
         })
@@ -291,7 +292,15 @@ impl Policy for LearnedPolicy {
                         ),
                     });
                 }
-                decode_per_vehicle(obs, &rows, &waiting, &y, self.rb_decoding, action);
+                decode_per_vehicle(
+                    obs,
+                    self.encoder.estimates(),
+                    &rows,
+                    &waiting,
+                    &y,
+                    &mut self.decoding,
+                    action,
+                );
             }
             EncodingKind::Central => {
                 let mut x = vec![0f32; self.obs_dim];

@@ -13,6 +13,7 @@ use super::train::{EncodingKind, Objective};
 use super::NamedArray;
 use crate::model::Network;
 use crate::policy::encoding::RbDecoding;
+use crate::policy::route_decoding::RouteDecoding;
 use crate::sim::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -58,6 +59,10 @@ pub struct PolicyMeta {
     /// How the RB output ranks CVs (per-vehicle; files without it: the paper's `priority`).
     #[serde(default)]
     pub rb_decoding: RbDecoding,
+    /// How the direction outputs pick a next hop (per-vehicle; files without it: the paper's
+    /// `argmax`).
+    #[serde(default)]
+    pub route_decoding: RouteDecoding,
 }
 
 /// Why a policy file cannot be used.

@@ -213,6 +213,7 @@ pub fn policy_file(t: &Trainer) -> PolicyFile {
             links: net.num_links(),
             episodes: t.episode,
             rb_decoding: cfg.rb_decoding,
+            route_decoding: cfg.route_decoding,
         },
         arrays: t.agent.actor_state(),
     }

@@ -15,10 +15,11 @@ use super::replay::ReplayBuffer;
 use super::{Agent, UpdateStats};
 use crate::model::rng::Rng;
 use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, RbDecoding, PER_VEHICLE_ACT_DIM,
-    PER_VEHICLE_OBS_DIM,
+    active_rows, decode_central, decode_per_vehicle, Encoder, PerVehicleDecoding, RbDecoding,
+    PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
 };
 use crate::policy::potential::{Potential, ProgressPotential};
+use crate::policy::route_decoding::RouteDecoding;
 use crate::policy::Action;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
@@ -118,6 +119,11 @@ pub struct TrainConfig {
     /// file. Run directories written before it existed used the paper's `priority`.
     #[serde(default)]
     pub rb_decoding: RbDecoding,
+    /// Per-vehicle only: how the four direction outputs pick a next hop ([`RouteDecoding`]);
+    /// saved in the policy file. Run directories written before it existed used the paper's
+    /// `argmax`.
+    #[serde(default)]
+    pub route_decoding: RouteDecoding,
 }
 
 fn default_shaping() -> f64 {
@@ -167,6 +173,8 @@ pub struct Trainer {
     /// from `cfg`, not saved: an episode never resumes midway).
     potential: Potential,
     prev_potential: Potential,
+    /// The per-vehicle decoding (derived from `cfg`; its Dijkstra cache is per slot).
+    decoding: PerVehicleDecoding,
     pub agent: Box<dyn Agent>,
     pub replay: ReplayBuffer,
     pub noise: NoiseProcess,
@@ -224,6 +232,7 @@ impl Trainer {
         );
         let potential = Potential::new(env.network(), cfg.progress_potential, time_scale_s);
         Ok(Trainer {
+            decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding),
             prev_potential: potential.clone(),
             potential,
             replay: ReplayBuffer::new(obs_dim, act_dim, cfg.agent.replay_capacity),
@@ -419,7 +428,15 @@ impl Trainer {
                         .iter()
                         .map(|&i| crate::model::VehicleId::from_index(i))
                         .collect();
-                    decode_per_vehicle(&o, &vids, waiting, &act, self.cfg.rb_decoding, &mut action);
+                    decode_per_vehicle(
+                        &o,
+                        self.encoder.estimates(),
+                        &vids,
+                        waiting,
+                        &act,
+                        &mut self.decoding,
+                        &mut action,
+                    );
                 }
                 EncodingKind::Central => decode_central(&o, &act, &mut action),
             }
@@ -560,6 +577,7 @@ mod tests {
             idle_transitions_per_step: idle,
             aoi_credit: 0.0,
             rb_decoding: RbDecoding::Priority,
+            route_decoding: RouteDecoding::Argmax,
         }
     }
 
@@ -659,5 +677,32 @@ mod tests {
         assert!(b.rew.iter().all(|r| r.is_finite()));
         let differ = a.rew.iter().zip(&b.rew).filter(|(x, y)| x != y).count();
         assert!(differ > 0, "T̂ never moved the progress term");
+    }
+
+    #[test]
+    fn residual_decoding_brings_home_more_cvs_than_argmax_for_the_same_constant_actor() {
+        let arrived = |route| {
+            let mut cfg = config(Some(2));
+            cfg.steps_per_episode = 3000;
+            cfg.route_decoding = route;
+            let agent = Box::new(Constant {
+                obs: PER_VEHICLE_OBS_DIM,
+                act: PER_VEHICLE_ACT_DIM,
+                updates: 0,
+            });
+            let mut t = Trainer::new(cfg, agent).unwrap();
+            t.run_episode(&AtomicBool::new(false)).unwrap().arrived
+        };
+        // "North, else east" under argmax only brings home CVs whose destination lies that
+        // way; under residual the same outputs are a bias on Dijkstra on T̂ (strong enough to
+        // make some CVs circle: a constant bias is not a trained correction).
+        let (argmax, residual) = (
+            arrived(RouteDecoding::Argmax),
+            arrived(RouteDecoding::Residual),
+        );
+        assert!(
+            argmax < residual && residual >= 6,
+            "argmax {argmax} vs residual {residual} of 12 home"
+        );
     }
 }

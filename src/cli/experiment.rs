@@ -139,6 +139,7 @@ pub fn train_config(
         aoi_credit: args.knobs.aoi_credit,
         progress_potential: args.knobs.progress_potential,
         rb_decoding: args.knobs.rb_decoding,
+        route_decoding: args.knobs.route_decoding,
     })
 }
 
@@ -532,6 +533,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--idle-transitions {}", args.knobs.idle_transitions),
             format!("--aoi-credit {}", args.knobs.aoi_credit),
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
+            format!("--route-decoding {}", args.knobs.route_decoding.name()),
         ]);
         cmd.extend(
             args.knobs
@@ -884,6 +886,7 @@ mod tests {
                 aoi_credit: 1.0,
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
+                route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
             },
             quiet: true,
         };
@@ -923,6 +926,7 @@ mod tests {
                 aoi_credit: 1.0,
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
+                route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
             },
             quiet: true,
         };

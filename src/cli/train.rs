@@ -7,6 +7,7 @@ use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
 use crate::agent::{run_dir, AgentConfig, Algo};
 use crate::policy::encoding::RbDecoding;
 use crate::policy::potential::ProgressPotential;
+use crate::policy::route_decoding::RouteDecoding;
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -91,6 +92,10 @@ pub struct Knobs {
     /// at o = 0) or the paper's raw `priority` (docs/TRAINING.md).
     #[arg(long, default_value = "aoi-weighted")]
     pub rb_decoding: RbDecoding,
+    /// Per-vehicle: how the direction outputs pick a next hop: the paper's `argmax`, or
+    /// `residual` (a learned e^{±1} correction to Dijkstra on T̂; docs/TRAINING.md).
+    #[arg(long, default_value = "argmax")]
+    pub route_decoding: RouteDecoding,
 }
 
 impl Knobs {
@@ -191,6 +196,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 aoi_credit: args.knobs.aoi_credit,
                 progress_potential: args.knobs.progress_potential,
                 rb_decoding: args.knobs.rb_decoding,
+                route_decoding: args.knobs.route_decoding,
             };
             (dir, cfg, false)
         }

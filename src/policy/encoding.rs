@@ -14,6 +14,7 @@
 //! scenario's time scale (mean free-flow time) or AoI scale (V/N), so one encoding serves every
 //! scenario. The exact layout is a contract with trained files: `docs/POLICY_FORMAT.md`.
 
+use super::route_decoding::{RouteDecoder, RouteDecoding};
 use super::{Action, Decision, NextHop, Observation};
 use crate::model::radio::{greedy_by_priority, greedy_matching};
 use crate::model::routing::free_flow_table;
@@ -336,14 +337,34 @@ pub fn masked_argmax(
     best.map(|(_, l)| network.link(l).to)
 }
 
+/// How per-vehicle actor outputs become an action: the RB ranking and the next-hop decoder
+/// (which keeps a per-slot Dijkstra cache, hence `&mut`). Both are saved in a policy file.
+#[derive(Clone, Debug, Default)]
+pub struct PerVehicleDecoding {
+    pub rb: RbDecoding,
+    pub route: RouteDecoder,
+}
+
+impl PerVehicleDecoding {
+    pub fn new(rb: RbDecoding, route: RouteDecoding) -> Self {
+        PerVehicleDecoding {
+            rb,
+            route: RouteDecoder::new(route),
+        }
+    }
+}
+
 /// Decodes per-vehicle actor outputs into an action. `rows[i]` is the vehicle whose output is
-/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any; `rb` how output 5 ranks CVs.
+/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any; `estimates` the slot's link
+/// estimates (the encoding's, [`Encoder::estimates`]); `dec` how outputs 1–4 pick a next hop
+/// and output 5 ranks CVs.
 pub fn decode_per_vehicle(
     obs: &Observation<'_>,
+    estimates: &[LinkEstimate],
     rows: &[VehicleId],
     waiting: &[Option<IntersectionId>],
     out: &[f32],
-    rb: RbDecoding,
+    dec: &mut PerVehicleDecoding,
     action: &mut Action,
 ) {
     assert_eq!(
@@ -352,21 +373,28 @@ pub fn decode_per_vehicle(
         "per-vehicle actor output"
     );
     action.clear();
+    if dec.route.kind() == RouteDecoding::Residual && waiting.iter().any(Option::is_some) {
+        dec.route.begin_slot(estimates);
+    }
     let n = obs.bs.vehicles().len();
     let mut priority = vec![f64::NEG_INFINITY; n];
     let mut staleness = vec![0.0; n];
     let mut eligible = vec![false; n];
     for (i, (&v, w)) in rows.iter().zip(waiting).enumerate() {
         let o = &out[i * PER_VEHICLE_ACT_DIM..(i + 1) * PER_VEHICLE_ACT_DIM];
+        let veh = obs.bs.vehicle(v);
         if let Some(at) = *w {
-            if let Some(next) = masked_argmax(obs.network, at, &o[..4]) {
+            if let Some(next) = dec
+                .route
+                .next_hop(obs.network, at, veh.destination, &o[..4])
+            {
                 action.next_hops.push(NextHop { vehicle: v, next });
             }
         }
         let aoi = obs.bs.aoi(v);
-        priority[v.index()] = rb.priority(o[4], aoi);
+        priority[v.index()] = dec.rb.priority(o[4], aoi);
         staleness[v.index()] = aoi as f64;
-        eligible[v.index()] = obs.bs.vehicle(v).active;
+        eligible[v.index()] = veh.active;
     }
     greedy_by_priority(
         &priority,
@@ -450,13 +478,18 @@ mod tests {
         fn decoded_actions_are_always_valid(
             out in proptest::collection::vec(-1.0f32..1.0, 40 * 5),
             weighted in any::<bool>(),
+            residual in any::<bool>(),
         ) {
             let rb = if weighted { RbDecoding::AoiWeighted } else { RbDecoding::Priority };
+            let route = if residual { RouteDecoding::Residual } else { RouteDecoding::Argmax };
             let mut e = env();
             let obs = e.observation();
             let (rows, waiting) = active_rows(&obs);
+            let mut est = Vec::new();
+            obs.bs.estimate_all(obs.network, &mut est);
             let mut a = Action::default();
-            decode_per_vehicle(&obs, &rows, &waiting, &out, rb, &mut a);
+            let mut dec = PerVehicleDecoding::new(rb, route);
+            decode_per_vehicle(&obs, &est, &rows, &waiting, &out, &mut dec, &mut a);
             prop_assert_eq!(a.next_hops.len(), obs.decisions.len());
             prop_assert_eq!(a.grants.len(), 10);
             let bs = obs.bs;
@@ -561,6 +594,45 @@ mod tests {
     }
 
     #[test]
+    fn a_zero_actor_under_residual_decoding_routes_like_the_travel_time_router() {
+        use crate::policy::Policy;
+        let mut e = env();
+        let mut router = crate::policy::analytic(
+            "travel-time",
+            "max-age-first",
+            e.network(),
+            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            1,
+        )
+        .unwrap();
+        let mut dec = PerVehicleDecoding::new(RbDecoding::AoiWeighted, RouteDecoding::Residual);
+        let mut enc = Encoder::new(e.network(), 30.0, 4.0);
+        let (mut a, mut decided) = (Action::default(), 0);
+        for _ in 0..600 {
+            let obs = e.observation();
+            enc.refresh(&obs);
+            let (rows, waiting) = active_rows(&obs);
+            let zeros = vec![0f32; rows.len() * PER_VEHICLE_ACT_DIM];
+            decode_per_vehicle(
+                &obs,
+                enc.estimates(),
+                &rows,
+                &waiting,
+                &zeros,
+                &mut dec,
+                &mut a,
+            );
+            let mut want = router.act(&obs).unwrap().next_hops;
+            want.sort_by_key(|h| h.vehicle.0);
+            a.next_hops.sort_by_key(|h| h.vehicle.0);
+            assert_eq!(a.next_hops, want);
+            decided += a.next_hops.len();
+            e.step(&a).unwrap();
+        }
+        assert!(decided > 20, "only {decided} next hops in 600 slots");
+    }
+
+    #[test]
     fn aoi_weighted_decoding_of_a_zero_output_is_max_age_first() {
         use crate::policy::Policy;
         let mut e = env();
@@ -589,14 +661,10 @@ mod tests {
         let obs = e.observation();
         let (rows, waiting) = active_rows(&obs);
         let zeros = vec![0f32; rows.len() * PER_VEHICLE_ACT_DIM];
-        decode_per_vehicle(
-            &obs,
-            &rows,
-            &waiting,
-            &zeros,
-            RbDecoding::AoiWeighted,
-            &mut a,
-        );
+        let mut est = Vec::new();
+        obs.bs.estimate_all(obs.network, &mut est);
+        let mut dec = PerVehicleDecoding::new(RbDecoding::AoiWeighted, RouteDecoding::Argmax);
+        decode_per_vehicle(&obs, &est, &rows, &waiting, &zeros, &mut dec, &mut a);
         let min_granted = a
             .grants
             .iter()
@@ -618,7 +686,7 @@ mod tests {
         // much staler ones.
         let mut out = zeros.clone();
         out[4] = 1.0; // row 0: CV 0, AoI 0 → (0 + 1)·e ≈ 2.7 vs the stale CVs' (8 + 1)·1
-        decode_per_vehicle(&obs, &rows, &waiting, &out, RbDecoding::AoiWeighted, &mut a);
+        decode_per_vehicle(&obs, &est, &rows, &waiting, &out, &mut dec, &mut a);
         assert!(
             !a.grants.iter().any(|g| g.vehicle.0 == 0),
             "e^1 does not lift AoI 0 past AoI 8"

@@ -8,6 +8,7 @@
 
 pub mod encoding;
 pub mod potential;
+pub mod route_decoding;
 pub mod routers;
 pub mod schedulers;
 
