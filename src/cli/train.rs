@@ -74,8 +74,8 @@ pub struct Knobs {
     #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
     pub torch_threads: i32,
     /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md;
-    /// 10 since it was measured against 1 on `congested`, docs/RESULTS.md).
-    #[arg(long, default_value_t = 10.0)]
+    /// 30 since a sweep of 1–100 on `congested` and the experiment rerun, docs/RESULTS.md).
+    #[arg(long, default_value_t = 30.0)]
     pub progress_shaping: f64,
     /// Per-vehicle: the remaining-time estimate Φ behind the progress term: `free-flow` or
     /// `estimated` (on the BS's T̂; docs/TRAINING.md).
@@ -92,9 +92,10 @@ pub struct Knobs {
     /// at o = 0) or the paper's raw `priority` (docs/TRAINING.md).
     #[arg(long, default_value = "aoi-weighted")]
     pub rb_decoding: RbDecoding,
-    /// Per-vehicle: how the direction outputs pick a next hop: the paper's `argmax`, or
-    /// `residual` (a learned e^{±1} correction to Dijkstra on T̂; docs/TRAINING.md).
-    #[arg(long, default_value = "argmax")]
+    /// Per-vehicle: how the direction outputs pick a next hop: `residual` (a learned e^{±1}
+    /// correction to Dijkstra on T̂; measured against the paper's `argmax` in
+    /// docs/RESULTS.md) or `argmax`.
+    #[arg(long, default_value = "residual")]
     pub route_decoding: RouteDecoding,
 }
 
