@@ -87,9 +87,10 @@ fn sac_and_ddpg_train_write_metrics_checkpoints_and_a_policy_that_evaluates() {
     for algo in ["sac", "ddpg"] {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("run");
-        // DDPG under the residual next-hop decoding, which the policy file then carries.
+        // DDPG under the paper's argmax next-hop decoding, SAC under the default (residual);
+        // the policy file carries which.
         let extra: &[&str] = if algo == "ddpg" {
-            &["--route-decoding", "residual"]
+            &["--route-decoding", "argmax"]
         } else {
             &[]
         };
@@ -97,7 +98,7 @@ fn sac_and_ddpg_train_write_metrics_checkpoints_and_a_policy_that_evaluates() {
         assert_eq!(metrics_rows(&dir), 2);
         let header = std::fs::read(dir.join("policy.safetensors")).unwrap();
         let header = String::from_utf8_lossy(&header[..header.len().min(8192)]);
-        let want = if algo == "ddpg" { "residual" } else { "argmax" };
+        let want = if algo == "ddpg" { "argmax" } else { "residual" };
         assert!(
             header.contains(want),
             "{algo}: route decoding {want} not in the file"
