@@ -99,6 +99,36 @@ async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
     server.shutdown().await;
 }
 
+/// The shipped policy uses the residual next-hop decoding, which the server decodes itself:
+/// following its answers hop by hop takes a vehicle to its destination on a shortest route
+/// (r0c0 → r1c2 on `tiny` is three blocks).
+#[tokio::test]
+async fn following_the_shipped_policys_next_hops_brings_a_vehicle_home() {
+    let server = start(|_| {}).await;
+    let mut c = server.client().await;
+    attach(&mut c, "car-2").await;
+    let mut at = "r0c0".to_string();
+    let mut hops = 0;
+    loop {
+        let h = within(c.next_hop(pb::NextHopRequest {
+            vehicle_id: "car-2".into(),
+            at: at.clone(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+        if h.arrived {
+            break;
+        }
+        assert_eq!(h.policy, "sac-agdrp-per-vehicle", "{h:?}");
+        at = h.next_intersection;
+        hops += 1;
+        assert!(hops <= 6, "still not home after {hops} hops, at {at}");
+    }
+    assert_eq!((at.as_str(), hops), ("r1c2", 3));
+    server.shutdown().await;
+}
+
 #[tokio::test]
 async fn admin_calls_need_the_configured_bearer_token() {
     let server = start(|_| {}).await;

@@ -217,6 +217,11 @@ impl LearnedPolicy {
         self.encoding
     }
 
+    /// How the per-vehicle direction outputs pick a next hop (the server decodes them itself).
+    pub fn route_decoding(&self) -> RouteDecoding {
+        self.decoding.route.kind()
+    }
+
     /// The algorithm that trained it (`sac`, `ddpg`), or `torchscript` for a module.
     pub fn algorithm(&self) -> String {
         match &self.meta {

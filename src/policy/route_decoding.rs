@@ -108,26 +108,54 @@ impl RouteDecoder {
                         self.cache.len() - 1
                     }
                 };
-                let dist = &self.cache[i].1;
-                let mut best: Option<(f64, LinkId)> = None;
-                for d in Direction::ALL {
-                    if let Some(l) = net.outgoing_in(at, d) {
-                        let o = scores[d.index()];
-                        let scale = if o.is_nan() {
-                            f64::INFINITY
-                        } else {
-                            (-(o as f64)).exp()
-                        };
-                        let c = (self.cost[l.index()] + dist[net.link(l).to.index()]) * scale;
-                        if best.is_none_or(|(b, _)| c < b) {
-                            best = Some((c, l));
-                        }
-                    }
-                }
-                best.map(|(_, l)| net.link(l).to)
+                let dir_cost = direction_costs(net, at, &self.cost, &self.cache[i].1);
+                residual_pick(net, at, &dir_cost, scores)
             }
         }
     }
+}
+
+/// The T̂ route cost through each direction out of `at`, `link_cost[l] + dist[to(l)]` (N, E,
+/// S, W; infinite where there is no link), with `dist` the `link_cost`-shortest cost from every
+/// intersection to the destination.
+pub fn direction_costs(
+    net: &Network,
+    at: IntersectionId,
+    link_cost: &[f64],
+    dist: &[f64],
+) -> [f64; 4] {
+    Direction::ALL.map(|d| match net.outgoing_in(at, d) {
+        Some(l) => link_cost[l.index()] + dist[net.link(l).to.index()],
+        None => f64::INFINITY,
+    })
+}
+
+/// The residual pick at `at`: the feasible direction minimising `dir_cost[d]·e^{−o_d}` (NaN
+/// scores rank lowest; ties go N, E, S, W). Shared by the simulator's decoder and the server,
+/// which computes `dir_cost` under its cell lock and picks off it.
+pub fn residual_pick(
+    net: &Network,
+    at: IntersectionId,
+    dir_cost: &[f64; 4],
+    scores: &[f32],
+) -> Option<IntersectionId> {
+    assert!(scores.len() >= 4, "four direction scores");
+    let mut best: Option<(f64, LinkId)> = None;
+    for d in Direction::ALL {
+        if let Some(l) = net.outgoing_in(at, d) {
+            let o = scores[d.index()];
+            let scale = if o.is_nan() {
+                f64::INFINITY
+            } else {
+                (-(o as f64)).exp()
+            };
+            let c = dir_cost[d.index()] * scale;
+            if best.is_none_or(|(b, _)| c < b) {
+                best = Some((c, l));
+            }
+        }
+    }
+    best.map(|(_, l)| net.link(l).to)
 }
 
 #[cfg(test)]

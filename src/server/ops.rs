@@ -5,7 +5,8 @@
 //! configured window; only then does `BsView::report` reset its AoI. A refusal changes nothing.
 //! A next hop is asked by a vehicle standing at an intersection the BS can believe it is at
 //! (its last report, the end of the link it reported on, or the next hop it was given) and
-//! answered by the learned policy when one is loaded ([`super::policy`]; the analytic router
+//! answered by the learned policy when one is loaded ([`super::policy`], its direction scores
+//! decoded as in the simulator: masked argmax or the residual pick on T̂; the analytic router
 //! stands in when it cannot answer in time) or by the analytic router on a one-decision
 //! [`Observation`], with the BS's estimate of the chosen link (this slot's estimates) and the
 //! T̂ shortest-path cost of the rest of the route.
@@ -17,6 +18,7 @@ use super::state::{describe, Cell, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
 use crate::policy::encoding::{masked_argmax, PER_VEHICLE_OBS_DIM};
+use crate::policy::route_decoding::{direction_costs, residual_pick, RouteDecoding};
 use crate::policy::{Decision, Observation};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -322,7 +324,7 @@ impl CellHandle {
                 c.encoder.refresh_from(&c.estimates);
                 c.to_dest.clear();
             }
-            learned.as_ref().map(|_| {
+            learned.as_ref().map(|w| {
                 let mut x = [0f32; PER_VEHICLE_OBS_DIM];
                 let obs = Observation {
                     network: net,
@@ -333,15 +335,29 @@ impl CellHandle {
                     estimates: Some(&c.estimates),
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
-                x
+                // The residual decoding's T̂ cost per direction, from this slot's distances.
+                let dir_cost = (w.route_decoding == RouteDecoding::Residual).then(|| {
+                    let Cell {
+                        sp, costs, to_dest, ..
+                    } = &mut *c;
+                    let dist = to_dest
+                        .entry(destination)
+                        .or_insert_with(|| sp.costs_to(net, destination, costs).to_vec());
+                    direction_costs(net, at, costs, dist)
+                });
+                (x, dir_cost)
             })
         };
         // 2. Off the lock: the learned policy's choice, if there is one.
         let mut fallback = None;
         let mut chosen = None;
-        if let (Some(w), Some(x)) = (&learned, features) {
+        if let (Some(w), Some((x, dir_cost))) = (&learned, features) {
+            let pick = |y: &[f32]| match &dir_cost {
+                Some(cost) => residual_pick(net, at, cost, y),
+                None => masked_argmax(net, at, y),
+            };
             match w.infer(x).await {
-                Ok(y) => match masked_argmax(net, at, &y[..4]) {
+                Ok(y) => match pick(&y[..4]) {
                     Some(next) => chosen = Some((next, w.info.name.clone())),
                     None => fallback = Some(Fallback::Error),
                 },

@@ -17,6 +17,7 @@
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::train::EncodingKind;
 use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::route_decoding::RouteDecoding;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -118,6 +119,8 @@ struct Job {
 pub struct LearnedWorker {
     tx: mpsc::Sender<Job>,
     pub info: PolicyInfo,
+    /// How the actor's direction outputs become a next hop (decoded by the caller).
+    pub route_decoding: RouteDecoding,
     budget: Duration,
     /// Forward passes and rows run (for the batching figures).
     pub stats: Arc<WorkerStats>,
@@ -155,6 +158,7 @@ impl LearnedWorker {
                 policy.encoding().name()
             ));
         }
+        let route_decoding = policy.route_decoding();
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
         let stats = Arc::new(WorkerStats::default());
         let st = stats.clone();
@@ -166,6 +170,7 @@ impl LearnedWorker {
         Ok(LearnedWorker {
             tx,
             info,
+            route_decoding,
             budget: cfg.budget,
             stats,
         })
