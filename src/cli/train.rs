@@ -73,8 +73,8 @@ pub struct Knobs {
     /// OpenMP threads spin against other work on a small machine.
     #[arg(long, default_value_t = 1, env = "AGDRP_TORCH_THREADS", value_parser = clap::value_parser!(i32).range(1..=256))]
     pub torch_threads: i32,
-    /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md;
-    /// 30 since a sweep of 1–100 on `congested` and the experiment rerun, docs/RESULTS.md).
+    /// Per-vehicle: weight of the progress term in each CV's reward (docs/TRAINING.md; 30 is
+    /// the published experiment's, with the residual decoding; docs/RESULTS.md).
     #[arg(long, default_value_t = 30.0)]
     pub progress_shaping: f64,
     /// Per-vehicle: the remaining-time estimate Φ behind the progress term: `free-flow` or
