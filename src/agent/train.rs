@@ -581,13 +581,18 @@ mod tests {
         }
     }
 
-    fn trainer(idle: Option<usize>) -> Trainer {
+    /// A per-vehicle trainer of `cfg` driven by the [`Constant`] agent.
+    fn constant_trainer(cfg: TrainConfig) -> Trainer {
         let agent = Box::new(Constant {
             obs: PER_VEHICLE_OBS_DIM,
             act: PER_VEHICLE_ACT_DIM,
             updates: 0,
         });
-        Trainer::new(config(idle), agent).unwrap()
+        Trainer::new(cfg, agent).unwrap()
+    }
+
+    fn trainer(idle: Option<usize>) -> Trainer {
+        constant_trainer(config(idle))
     }
 
     #[test]
@@ -656,12 +661,7 @@ mod tests {
             let mut cfg = config(None);
             cfg.progress_shaping = 5.0;
             cfg.progress_potential = potential;
-            let agent = Box::new(Constant {
-                obs: PER_VEHICLE_OBS_DIM,
-                act: PER_VEHICLE_ACT_DIM,
-                updates: 0,
-            });
-            let mut t = Trainer::new(cfg, agent).unwrap();
+            let mut t = constant_trainer(cfg);
             t.run_episode(&AtomicBool::new(false)).unwrap();
             t
         };
@@ -685,13 +685,10 @@ mod tests {
             let mut cfg = config(Some(2));
             cfg.steps_per_episode = 3000;
             cfg.route_decoding = route;
-            let agent = Box::new(Constant {
-                obs: PER_VEHICLE_OBS_DIM,
-                act: PER_VEHICLE_ACT_DIM,
-                updates: 0,
-            });
-            let mut t = Trainer::new(cfg, agent).unwrap();
-            t.run_episode(&AtomicBool::new(false)).unwrap().arrived
+            constant_trainer(cfg)
+                .run_episode(&AtomicBool::new(false))
+                .unwrap()
+                .arrived
         };
         // "North, else east" under argmax only brings home CVs whose destination lies that
         // way; under residual the same outputs are a bias on Dijkstra on T̂ (strong enough to
