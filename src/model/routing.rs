@@ -60,6 +60,46 @@ impl Dijkstra {
     }
 }
 
+/// Costs-to-destination under one link-cost vector, each destination's computed once and kept
+/// until [`DistCache::reset`] (a slot's worth of decisions shares them; buffers are reused).
+#[derive(Clone, Debug, Default)]
+pub struct DistCache {
+    sp: Dijkstra,
+    entries: Vec<(IntersectionId, Vec<f64>)>,
+    used: usize,
+}
+
+impl DistCache {
+    /// Forgets every destination (call when the link costs change).
+    pub fn reset(&mut self) {
+        self.used = 0;
+    }
+
+    /// The cost from every intersection to `dest` under `cost` (the same `cost` since the last
+    /// reset).
+    pub fn to(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> &[f64] {
+        let pos = match self.entries[..self.used]
+            .iter()
+            .position(|(d, _)| *d == dest)
+        {
+            Some(p) => p,
+            None => {
+                let dist = self.sp.costs_to(net, dest, cost);
+                if self.used == self.entries.len() {
+                    self.entries.push((dest, Vec::new()));
+                }
+                let slot = &mut self.entries[self.used];
+                slot.0 = dest;
+                slot.1.clear();
+                slot.1.extend_from_slice(dist);
+                self.used += 1;
+                self.used - 1
+            }
+        };
+        &self.entries[pos].1
+    }
+}
+
 /// The best out-link of `at` given costs-to-destination `dist` and link costs.
 pub fn best_next_link(
     net: &Network,

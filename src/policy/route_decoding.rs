@@ -13,7 +13,7 @@
 //!
 //! Pure: no I/O, no tch. The per-destination distances are computed once per slot and cached.
 
-use crate::model::routing::Dijkstra;
+use crate::model::routing::DistCache;
 use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network};
 use serde::{Deserialize, Serialize};
 
@@ -56,10 +56,9 @@ impl std::str::FromStr for RouteDecoding {
 #[derive(Clone, Debug, Default)]
 pub struct RouteDecoder {
     kind: RouteDecoding,
-    sp: Dijkstra,
     cost: Vec<f64>,
-    /// `(destination, T̂ cost to it from every intersection)` for the current slot.
-    cache: Vec<(IntersectionId, Vec<f64>)>,
+    /// T̂ cost to each destination asked this slot, from every intersection.
+    dist: DistCache,
 }
 
 impl RouteDecoder {
@@ -78,7 +77,7 @@ impl RouteDecoder {
     pub fn begin_slot(&mut self, estimates: &[LinkEstimate]) {
         self.cost.clear();
         self.cost.extend(estimates.iter().map(|e| e.travel_time_s));
-        self.cache.clear();
+        self.dist.reset();
     }
 
     /// The next intersection for a CV at `at` bound for `dest` with direction scores
@@ -91,7 +90,6 @@ impl RouteDecoder {
         dest: IntersectionId,
         scores: &[f32],
     ) -> Option<IntersectionId> {
-        assert!(scores.len() >= 4, "four direction scores");
         match self.kind {
             RouteDecoding::Argmax => super::encoding::masked_argmax(net, at, scores),
             RouteDecoding::Residual => {
@@ -100,15 +98,8 @@ impl RouteDecoder {
                     net.num_links(),
                     "RouteDecoder::begin_slot not called"
                 );
-                let i = match self.cache.iter().position(|(d, _)| *d == dest) {
-                    Some(i) => i,
-                    None => {
-                        let dist = self.sp.costs_to(net, dest, &self.cost).to_vec();
-                        self.cache.push((dest, dist));
-                        self.cache.len() - 1
-                    }
-                };
-                let dir_cost = direction_costs(net, at, &self.cost, &self.cache[i].1);
+                let dist = self.dist.to(net, dest, &self.cost);
+                let dir_cost = direction_costs(net, at, &self.cost, dist);
                 residual_pick(net, at, &dir_cost, scores)
             }
         }
@@ -162,7 +153,7 @@ pub fn residual_pick(
 mod tests {
     use super::*;
     use crate::model::network::GridSpec;
-    use crate::model::routing::best_next_link;
+    use crate::model::routing::{best_next_link, Dijkstra};
     use proptest::prelude::*;
 
     /// 5 × 5 with square blocks: 25 intersections, 80 links; id = row · 5 + column, north is

@@ -11,8 +11,8 @@
 //! - `oracle`: Dijkstra on the true T_l, the full-information reference (simulator only).
 
 use super::{NextHop, Observation, PolicyError, Router};
-use crate::model::routing::{best_next_link, free_flow_table, Dijkstra as Sp};
-use crate::model::{IntersectionId, LinkEstimate, Network};
+use crate::model::routing::{best_next_link, free_flow_table, DistCache};
+use crate::model::{LinkEstimate, Network};
 
 /// Static shortest free-flow path.
 #[derive(Clone, Debug)]
@@ -61,21 +61,19 @@ enum CostKind {
 #[derive(Clone, Debug)]
 pub struct Dijkstra {
     kind: CostKind,
-    sp: Sp,
     estimates: Vec<LinkEstimate>,
     cost: Vec<f64>,
-    /// Cache of cost-to-destination per destination within one slot.
-    dist_cache: Vec<(IntersectionId, Vec<f64>)>,
+    /// Cost-to-destination per destination within one slot.
+    dist: DistCache,
 }
 
 impl Dijkstra {
     fn with(kind: CostKind) -> Self {
         Dijkstra {
             kind,
-            sp: Sp::default(),
             estimates: Vec::new(),
             cost: Vec::new(),
-            dist_cache: Vec::new(),
+            dist: DistCache::default(),
         }
     }
     /// Dijkstra on T̂.
@@ -145,27 +143,10 @@ impl Router for Dijkstra {
     fn route(&mut self, obs: &Observation<'_>, out: &mut Vec<NextHop>) -> Result<(), PolicyError> {
         self.fill_costs(obs)?;
         let net = obs.network;
-        let mut used = 0;
+        self.dist.reset();
         for d in obs.decisions {
-            let pos = match self.dist_cache[..used]
-                .iter()
-                .position(|(dest, _)| *dest == d.destination)
-            {
-                Some(p) => p,
-                None => {
-                    let dist = self.sp.costs_to(net, d.destination, &self.cost);
-                    if used == self.dist_cache.len() {
-                        self.dist_cache.push((d.destination, Vec::new()));
-                    }
-                    let slot = &mut self.dist_cache[used];
-                    slot.0 = d.destination;
-                    slot.1.clear();
-                    slot.1.extend_from_slice(dist);
-                    used += 1;
-                    used - 1
-                }
-            };
-            if let Some(l) = best_next_link(net, d.at, &self.cost, &self.dist_cache[pos].1) {
+            let dist = self.dist.to(net, d.destination, &self.cost);
+            if let Some(l) = best_next_link(net, d.at, &self.cost, dist) {
                 out.push(NextHop {
                     vehicle: d.vehicle,
                     next: net.link(l).to,
