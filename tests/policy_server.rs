@@ -96,6 +96,7 @@ async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
         ("learned", "aoi-aware")
     );
     assert_eq!(info.file_sha256.as_deref().map(str::len), Some(64));
+    assert_eq!(info.route_decoding, Some("residual"));
     server.shutdown().await;
 }
 
@@ -146,6 +147,10 @@ async fn admin_calls_need_the_configured_bearer_token() {
         .unwrap()
         .into_inner();
     assert_eq!(p.kind, "learned");
+    assert_eq!(
+        p.route_decoding, "residual",
+        "the shipped policy's decoding is shown"
+    );
     server.shutdown().await;
 
     let server = start(|cfg| cfg.admin_token = None).await;

@@ -350,6 +350,10 @@ async fn summary_network_roads_and_policy_describe_the_live_cell() {
         (Some("aoi-aware"), Some("analytic"))
     );
     assert_eq!(p["fallback"], "aoi-aware");
+    assert!(
+        p["route_decoding"].is_null(),
+        "an analytic router decodes nothing: {p}"
+    );
     server.shutdown().await;
 }
 

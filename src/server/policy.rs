@@ -56,6 +56,9 @@ pub struct PolicyInfo {
     pub loaded_at_ms: i64,
     /// Latency budget of one learned decision (None for analytic).
     pub budget_ms: Option<f64>,
+    /// How a learned policy's direction outputs pick the hop (`residual`, `argmax`): the same
+    /// weights route differently under the two, so an operator needs to see which is in use.
+    pub route_decoding: Option<&'static str>,
 }
 
 /// Why a learned decision was answered by the fallback router.
@@ -308,6 +311,7 @@ pub fn load_worker(
         note: policy.note.clone(),
         loaded_at_ms: now_ms(),
         budget_ms: Some(cfg.worker.budget.as_secs_f64() * 1e3),
+        route_decoding: Some(policy.route_decoding().name()),
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))
@@ -354,6 +358,7 @@ impl super::CellHandle {
                 .router_since_ms
                 .load(std::sync::atomic::Ordering::Relaxed),
             budget_ms: None,
+            route_decoding: None,
         }
     }
 

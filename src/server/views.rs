@@ -54,6 +54,10 @@ pub struct PolicyView {
     pub loaded_at_ms: i64,
     /// Latency budget of one learned decision, in ms (null for analytic policies).
     pub budget_ms: Option<f64>,
+    /// How a learned policy's direction outputs pick the next hop: `residual` or `argmax`
+    /// (null for analytic policies).
+    #[schema(example = "residual")]
+    pub route_decoding: Option<String>,
 }
 
 /// Trip statistics the server has observed (see `GET /api/v1/summary`).
@@ -344,6 +348,7 @@ impl CellHandle {
             note: info.note,
             loaded_at_ms: info.loaded_at_ms,
             budget_ms: info.budget_ms,
+            route_decoding: info.route_decoding.map(str::to_owned),
         }
     }
 

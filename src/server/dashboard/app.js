@@ -368,6 +368,7 @@
       ["name", p.name],
       ["kind", p.kind],
       ["algorithm", p.algorithm],
+      ["route decoding", p.route_decoding],
       ["fallback", p.fallback],
       ["scheduler", p.scheduler],
       ["file", p.file],
