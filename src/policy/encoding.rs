@@ -321,16 +321,29 @@ pub fn masked_argmax(
     scores: &[f32],
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
-    let mut best: Option<(f32, LinkId)> = None;
+    min_direction(network, at, |d| {
+        let s = scores[d.index()];
+        if s.is_nan() {
+            f64::INFINITY
+        } else {
+            -f64::from(s)
+        }
+    })
+}
+
+/// The feasible direction out of `at` with the lowest `key` (ties go N, E, S, W): the one
+/// loop behind both next-hop decodings. `None` only if `at` has no outgoing link.
+pub fn min_direction(
+    network: &Network,
+    at: IntersectionId,
+    mut key: impl FnMut(Direction) -> f64,
+) -> Option<IntersectionId> {
+    let mut best: Option<(f64, LinkId)> = None;
     for d in Direction::ALL {
         if let Some(l) = network.outgoing_in(at, d) {
-            let s = if scores[d.index()].is_nan() {
-                f32::NEG_INFINITY
-            } else {
-                scores[d.index()]
-            };
-            if best.is_none_or(|(b, _)| s > b) {
-                best = Some((s, l));
+            let k = key(d);
+            if best.is_none_or(|(b, _)| k < b) {
+                best = Some((k, l));
             }
         }
     }

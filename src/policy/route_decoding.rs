@@ -14,7 +14,7 @@
 //! Pure: no I/O, no tch. The per-destination distances are computed once per slot and cached.
 
 use crate::model::routing::DistCache;
-use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network};
+use crate::model::{Direction, IntersectionId, LinkEstimate, Network};
 use serde::{Deserialize, Serialize};
 
 /// Which next-hop decoding a per-vehicle policy uses (saved in its policy file).
@@ -131,22 +131,15 @@ pub fn residual_pick(
     scores: &[f32],
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
-    let mut best: Option<(f64, LinkId)> = None;
-    for d in Direction::ALL {
-        if let Some(l) = net.outgoing_in(at, d) {
-            let o = scores[d.index()];
-            let scale = if o.is_nan() {
-                f64::INFINITY
-            } else {
-                (-(o as f64)).exp()
-            };
-            let c = dir_cost[d.index()] * scale;
-            if best.is_none_or(|(b, _)| c < b) {
-                best = Some((c, l));
-            }
-        }
-    }
-    best.map(|(_, l)| net.link(l).to)
+    super::encoding::min_direction(net, at, |d| {
+        let o = scores[d.index()];
+        let scale = if o.is_nan() {
+            f64::INFINITY
+        } else {
+            (-f64::from(o)).exp()
+        };
+        dir_cost[d.index()] * scale
+    })
 }
 
 #[cfg(test)]
