@@ -394,3 +394,51 @@ fn the_shipped_policy_loads_and_brings_every_paper_vehicle_home() {
     assert_eq!(v["policy"], "sac-agdrp-per-vehicle");
     assert_eq!(v["arrived"], 40, "{v}");
 }
+
+#[test]
+fn a_learned_policys_routing_or_rb_head_can_be_replaced_by_an_analytic_one() {
+    let shipped = "policies/sac-agdrp-per-vehicle-paper.safetensors";
+    let eval = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "evaluate",
+            "--scenario",
+            "tiny",
+            "--seeds",
+            "1..2",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(agdrp(&args))).unwrap()
+    };
+    let rbs = eval(&["--policy", shipped, "--scheduler", "round-robin"]);
+    assert_eq!(rbs["policy"], "sac-agdrp-per-vehicle (RBs: round-robin)");
+    assert_eq!(rbs["arrival_rate"], 1.0, "{rbs}");
+    // Replacing both heads leaves exactly the analytic policy.
+    let both = eval(&[
+        "--policy",
+        shipped,
+        "--router",
+        "travel-time",
+        "--scheduler",
+        "round-robin",
+    ]);
+    let analytic = eval(&["--policy", "travel-time+round-robin"]);
+    assert_eq!(
+        both["policy"],
+        "sac-agdrp-per-vehicle (routes: travel-time, RBs: round-robin)"
+    );
+    for s in 0..2 {
+        let metrics = |v: &serde_json::Value| v["per_seed"][s]["metrics"].clone();
+        assert_eq!(metrics(&both), metrics(&analytic), "seed {s}");
+    }
+    let e = err(agdrp(&[
+        "evaluate",
+        "--policy",
+        shipped,
+        "--router",
+        "nope",
+        "--scenario",
+        "tiny",
+    ]));
+    assert!(e.contains("nope") && e.contains("oracle"), "{e}");
+}

@@ -3,10 +3,14 @@
 use super::load_scenario;
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
-use crate::policy::{analytic, Policy, RouterParams};
+use crate::policy::ablation::Ablation;
+use crate::policy::{
+    analytic, router_by_name, scheduler_by_name, Policy, RouterParams, ROUTERS, SCHEDULERS,
+};
 use crate::sim::runner::mean_ci95;
 use crate::sim::{run_episode, Environment, RunSummary, Scenario};
 use anyhow::{bail, Context};
+use clap::builder::PossibleValuesParser;
 use clap::Args;
 use serde::Serialize;
 use std::path::Path;
@@ -28,6 +32,14 @@ pub struct EvaluateArgs {
     /// Compute device for learned policies.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Replace the policy's next hops with this analytic router's (ablates a learned
+    /// policy's routing head).
+    #[arg(long, value_parser = PossibleValuesParser::new(ROUTERS))]
+    pub router: Option<String>,
+    /// Replace the policy's RB grants with this analytic scheduler's (ablates a learned
+    /// policy's RB head).
+    #[arg(long, value_parser = PossibleValuesParser::new(SCHEDULERS))]
+    pub scheduler: Option<String>,
 }
 
 /// A list of episode seeds.
@@ -174,6 +186,20 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.scenario)?;
     let mut env = Environment::new(scenario.clone()).context("building the environment")?;
     let (mut policy, note) = load_policy(&args.policy, &scenario, &env, &args.device)?;
+    if args.router.is_some() || args.scheduler.is_some() {
+        let p = RouterParams {
+            aoi_penalty: scenario.policy.aoi_penalty,
+        };
+        let router = match &args.router {
+            Some(r) => Some(router_by_name(r, env.network(), p)?),
+            None => None,
+        };
+        let scheduler = match &args.scheduler {
+            Some(s) => Some(scheduler_by_name(s, scenario.seed)?),
+            None => None,
+        };
+        policy = Box::new(Ablation::new(policy, router, scheduler));
+    }
     if let Some(n) = &note {
         eprintln!("note: {n}");
     }

@@ -6,6 +6,7 @@
 //! intersection, and RB grants for the slot. Analytic policies are a [`Router`] combined with a
 //! [`Scheduler`] ([`Composite`]); learned policies implement [`Policy`] directly.
 
+pub mod ablation;
 pub mod encoding;
 pub mod potential;
 pub mod route_decoding;
