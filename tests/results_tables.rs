@@ -64,3 +64,90 @@ fn two_files_that_disagree_on_a_seed_are_refused_by_name() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("x: seed 1006 differs between files"), "{err}");
 }
+
+const G: &str = "docs/results/gap-decomposition";
+
+/// A per-seed record without what differs between runs of the same episode (the policy's
+/// name, wall-clock time).
+fn run_only(v: &serde_json::Value) -> serde_json::Value {
+    let mut v = v.clone();
+    let m = v.as_object_mut().expect("a per-seed object");
+    for k in ["policy", "wall_s", "steps_per_s"] {
+        assert!(m.remove(k).is_some(), "per-seed record lacks {k}");
+    }
+    assert!(m.contains_key("mean_vehicle_travel_time_s"));
+    v
+}
+
+/// `agdrp evaluate --json` of `policy` on `scenario` for one seed, as a JSON value.
+fn evaluate(policy: &str, scenario: &str, seed: &str) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(["evaluate", "--policy", policy, "--scenario", scenario])
+        .args(["--seeds", seed, "--json"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("agdrp runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).expect("one JSON object")
+}
+
+#[test]
+fn the_gap_decomposition_is_what_the_simulator_gives_today_and_what_results_shows() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for (variant, policy) in [
+        ("congested-kappa0", "travel-time"),
+        ("congested-kappa0", "oracle"),
+        ("congested", "travel-time"),
+        ("congested-rbs4", "aoi-aware"),
+    ] {
+        let scenario = if variant == "congested" {
+            "scenarios/congested.toml".to_string()
+        } else {
+            format!("{G}/{variant}.toml")
+        };
+        let now = evaluate(&format!("{policy}+round-robin"), &scenario, "1003");
+        let file = root.join(format!("{G}/{variant}-{policy}.json"));
+        let text = std::fs::read_to_string(&file).expect("committed evaluation");
+        let committed: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let seed = committed["per_seed"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["seed"] == 1003)
+            .expect("seed 1003 in the committed file");
+        assert_eq!(
+            run_only(&now["per_seed"][0]),
+            run_only(seed),
+            "{variant} {policy}: seed 1003 no longer gives the committed run"
+        );
+    }
+    let results = std::fs::read_to_string(root.join("docs/RESULTS.md")).expect("RESULTS.md");
+    for (variant, printed, shown) in [
+        (
+            "congested-kappa0",
+            "+5.01 ± 2.93 s (+1.5%)",
+            "+5.0 ± 2.9 s (+1.5%)",
+        ),
+        (
+            "congested",
+            "+46.83 ± 22.07 s (+13.6%)",
+            "+46.8 ± 22.1 s (+13.6%)",
+        ),
+    ] {
+        let o = paired(&[
+            format!("tt={G}/{variant}-travel-time.json"),
+            format!("oracle={G}/{variant}-oracle.json"),
+            "--".into(),
+            "tt,oracle".into(),
+        ]);
+        let out = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            out.contains(&format!("tt − oracle: {printed}")),
+            "{variant}: {out}"
+        );
+        assert!(
+            results.contains(shown),
+            "RESULTS.md no longer shows {shown}"
+        );
+    }
+}
