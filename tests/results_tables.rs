@@ -151,3 +151,24 @@ fn the_gap_decomposition_is_what_the_simulator_gives_today_and_what_results_show
         );
     }
 }
+
+#[test]
+fn the_sac_agents_heads_table_is_reproduced_from_the_committed_files() {
+    let h = "docs/results/congested-heads";
+    let o = paired(&[
+        format!("routes={h}/sac-agdrp-s1-rbs-rr.json"),
+        format!("own={S}:sac-agdrp"),
+        format!("own={M}/sac-agdrp-1006-1015.json"),
+        "--".into(),
+        "routes,own".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("498.82 ± 52.46"), "{out}");
+    assert!(out.contains("routes − own: -10.70 ± 33.45 s"), "{out}");
+    let results =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
+            .expect("docs/RESULTS.md");
+    assert!(results.contains("| 498.82 ± 52.46 |"), "the table row");
+    assert!(results.contains("−10.7 ± 33.5"), "the paired difference");
+}
