@@ -58,8 +58,8 @@ impl Policy for Ablation {
         }
     }
     fn act_into(&mut self, obs: &Observation<'_>, action: &mut Action) -> Result<(), PolicyError> {
-        // The inner policy still decides both, so any state it keeps across slots evolves as
-        // it would on its own; only what reaches the world is replaced.
+        // The inner policy still decides both every slot, so any state it keeps across slots
+        // stays in step with the observations; only what reaches the world is replaced.
         self.inner.act_into(obs, &mut self.scratch)?;
         action.clear();
         match &mut self.router {
