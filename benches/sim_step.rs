@@ -2,7 +2,7 @@
 //! Run: `make bench` (or `cargo bench --bench sim_step`); results in docs/BENCHMARKS.md.
 
 use agdrp::cli::load_scenario;
-use agdrp::policy::{analytic, Action, Policy, RouterParams};
+use agdrp::policy::{analytic, Action, Policy};
 use agdrp::sim::{Environment, Scenario};
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use std::hint::black_box;
@@ -13,9 +13,7 @@ fn bench_scenario(c: &mut Criterion, name: &str, router: &str, scheduler: &str) 
 }
 
 fn bench_step(c: &mut Criterion, group: &str, scenario: Scenario, router: &str, scheduler: &str) {
-    let params = RouterParams {
-        aoi_penalty: scenario.policy.aoi_penalty,
-    };
+    let params = scenario.policy.router_params();
     let seed = scenario.seed;
     let mut env = Environment::new(scenario).expect("environment");
     let mut policy = analytic(router, scheduler, env.network(), params, seed).expect("policy");

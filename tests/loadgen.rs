@@ -39,9 +39,7 @@ async fn the_fleet_through_the_server_realises_what_the_simulator_does() {
     let sc = load_scenario("tiny").unwrap();
     let mut env = Environment::new(sc.clone()).unwrap();
     let net = env.network().clone();
-    let params = agdrp::policy::RouterParams {
-        aoi_penalty: sc.policy.aoi_penalty,
-    };
+    let params = sc.policy.router_params();
     let mut policy =
         agdrp::policy::analytic("aoi-aware", "round-robin", &net, params, sc.seed).unwrap();
     let sim = run_episode(&mut env, &mut policy, sc.seed).unwrap().metrics;

@@ -2,6 +2,8 @@
 //! committed under docs/results/: these tests re-derive one published row and one paired
 //! difference from those files, so a changed file, script or number cannot go unnoticed.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Output};
 
@@ -67,18 +69,6 @@ fn two_files_that_disagree_on_a_seed_are_refused_by_name() {
 
 const G: &str = "docs/results/gap-decomposition";
 
-/// A per-seed record without what differs between runs of the same episode (the policy's
-/// name, wall-clock time).
-fn run_only(v: &serde_json::Value) -> serde_json::Value {
-    let mut v = v.clone();
-    let m = v.as_object_mut().expect("a per-seed object");
-    for k in ["policy", "wall_s", "steps_per_s"] {
-        assert!(m.remove(k).is_some(), "per-seed record lacks {k}");
-    }
-    assert!(m.contains_key("mean_vehicle_travel_time_s"));
-    v
-}
-
 /// `agdrp evaluate --json` of `policy` on `scenario` for one seed, as a JSON value.
 fn evaluate(policy: &str, scenario: &str, seed: &str) -> serde_json::Value {
     let o = Command::new(env!("CARGO_BIN_EXE_agdrp"))
@@ -116,8 +106,8 @@ fn the_gap_decomposition_is_what_the_simulator_gives_today_and_what_results_show
             .find(|r| r["seed"] == 1003)
             .expect("seed 1003 in the committed file");
         assert_eq!(
-            run_only(&now["per_seed"][0]),
-            run_only(seed),
+            common::episode_record(&now["per_seed"][0]),
+            common::episode_record(seed),
             "{variant} {policy}: seed 1003 no longer gives the committed run"
         );
     }

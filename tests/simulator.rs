@@ -3,7 +3,7 @@
 
 use agdrp::cli::load_scenario;
 use agdrp::model::{Grant, IntersectionId, Position, RbId, VehicleId};
-use agdrp::policy::{analytic, Action, NextHop, Policy, RouterParams, ROUTERS, SCHEDULERS};
+use agdrp::policy::{analytic, Action, NextHop, Policy, ROUTERS, SCHEDULERS};
 use agdrp::sim::{run_episode, ActionError, Environment, Scenario};
 use proptest::prelude::*;
 
@@ -12,9 +12,7 @@ fn env(name: &str) -> Environment {
 }
 
 fn policy(env: &Environment, router: &str, scheduler: &str, seed: u64) -> Box<dyn Policy> {
-    let p = RouterParams {
-        aoi_penalty: env.scenario().policy.aoi_penalty,
-    };
+    let p = env.scenario().policy.router_params();
     Box::new(analytic(router, scheduler, env.network(), p, seed).unwrap())
 }
 

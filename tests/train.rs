@@ -428,19 +428,11 @@ fn a_learned_policys_routing_or_rb_head_can_be_replaced_by_an_analytic_one() {
         "sac-agdrp-per-vehicle (routes: travel-time, RBs: round-robin)"
     );
     for s in 0..2 {
-        // The same episode, whatever the policy's name and the wall-clock time.
-        let run = |v: &serde_json::Value| {
-            let mut r = v["per_seed"][s]
-                .as_object()
-                .expect("per-seed record")
-                .clone();
-            for k in ["policy", "wall_s", "steps_per_s"] {
-                assert!(r.remove(k).is_some(), "per-seed record lacks {k}");
-            }
-            assert!(r["mean_vehicle_travel_time_s"].is_number(), "{r:?}");
-            r
-        };
-        assert_eq!(run(&both), run(&analytic), "seed {s}");
+        assert_eq!(
+            common::episode_record(&both["per_seed"][s]),
+            common::episode_record(&analytic["per_seed"][s]),
+            "seed {s}"
+        );
     }
     let e = err(agdrp(&[
         "evaluate",

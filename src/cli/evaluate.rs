@@ -4,9 +4,7 @@ use super::load_scenario;
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
-use crate::policy::{
-    analytic, router_by_name, scheduler_by_name, Policy, RouterParams, ROUTERS, SCHEDULERS,
-};
+use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
 use crate::sim::runner::mean_ci95;
 use crate::sim::{run_episode, Environment, RunSummary, Scenario};
 use anyhow::{bail, Context};
@@ -78,9 +76,7 @@ pub fn load_policy(
 ) -> anyhow::Result<(Box<dyn Policy>, Option<String>)> {
     if let Some((router, scheduler)) = spec.split_once('+') {
         if !Path::new(spec).exists() {
-            let p = RouterParams {
-                aoi_penalty: scenario.policy.aoi_penalty,
-            };
+            let p = scenario.policy.router_params();
             return Ok((
                 Box::new(analytic(
                     router,
@@ -187,17 +183,13 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let mut env = Environment::new(scenario.clone()).context("building the environment")?;
     let (mut policy, note) = load_policy(&args.policy, &scenario, &env, &args.device)?;
     if args.router.is_some() || args.scheduler.is_some() {
-        let p = RouterParams {
-            aoi_penalty: scenario.policy.aoi_penalty,
-        };
-        let router = match &args.router {
-            Some(r) => Some(router_by_name(r, env.network(), p)?),
-            None => None,
-        };
-        let scheduler = match &args.scheduler {
-            Some(s) => Some(scheduler_by_name(s, scenario.seed)?),
-            None => None,
-        };
+        let p = scenario.policy.router_params();
+        let router = (args.router.as_deref())
+            .map(|r| router_by_name(r, env.network(), p))
+            .transpose()?;
+        let scheduler = (args.scheduler.as_deref())
+            .map(|s| scheduler_by_name(s, scenario.seed))
+            .transpose()?;
         policy = Box::new(Ablation::new(policy, router, scheduler));
     }
     if let Some(n) = &note {

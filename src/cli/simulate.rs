@@ -46,9 +46,7 @@ pub struct SimulateArgs {
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.scenario)?;
     let seed = args.seed.unwrap_or(scenario.seed);
-    let params = RouterParams {
-        aoi_penalty: scenario.policy.aoi_penalty,
-    };
+    let params = scenario.policy.router_params();
     let mut env = Environment::new(scenario.clone()).context("building the environment")?;
     if args.compare {
         return compare(&mut env, seed, args.seeds, params, args.json);

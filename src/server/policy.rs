@@ -387,9 +387,7 @@ impl super::CellHandle {
         }
         match PolicySpec::parse(spec) {
             PolicySpec::Router(name) => {
-                let params = crate::policy::RouterParams {
-                    aoi_penalty: self.0.cfg.scenario.policy.aoi_penalty,
-                };
+                let params = self.0.cfg.scenario.policy.router_params();
                 let router = crate::policy::router_by_name(&name, &self.0.network, params)
                     .map_err(|e| SwapError::Invalid(e.to_string()))?;
                 if router.needs_truth() {

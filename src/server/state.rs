@@ -147,9 +147,7 @@ impl CellHandle {
         cfg.validate()?;
         let sc = &cfg.scenario;
         let network = sc.build_network().map_err(|e| Config(e.to_string()))?;
-        let params = crate::policy::RouterParams {
-            aoi_penalty: sc.policy.aoi_penalty,
-        };
+        let params = sc.policy.router_params();
         let router = crate::policy::router_by_name(&cfg.router, &network, params)
             .map_err(|e| Config(e.to_string()))?;
         if router.needs_truth() {

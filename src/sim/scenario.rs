@@ -124,6 +124,16 @@ pub struct PolicySection {
     pub aoi_penalty: f64,
 }
 
+impl PolicySection {
+    /// What the analytic routers take from this section: every caller that builds a router
+    /// for the scenario (CLI, server, benches, tests) gets it from here.
+    pub fn router_params(&self) -> crate::policy::RouterParams {
+        crate::policy::RouterParams {
+            aoi_penalty: self.aoi_penalty,
+        }
+    }
+}
+
 fn d_seed() -> u64 {
     1
 }

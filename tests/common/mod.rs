@@ -4,6 +4,17 @@
 pub mod db;
 pub mod server;
 
+/// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of
+/// the same episode (the policy's name, wall-clock time): equal records are equal episodes.
+pub fn episode_record(v: &serde_json::Value) -> serde_json::Map<String, serde_json::Value> {
+    let mut r = v.as_object().expect("a per-seed record").clone();
+    for k in ["policy", "wall_s", "steps_per_s"] {
+        assert!(r.remove(k).is_some(), "per-seed record lacks {k}");
+    }
+    assert!(r["mean_vehicle_travel_time_s"].is_number(), "{r:?}");
+    r
+}
+
 /// The keys `agdrp simulate --json` and `agdrp evaluate --json` must both carry (issue #2's
 /// JSON contract, which `evaluate` repeats averaged over seeds).
 pub const JSON_CONTRACT_KEYS: [&str; 12] = [
