@@ -445,3 +445,80 @@ fn a_learned_policys_routing_or_rb_head_can_be_replaced_by_an_analytic_one() {
     ]));
     assert!(e.contains("nope") && e.contains("oracle"), "{e}");
 }
+
+#[test]
+fn mask_idle_directions_is_saved_with_the_run_and_refused_for_the_central_encoding() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("masked");
+    train(&dir, "sac", "per-vehicle", "1", &["--mask-idle-directions"]);
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        cfg["agent"]["action_mask"],
+        serde_json::json!({ "flag_feature": 1, "components": [0, 1, 2, 3] })
+    );
+    let out = tmp.path().join("central");
+    let e = err(agdrp(&[
+        "train",
+        "--encoding",
+        "central",
+        "--scenario",
+        "tiny",
+        "--mask-idle-directions",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(
+        e.contains("--mask-idle-directions") && e.contains("per-vehicle"),
+        "{e}"
+    );
+    assert!(!out.join("config.json").exists(), "nothing written");
+}
+
+#[test]
+fn the_route_audit_counts_departures_from_dijkstra_and_changes_nothing_else() {
+    let eval = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "evaluate",
+            "--policy",
+            "shortest-free-flow+round-robin",
+            "--scenario",
+            "paper",
+            "--seeds",
+            "1..2",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        serde_json::from_str(&ok(agdrp(&args))).unwrap()
+    };
+    let audited = eval(&["--route-audit"]);
+    let plain = eval(&[]);
+    assert!(plain.get("route_audit").is_none());
+    assert_eq!(audited["policy"], plain["policy"]);
+    for s in 0..2 {
+        assert_eq!(
+            common::episode_record(&audited["per_seed"][s]),
+            common::episode_record(&plain["per_seed"][s]),
+            "seed {s}"
+        );
+    }
+    let a = &audited["route_audit"];
+    assert_eq!(a["reference"], "travel-time");
+    assert_eq!(a["per_seed"].as_array().map(Vec::len), Some(2), "{a}");
+    let n = |k: &str| a[k].as_u64().unwrap();
+    assert!(
+        n("decisions") > 0 && n("deviations") <= n("decisions"),
+        "{a}"
+    );
+    assert_eq!(
+        n("decisions"),
+        (0..2)
+            .map(|s| a["per_seed"][s]["decisions"].as_u64().unwrap())
+            .sum::<u64>()
+    );
+    assert!(
+        n("truly_cheaper") + n("truly_dearer") <= n("deviations"),
+        "{a}"
+    );
+}

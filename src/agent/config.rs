@@ -141,6 +141,63 @@ pub struct AgentConfig {
     pub updates_per_step: usize,
     /// Clip each network's global gradient norm to this value (> 0); `None` = no clipping.
     pub grad_clip_norm: Option<f64>,
+    /// Action components that have an effect only in some states ([`ActionMask`]); `None`:
+    /// every component always counts (the paper's formulation, and every run before it).
+    pub action_mask: Option<ActionMask>,
+}
+
+/// Action components that act only where an observation feature says so — the per-vehicle
+/// encoding's four direction scores pick a next hop only for a CV waiting at an intersection
+/// (feature 1), ~7% of its replayed transitions on `congested`; elsewhere the critic's slope
+/// along them is extrapolation and their entropy is free. Where the flag is off the agent
+/// zeroes those components before every critic (stored, sampled and target actions alike), so
+/// no gradient reaches them, and leaves their log-density out of SAC's entropy terms, whose
+/// target then counts only the components in effect (as in parameterised-action RL, which
+/// drops the parameters of actions not taken: Hausknecht & Stone 2016).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionMask {
+    /// Observation feature that is ≥ 0.5 where `components` act.
+    pub flag_feature: usize,
+    /// The action components that act only there.
+    pub components: Vec<usize>,
+}
+
+impl ActionMask {
+    /// The per-vehicle encoding's: direction scores 0–3 act only while the CV waits (feature 1).
+    pub fn per_vehicle_directions() -> Self {
+        ActionMask {
+            flag_feature: 1,
+            components: vec![0, 1, 2, 3],
+        }
+    }
+
+    /// Checks the indices against the agent's dimensions.
+    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), AgentError> {
+        if self.flag_feature >= obs_dim {
+            return Err(bad(
+                "action_mask.flag_feature",
+                self.flag_feature,
+                &format!("< obs_dim = {obs_dim}"),
+            ));
+        }
+        let mut seen = vec![false; act_dim];
+        for &c in &self.components {
+            if c >= act_dim || std::mem::replace(&mut seen[c], true) {
+                return Err(AgentError::Config(format!(
+                    "action_mask.components = {:?}: each must be distinct and < act_dim = {act_dim}",
+                    self.components
+                )));
+            }
+        }
+        if self.components.is_empty() || self.components.len() == act_dim {
+            return Err(AgentError::Config(format!(
+                "action_mask.components = {:?}: must name at least one and not all {act_dim} components",
+                self.components
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Default for AgentConfig {
@@ -169,6 +226,7 @@ impl Default for AgentConfig {
             warmup_steps: 1000,
             updates_per_step: 1,
             grad_clip_norm: None,
+            action_mask: None,
         }
     }
 }

@@ -4,6 +4,7 @@ use super::load_scenario;
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
+use crate::policy::audit::{AuditCounts, AuditHandle, RouteAudit};
 use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
 use crate::sim::runner::mean_ci95;
 use crate::sim::{run_episode, Environment, RunSummary, Scenario};
@@ -38,6 +39,10 @@ pub struct EvaluateArgs {
     /// policy's RB head).
     #[arg(long, value_parser = PossibleValuesParser::new(SCHEDULERS))]
     pub scheduler: Option<String>,
+    /// Also count where the policy's next hops depart from Dijkstra on T̂ and whether each
+    /// departure was truly cheaper (`route_audit` in the JSON; docs/TRAINING.md).
+    #[arg(long)]
+    pub route_audit: bool,
 }
 
 /// A list of episode seeds.
@@ -127,16 +132,26 @@ struct Evaluation {
     per_seed: Vec<RunSummary>,
 }
 
-/// Runs `policy` on every seed and averages.
+/// Runs `policy` on every seed and averages. With `audit` (the handle of a [`RouteAudit`]
+/// around `policy`), the output gains `route_audit`: its counts over all seeds, and per seed.
 pub fn evaluate(
     env: &mut Environment,
     policy: &mut dyn Policy,
     seeds: &[u64],
     note: Option<String>,
+    audit: Option<&AuditHandle>,
 ) -> anyhow::Result<serde_json::Value> {
     let mut runs = Vec::new();
+    let (mut total, mut audits) = (AuditCounts::default(), Vec::new());
     for &s in seeds {
         runs.push(run_episode(env, policy, s)?);
+        if let Some(h) = audit {
+            let c = std::mem::take(&mut *h.lock().unwrap_or_else(|e| e.into_inner()));
+            total.add(&c);
+            let mut r = c.report();
+            r["seed"] = s.into();
+            audits.push(r);
+        }
     }
     let col = |f: fn(&RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
     let sc = env.scenario();
@@ -175,7 +190,14 @@ pub fn evaluate(
         },
         per_seed: runs,
     };
-    Ok(serde_json::to_value(e)?)
+    let mut v = serde_json::to_value(e)?;
+    if audit.is_some() {
+        let mut a = total.report();
+        a["reference"] = "travel-time".into();
+        a["per_seed"] = audits.into();
+        v["route_audit"] = a;
+    }
+    Ok(v)
 }
 
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
@@ -192,10 +214,28 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             .transpose()?;
         policy = Box::new(Ablation::new(policy, router, scheduler));
     }
+    let audit = if args.route_audit {
+        let reference = router_by_name(
+            "travel-time",
+            env.network(),
+            scenario.policy.router_params(),
+        )?;
+        let (a, handle) = RouteAudit::new(policy, reference);
+        policy = Box::new(a);
+        Some(handle)
+    } else {
+        None
+    };
     if let Some(n) = &note {
         eprintln!("note: {n}");
     }
-    let v = evaluate(&mut env, policy.as_mut(), &args.seeds.0, note)?;
+    let v = evaluate(
+        &mut env,
+        policy.as_mut(),
+        &args.seeds.0,
+        note,
+        audit.as_ref(),
+    )?;
     if args.json {
         println!("{v}");
     } else {
@@ -228,6 +268,17 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             f("mean_reward"),
             f("mean_reward_ci95")
         );
+        if let Some(a) = v.get("route_audit") {
+            let g = |k: &str| a[k].as_f64().unwrap_or(f64::NAN);
+            println!(
+                "  off Dijkstra on T̂   {:>9.1}% of {} hops; of those {:.1}% truly cheaper, {:.1}% dearer, mean true cost {:+.1}%",
+                100.0 * g("deviation_rate"),
+                a["decisions"],
+                100.0 * g("truly_cheaper_share"),
+                100.0 * g("truly_dearer_share"),
+                100.0 * (g("mean_true_log_ratio").exp() - 1.0)
+            );
+        }
     }
     Ok(())
 }

@@ -116,7 +116,9 @@ pub fn train_config(
         seed: args.seed,
         ..AgentConfig::default()
     };
-    let agent = apply_overrides(&agent, &args.knobs.set)?;
+    let agent = args
+        .knobs
+        .with_mask(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
     let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(
@@ -398,7 +400,7 @@ fn evaluate_policy(
     if let Some(n) = &note {
         eprintln!("note: {}: {n}", row.policy);
     }
-    let mut v = evaluate(env, policy.as_mut(), seeds, note)
+    let mut v = evaluate(env, policy.as_mut(), seeds, note, None)
         .with_context(|| format!("evaluating {}", row.policy))?;
     env.set_trace(true);
     let traced = run_episode(env, policy.as_mut(), seeds[0]);
@@ -535,6 +537,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
             format!("--route-decoding {}", args.knobs.route_decoding.name()),
         ]);
+        if args.knobs.mask_idle_directions {
+            cmd.push("--mask-idle-directions".to_string());
+        }
         cmd.extend(
             args.knobs
                 .set
@@ -887,6 +892,7 @@ mod tests {
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
+                mask_idle_directions: false,
             },
             quiet: true,
         };
@@ -927,6 +933,7 @@ mod tests {
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
+                mask_idle_directions: false,
             },
             quiet: true,
         };

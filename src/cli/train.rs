@@ -1,6 +1,7 @@
 //! `agdrp train`: train DDPG or SAC on a scenario, with checkpoints and exact resume.
 
 use super::load_scenario;
+use crate::agent::config::ActionMask;
 use crate::agent::policy_file::scenario_sha256;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
@@ -97,9 +98,29 @@ pub struct Knobs {
     /// docs/RESULTS.md) or `argmax`.
     #[arg(long, default_value = "residual")]
     pub route_decoding: RouteDecoding,
+    /// Per-vehicle: train the direction outputs only on transitions of CVs deciding a next hop
+    /// (the agent's `action_mask`; docs/TRAINING.md). Off: every transition, the paper's way.
+    #[arg(long)]
+    pub mask_idle_directions: bool,
 }
 
 impl Knobs {
+    /// `agent` with `--mask-idle-directions` applied (an error for the central encoding, whose
+    /// direction outputs belong to every CV at once).
+    pub fn with_mask(
+        &self,
+        mut agent: AgentConfig,
+        encoding: EncodingKind,
+    ) -> anyhow::Result<AgentConfig> {
+        if self.mask_idle_directions {
+            if encoding != EncodingKind::PerVehicle {
+                bail!("--mask-idle-directions needs --encoding per-vehicle");
+            }
+            agent.action_mask = Some(ActionMask::per_vehicle_directions());
+        }
+        Ok(agent)
+    }
+
     /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
     pub fn per_vehicle(&self) -> anyhow::Result<(f64, Option<usize>)> {
         if !(self.progress_shaping.is_finite() && self.progress_shaping >= 0.0) {
@@ -174,7 +195,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             };
             agent.algo = args.algo;
             agent.seed = args.seed;
-            let agent = apply_overrides(&agent, &args.knobs.set)?;
+            let agent = args
+                .knobs
+                .with_mask(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
             let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(

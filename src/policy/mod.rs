@@ -7,6 +7,7 @@
 //! [`Scheduler`] ([`Composite`]); learned policies implement [`Policy`] directly.
 
 pub mod ablation;
+pub mod audit;
 pub mod encoding;
 pub mod potential;
 pub mod route_decoding;

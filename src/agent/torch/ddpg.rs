@@ -14,7 +14,7 @@
 use super::adam::Adam;
 use super::nets::{Critic, DeterministicActor};
 use super::{
-    collect_state, make_target, prefixed_vars, restore_state, slice_to_tensor, soft_update,
+    collect_state, make_target, masked, prefixed_vars, restore_state, slice_to_tensor, soft_update,
     td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
@@ -108,9 +108,11 @@ impl Ddpg {
     /// The critic target `y = r + γ(1 − done)·Q'(s', μ'(s'))` for a batch (no gradient).
     fn critic_target_of(&self, b: &BatchTensors) -> Tensor {
         tch::no_grad(|| {
-            let next_q = self
-                .critic_target
-                .forward(&b.next_obs, &self.actor_target.forward(&b.next_obs));
+            let a2 = masked(
+                &self.actor_target.forward(&b.next_obs),
+                b.mask.as_ref().map(|m| &m.1),
+            );
+            let next_q = self.critic_target.forward(&b.next_obs, &a2);
             td_target(&b.rew, &b.done, &next_q, self.cfg.gamma)
         })
     }
@@ -166,17 +168,21 @@ impl Agent for Ddpg {
     }
 
     fn update(&mut self, batch: &Batch, _rng: &mut Rng) -> UpdateStats {
-        let b = BatchTensors::new(batch, self.obs_dim, self.act_dim, self.device);
+        let b = BatchTensors::new(
+            batch,
+            self.obs_dim,
+            self.act_dim,
+            self.cfg.action_mask.as_ref(),
+            self.device,
+        );
         let y = self.critic_target_of(&b);
         let q = self.critic.forward(&b.obs, &b.act);
         let mean_q = q.mean(Kind::Float).double_value(&[]);
         let critic_loss = self
             .critic_opt
             .minimize(&(&q - y).square().mean(Kind::Float));
-        let actor_loss = -self
-            .critic
-            .forward(&b.obs, &self.actor.forward(&b.obs))
-            .mean(Kind::Float);
+        let a_new = masked(&self.actor.forward(&b.obs), b.mask.as_ref().map(|m| &m.0));
+        let actor_loss = -self.critic.forward(&b.obs, &a_new).mean(Kind::Float);
         let actor_loss = self.actor_opt.minimize(&actor_loss);
         soft_update(&self.critic_target_vs, &self.critic_vs, self.cfg.tau);
         soft_update(&self.actor_target_vs, &self.actor_vs, self.cfg.tau);
@@ -313,7 +319,8 @@ mod tests {
         let a = tiny_ddpg();
         let mut rng = Rng::new(3, 0);
         let batch = random_batch(&mut rng, 5, 3, 2, 1.0);
-        let y = tensor_to_vec(&a.critic_target_of(&BatchTensors::new(&batch, 3, 2, Device::Cpu)));
+        let y =
+            tensor_to_vec(&a.critic_target_of(&BatchTensors::new(&batch, 3, 2, None, Device::Cpu)));
         assert_eq!(y, batch.rew);
     }
 }

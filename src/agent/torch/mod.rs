@@ -25,12 +25,15 @@
 
 pub mod adam;
 pub mod ddpg;
+mod mask;
 pub mod nets;
 pub mod sac;
 
 pub use ddpg::Ddpg;
+pub(crate) use mask::{mask_weights, masked};
 pub use sac::Sac;
 
+use super::config::ActionMask;
 use super::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray};
 use crate::model::rng::Rng;
 use std::collections::HashMap;
@@ -50,6 +53,9 @@ pub fn build_agent(
         return Err(AgentError::Config(format!(
             "obs_dim = {obs_dim}, act_dim = {act_dim}: both must be >= 1"
         )));
+    }
+    if let Some(m) = &cfg.action_mask {
+        m.validate(obs_dim, act_dim)?;
     }
     tch::manual_seed(cfg.seed as i64);
     Ok(match cfg.algo {
@@ -191,23 +197,42 @@ pub(crate) fn make_target(target: &mut VarStore, online: &VarStore) {
 /// A mini-batch on the agent's device.
 pub(crate) struct BatchTensors {
     pub obs: Tensor,
+    /// The stored actions, with the components an [`ActionMask`] turns off zeroed.
     pub act: Tensor,
     pub rew: Tensor,
     pub next_obs: Tensor,
     pub done: Tensor,
+    /// [`mask_weights`] of `obs` and of `next_obs`, under an [`ActionMask`].
+    pub mask: Option<(Tensor, Tensor)>,
 }
 
 impl BatchTensors {
-    pub fn new(b: &Batch, obs_dim: usize, act_dim: usize, device: Device) -> Self {
+    pub fn new(
+        b: &Batch,
+        obs_dim: usize,
+        act_dim: usize,
+        mask: Option<&ActionMask>,
+        device: Device,
+    ) -> Self {
         assert!(b.n > 0, "empty batch");
         assert_eq!(b.rew.len(), b.n, "batch rew length");
         assert_eq!(b.done.len(), b.n, "batch done length");
+        let obs = slice_to_tensor(&b.obs, b.n, obs_dim, device);
+        let next_obs = slice_to_tensor(&b.next_obs, b.n, obs_dim, device);
+        let mask = mask.map(|m| {
+            (
+                mask_weights(m, &obs, act_dim),
+                mask_weights(m, &next_obs, act_dim),
+            )
+        });
+        let act = slice_to_tensor(&b.act, b.n, act_dim, device);
         BatchTensors {
-            obs: slice_to_tensor(&b.obs, b.n, obs_dim, device),
-            act: slice_to_tensor(&b.act, b.n, act_dim, device),
+            act: masked(&act, mask.as_ref().map(|m| &m.0)),
+            obs,
             rew: Tensor::from_slice(&b.rew).to_device(device),
-            next_obs: slice_to_tensor(&b.next_obs, b.n, obs_dim, device),
+            next_obs,
             done: Tensor::from_slice(&b.done).to_device(device),
+            mask,
         }
     }
 }

@@ -242,11 +242,18 @@ impl GaussianActor {
     /// A reparameterised sample a = tanh(μ + σ·ε) for standard-normal `eps` `[n, act_dim]`,
     /// and its log-density log π(a|s) `[n]`.
     pub fn sample(&self, obs: &Tensor, eps: &Tensor) -> (Tensor, Tensor) {
+        let (a, logp) = self.sample_per_component(obs, eps);
+        (a, logp.sum_dim_intlist(-1, false, tch::Kind::Float))
+    }
+
+    /// [`GaussianActor::sample`] with the log-density per action component `[n, act_dim]`
+    /// (their sum is log π(a|s)), for an agent that leaves some components out.
+    pub fn sample_per_component(&self, obs: &Tensor, eps: &Tensor) -> (Tensor, Tensor) {
         let (mu, log_std) = self.dist(obs);
         assert_eq!(eps.size(), mu.size(), "SAC noise shape");
         let u = &mu + log_std.exp() * eps;
         let a = u.tanh();
-        let logp = squashed_log_prob(eps, &log_std, &a);
+        let logp = squashed_log_prob_per_component(eps, &log_std, &a);
         (a, logp)
     }
 
@@ -258,10 +265,15 @@ impl GaussianActor {
 /// `log π(a|s) = Σ_i [log N(u_i; μ_i, σ_i) − log(1 − tanh(u_i)² + 10⁻⁶)]` with `a = tanh(u)`,
 /// `u = μ + σ·ε`, so `(u − μ)/σ = ε` and `log N = −ε²/2 − log σ − ½ log 2π`. Output `[n]`.
 pub fn squashed_log_prob(eps: &Tensor, log_std: &Tensor, a: &Tensor) -> Tensor {
+    squashed_log_prob_per_component(eps, log_std, a).sum_dim_intlist(-1, false, tch::Kind::Float)
+}
+
+/// The terms of [`squashed_log_prob`] before the sum over components, `[n, act_dim]`.
+pub fn squashed_log_prob_per_component(eps: &Tensor, log_std: &Tensor, a: &Tensor) -> Tensor {
     let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
     let gauss = eps.square() * -0.5 - log_std - half_log_2pi;
     let correction = (a.square().neg() + (1.0 + SQUASH_EPS)).log();
-    (gauss - correction).sum_dim_intlist(-1, false, tch::Kind::Float)
+    gauss - correction
 }
 
 #[cfg(test)]

@@ -198,7 +198,8 @@ impl Sac {
             }
             Bootstrap::TwinTarget { nets, .. } => {
                 let eps = normal_noise(rng, b.rew.size()[0] as usize, self.act_dim, self.device);
-                let (a2, logp2) = self.actor.sample(&b.next_obs, &eps);
+                let (a2, logp2) =
+                    self.sample_masked(&b.next_obs, &eps, b.mask.as_ref().map(|m| &m.1));
                 let (q1, q2) = (
                     nets[0].forward(&b.next_obs, &a2),
                     nets[1].forward(&b.next_obs, &a2),
@@ -210,6 +211,23 @@ impl Sac {
 }
 
 impl Sac {
+    /// A reparameterised draw and its log-density; under an action mask (`weights`, from
+    /// [`super::mask_weights`]) the masked components are zeroed and left out of the density.
+    fn sample_masked(
+        &self,
+        obs: &Tensor,
+        eps: &Tensor,
+        weights: Option<&Tensor>,
+    ) -> (Tensor, Tensor) {
+        match weights {
+            None => self.actor.sample(obs, eps),
+            Some(w) => {
+                let (a, logp) = self.actor.sample_per_component(obs, eps);
+                (a * w, (logp * w).sum_dim_intlist(-1, false, Kind::Float))
+            }
+        }
+    }
+
     /// Restores only the actor from `arrays` (exactly the names and shapes of
     /// [`Agent::actor_state`], e.g. a policy file's tensors); the rest of the agent is unchanged.
     pub fn load_actor_state(&mut self, arrays: &[NamedArray]) -> Result<(), AgentError> {
@@ -304,7 +322,13 @@ impl Agent for Sac {
     }
 
     fn update(&mut self, batch: &Batch, rng: &mut Rng) -> UpdateStats {
-        let b = BatchTensors::new(batch, self.obs_dim, self.act_dim, self.device);
+        let b = BatchTensors::new(
+            batch,
+            self.obs_dim,
+            self.act_dim,
+            self.cfg.action_mask.as_ref(),
+            self.device,
+        );
         let alpha = self.alpha();
         // 1. Critics.
         let y = self.critic_target_of(&b, alpha, rng);
@@ -316,7 +340,7 @@ impl Agent for Sac {
         }
         // 2. Actor, value and temperature, from one reparameterised draw.
         let eps = normal_noise(rng, batch.n, self.act_dim, self.device);
-        let (a_new, logp) = self.actor.sample(&b.obs, &eps);
+        let (a_new, logp) = self.sample_masked(&b.obs, &eps, b.mask.as_ref().map(|m| &m.0));
         let q_new = self.critics[0]
             .forward(&b.obs, &a_new)
             .minimum(&self.critics[1].forward(&b.obs, &a_new));
@@ -332,7 +356,15 @@ impl Agent for Sac {
             Bootstrap::TwinTarget { .. } => 0.0,
         };
         if let Some(opt) = &mut self.alpha_opt {
-            let loss = -(&self.log_alpha * (logp + self.target_entropy)).mean(Kind::Float);
+            let gap = match &b.mask {
+                None => logp + self.target_entropy,
+                // Under a mask each row's target counts only its components in effect.
+                Some((w, _)) => {
+                    let per_component = self.target_entropy / self.act_dim as f64;
+                    logp + w.sum_dim_intlist(-1, false, Kind::Float) * per_component
+                }
+            };
+            let loss = -(&self.log_alpha * gap).mean(Kind::Float);
             opt.minimize(&loss);
         }
         // 3. Targets.
@@ -437,7 +469,7 @@ mod tests {
             let mut rng = Rng::new(3, 0);
             let batch = random_batch(&mut rng, 6, 3, 2, 1.0);
             let y = tensor_to_vec(&a.critic_target_of(
-                &BatchTensors::new(&batch, 3, 2, Device::Cpu),
+                &BatchTensors::new(&batch, 3, 2, None, Device::Cpu),
                 0.2,
                 &mut rng,
             ));
