@@ -19,10 +19,20 @@ import math
 import sys
 from statistics import mean, stdev
 
-# Two-sided 95% Student-t quantiles by degrees of freedom.
-T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-       9: 2.262, 10: 2.228, 11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131, 16: 2.120,
-       17: 2.110, 18: 2.101, 19: 2.093, 20: 2.086, 24: 2.064, 29: 2.045}
+# Two-sided 95% Student-t quantiles for 1..30 degrees of freedom; past 30 the Cornish-Fisher
+# expansion around the normal quantile (within 1e-3). The same as `t95` in src/sim/runner.rs.
+T95 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
+       2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
+       2.060, 2.056, 2.052, 2.048, 2.045, 2.042]
+
+
+def t95(df):
+    if df <= len(T95):
+        return T95[df - 1]
+    z = 1.959963984540054
+    return z + (z ** 3 + z) / (4 * df) + (5 * z ** 5 + 16 * z ** 3 + 3 * z) / (96 * df * df)
+
+
 TT = "mean_vehicle_travel_time_s"
 
 
@@ -30,8 +40,7 @@ def half_width(xs):
     n = len(xs)
     if n < 2:
         return float("nan")
-    t = T95.get(n - 1) or min((v for k, v in T95.items() if k <= n - 1), default=1.96)
-    return t * stdev(xs) / math.sqrt(n)
+    return t95(n - 1) * stdev(xs) / math.sqrt(n)
 
 
 def per_seed(path, row):

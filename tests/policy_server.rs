@@ -8,6 +8,7 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
 use agdrp::api::pb::base_station_client::BaseStationClient;
+use agdrp::policy::route_decoding::RouteDecoding;
 use agdrp::server::ServerConfig;
 use common::server::{within, Server};
 use std::path::PathBuf;
@@ -96,7 +97,7 @@ async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
         ("learned", "aoi-aware")
     );
     assert_eq!(info.file_sha256.as_deref().map(str::len), Some(64));
-    assert_eq!(info.route_decoding, Some("residual"));
+    assert_eq!(info.route_decoding, Some(RouteDecoding::Residual));
     server.shutdown().await;
 }
 

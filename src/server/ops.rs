@@ -322,7 +322,7 @@ impl CellHandle {
                 c.costs
                     .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
                 c.encoder.refresh_from(&c.estimates);
-                c.to_dest.clear();
+                c.dist.reset();
             }
             learned.as_ref().map(|w| {
                 let mut x = [0f32; PER_VEHICLE_OBS_DIM];
@@ -336,14 +336,9 @@ impl CellHandle {
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
                 // The residual decoding's T̂ cost per direction, from this slot's distances.
-                let dir_cost = (w.route_decoding == RouteDecoding::Residual).then(|| {
-                    let Cell {
-                        sp, costs, to_dest, ..
-                    } = &mut *c;
-                    let dist = to_dest
-                        .entry(destination)
-                        .or_insert_with(|| sp.costs_to(net, destination, costs).to_vec());
-                    direction_costs(net, at, costs, dist)
+                let dir_cost = (w.route_decoding() == RouteDecoding::Residual).then(|| {
+                    let Cell { dist, costs, .. } = &mut *c;
+                    direction_costs(net, at, costs, dist.to(net, destination, costs))
                 });
                 (x, dir_cost)
             })
@@ -407,12 +402,8 @@ impl CellHandle {
         })?;
         let est = c.estimates[link.index()];
         let remaining = {
-            let Cell {
-                sp, costs, to_dest, ..
-            } = c;
-            to_dest
-                .entry(destination)
-                .or_insert_with(|| sp.costs_to(net, destination, costs).to_vec())[next.index()]
+            let Cell { dist, costs, .. } = c;
+            dist.to(net, destination, costs)[next.index()]
         };
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();

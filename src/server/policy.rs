@@ -58,7 +58,7 @@ pub struct PolicyInfo {
     pub budget_ms: Option<f64>,
     /// How a learned policy's direction outputs pick the hop (`residual`, `argmax`): the same
     /// weights route differently under the two, so an operator needs to see which is in use.
-    pub route_decoding: Option<&'static str>,
+    pub route_decoding: Option<RouteDecoding>,
 }
 
 /// Why a learned decision was answered by the fallback router.
@@ -122,8 +122,6 @@ struct Job {
 pub struct LearnedWorker {
     tx: mpsc::Sender<Job>,
     pub info: PolicyInfo,
-    /// How the actor's direction outputs become a next hop (decoded by the caller).
-    pub route_decoding: RouteDecoding,
     budget: Duration,
     /// Forward passes and rows run (for the batching figures).
     pub stats: Arc<WorkerStats>,
@@ -147,8 +145,15 @@ pub fn file_sha256(path: &Path) -> std::io::Result<String> {
 }
 
 impl LearnedWorker {
+    /// How the actor's direction outputs become a next hop (decoded by the caller, under the
+    /// cell lock, from the scores [`LearnedWorker::infer`] returns).
+    pub fn route_decoding(&self) -> RouteDecoding {
+        self.info.route_decoding.unwrap_or_default()
+    }
+
     /// Starts the thread that owns `policy` (which must use the per-vehicle encoding: a
-    /// central actor is sized for one fleet and cannot answer one vehicle).
+    /// central actor is sized for one fleet and cannot answer one vehicle). `info`'s
+    /// `route_decoding` is set from the policy.
     pub fn spawn(
         policy: LearnedPolicy,
         info: PolicyInfo,
@@ -161,7 +166,10 @@ impl LearnedWorker {
                 policy.encoding().name()
             ));
         }
-        let route_decoding = policy.route_decoding();
+        let info = PolicyInfo {
+            route_decoding: Some(policy.route_decoding()),
+            ..info
+        };
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
         let stats = Arc::new(WorkerStats::default());
         let st = stats.clone();
@@ -173,7 +181,6 @@ impl LearnedWorker {
         Ok(LearnedWorker {
             tx,
             info,
-            route_decoding,
             budget: cfg.budget,
             stats,
         })
@@ -311,7 +318,8 @@ pub fn load_worker(
         note: policy.note.clone(),
         loaded_at_ms: now_ms(),
         budget_ms: Some(cfg.worker.budget.as_secs_f64() * 1e3),
-        route_decoding: Some(policy.route_decoding().name()),
+        // Filled in by `LearnedWorker::spawn`, from the policy itself.
+        route_decoding: None,
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))

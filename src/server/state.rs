@@ -14,7 +14,7 @@
 use super::config::{CellError, ServerConfig};
 use super::policy::LearnedWorker;
 use crate::model::radio::GrantChecker;
-use crate::model::routing::Dijkstra;
+use crate::model::routing::DistCache;
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Observation, Router, Scheduler};
@@ -66,9 +66,8 @@ pub(super) struct Cell {
     pub estimates: Vec<LinkEstimate>,
     /// `max(T̂, 0)` per link, for the rest-of-route estimate.
     pub costs: Vec<f64>,
-    pub sp: Dijkstra,
-    /// T̂ cost-to-go to each destination asked for in this slot (cleared every tick).
-    pub to_dest: std::collections::HashMap<IntersectionId, Vec<f64>>,
+    /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
+    pub dist: DistCache,
     /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
     pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
@@ -173,8 +172,7 @@ impl CellHandle {
             hops: Vec::new(),
             estimates: Vec::new(),
             costs: Vec::new(),
-            sp: Dijkstra::default(),
-            to_dest: std::collections::HashMap::new(),
+            dist: DistCache::default(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
@@ -423,7 +421,7 @@ impl CellHandle {
         c.costs
             .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
         c.encoder.refresh_from(&c.estimates);
-        c.to_dest.clear();
+        c.dist.reset();
         c.grants.clear();
         let obs = Observation {
             network: &inner.network,

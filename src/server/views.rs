@@ -348,7 +348,7 @@ impl CellHandle {
             note: info.note,
             loaded_at_ms: info.loaded_at_ms,
             budget_ms: info.budget_ms,
-            route_decoding: info.route_decoding.map(str::to_owned),
+            route_decoding: info.route_decoding.map(|r| r.name().to_owned()),
         }
     }
 

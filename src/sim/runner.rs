@@ -83,7 +83,9 @@ pub fn mean_ci95(xs: &[f64]) -> (f64, f64) {
     (mean, t95(n - 1) * (var / n as f64).sqrt())
 }
 
-/// Two-sided 95% Student-t quantile for `df` degrees of freedom.
+/// Two-sided 95% Student-t quantile for `df` degrees of freedom: the table to 30, then the
+/// Cornish–Fisher expansion around the normal quantile (within 10⁻³ of the exact value past
+/// 30; the normal 1.96 alone would make every interval of 31–100 seeds 1–4% too narrow).
 fn t95(df: usize) -> f64 {
     const T: [f64; 30] = [
         12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
@@ -95,13 +97,26 @@ fn t95(df: usize) -> f64 {
     } else if df <= 30 {
         T[df - 1]
     } else {
-        1.96
+        let (z, n) = (1.959_963_984_540_054_f64, df as f64);
+        z + (z.powi(3) + z) / (4.0 * n)
+            + (5.0 * z.powi(5) + 16.0 * z.powi(3) + 3.0 * z) / (96.0 * n * n)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_t_quantile_past_the_table_matches_published_values_and_falls_toward_the_normal() {
+        // Published two-sided 95% quantiles.
+        for (df, t) in [(31, 2.0395), (40, 2.0211), (60, 2.0003), (120, 1.9799)] {
+            assert!((t95(df) - t).abs() < 1e-3, "df {df}: {} vs {t}", t95(df));
+        }
+        assert!((t95(30) - 2.042).abs() < 1e-12);
+        assert!(t95(31) < t95(30) && t95(1000) > 1.96 && t95(1000) < t95(31));
+        assert!(t95(0).is_nan());
+    }
 
     #[test]
     fn the_confidence_interval_of_a_known_sample() {
