@@ -162,3 +162,39 @@ fn the_sac_agents_heads_table_is_reproduced_from_the_committed_files() {
     assert!(results.contains("| 498.82 ± 52.46 |"), "the table row");
     assert!(results.contains("−10.7 ± 33.5"), "the paired difference");
 }
+
+#[test]
+fn the_route_audit_of_the_oracle_is_what_the_simulator_gives_today() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let o = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(["evaluate", "--policy", "oracle+round-robin"])
+        .args(["--scenario", "scenarios/congested.toml", "--seeds", "1003"])
+        .args(["--json", "--route-audit"])
+        .current_dir(root)
+        .output()
+        .expect("agdrp runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let now: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let file = root.join("docs/results/route-audit/oracle.json");
+    let committed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
+    let seed = committed["route_audit"]["per_seed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["seed"] == 1003)
+        .expect("seed 1003 in the committed audit");
+    assert_eq!(
+        &now["route_audit"]["per_seed"][0], seed,
+        "seed 1003's oracle audit changed"
+    );
+    assert_eq!(
+        seed["truly_dearer"], 0,
+        "the oracle never departs to a dearer hop"
+    );
+    assert_eq!(
+        common::episode_record(&now["per_seed"][0]),
+        common::episode_record(&committed["per_seed"][2]),
+        "seed 1003's oracle run changed"
+    );
+}
