@@ -40,7 +40,7 @@ pub struct EvaluateArgs {
     #[arg(long, value_parser = PossibleValuesParser::new(SCHEDULERS))]
     pub scheduler: Option<String>,
     /// Also count where the policy's next hops depart from Dijkstra on T̂ and whether each
-    /// departure was truly cheaper (`route_audit` in the JSON; docs/TRAINING.md).
+    /// departure was truly cheaper (`route_audit` in the JSON; docs/RESULTS.md).
     #[arg(long)]
     pub route_audit: bool,
 }
