@@ -146,7 +146,7 @@ pub fn evaluate(
     for &s in seeds {
         runs.push(run_episode(env, policy, s)?);
         if let Some(h) = audit {
-            let c = std::mem::take(&mut *h.lock().unwrap_or_else(|e| e.into_inner()));
+            let c = h.take();
             total.add(&c);
             let mut r = c.report();
             r["seed"] = s.into();
@@ -191,9 +191,9 @@ pub fn evaluate(
         per_seed: runs,
     };
     let mut v = serde_json::to_value(e)?;
-    if audit.is_some() {
+    if let Some(h) = audit {
         let mut a = total.report();
-        a["reference"] = "travel-time".into();
+        a["reference"] = h.reference.into();
         a["per_seed"] = audits.into();
         v["route_audit"] = a;
     }

@@ -54,8 +54,20 @@ impl AuditCounts {
     }
 }
 
-/// Where the audit's counts of the current episode are read (and taken) from outside.
-pub type AuditHandle = Arc<Mutex<AuditCounts>>;
+/// Where an audit's counts are read from outside while the policy itself is boxed away.
+#[derive(Clone, Debug)]
+pub struct AuditHandle {
+    counts: Arc<Mutex<AuditCounts>>,
+    /// The reference router's name (what the deviations are measured from).
+    pub reference: &'static str,
+}
+
+impl AuditHandle {
+    /// The counts since the last call (an episode's, when called after each), reset to zero.
+    pub fn take(&self) -> AuditCounts {
+        std::mem::take(&mut *self.counts.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+}
 
 /// `inner`, unchanged, with its next hops audited against `reference` (Dijkstra on T̂).
 pub struct RouteAudit {
@@ -63,21 +75,24 @@ pub struct RouteAudit {
     reference: Box<dyn Router>,
     refs: Vec<NextHop>,
     true_dist: DistCache,
-    counts: AuditHandle,
+    counts: Arc<Mutex<AuditCounts>>,
 }
 
 impl RouteAudit {
     /// `reference` is the router deviations are measured from (`travel-time`).
     pub fn new(inner: Box<dyn Policy>, reference: Box<dyn Router>) -> (Self, AuditHandle) {
-        let counts = AuditHandle::default();
+        let handle = AuditHandle {
+            counts: Arc::default(),
+            reference: reference.name(),
+        };
         let audit = RouteAudit {
             inner,
             reference,
             refs: Vec::new(),
             true_dist: DistCache::default(),
-            counts: counts.clone(),
+            counts: handle.counts.clone(),
         };
-        (audit, counts)
+        (audit, handle)
     }
 }
 
@@ -159,16 +174,26 @@ mod tests {
         )
     }
 
+    /// The audit of one episode of `router` against Dijkstra on T̂.
+    fn counts_of(router: &str) -> AuditCounts {
+        let mut e = env();
+        let (mut a, handle) = audited(&e, router);
+        run_episode(&mut e, &mut a, 3).unwrap();
+        handle.take()
+    }
+
     #[test]
     fn the_reference_router_audited_against_itself_never_deviates_and_runs_as_without_the_audit() {
         let mut e = env();
-        let (mut a, counts) = audited(&e, "travel-time");
+        let (mut a, handle) = audited(&e, "travel-time");
+        assert_eq!(handle.reference, "travel-time");
         let with = run_episode(&mut e, &mut a, 3).unwrap();
         let p = RouterParams { aoi_penalty: 0.5 };
         let mut plain = analytic("travel-time", "round-robin", e.network(), p, 7).unwrap();
         let without = run_episode(&mut e, &mut plain, 3).unwrap();
         assert_eq!(with.metrics, without.metrics);
-        let c = *counts.lock().unwrap();
+        let c = handle.take();
+        assert_eq!(handle.take(), AuditCounts::default(), "taking resets");
         assert!(c.decisions > 0, "{c:?}");
         assert_eq!((c.deviations, c.sum_true_log_ratio), (0, 0.0));
         assert!(
@@ -179,10 +204,7 @@ mod tests {
 
     #[test]
     fn the_oracle_deviates_only_to_hops_that_are_truly_no_dearer() {
-        let mut e = env();
-        let (mut a, counts) = audited(&e, "oracle");
-        run_episode(&mut e, &mut a, 3).unwrap();
-        let c = *counts.lock().unwrap();
+        let c = counts_of("oracle");
         assert!(
             c.deviations > 0,
             "the estimates are stale on congested: {c:?}"
@@ -193,10 +215,7 @@ mod tests {
 
     #[test]
     fn a_free_flow_router_is_caught_taking_truly_dearer_hops() {
-        let mut e = env();
-        let (mut a, counts) = audited(&e, "shortest-free-flow");
-        run_episode(&mut e, &mut a, 3).unwrap();
-        let c = *counts.lock().unwrap();
+        let c = counts_of("shortest-free-flow");
         assert!(
             c.deviations > 0 && c.truly_dearer > c.truly_cheaper,
             "{c:?}"
