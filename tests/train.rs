@@ -477,6 +477,45 @@ fn mask_idle_directions_is_saved_with_the_run_and_refused_for_the_central_encodi
 }
 
 #[test]
+fn route_prior_weight_is_saved_with_the_run_and_refused_where_zero_routes_nowhere() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("pulled");
+    train(
+        &dir,
+        "ddpg",
+        "per-vehicle",
+        "1",
+        &["--route-prior-weight", "0.5"],
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        cfg["agent"]["action_prior"],
+        serde_json::json!({ "components": [0, 1, 2, 3], "weight": 0.5 })
+    );
+    let refused = |extra: &[&str], want: &[&str]| {
+        let out = tmp.path().join("refused");
+        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--out"];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        let e = err(agdrp(&args));
+        for w in want {
+            assert!(e.contains(w), "{w:?} in {e}");
+        }
+        assert!(!out.join("config.json").exists(), "nothing written");
+    };
+    refused(
+        &["--encoding", "central", "--route-prior-weight", "1"],
+        &["--route-prior-weight", "per-vehicle"],
+    );
+    refused(
+        &["--route-decoding", "argmax", "--route-prior-weight", "1"],
+        &["--route-prior-weight", "residual"],
+    );
+    refused(&["--route-prior-weight=-1"], &["-1", ">= 0"]);
+}
+
+#[test]
 fn the_route_audit_counts_departures_from_dijkstra_and_changes_nothing_else() {
     let eval = |extra: &[&str]| -> serde_json::Value {
         let mut args = vec![

@@ -144,6 +144,53 @@ pub struct AgentConfig {
     /// Action components that have an effect only in some states ([`ActionMask`]); `None`:
     /// every component always counts (the paper's formulation, and every run before it).
     pub action_mask: Option<ActionMask>,
+    /// Pulls some action components toward 0 in the actor's loss ([`ActionPrior`]); `None`:
+    /// the actor follows the critic alone (the paper's, and every run before it).
+    pub action_prior: Option<ActionPrior>,
+}
+
+/// A quadratic pull of action components toward 0, added to the actor's loss as
+/// `weight · mean_rows Σ_c a_c²` — `a` the action the policy acts with (DDPG's output, SAC's
+/// tanh(μ)). Under the per-vehicle `residual` route decoding an output of 0 routes like
+/// Dijkstra on T̂, so this is a prior-anchored (KL-style) regulariser for a residual policy:
+/// the learned router departs from its prior only where the critic's slope outweighs the pull.
+/// It answers what the route audit measured on `congested`: unregularised heads depart at
+/// 22–28% of hops, almost never to a truly cheaper one (docs/RESULTS.md).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionPrior {
+    /// The action components pulled toward 0.
+    pub components: Vec<usize>,
+    /// The pull's weight (finite, > 0), in the critic's units (reward per unit of a²).
+    pub weight: f64,
+}
+
+impl ActionPrior {
+    /// The per-vehicle encoding's: the four direction scores, with `weight`.
+    pub fn per_vehicle_directions(weight: f64) -> Self {
+        ActionPrior {
+            components: vec![0, 1, 2, 3],
+            weight,
+        }
+    }
+
+    /// Checks the weight and the indices against the agent's action size.
+    pub fn validate(&self, act_dim: usize) -> Result<(), AgentError> {
+        positive("action_prior.weight", self.weight)?;
+        let mut seen = vec![false; act_dim];
+        if self.components.is_empty()
+            || self
+                .components
+                .iter()
+                .any(|&c| c >= act_dim || std::mem::replace(&mut seen[c], true))
+        {
+            return Err(AgentError::Config(format!(
+                "action_prior.components = {:?}: must name at least one, each distinct and < act_dim = {act_dim}",
+                self.components
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Action components that act only where an observation feature says so — the per-vehicle
@@ -227,6 +274,7 @@ impl Default for AgentConfig {
             updates_per_step: 1,
             grad_clip_norm: None,
             action_mask: None,
+            action_prior: None,
         }
     }
 }

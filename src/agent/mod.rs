@@ -16,7 +16,7 @@ pub mod run_dir;
 pub mod torch;
 pub mod train;
 
-pub use config::{AgentConfig, Algo};
+pub use config::{ActionPrior, AgentConfig, Algo};
 
 use crate::model::rng::Rng;
 use thiserror::Error;

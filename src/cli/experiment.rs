@@ -118,7 +118,7 @@ pub fn train_config(
     };
     let agent = args
         .knobs
-        .with_mask(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
+        .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
     let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(
@@ -540,6 +540,12 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         if args.knobs.mask_idle_directions {
             cmd.push("--mask-idle-directions".to_string());
         }
+        if args.knobs.route_prior_weight > 0.0 {
+            cmd.push(format!(
+                "--route-prior-weight {}",
+                args.knobs.route_prior_weight
+            ));
+        }
         cmd.extend(
             args.knobs
                 .set
@@ -893,6 +899,7 @@ mod tests {
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
                 mask_idle_directions: false,
+                route_prior_weight: 0.0,
             },
             quiet: true,
         };
@@ -934,6 +941,7 @@ mod tests {
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
                 mask_idle_directions: false,
+                route_prior_weight: 0.0,
             },
             quiet: true,
         };

@@ -1,7 +1,7 @@
 //! `agdrp train`: train DDPG or SAC on a scenario, with checkpoints and exact resume.
 
 use super::load_scenario;
-use crate::agent::config::ActionMask;
+use crate::agent::config::{ActionMask, ActionPrior};
 use crate::agent::policy_file::scenario_sha256;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
@@ -102,12 +102,18 @@ pub struct Knobs {
     /// (the agent's `action_mask`; docs/TRAINING.md). Off: every transition, the paper's way.
     #[arg(long)]
     pub mask_idle_directions: bool,
+    /// Per-vehicle, `residual` route decoding: weight of the actor's pull of the direction
+    /// outputs toward 0, i.e. toward Dijkstra on T̂ (the agent's `action_prior`;
+    /// docs/TRAINING.md). 0: no pull, the paper's way.
+    #[arg(long, default_value_t = 0.0)]
+    pub route_prior_weight: f64,
 }
 
 impl Knobs {
-    /// `agent` with `--mask-idle-directions` applied (an error for the central encoding, whose
-    /// direction outputs belong to every CV at once).
-    pub fn with_mask(
+    /// `agent` with `--mask-idle-directions` and `--route-prior-weight` applied. Both are
+    /// errors for the central encoding, whose direction outputs belong to every CV at once; the
+    /// prior also needs the residual decoding, the only one where 0 means an analytic route.
+    pub fn apply_to_agent(
         &self,
         mut agent: AgentConfig,
         encoding: EncodingKind,
@@ -117,6 +123,22 @@ impl Knobs {
                 bail!("--mask-idle-directions needs --encoding per-vehicle");
             }
             agent.action_mask = Some(ActionMask::per_vehicle_directions());
+        }
+        let w = self.route_prior_weight;
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--route-prior-weight {w}: must be finite and >= 0");
+        }
+        if w > 0.0 {
+            if encoding != EncodingKind::PerVehicle {
+                bail!("--route-prior-weight needs --encoding per-vehicle");
+            }
+            if self.route_decoding != RouteDecoding::Residual {
+                bail!(
+                    "--route-prior-weight needs --route-decoding residual (under {} a direction output of 0 is no router's choice)",
+                    self.route_decoding.name()
+                );
+            }
+            agent.action_prior = Some(ActionPrior::per_vehicle_directions(w));
         }
         Ok(agent)
     }
@@ -197,7 +219,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             agent.seed = args.seed;
             let agent = args
                 .knobs
-                .with_mask(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
+                .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
             let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(

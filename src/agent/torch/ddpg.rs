@@ -14,8 +14,9 @@
 use super::adam::Adam;
 use super::nets::{Critic, DeterministicActor};
 use super::{
-    collect_state, make_target, masked, prefixed_vars, restore_state, slice_to_tensor, soft_update,
-    td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
+    collect_state, make_target, masked, prefixed_vars, prior_penalty, restore_state,
+    slice_to_tensor, soft_update, td_target, tensor_to_named, tensor_to_vec, BatchTensors,
+    StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
 use crate::model::rng::Rng;
@@ -181,8 +182,13 @@ impl Agent for Ddpg {
         let critic_loss = self
             .critic_opt
             .minimize(&(&q - y).square().mean(Kind::Float));
-        let a_new = masked(&self.actor.forward(&b.obs), b.mask.as_ref().map(|m| &m.0));
+        let a = self.actor.forward(&b.obs);
+        let a_new = masked(&a, b.mask.as_ref().map(|m| &m.0));
         let actor_loss = -self.critic.forward(&b.obs, &a_new).mean(Kind::Float);
+        let actor_loss = match &self.cfg.action_prior {
+            Some(p) => actor_loss + prior_penalty(p, &a),
+            None => actor_loss,
+        };
         let actor_loss = self.actor_opt.minimize(&actor_loss);
         soft_update(&self.critic_target_vs, &self.critic_vs, self.cfg.tau);
         soft_update(&self.actor_target_vs, &self.actor_vs, self.cfg.tau);

@@ -1,10 +1,13 @@
-//! [`ActionMask`] on tensors: which action components count in which rows of a batch.
+//! [`ActionMask`] and [`ActionPrior`] on tensors: which action components count in which rows
+//! of a batch, and the actor's pull of some components toward 0.
 //!
 //! The per-vehicle encoding's direction scores act only for a CV deciding a next hop; the
 //! agents zero them elsewhere before every critic and leave them out of SAC's entropy terms
-//! (config docs of [`ActionMask`]).
+//! (config docs of [`ActionMask`]). Under the residual route decoding a direction score of 0
+//! is the analytic router's choice; the prior pulls the scores there (config docs of
+//! [`ActionPrior`]).
 
-use crate::agent::config::ActionMask;
+use crate::agent::config::{ActionMask, ActionPrior};
 use tch::{Kind, Tensor};
 
 /// An [`ActionMask`] as weights `[n, act_dim]` for observations `obs` `[n, obs_dim]`: 1 for a
@@ -31,6 +34,18 @@ pub(crate) fn masked(x: &Tensor, weights: Option<&Tensor>) -> Tensor {
         Some(w) => x * w,
         None => x.shallow_clone(),
     }
+}
+
+/// The actor-loss term of `prior` for actions `a` `[n, act_dim]`: `weight · mean_rows Σ_c a_c²`
+/// over every row (a scalar).
+pub(crate) fn prior_penalty(prior: &ActionPrior, a: &Tensor) -> Tensor {
+    let idx: Vec<i64> = prior.components.iter().map(|&c| c as i64).collect();
+    let idx = Tensor::from_slice(&idx).to_device(a.device());
+    a.index_select(1, &idx)
+        .square()
+        .sum_dim_intlist(-1, false, Kind::Float)
+        .mean(Kind::Float)
+        * prior.weight
 }
 
 #[cfg(test)]
@@ -151,6 +166,88 @@ mod tests {
                 components,
             });
             assert!(e.contains("action_mask.components"), "{e}");
+        }
+    }
+
+    #[test]
+    fn the_prior_penalty_is_its_weight_times_the_row_mean_of_its_squared_components() {
+        let p = ActionPrior {
+            components: vec![0, 2],
+            weight: 2.0,
+        };
+        let a = Tensor::from_slice(&[0.5f32, 1.0, -2.0, 0.0, 3.0, 1.0]).view([2, 3]);
+        // Rows: 0.25 + 4 and 0 + 1; mean 2.625; times 2.
+        let got = prior_penalty(&p, &a).double_value(&[]);
+        assert!((got - 5.25).abs() < 1e-6, "{got}");
+    }
+
+    /// Mean |a_0|, |a_1| of the acting policy on `b`'s states after `n` updates on `b`.
+    fn mean_abs_actions(cfg: &AgentConfig, b: &Batch, n: usize) -> [f32; 2] {
+        let mut a = build_agent(cfg, 3, 2, Device::Cpu).unwrap();
+        let mut rng = Rng::new(5, 0);
+        for _ in 0..n {
+            a.update(b, &mut rng);
+        }
+        let act = a.act(&b.obs, b.n, false, &mut rng);
+        [0, 1].map(|c| (0..b.n).map(|i| act[i * 2 + c].abs()).sum::<f32>() / b.n as f32)
+    }
+
+    #[test]
+    fn the_prior_pulls_its_component_of_the_acting_policy_toward_zero_and_not_the_other() {
+        for algo in [Algo::Sac, Algo::Ddpg] {
+            // Terminal rows whose reward grows with both components alike.
+            let mut b = random_batch(&mut Rng::new(3, 0), 16, 3, 2, 1.0);
+            for i in 0..16 {
+                b.rew[i] = 20.0 * (b.act[i * 2] + b.act[i * 2 + 1]);
+            }
+            // Fast learning rates, so that 200 updates move the actor well away from 0.
+            let free = AgentConfig {
+                actor_lr: 3e-3,
+                critic_lr: 3e-3,
+                ..tiny(algo)
+            };
+            let pulled = AgentConfig {
+                action_prior: Some(ActionPrior {
+                    components: vec![0],
+                    weight: 200.0,
+                }),
+                ..free.clone()
+            };
+            let [free0, free1] = mean_abs_actions(&free, &b, 200);
+            let [pulled0, pulled1] = mean_abs_actions(&pulled, &b, 200);
+            // The critic alone drives both to the bound; the pull (slope 2·200·a against the
+            // critic's 20) holds a_0 near 0 and leaves a_1 alone.
+            assert!(free0 > 0.8 && free1 > 0.8, "{algo}: {free0} {free1}");
+            assert!(pulled0 < 0.1, "{algo}: a_0 {pulled0}");
+            assert!(pulled1 > 0.8, "{algo}: a_1 {pulled1}");
+        }
+    }
+
+    #[test]
+    fn a_prior_that_does_not_fit_the_agent_is_refused_naming_the_field() {
+        let bad = |p: ActionPrior| {
+            let cfg = AgentConfig {
+                action_prior: Some(p),
+                ..tiny(Algo::Ddpg)
+            };
+            build_agent(&cfg, 3, 2, Device::Cpu)
+                .err()
+                .unwrap()
+                .to_string()
+        };
+        for weight in [0.0, -1.0, f64::NAN] {
+            let e = bad(ActionPrior {
+                components: vec![0],
+                weight,
+            });
+            assert!(e.contains("action_prior.weight"), "{e}");
+        }
+        for components in [vec![2], vec![0, 0], vec![]] {
+            let e = bad(ActionPrior {
+                components,
+                weight: 1.0,
+            });
+            assert!(e.contains("action_prior.components"), "{e}");
         }
     }
 }

@@ -30,7 +30,7 @@ pub mod nets;
 pub mod sac;
 
 pub use ddpg::Ddpg;
-pub(crate) use mask::{mask_weights, masked};
+pub(crate) use mask::{mask_weights, masked, prior_penalty};
 pub use sac::Sac;
 
 use super::config::ActionMask;
@@ -56,6 +56,9 @@ pub fn build_agent(
     }
     if let Some(m) = &cfg.action_mask {
         m.validate(obs_dim, act_dim)?;
+    }
+    if let Some(p) = &cfg.action_prior {
+        p.validate(act_dim)?;
     }
     tch::manual_seed(cfg.seed as i64);
     Ok(match cfg.algo {

@@ -20,9 +20,9 @@
 use super::adam::Adam;
 use super::nets::{Critic, GaussianActor, ValueNet};
 use super::{
-    collect_state, make_target, normal_noise, prefixed_vars, restore_state, slice_to_tensor,
-    soft_update, sorted_vars, td_target, tensor_to_named, tensor_to_vec, BatchTensors,
-    StateTensors,
+    collect_state, make_target, normal_noise, prefixed_vars, prior_penalty, restore_state,
+    slice_to_tensor, soft_update, sorted_vars, td_target, tensor_to_named, tensor_to_vec,
+    BatchTensors, StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
 use crate::model::rng::Rng;
@@ -344,9 +344,13 @@ impl Agent for Sac {
         let q_new = self.critics[0]
             .forward(&b.obs, &a_new)
             .minimum(&self.critics[1].forward(&b.obs, &a_new));
-        let actor_loss = self
-            .actor_opt
-            .minimize(&(&logp * alpha - &q_new).mean(Kind::Float));
+        let actor_loss = (&logp * alpha - &q_new).mean(Kind::Float);
+        let actor_loss = match &self.cfg.action_prior {
+            // On the action the policy acts with, tanh(μ): the draw's spread is the entropy's.
+            Some(p) => actor_loss + prior_penalty(p, &self.actor.deterministic(&b.obs)),
+            None => actor_loss,
+        };
+        let actor_loss = self.actor_opt.minimize(&actor_loss);
         let logp = logp.detach();
         let value_loss = match &mut self.boot {
             Bootstrap::Value { net, opt, .. } => {
