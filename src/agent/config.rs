@@ -153,9 +153,9 @@ pub struct AgentConfig {
 /// `weight · mean_rows Σ_c a_c²` — `a` the action the policy acts with (DDPG's output, SAC's
 /// tanh(μ)). Under the per-vehicle `residual` route decoding an output of 0 routes like
 /// Dijkstra on T̂, so this is a prior-anchored (KL-style) regulariser for a residual policy:
-/// the learned router departs from its prior only where the critic's slope outweighs the pull.
-/// It answers what the route audit measured on `congested`: unregularised heads depart at
-/// 22–28% of hops, almost never to a truly cheaper one (docs/RESULTS.md).
+/// a learned output must be worth a critic slope of `2·weight·a`. Why: on `congested` the
+/// unregularised routing heads' departures from Dijkstra on T̂ went almost never to a truly
+/// cheaper hop (docs/RESULTS.md, which also measures the pull).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ActionPrior {
