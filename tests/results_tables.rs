@@ -198,3 +198,37 @@ fn the_route_audit_of_the_oracle_is_what_the_simulator_gives_today() {
         "seed 1003's oracle run changed"
     );
 }
+
+#[test]
+fn the_route_prior_table_is_reproduced_from_the_committed_files() {
+    let p = "docs/results/congested-prior";
+    let o = paired(&[
+        format!("agdrp={p}/sac-agdrp-w0.3-s1-eval-1001-1015.json"),
+        format!("tt={p}/sac-travel-time-w0.3-s1-eval-1001-1015.json"),
+        "--".into(),
+        "agdrp,tt".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("474.37 ± 47.71"), "{out}");
+    assert!(out.contains("agdrp − tt: +76.63 ± 67.00 s"), "{out}");
+    let results =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
+            .expect("docs/RESULTS.md");
+    assert!(results.contains("| 474.37 ± 47.71 "), "the table row");
+    assert!(results.contains("+76.6 ± 67.0 s"), "the paired difference");
+    // W = 3: the seed-1 AGDRP run (evaluated in two halves) against its travel-time twin.
+    let o = paired(&[
+        format!("agdrp={p}/sac-agdrp-w3-s1-eval-1001-1008.json"),
+        format!("agdrp={p}/sac-agdrp-w3-s1-eval-1009-1015.json"),
+        format!("tt={p}/sac-travel-time-w3-s1-eval-1001-1015.json"),
+        "--".into(),
+        "agdrp,tt".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("390.32 ± 67.40"), "{out}");
+    assert!(out.contains("agdrp − tt: -26.62 ± 62.06 s"), "{out}");
+    assert!(results.contains("| 390.32 ± 67.40 "), "the W = 3 row");
+    assert!(results.contains("−26.6 ± 62.1 s"), "the W = 3 difference");
+}
