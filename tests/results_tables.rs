@@ -19,6 +19,12 @@ fn paired(args: &[String]) -> Output {
         .expect("python3 runs scripts/paired.py")
 }
 
+/// docs/RESULTS.md as committed.
+fn results_md() -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
+        .expect("docs/RESULTS.md")
+}
+
 fn shipped_and_oracle() -> Vec<String> {
     vec![
         format!("shipped={M}/shipped-1001-1003.json"),
@@ -46,9 +52,7 @@ fn the_shipped_policys_congested_figures_in_results_are_reproduced_from_the_comm
         out.contains("shipped − oracle: +33.83 ± 52.06 s (+9.8%), lower on 3 of 15"),
         "{out}"
     );
-    let results =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
-            .expect("docs/RESULTS.md");
+    let results = results_md();
     assert!(results.contains(row), "RESULTS.md no longer shows the row");
     assert!(
         results.contains("+33.8 ± 52.1 s"),
@@ -111,7 +115,7 @@ fn the_gap_decomposition_is_what_the_simulator_gives_today_and_what_results_show
             "{variant} {policy}: seed 1003 no longer gives the committed run"
         );
     }
-    let results = std::fs::read_to_string(root.join("docs/RESULTS.md")).expect("RESULTS.md");
+    let results = results_md();
     for (variant, printed, shown) in [
         (
             "congested-kappa0",
@@ -156,9 +160,7 @@ fn the_sac_agents_heads_table_is_reproduced_from_the_committed_files() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("498.82 ± 52.46"), "{out}");
     assert!(out.contains("routes − own: -10.70 ± 33.45 s"), "{out}");
-    let results =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
-            .expect("docs/RESULTS.md");
+    let results = results_md();
     assert!(results.contains("| 498.82 ± 52.46 |"), "the table row");
     assert!(results.contains("−10.7 ± 33.5"), "the paired difference");
 }
@@ -212,9 +214,7 @@ fn the_route_prior_table_is_reproduced_from_the_committed_files() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(out.contains("474.37 ± 47.71"), "{out}");
     assert!(out.contains("agdrp − tt: +76.63 ± 67.00 s"), "{out}");
-    let results =
-        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/RESULTS.md"))
-            .expect("docs/RESULTS.md");
+    let results = results_md();
     assert!(results.contains("| 474.37 ± 47.71 "), "the table row");
     assert!(results.contains("+76.6 ± 67.0 s"), "the paired difference");
     // W = 3: the seed-1 AGDRP run (evaluated in two halves) against its travel-time twin.

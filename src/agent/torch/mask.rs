@@ -78,6 +78,14 @@ mod tests {
         b
     }
 
+    /// The error `build_agent` refuses `cfg` with (obs 3, act 2).
+    fn refusal(cfg: AgentConfig) -> String {
+        build_agent(&cfg, 3, 2, Device::Cpu)
+            .err()
+            .expect("the config is refused")
+            .to_string()
+    }
+
     /// The agent's state after three updates on `b` from a fixed seed.
     fn trained(cfg: &AgentConfig, b: &Batch) -> Vec<NamedArray> {
         let mut a = build_agent(cfg, 3, 2, Device::Cpu).unwrap();
@@ -146,14 +154,10 @@ mod tests {
     #[test]
     fn a_mask_that_does_not_fit_the_agent_is_refused_naming_the_field() {
         let bad = |m: ActionMask| {
-            let cfg = AgentConfig {
+            refusal(AgentConfig {
                 action_mask: Some(m),
                 ..tiny(Algo::Sac)
-            };
-            build_agent(&cfg, 3, 2, Device::Cpu)
-                .err()
-                .unwrap()
-                .to_string()
+            })
         };
         let e = bad(ActionMask {
             flag_feature: 3,
@@ -226,14 +230,10 @@ mod tests {
     #[test]
     fn a_prior_that_does_not_fit_the_agent_is_refused_naming_the_field() {
         let bad = |p: ActionPrior| {
-            let cfg = AgentConfig {
+            refusal(AgentConfig {
                 action_prior: Some(p),
                 ..tiny(Algo::Ddpg)
-            };
-            build_agent(&cfg, 3, 2, Device::Cpu)
-                .err()
-                .unwrap()
-                .to_string()
+            })
         };
         for weight in [0.0, -1.0, f64::NAN] {
             let e = bad(ActionPrior {
