@@ -231,4 +231,14 @@ fn the_route_prior_table_is_reproduced_from_the_committed_files() {
     assert!(out.contains("agdrp − tt: -26.62 ± 62.06 s"), "{out}");
     assert!(results.contains("| 390.32 ± 67.40 "), "the W = 3 row");
     assert!(results.contains("−26.6 ± 62.1 s"), "the W = 3 difference");
+    let o = paired(&[
+        format!("agdrp={p}/sac-agdrp-w3-s201-eval-1001-1015.json"),
+        format!("tt={p}/sac-travel-time-w3-s201-eval-1001-1008.json"),
+        format!("tt={p}/sac-travel-time-w3-s201-eval-1009-1015.json"),
+        "--".into(),
+        "agdrp,tt".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("agdrp − tt: +3.87 ± 48.72 s"), "{out}");
+    assert!(results.contains("+3.9 ± 48.7 s"), "the seed-201 difference");
 }
