@@ -259,3 +259,91 @@ async fn a_policy_over_its_latency_budget_falls_back_to_the_router_and_is_counte
     assert_eq!(n, fell_back as f64, "{line}");
     server.shutdown().await;
 }
+
+/// Trains a one-episode per-vehicle DDPG policy on `tiny` with `route` as its next-hop
+/// decoding, through the real binary, into `dir`.
+fn train_tiny_policy(dir: &std::path::Path, route: &str) -> PathBuf {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args([
+            "train",
+            "--algo",
+            "ddpg",
+            "--encoding",
+            "per-vehicle",
+            "--scenario",
+            "tiny",
+            "--episodes",
+            "1",
+            "--steps-per-episode",
+            "100",
+            "--quiet",
+            "--device",
+            "cpu",
+            "--set",
+            "ddpg_actor_hidden=[16]",
+            "--set",
+            "ddpg_critic_hidden=[16]",
+            "--set",
+            "warmup_steps=20",
+            "--route-decoding",
+            route,
+            "--out",
+        ])
+        .arg(dir)
+        .output()
+        .expect("run agdrp train");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir.join("policy.safetensors")
+}
+
+/// A policy whose residual base is `aoi-aware` is swapped in over the shipped (T̂-based) one:
+/// the server shows its decoding with its λ and its hops bring a vehicle home; swapping back
+/// works too (the server's per-slot route costs follow the policy's decoding).
+#[tokio::test]
+async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_routes_home() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = train_tiny_policy(&tmp.path().join("aoi"), "residual-aoi-aware:8");
+    let server = start(|_| {}).await;
+    let mut a = server.admin().await;
+    let info = set_policy(&mut a, file.to_str().unwrap()).await.unwrap();
+    assert_eq!(
+        (info.kind.as_str(), info.route_decoding.as_str()),
+        ("learned", "residual-aoi-aware:8")
+    );
+    let mut c = server.client().await;
+    attach(&mut c, "car-9").await;
+    let mut at = "r0c0".to_string();
+    let mut hops = 0;
+    loop {
+        let h = within(c.next_hop(pb::NextHopRequest {
+            vehicle_id: "car-9".into(),
+            at: at.clone(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+        if h.arrived {
+            break;
+        }
+        assert_eq!(h.policy, info.name, "the learned policy answered: {h:?}");
+        at = h.next_intersection;
+        hops += 1;
+        assert!(hops <= 30, "still not home after {hops} hops, at {at}");
+    }
+    let back = set_policy(&mut a, shipped().to_str().unwrap())
+        .await
+        .unwrap();
+    assert_eq!(back.route_decoding, "residual");
+    attach(&mut c, "car-10").await;
+    let h = hop(&mut c, "car-10").await.unwrap();
+    assert_eq!(h.policy, "sac-agdrp-per-vehicle");
+    assert!(
+        ["r0c1", "r1c0"].contains(&h.next_intersection.as_str()),
+        "{h:?}"
+    );
+    server.shutdown().await;
+}

@@ -516,6 +516,65 @@ fn route_prior_weight_is_saved_with_the_run_and_refused_where_zero_routes_nowher
 }
 
 #[test]
+fn a_residual_aoi_aware_policy_keeps_its_penalty_in_its_file_and_a_bad_one_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("aoi-base");
+    train(
+        &dir,
+        "ddpg",
+        "per-vehicle",
+        "1",
+        &[
+            "--route-decoding",
+            "residual-aoi-aware:8",
+            "--route-prior-weight",
+            "0.5",
+        ],
+    );
+    let cfg: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    assert_eq!(
+        cfg["route_decoding"],
+        serde_json::json!({ "residual-aoi-aware": 8.0 })
+    );
+    let policy = dir.join("policy.safetensors");
+    let out = ok(agdrp(&[
+        "evaluate",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--seeds",
+        "1..2",
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["per_seed"].as_array().map(Vec::len), Some(2), "{v}");
+    for (spec, says) in [
+        ("residual-aoi-aware", "needs its penalty"),
+        ("residual-aoi-aware:0", "> 0"),
+        ("residual-aoi-aware:much", "not a number"),
+    ] {
+        let out = tmp.path().join("refused");
+        let e = err(agdrp(&[
+            "train",
+            "--scenario",
+            "tiny",
+            "--quiet",
+            "--route-decoding",
+            spec,
+            "--out",
+            out.to_str().unwrap(),
+        ]));
+        assert!(
+            e.contains(says) && e.contains("route-decoding"),
+            "{spec}: {e}"
+        );
+        assert!(!out.exists(), "nothing written for {spec}");
+    }
+}
+
+#[test]
 fn the_route_audit_counts_departures_from_dijkstra_and_changes_nothing_else() {
     let eval = |extra: &[&str]| -> serde_json::Value {
         let mut args = vec![

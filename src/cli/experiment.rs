@@ -535,7 +535,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--idle-transitions {}", args.knobs.idle_transitions),
             format!("--aoi-credit {}", args.knobs.aoi_credit),
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
-            format!("--route-decoding {}", args.knobs.route_decoding.name()),
+            format!("--route-decoding {}", args.knobs.route_decoding),
         ]);
         if args.knobs.mask_idle_directions {
             cmd.push("--mask-idle-directions".to_string());

@@ -95,16 +95,17 @@ pub struct Knobs {
     pub rb_decoding: RbDecoding,
     /// Per-vehicle: how the direction outputs pick a next hop: `residual` (a learned e^{±1}
     /// correction to Dijkstra on T̂; measured against the paper's `argmax` in
-    /// docs/RESULTS.md) or `argmax`.
+    /// docs/RESULTS.md), `residual-aoi-aware:LAMBDA` (the same correction to the `aoi-aware`
+    /// router at penalty LAMBDA) or `argmax`.
     #[arg(long, default_value = "residual")]
     pub route_decoding: RouteDecoding,
     /// Per-vehicle: train the direction outputs only on transitions of CVs deciding a next hop
     /// (the agent's `action_mask`; docs/TRAINING.md). Off: every transition, the paper's way.
     #[arg(long)]
     pub mask_idle_directions: bool,
-    /// Per-vehicle, `residual` route decoding: weight of the actor's pull of the direction
-    /// outputs toward 0, i.e. toward Dijkstra on T̂ (the agent's `action_prior`;
-    /// docs/TRAINING.md). 0: no pull, the paper's way.
+    /// Per-vehicle, a residual route decoding: weight of the actor's pull of the direction
+    /// outputs toward 0, i.e. toward the decoding's base router (Dijkstra on T̂ or
+    /// `aoi-aware`; the agent's `action_prior`; docs/TRAINING.md). 0: no pull, the paper's way.
     #[arg(long, default_value_t = 0.0)]
     pub route_prior_weight: f64,
 }
@@ -132,10 +133,10 @@ impl Knobs {
             if encoding != EncodingKind::PerVehicle {
                 bail!("--route-prior-weight needs --encoding per-vehicle");
             }
-            if self.route_decoding != RouteDecoding::Residual {
+            if !self.route_decoding.is_residual() {
                 bail!(
-                    "--route-prior-weight needs --route-decoding residual (under {} a direction output of 0 is no router's choice)",
-                    self.route_decoding.name()
+                    "--route-prior-weight needs a residual --route-decoding (under {} a direction output of 0 is no router's choice)",
+                    self.route_decoding
                 );
             }
             agent.action_prior = Some(ActionPrior::per_vehicle_directions(w));

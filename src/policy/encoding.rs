@@ -386,8 +386,9 @@ pub fn decode_per_vehicle(
         "per-vehicle actor output"
     );
     action.clear();
-    if dec.route.kind() == RouteDecoding::Residual && waiting.iter().any(Option::is_some) {
-        dec.route.begin_slot(estimates);
+    if dec.route.kind().is_residual() && waiting.iter().any(Option::is_some) {
+        dec.route
+            .begin_slot(obs.network, estimates, obs.bs.config().slot_s);
     }
     let n = obs.bs.vehicles().len();
     let mut priority = vec![f64::NEG_INFINITY; n];
@@ -606,21 +607,28 @@ mod tests {
         assert_eq!(Encoder::central_act_dim(40, 10), 560);
     }
 
-    #[test]
-    fn a_zero_actor_under_residual_decoding_routes_like_the_travel_time_router() {
+    /// Under each residual decoding, an actor that outputs 0 hops exactly like its analytic
+    /// base router for 600 slots (`aoi-aware` at a λ unlike the scenario's, which the decoding
+    /// must not read). Returns how many of those hops plain `residual` (Dijkstra on T̂) would
+    /// have picked differently, so a test can show its base is not T̂ in disguise.
+    fn assert_zero_actor_routes_like(route: RouteDecoding, router: &str, lambda: f64) -> usize {
         use crate::policy::Policy;
         let mut e = env();
         let mut router = crate::policy::analytic(
-            "travel-time",
+            router,
             "max-age-first",
             e.network(),
-            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            crate::policy::RouterParams {
+                aoi_penalty: lambda,
+            },
             1,
         )
         .unwrap();
-        let mut dec = PerVehicleDecoding::new(RbDecoding::AoiWeighted, RouteDecoding::Residual);
+        let mut dec = PerVehicleDecoding::new(RbDecoding::AoiWeighted, route);
+        let mut plain = PerVehicleDecoding::new(RbDecoding::AoiWeighted, RouteDecoding::Residual);
         let mut enc = Encoder::new(e.network(), 30.0, 4.0);
-        let (mut a, mut decided) = (Action::default(), 0);
+        let (mut a, mut b, mut decided, mut unlike_plain) =
+            (Action::default(), Action::default(), 0, 0);
         for _ in 0..600 {
             let obs = e.observation();
             enc.refresh(&obs);
@@ -635,14 +643,43 @@ mod tests {
                 &mut dec,
                 &mut a,
             );
+            let est = enc.estimates();
+            decode_per_vehicle(&obs, est, &rows, &waiting, &zeros, &mut plain, &mut b);
             let mut want = router.act(&obs).unwrap().next_hops;
             want.sort_by_key(|h| h.vehicle.0);
             a.next_hops.sort_by_key(|h| h.vehicle.0);
-            assert_eq!(a.next_hops, want);
+            b.next_hops.sort_by_key(|h| h.vehicle.0);
+            assert_eq!(a.next_hops, want, "{route}");
             decided += a.next_hops.len();
+            unlike_plain += a
+                .next_hops
+                .iter()
+                .zip(&b.next_hops)
+                .filter(|(x, y)| x != y)
+                .count();
             e.step(&a).unwrap();
         }
         assert!(decided > 20, "only {decided} next hops in 600 slots");
+        unlike_plain
+    }
+
+    #[test]
+    fn a_zero_actor_under_residual_decoding_routes_like_the_travel_time_router() {
+        assert_eq!(
+            assert_zero_actor_routes_like(RouteDecoding::Residual, "travel-time", 0.5),
+            0
+        );
+    }
+
+    #[test]
+    fn a_zero_actor_under_residual_aoi_aware_decoding_routes_like_the_aoi_aware_router() {
+        let lambda = crate::policy::route_decoding::AoiPenalty::new(8.0).unwrap();
+        let unlike = assert_zero_actor_routes_like(
+            RouteDecoding::ResidualAoiAware(lambda),
+            "aoi-aware",
+            8.0,
+        );
+        assert!(unlike > 0, "the aoi-aware base never left Dijkstra on T̂");
     }
 
     #[test]

@@ -10,12 +10,60 @@
 //!   stale. It is residual policy learning (Silver et al. 2018, "Residual Policy Learning"),
 //!   the routing counterpart of the `aoi-weighted` RB decoding: a learned router starts from a
 //!   router that brings every CV home instead of from a random walk.
+//! - `residual-aoi-aware:λ`: the same correction on top of the `aoi-aware` router instead —
+//!   the link cost is `T̂_l · (1 + λ · A_l·slot_s / ft_l)` (`policy::routers`), so an actor
+//!   that outputs 0 routes like `aoi-aware` at this λ. λ belongs to the policy (saved in its
+//!   file), not to the scenario's `policy.aoi_penalty`: the learned correction was trained
+//!   against this base.
 //!
 //! Pure: no I/O, no tch. The per-destination distances are computed once per slot and cached.
 
 use crate::model::routing::DistCache;
 use crate::model::{Direction, IntersectionId, LinkEstimate, Network};
 use serde::{Deserialize, Serialize};
+
+/// The `aoi-aware` penalty λ of a `residual-aoi-aware` decoding: finite and > 0 (λ = 0 is
+/// `residual`). Compared by value; NaN cannot be built, so equality is total.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+#[serde(try_from = "f64", into = "f64")]
+pub struct AoiPenalty(f64);
+
+impl AoiPenalty {
+    pub fn new(lambda: f64) -> Result<Self, String> {
+        if lambda.is_finite() && lambda > 0.0 {
+            Ok(AoiPenalty(lambda))
+        } else {
+            Err(format!(
+                "the residual-aoi-aware penalty must be finite and > 0, got {lambda} (0 is `residual`)"
+            ))
+        }
+    }
+
+    pub fn get(self) -> f64 {
+        self.0
+    }
+}
+
+impl TryFrom<f64> for AoiPenalty {
+    type Error = String;
+    fn try_from(v: f64) -> Result<Self, String> {
+        AoiPenalty::new(v)
+    }
+}
+
+impl From<AoiPenalty> for f64 {
+    fn from(p: AoiPenalty) -> f64 {
+        p.0
+    }
+}
+
+impl PartialEq for AoiPenalty {
+    fn eq(&self, other: &Self) -> bool {
+        self.0.to_bits() == other.0.to_bits()
+    }
+}
+
+impl Eq for AoiPenalty {}
 
 /// Which next-hop decoding a per-vehicle policy uses (saved in its policy file).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -27,14 +75,57 @@ pub enum RouteDecoding {
     Argmax,
     /// `argmin c_l · e^{−o_l}` with `c_l` the T̂ route cost through `l` (module docs).
     Residual,
+    /// `residual` with `c_l` the `aoi-aware` route cost at this λ (module docs).
+    ResidualAoiAware(AoiPenalty),
 }
 
 impl RouteDecoding {
-    /// The CLI and file name of the decoding.
+    /// The decoding's family name (`argmax`, `residual`, `residual-aoi-aware`); `Display`
+    /// adds the λ.
     pub fn name(self) -> &'static str {
         match self {
             RouteDecoding::Argmax => "argmax",
             RouteDecoding::Residual => "residual",
+            RouteDecoding::ResidualAoiAware(_) => "residual-aoi-aware",
+        }
+    }
+
+    /// Whether the scores correct an analytic router (an output of 0 is that router's hop).
+    pub fn is_residual(self) -> bool {
+        !matches!(self, RouteDecoding::Argmax)
+    }
+
+    /// The link costs the residual decodings route on, from the slot's estimates (`out` is
+    /// cleared first; left empty under `argmax`). Negative estimates count as 0.
+    pub fn link_costs(
+        self,
+        net: &Network,
+        estimates: &[LinkEstimate],
+        slot_s: f64,
+        out: &mut Vec<f64>,
+    ) {
+        out.clear();
+        match self {
+            RouteDecoding::Argmax => {}
+            RouteDecoding::Residual => {
+                out.extend(estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+            }
+            RouteDecoding::ResidualAoiAware(lambda) => {
+                let lambda = lambda.get();
+                out.extend(estimates.iter().zip(net.links()).map(|(e, l)| {
+                    e.travel_time_s.max(0.0)
+                        * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
+                }));
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for RouteDecoding {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            RouteDecoding::ResidualAoiAware(l) => write!(f, "residual-aoi-aware:{}", l.get()),
+            other => f.write_str(other.name()),
         }
     }
 }
@@ -45,9 +136,21 @@ impl std::str::FromStr for RouteDecoding {
         match s {
             "argmax" => Ok(RouteDecoding::Argmax),
             "residual" => Ok(RouteDecoding::Residual),
-            _ => Err(format!(
-                "unknown route decoding {s:?} (expected argmax or residual)"
-            )),
+            "residual-aoi-aware" => Err(
+                "residual-aoi-aware needs its penalty: residual-aoi-aware:LAMBDA (e.g. residual-aoi-aware:8)"
+                    .into(),
+            ),
+            _ => match s.strip_prefix("residual-aoi-aware:") {
+                Some(l) => {
+                    let lambda: f64 = l.parse().map_err(|_| {
+                        format!("residual-aoi-aware penalty {l:?} is not a number")
+                    })?;
+                    AoiPenalty::new(lambda).map(RouteDecoding::ResidualAoiAware)
+                }
+                None => Err(format!(
+                    "unknown route decoding {s:?} (expected argmax, residual or residual-aoi-aware:LAMBDA)"
+                )),
+            },
         }
     }
 }
@@ -73,11 +176,33 @@ impl RouteDecoder {
         self.kind
     }
 
-    /// Starts a slot: `estimates` are the BS's link estimates the slot's encoding used.
-    pub fn begin_slot(&mut self, estimates: &[LinkEstimate]) {
-        self.cost.clear();
-        self.cost.extend(estimates.iter().map(|e| e.travel_time_s));
+    /// Starts a slot: `estimates` are the BS's link estimates the slot's encoding used,
+    /// `slot_s` the slot length (the `aoi-aware` cost's AoI is in slots).
+    pub fn begin_slot(&mut self, net: &Network, estimates: &[LinkEstimate], slot_s: f64) {
+        self.kind.link_costs(net, estimates, slot_s, &mut self.cost);
         self.dist.reset();
+    }
+
+    /// The residual route cost through each direction out of `at` for a CV bound for `dest`
+    /// ([`direction_costs`] on this slot's costs), for a caller that picks later (the server
+    /// infers off its cell lock). Needs a residual kind and [`RouteDecoder::begin_slot`].
+    pub fn direction_costs(
+        &mut self,
+        net: &Network,
+        at: IntersectionId,
+        dest: IntersectionId,
+    ) -> [f64; 4] {
+        assert!(
+            self.kind.is_residual(),
+            "direction costs of a residual decoding"
+        );
+        assert_eq!(
+            self.cost.len(),
+            net.num_links(),
+            "RouteDecoder::begin_slot not called"
+        );
+        let dist = self.dist.to(net, dest, &self.cost);
+        direction_costs(net, at, &self.cost, dist)
     }
 
     /// The next intersection for a CV at `at` bound for `dest` with direction scores
@@ -92,14 +217,8 @@ impl RouteDecoder {
     ) -> Option<IntersectionId> {
         match self.kind {
             RouteDecoding::Argmax => super::encoding::masked_argmax(net, at, scores),
-            RouteDecoding::Residual => {
-                assert_eq!(
-                    self.cost.len(),
-                    net.num_links(),
-                    "RouteDecoder::begin_slot not called"
-                );
-                let dist = self.dist.to(net, dest, &self.cost);
-                let dir_cost = direction_costs(net, at, &self.cost, dist);
+            RouteDecoding::Residual | RouteDecoding::ResidualAoiAware(_) => {
+                let dir_cost = self.direction_costs(net, at, dest);
                 residual_pick(net, at, &dir_cost, scores)
             }
         }
@@ -188,7 +307,7 @@ mod tests {
             prop_assume!(t.len() == net.num_links());
             let est = estimates(&net, &t);
             let mut dec = RouteDecoder::new(RouteDecoding::Residual);
-            dec.begin_slot(&est);
+            dec.begin_slot(&net, &est, 0.1);
             let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
             let got = dec.next_hop(&net, at, dest, &[0.0; 4]);
             let mut sp = Dijkstra::default();
@@ -207,7 +326,7 @@ mod tests {
             let net = grid();
             prop_assume!(t.len() == net.num_links());
             let mut dec = RouteDecoder::new(RouteDecoding::Residual);
-            dec.begin_slot(&estimates(&net, &t));
+            dec.begin_slot(&net, &estimates(&net, &t), 0.1);
             let at = IntersectionId::from_index(at);
             let next = dec.next_hop(&net, at, IntersectionId::from_index(dest), &o)
                 .expect("every grid intersection has an out-link");
@@ -221,7 +340,7 @@ mod tests {
         let at = IntersectionId::from_index(12);
         let dest = IntersectionId::from_index(14);
         let mut dec = RouteDecoder::new(RouteDecoding::Residual);
-        dec.begin_slot(&estimates(&net, &vec![10.0; net.num_links()]));
+        dec.begin_slot(&net, &estimates(&net, &vec![10.0; net.num_links()]), 0.1);
         let east = net
             .link(net.outgoing_in(at, Direction::East).expect("east"))
             .to;
@@ -259,10 +378,60 @@ mod tests {
 
     #[test]
     fn names_round_trip_and_an_unknown_one_is_named() {
-        for k in [RouteDecoding::Argmax, RouteDecoding::Residual] {
-            assert_eq!(k.name().parse::<RouteDecoding>(), Ok(k));
+        let aoi = RouteDecoding::ResidualAoiAware(AoiPenalty::new(8.0).unwrap());
+        for k in [RouteDecoding::Argmax, RouteDecoding::Residual, aoi] {
+            assert_eq!(k.to_string().parse::<RouteDecoding>(), Ok(k));
         }
+        assert_eq!(aoi.to_string(), "residual-aoi-aware:8");
         let err = "dijkstra".parse::<RouteDecoding>().unwrap_err();
         assert!(err.contains("\"dijkstra\""), "{err}");
+    }
+
+    #[test]
+    fn a_residual_aoi_aware_decoding_without_a_usable_penalty_is_refused_by_name() {
+        for (s, says) in [
+            ("residual-aoi-aware", "needs its penalty"),
+            ("residual-aoi-aware:x", "\"x\" is not a number"),
+            ("residual-aoi-aware:0", "> 0"),
+            ("residual-aoi-aware:-2", "> 0"),
+            ("residual-aoi-aware:NaN", "finite"),
+            ("residual-aoi-aware:inf", "finite"),
+        ] {
+            let err = s.parse::<RouteDecoding>().unwrap_err();
+            assert!(err.contains(says), "{s}: {err}");
+        }
+    }
+
+    #[test]
+    fn the_decoding_is_stored_as_json_old_names_still_read_and_a_bad_penalty_is_refused() {
+        let aoi = RouteDecoding::ResidualAoiAware(AoiPenalty::new(2.5).unwrap());
+        let json = serde_json::to_string(&aoi).unwrap();
+        assert_eq!(json, r#"{"residual-aoi-aware":2.5}"#);
+        assert_eq!(serde_json::from_str::<RouteDecoding>(&json).unwrap(), aoi);
+        assert_eq!(
+            serde_json::from_str::<RouteDecoding>(r#""residual""#).unwrap(),
+            RouteDecoding::Residual
+        );
+        let err = serde_json::from_str::<RouteDecoding>(r#"{"residual-aoi-aware":-1.0}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("> 0"), "{err}");
+    }
+
+    #[test]
+    fn the_aoi_aware_cost_is_the_estimate_scaled_by_its_links_relative_unseen_time() {
+        let net = grid();
+        let mut est = estimates(&net, &vec![10.0; net.num_links()]);
+        est[3].aoi_sum_slots = 50.0; // 5 s unseen at 0.1 s slots
+        let ft = net.links()[3].free_flow_s;
+        let mut cost = Vec::new();
+        RouteDecoding::ResidualAoiAware(AoiPenalty::new(2.0).unwrap())
+            .link_costs(&net, &est, 0.1, &mut cost);
+        assert!((cost[3] - 10.0 * (1.0 + 2.0 * 5.0 / ft)).abs() < 1e-9);
+        assert!(cost.iter().enumerate().all(|(i, &c)| i == 3 || c == 10.0));
+        RouteDecoding::Residual.link_costs(&net, &est, 0.1, &mut cost);
+        assert!(cost.iter().all(|&c| c == 10.0));
+        RouteDecoding::Argmax.link_costs(&net, &est, 0.1, &mut cost);
+        assert!(cost.is_empty());
     }
 }

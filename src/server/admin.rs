@@ -79,9 +79,7 @@ pub fn to_pb(i: PolicyInfo) -> pb::PolicyInfo {
         note: i.note.unwrap_or_default(),
         loaded_at_ms: i.loaded_at_ms,
         budget_ms: i.budget_ms.unwrap_or(0.0),
-        route_decoding: i
-            .route_decoding
-            .map_or_else(String::new, |r| r.name().to_owned()),
+        route_decoding: i.route_decoding.map_or_else(String::new, |r| r.to_string()),
     }
 }
 

@@ -18,7 +18,7 @@ use super::state::{describe, Cell, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
 use crate::policy::encoding::{masked_argmax, PER_VEHICLE_OBS_DIM};
-use crate::policy::route_decoding::{direction_costs, residual_pick, RouteDecoding};
+use crate::policy::route_decoding::residual_pick;
 use crate::policy::{Decision, Observation};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -317,12 +317,7 @@ impl CellHandle {
             }
             if c.estimates.len() != net.num_links() {
                 // Before the first slot: estimate now.
-                c.bs.estimate_all(net, &mut c.estimates);
-                c.costs.clear();
-                c.costs
-                    .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
-                c.encoder.refresh_from(&c.estimates);
-                c.dist.reset();
+                c.refresh_estimates(net);
             }
             learned.as_ref().map(|w| {
                 let mut x = [0f32; PER_VEHICLE_OBS_DIM];
@@ -335,11 +330,11 @@ impl CellHandle {
                     estimates: Some(&c.estimates),
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
-                // The residual decoding's T̂ cost per direction, from this slot's distances.
-                let dir_cost = (w.route_decoding() == RouteDecoding::Residual).then(|| {
-                    let Cell { dist, costs, .. } = &mut *c;
-                    direction_costs(net, at, costs, dist.to(net, destination, costs))
-                });
+                // The residual decoding's base-router cost per direction, this slot's.
+                let kind = w.route_decoding();
+                let dir_cost = kind
+                    .is_residual()
+                    .then(|| c.direction_costs(net, kind, at, destination));
                 (x, dir_cost)
             })
         };

@@ -27,6 +27,41 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::Instant;
 use tokio::sync::mpsc;
 
+impl Cell {
+    /// Takes the BS's link estimates for the slot and resets everything derived from them.
+    pub fn refresh_estimates(&mut self, net: &Network) {
+        self.bs.estimate_all(net, &mut self.estimates);
+        self.costs.clear();
+        self.costs
+            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+        self.encoder.refresh_from(&self.estimates);
+        self.dist.reset();
+        self.route_fresh = false;
+    }
+
+    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
+    /// bound for `dest`, on this slot's estimates (re-begun when the slot or the kind changed:
+    /// a policy can be swapped while the server runs).
+    pub fn direction_costs(
+        &mut self,
+        net: &Network,
+        kind: crate::policy::route_decoding::RouteDecoding,
+        at: IntersectionId,
+        dest: IntersectionId,
+    ) -> [f64; 4] {
+        if self.route.kind() != kind {
+            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
+            self.route_fresh = false;
+        }
+        if !self.route_fresh {
+            let slot_s = self.bs.config().slot_s;
+            self.route.begin_slot(net, &self.estimates, slot_s);
+            self.route_fresh = true;
+        }
+        self.route.direction_costs(net, at, dest)
+    }
+}
+
 /// One grant as the vehicle's stream carries it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SlotGrant {
@@ -68,6 +103,11 @@ pub(super) struct Cell {
     pub costs: Vec<f64>,
     /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
     pub dist: DistCache,
+    /// The learned policy's residual route costs (its decoding's base router, e.g.
+    /// `aoi-aware` at the policy's λ), begun lazily for the slot's `estimates`.
+    pub route: crate::policy::route_decoding::RouteDecoder,
+    /// Whether `route` has begun the current `estimates` (cleared with every refresh).
+    pub route_fresh: bool,
     /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
     pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
@@ -173,6 +213,8 @@ impl CellHandle {
             estimates: Vec::new(),
             costs: Vec::new(),
             dist: DistCache::default(),
+            route: Default::default(),
+            route_fresh: false,
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
@@ -416,12 +458,7 @@ impl CellHandle {
         }
         c.started = true;
         let slot = c.bs.slot();
-        c.bs.estimate_all(&inner.network, &mut c.estimates);
-        c.costs.clear();
-        c.costs
-            .extend(c.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
-        c.encoder.refresh_from(&c.estimates);
-        c.dist.reset();
+        c.refresh_estimates(&inner.network);
         c.grants.clear();
         let obs = Observation {
             network: &inner.network,

@@ -54,8 +54,8 @@ pub struct PolicyView {
     pub loaded_at_ms: i64,
     /// Latency budget of one learned decision, in ms (null for analytic policies).
     pub budget_ms: Option<f64>,
-    /// How a learned policy's direction outputs pick the next hop: `residual` or `argmax`
-    /// (null for analytic policies).
+    /// How a learned policy's direction outputs pick the next hop: `residual`,
+    /// `residual-aoi-aware:λ` or `argmax` (null for analytic policies).
     #[schema(example = "residual")]
     pub route_decoding: Option<String>,
 }
@@ -348,7 +348,7 @@ impl CellHandle {
             note: info.note,
             loaded_at_ms: info.loaded_at_ms,
             budget_ms: info.budget_ms,
-            route_decoding: info.route_decoding.map(|r| r.name().to_owned()),
+            route_decoding: info.route_decoding.map(|r| r.to_string()),
         }
     }
 
