@@ -177,16 +177,10 @@ impl ActionPrior {
     /// Checks the weight and the indices against the agent's action size.
     pub fn validate(&self, act_dim: usize) -> Result<(), AgentError> {
         positive("action_prior.weight", self.weight)?;
-        let mut seen = vec![false; act_dim];
-        if self.components.is_empty()
-            || self
-                .components
-                .iter()
-                .any(|&c| c >= act_dim || std::mem::replace(&mut seen[c], true))
-        {
+        check_components("action_prior.components", &self.components, act_dim)?;
+        if self.components.is_empty() {
             return Err(AgentError::Config(format!(
-                "action_prior.components = {:?}: must name at least one, each distinct and < act_dim = {act_dim}",
-                self.components
+                "action_prior.components = []: must name at least one of the {act_dim} components"
             )));
         }
         Ok(())
@@ -228,15 +222,7 @@ impl ActionMask {
                 &format!("< obs_dim = {obs_dim}"),
             ));
         }
-        let mut seen = vec![false; act_dim];
-        for &c in &self.components {
-            if c >= act_dim || std::mem::replace(&mut seen[c], true) {
-                return Err(AgentError::Config(format!(
-                    "action_mask.components = {:?}: each must be distinct and < act_dim = {act_dim}",
-                    self.components
-                )));
-            }
-        }
+        check_components("action_mask.components", &self.components, act_dim)?;
         if self.components.is_empty() || self.components.len() == act_dim {
             return Err(AgentError::Config(format!(
                 "action_mask.components = {:?}: must name at least one and not all {act_dim} components",
@@ -358,6 +344,19 @@ fn non_negative(field: &str, v: f64) -> Result<(), AgentError> {
     } else {
         Err(bad(field, v, "finite and >= 0"))
     }
+}
+
+/// `components` (the config field `field`) are distinct indices below `act_dim`.
+fn check_components(field: &str, components: &[usize], act_dim: usize) -> Result<(), AgentError> {
+    let mut seen = vec![false; act_dim];
+    for &c in components {
+        if c >= act_dim || std::mem::replace(&mut seen[c], true) {
+            return Err(AgentError::Config(format!(
+                "{field} = {components:?}: each must be distinct and < act_dim = {act_dim}"
+            )));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
