@@ -27,41 +27,6 @@ use std::sync::{Arc, Mutex, MutexGuard, RwLock};
 use std::time::Instant;
 use tokio::sync::mpsc;
 
-impl Cell {
-    /// Takes the BS's link estimates for the slot and resets everything derived from them.
-    pub fn refresh_estimates(&mut self, net: &Network) {
-        self.bs.estimate_all(net, &mut self.estimates);
-        self.costs.clear();
-        self.costs
-            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
-        self.encoder.refresh_from(&self.estimates);
-        self.dist.reset();
-        self.route_fresh = false;
-    }
-
-    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
-    /// bound for `dest`, on this slot's estimates (re-begun when the slot or the kind changed:
-    /// a policy can be swapped while the server runs).
-    pub fn direction_costs(
-        &mut self,
-        net: &Network,
-        kind: crate::policy::route_decoding::RouteDecoding,
-        at: IntersectionId,
-        dest: IntersectionId,
-    ) -> [f64; 4] {
-        if self.route.kind() != kind {
-            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
-            self.route_fresh = false;
-        }
-        if !self.route_fresh {
-            let slot_s = self.bs.config().slot_s;
-            self.route.begin_slot(net, &self.estimates, slot_s);
-            self.route_fresh = true;
-        }
-        self.route.direction_costs(net, at, dest)
-    }
-}
-
 /// One grant as the vehicle's stream carries it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SlotGrant {
@@ -118,6 +83,41 @@ pub(super) struct Cell {
     pub free: VecDeque<(VehicleId, u64)>,
     pub started: bool,
     pub closed: bool,
+}
+
+impl Cell {
+    /// Takes the BS's link estimates for the slot and resets everything derived from them.
+    pub fn refresh_estimates(&mut self, net: &Network) {
+        self.bs.estimate_all(net, &mut self.estimates);
+        self.costs.clear();
+        self.costs
+            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+        self.encoder.refresh_from(&self.estimates);
+        self.dist.reset();
+        self.route_fresh = false;
+    }
+
+    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
+    /// bound for `dest`, on this slot's estimates (re-begun when the slot or the kind changed:
+    /// a policy can be swapped while the server runs).
+    pub fn direction_costs(
+        &mut self,
+        net: &Network,
+        kind: crate::policy::route_decoding::RouteDecoding,
+        at: IntersectionId,
+        dest: IntersectionId,
+    ) -> [f64; 4] {
+        if self.route.kind() != kind {
+            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
+            self.route_fresh = false;
+        }
+        if !self.route_fresh {
+            let slot_s = self.bs.config().slot_s;
+            self.route.begin_slot(net, &self.estimates, slot_s);
+            self.route_fresh = true;
+        }
+        self.route.direction_costs(net, at, dest)
+    }
 }
 
 /// Counters, readable at any time (`/metrics` exports them through [`super::metrics`]).
