@@ -242,3 +242,44 @@ fn the_route_prior_table_is_reproduced_from_the_committed_files() {
     assert!(out.contains("agdrp − tt: +3.87 ± 48.72 s"), "{out}");
     assert!(results.contains("+3.9 ± 48.7 s"), "the seed-201 difference");
 }
+
+#[test]
+fn the_aoi_aware_residual_table_is_reproduced_from_the_committed_files() {
+    let p = "docs/results/congested-aoi-base";
+    let g = "docs/results/gap-decomposition";
+    let o = paired(&[
+        format!("a1={p}/sac-agdrp-w3-s1-eval-1001-1015.json"),
+        format!("t1={p}/sac-travel-time-w3-s1-eval-1001-1015.json"),
+        format!("a201={p}/sac-agdrp-w3-s201-eval-1001-1015.json"),
+        format!("t201={p}/sac-travel-time-w3-s201-eval-1001-1015.json"),
+        format!("base={p}/aoi-aware8+max-age-first-eval-1001-1015.json"),
+        format!("oracle={g}/congested-oracle.json"),
+        "--".into(),
+        "a1,t1".into(),
+        "a201,t201".into(),
+        "t1,oracle".into(),
+        "a201,base".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = results_md();
+    for (row, text) in [
+        ("369.69 ± 58.86", "| 369.69 ± 58.86 / 100% "),
+        ("395.85 ± 41.54", "| 395.85 ± 41.54 / 100% "),
+        ("335.56 ± 43.31", "| 335.56 ± 43.31 / 100% "),
+        ("324.82 ± 41.08", "| 324.82 ± 41.08 / 100% "),
+        ("357.18 ± 36.04", "| 357.18 ± 36.04 / 100% "),
+    ] {
+        assert!(out.contains(row), "{row} in {out}");
+        assert!(results.contains(text), "the row {text:?}");
+    }
+    for (pair, text) in [
+        ("a1 − t1: +60.29 ± 33.82 s", "+60.3 ± 33.8 s"),
+        ("a201 − t201: -32.35 ± 29.01 s", "−32.4 ± 29.0 s"),
+        ("t1 − oracle: -8.92 ± 35.44 s", "−8.9 ± 35.4 s"),
+        ("a201 − base: -44.87 ± 35.18 s", "−44.9 ± 35.2 s"),
+    ] {
+        assert!(out.contains(pair), "{pair} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}

@@ -395,6 +395,38 @@ fn the_shipped_policy_loads_and_brings_every_paper_vehicle_home() {
     assert_eq!(v["arrived"], 40, "{v}");
 }
 
+/// The congested policy (docs/RESULTS.md, "A residual on the `aoi-aware` router") is a
+/// per-vehicle SAC-AGDRP policy whose next hops correct `aoi-aware` at λ = 8: its file says so,
+/// and like every per-vehicle policy it fits another scenario (noted, not refused).
+#[test]
+fn the_congested_policy_decodes_on_the_aoi_aware_router_and_runs_on_another_scenario() {
+    let file = "policies/sac-agdrp-per-vehicle-congested.safetensors";
+    let meta = agdrp::agent::policy_file::PolicyFile::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join(file),
+    )
+    .unwrap()
+    .meta;
+    assert_eq!(meta.scenario, "congested");
+    assert_eq!(meta.route_decoding.to_string(), "residual-aoi-aware:8");
+    let o = agdrp(&[
+        "simulate",
+        "--policy",
+        file,
+        "--scenario",
+        "tiny",
+        "--seed",
+        "1",
+        "--json",
+    ]);
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    let v: serde_json::Value = serde_json::from_str(&ok(o)).unwrap();
+    assert_eq!(v["arrival_rate"], 1.0, "{v}");
+    assert!(
+        stderr.contains("trained on scenario \"congested\""),
+        "{stderr}"
+    );
+}
+
 #[test]
 fn a_learned_policys_routing_or_rb_head_can_be_replaced_by_an_analytic_one() {
     let shipped = "policies/sac-agdrp-per-vehicle-paper.safetensors";
