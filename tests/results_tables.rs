@@ -283,3 +283,59 @@ fn the_aoi_aware_residual_table_is_reproduced_from_the_committed_files() {
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+/// Per-seed vehicle travel time of an evaluation file, by seed.
+fn per_seed_tt(path: &str) -> std::collections::BTreeMap<u64, f64> {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(file).expect("committed file")).unwrap();
+    v["per_seed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["seed"].as_u64().unwrap(),
+                r["mean_vehicle_travel_time_s"].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn the_congested_policys_fresh_seed_figures_are_reproduced_from_the_committed_files() {
+    let f = "docs/results/congested-aoi-base/fresh-2001-2015";
+    let o = paired(&[
+        format!("pol={f}/congested-policy-2001-2015.json"),
+        format!("oracle={f}/oracle+round-robin-2001-2015.json"),
+        "--".into(),
+        "pol,oracle".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(out.contains("340.60 ± 38.63"), "{out}");
+    assert!(
+        out.contains("pol − oracle: +7.49 ± 43.02 s (+2.2%)"),
+        "{out}"
+    );
+    let results = results_md();
+    assert!(
+        results.contains("+7.5 ± 43.0 s paired, +2.2%"),
+        "the 15-seed difference"
+    );
+    // Without seed 2003, where every analytic router strands 23 CVs.
+    let pol = per_seed_tt(&format!("{f}/congested-policy-2001-2015.json"));
+    let oracle = per_seed_tt(&format!("{f}/oracle+round-robin-2001-2015.json"));
+    let d: Vec<f64> = pol
+        .iter()
+        .filter(|(s, _)| **s != 2003)
+        .map(|(s, t)| t - oracle[s])
+        .collect();
+    assert_eq!(d.len(), 14);
+    let mean = d.iter().sum::<f64>() / 14.0;
+    assert!((mean - -8.86).abs() < 0.005, "{mean}");
+    assert!(
+        results.contains("(−8.9 ± 27.0 s paired)"),
+        "the 14-seed difference"
+    );
+}
