@@ -252,11 +252,14 @@ fn the_aoi_aware_residual_table_is_reproduced_from_the_committed_files() {
         format!("t1={p}/sac-travel-time-w3-s1-eval-1001-1015.json"),
         format!("a201={p}/sac-agdrp-w3-s201-eval-1001-1015.json"),
         format!("t201={p}/sac-travel-time-w3-s201-eval-1001-1015.json"),
+        format!("a101={p}/sac-agdrp-w3-s101-eval-1001-1015.json"),
+        format!("t101={p}/sac-travel-time-w3-s101-eval-1001-1015.json"),
         format!("base={p}/aoi-aware8+max-age-first-eval-1001-1015.json"),
         format!("oracle={g}/congested-oracle.json"),
         "--".into(),
         "a1,t1".into(),
         "a201,t201".into(),
+        "a101,t101".into(),
         "t1,oracle".into(),
         "a201,base".into(),
     ]);
@@ -269,6 +272,8 @@ fn the_aoi_aware_residual_table_is_reproduced_from_the_committed_files() {
         ("335.56 ± 43.31", "| 335.56 ± 43.31 / 100% "),
         ("324.82 ± 41.08", "| 324.82 ± 41.08 / 100% "),
         ("357.18 ± 36.04", "| 357.18 ± 36.04 / 100% "),
+        ("394.31 ± 55.66", "| 394.31 ± 55.66 / 100% "),
+        ("365.78 ± 44.66", "| 365.78 ± 44.66 / 100% "),
     ] {
         assert!(out.contains(row), "{row} in {out}");
         assert!(results.contains(text), "the row {text:?}");
@@ -276,6 +281,7 @@ fn the_aoi_aware_residual_table_is_reproduced_from_the_committed_files() {
     for (pair, text) in [
         ("a1 − t1: +60.29 ± 33.82 s", "+60.3 ± 33.8 s"),
         ("a201 − t201: -32.35 ± 29.01 s", "−32.4 ± 29.0 s"),
+        ("a101 − t101: +28.52 ± 40.05 s", "+28.5 ± 40.1"),
         ("t1 − oracle: -8.92 ± 35.44 s", "−8.9 ± 35.4 s"),
         ("a201 − base: -44.87 ± 35.18 s", "−44.9 ± 35.2 s"),
     ] {
