@@ -80,6 +80,35 @@ async fn set_policy(
     .map(|r| r.into_inner())
 }
 
+/// Asks next hops for `id` from `r0c0` on, following each answer, until it arrives; panics
+/// after `max_hops`. Returns where it arrived, the hop count and who answered each hop.
+async fn drive_home(
+    c: &mut BaseStationClient<Channel>,
+    id: &str,
+    max_hops: usize,
+) -> (String, usize, Vec<String>) {
+    let mut at = "r0c0".to_string();
+    let mut answered = Vec::new();
+    loop {
+        let h = within(c.next_hop(pb::NextHopRequest {
+            vehicle_id: id.into(),
+            at: at.clone(),
+        }))
+        .await
+        .unwrap()
+        .into_inner();
+        if h.arrived {
+            return (at, answered.len(), answered);
+        }
+        answered.push(h.policy);
+        at = h.next_intersection;
+        assert!(
+            answered.len() <= max_hops,
+            "still not home after {max_hops} hops, at {at}"
+        );
+    }
+}
+
 #[tokio::test]
 async fn the_shipped_policy_answers_next_hops_with_an_adjacent_intersection() {
     let server = start(|_| {}).await;
@@ -109,24 +138,11 @@ async fn following_the_shipped_policys_next_hops_brings_a_vehicle_home() {
     let server = start(|_| {}).await;
     let mut c = server.client().await;
     attach(&mut c, "car-2").await;
-    let mut at = "r0c0".to_string();
-    let mut hops = 0;
-    loop {
-        let h = within(c.next_hop(pb::NextHopRequest {
-            vehicle_id: "car-2".into(),
-            at: at.clone(),
-        }))
-        .await
-        .unwrap()
-        .into_inner();
-        if h.arrived {
-            break;
-        }
-        assert_eq!(h.policy, "sac-agdrp-per-vehicle", "{h:?}");
-        at = h.next_intersection;
-        hops += 1;
-        assert!(hops <= 6, "still not home after {hops} hops, at {at}");
-    }
+    let (at, hops, answered) = drive_home(&mut c, "car-2", 6).await;
+    assert!(
+        answered.iter().all(|p| p == "sac-agdrp-per-vehicle"),
+        "{answered:?}"
+    );
     assert_eq!((at.as_str(), hops), ("r1c2", 3));
     server.shutdown().await;
 }
@@ -316,24 +332,12 @@ async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_ro
     );
     let mut c = server.client().await;
     attach(&mut c, "car-9").await;
-    let mut at = "r0c0".to_string();
-    let mut hops = 0;
-    loop {
-        let h = within(c.next_hop(pb::NextHopRequest {
-            vehicle_id: "car-9".into(),
-            at: at.clone(),
-        }))
-        .await
-        .unwrap()
-        .into_inner();
-        if h.arrived {
-            break;
-        }
-        assert_eq!(h.policy, info.name, "the learned policy answered: {h:?}");
-        at = h.next_intersection;
-        hops += 1;
-        assert!(hops <= 30, "still not home after {hops} hops, at {at}");
-    }
+    let (at, _, answered) = drive_home(&mut c, "car-9", 30).await;
+    assert_eq!(at, "r1c2");
+    assert!(
+        answered.iter().all(|p| *p == info.name),
+        "the learned policy answered every hop: {answered:?}"
+    );
     let back = set_policy(&mut a, shipped().to_str().unwrap())
         .await
         .unwrap();

@@ -74,6 +74,11 @@ fn train(dir: &Path, algo: &str, encoding: &str, episodes: &str, extra: &[&str])
     ok(agdrp(&args))
 }
 
+/// A run directory's `config.json`.
+fn config_json(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap()
+}
+
 fn metrics_rows(dir: &Path) -> usize {
     std::fs::read_to_string(dir.join("metrics.csv"))
         .unwrap()
@@ -483,8 +488,7 @@ fn mask_idle_directions_is_saved_with_the_run_and_refused_for_the_central_encodi
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path().join("masked");
     train(&dir, "sac", "per-vehicle", "1", &["--mask-idle-directions"]);
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    let cfg = config_json(&dir);
     assert_eq!(
         cfg["agent"]["action_mask"],
         serde_json::json!({ "flag_feature": 1, "components": [0, 1, 2, 3] })
@@ -519,8 +523,7 @@ fn route_prior_weight_is_saved_with_the_run_and_refused_where_zero_routes_nowher
         "1",
         &["--route-prior-weight", "0.5"],
     );
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    let cfg = config_json(&dir);
     assert_eq!(
         cfg["agent"]["action_prior"],
         serde_json::json!({ "components": [0, 1, 2, 3], "weight": 0.5 })
@@ -563,8 +566,7 @@ fn a_residual_aoi_aware_policy_keeps_its_penalty_in_its_file_and_a_bad_one_is_re
             "0.5",
         ],
     );
-    let cfg: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap();
+    let cfg = config_json(&dir);
     assert_eq!(
         cfg["route_decoding"],
         serde_json::json!({ "residual-aoi-aware": 8.0 })
