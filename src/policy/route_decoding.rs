@@ -96,7 +96,7 @@ impl RouteDecoding {
     }
 
     /// The link costs the residual decodings route on, from the slot's estimates (`out` is
-    /// cleared first; left empty under `argmax`). Negative estimates count as 0.
+    /// cleared first; left empty under `argmax`). Negative costs count as 0.
     pub fn link_costs(
         self,
         net: &Network,
@@ -113,8 +113,7 @@ impl RouteDecoding {
             RouteDecoding::ResidualAoiAware(lambda) => {
                 let lambda = lambda.get();
                 out.extend(estimates.iter().zip(net.links()).map(|(e, l)| {
-                    e.travel_time_s.max(0.0)
-                        * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
+                    super::routers::aoi_aware_cost(e, l.free_flow_s, lambda, slot_s).max(0.0)
                 }));
             }
         }

@@ -50,6 +50,13 @@ impl Router for ShortestFreeFlow {
     }
 }
 
+/// The `aoi-aware` cost of a link with estimate `e` and free-flow time `free_flow_s`:
+/// `T̂ · (1 + λ · A·slot_s / ft)` (module docs). Shared with the `residual-aoi-aware` decoding,
+/// whose zero output must route exactly like this router.
+pub fn aoi_aware_cost(e: &LinkEstimate, free_flow_s: f64, lambda: f64, slot_s: f64) -> f64 {
+    e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / free_flow_s)
+}
+
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum CostKind {
     Estimate,
@@ -120,9 +127,11 @@ impl Dijkstra {
             CostKind::AoiAware(lambda) => {
                 let est = Self::estimates(obs, &mut self.estimates);
                 let slot_s = obs.bs.config().slot_s;
-                self.cost.extend(est.iter().zip(net.links()).map(|(e, l)| {
-                    e.travel_time_s * (1.0 + lambda * e.aoi_sum_slots * slot_s / l.free_flow_s)
-                }));
+                self.cost.extend(
+                    est.iter()
+                        .zip(net.links())
+                        .map(|(e, l)| aoi_aware_cost(e, l.free_flow_s, lambda, slot_s)),
+                );
             }
         }
         Ok(())
