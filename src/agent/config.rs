@@ -151,8 +151,8 @@ pub struct AgentConfig {
 
 /// A quadratic pull of action components toward 0, added to the actor's loss as
 /// `weight · mean_rows Σ_c a_c²` — `a` the action the policy acts with (DDPG's output, SAC's
-/// tanh(μ)). Under the per-vehicle `residual` route decoding an output of 0 routes like
-/// Dijkstra on T̂, so this is a prior-anchored (KL-style) regulariser for a residual policy:
+/// tanh(μ)). Under the per-vehicle residual route decodings an output of 0 routes like their
+/// base router (Dijkstra on T̂, or `aoi-aware`), so this is a prior-anchored (KL-style) regulariser for a residual policy:
 /// a learned output must be worth a critic slope of `2·weight·a`. Why: on `congested` the
 /// unregularised routing heads' departures from Dijkstra on T̂ went almost never to a truly
 /// cheaper hop (docs/RESULTS.md, which also measures the pull).

@@ -68,8 +68,8 @@ pub(super) struct Cell {
     pub costs: Vec<f64>,
     /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
     pub dist: DistCache,
-    /// The learned policy's residual route costs (its decoding's base router, e.g.
-    /// `aoi-aware` at the policy's λ), begun lazily for the slot's `estimates`.
+    /// The learned policy's residual route costs when its base is not T̂ (`aoi-aware` at the
+    /// policy's λ), begun lazily for the slot's `estimates`.
     pub route: crate::policy::route_decoding::RouteDecoder,
     /// Whether `route` has begun the current `estimates` (cleared with every refresh).
     pub route_fresh: bool,
@@ -98,8 +98,10 @@ impl Cell {
     }
 
     /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
-    /// bound for `dest`, on this slot's estimates (re-begun when the slot or the kind changed:
-    /// a policy can be swapped while the server runs).
+    /// bound for `dest`, on this slot's estimates. Plain `residual` routes on `costs` itself
+    /// and shares `dist` with the rest-of-route estimate (one Dijkstra per destination and
+    /// slot); another base is begun in `route` lazily, again when the slot or the kind changed
+    /// (a policy can be swapped while the server runs).
     pub fn direction_costs(
         &mut self,
         net: &Network,
@@ -107,6 +109,10 @@ impl Cell {
         at: IntersectionId,
         dest: IntersectionId,
     ) -> [f64; 4] {
+        if kind == crate::policy::route_decoding::RouteDecoding::Residual {
+            let dist = self.dist.to(net, dest, &self.costs);
+            return crate::policy::route_decoding::direction_costs(net, at, &self.costs, dist);
+        }
         if self.route.kind() != kind {
             self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
             self.route_fresh = false;
