@@ -654,3 +654,47 @@ fn the_route_audit_counts_departures_from_dijkstra_and_changes_nothing_else() {
         "{a}"
     );
 }
+
+#[test]
+fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it_cannot_apply() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let extra = ["--objective", "agdrp", "--route-critic"];
+    train(&a, "sac", "per-vehicle", "3", &extra);
+    train(&b, "sac", "per-vehicle", "2", &extra);
+    assert_eq!(
+        config_json(&a)["agent"]["route_critic"],
+        serde_json::json!({ "components": [0, 1, 2, 3] })
+    );
+    // The checkpoint's replay buffer is format version 2 with two rewards per transition.
+    let replay = std::fs::read(b.join("checkpoint").join("replay.bin")).unwrap();
+    assert_eq!(replay[8..12], 2u32.to_le_bytes());
+    assert_eq!(replay[52..60], 2u64.to_le_bytes());
+    ok(agdrp(&[
+        "train",
+        "--resume",
+        b.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--quiet",
+        "--device",
+        "cpu",
+    ]));
+    assert!(
+        std::fs::read(a.join("policy.safetensors")).unwrap()
+            == std::fs::read(b.join("policy.safetensors")).unwrap(),
+        "the resumed route-critic run's policy differs from the uninterrupted one"
+    );
+    let refused = |extra: &[&str], want: &str| {
+        let out = tmp.path().join("refused");
+        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--route-critic"];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let e = err(agdrp(&args));
+        assert!(e.contains(want), "{want:?} in {e}");
+        assert!(!out.join("config.json").exists(), "nothing written");
+    };
+    refused(&["--objective", "travel-time"], "needs --objective agdrp");
+    refused(&["--algo", "ddpg"], "--algo sac only");
+    refused(&["--encoding", "central"], "needs --encoding per-vehicle");
+}

@@ -147,6 +147,10 @@ pub struct AgentConfig {
     /// Pulls some action components toward 0 in the actor's loss ([`ActionPrior`]); `None`:
     /// the actor follows the critic alone (the paper's, and every run before it).
     pub action_prior: Option<ActionPrior>,
+    /// SAC only: action components trained through a second critic pair that learns the
+    /// reward without its AoI terms ([`RouteCritic`]); `None`: one critic pair for every
+    /// component (the paper's, and every run before it).
+    pub route_critic: Option<RouteCritic>,
 }
 
 /// A quadratic pull of action components toward 0, added to the actor's loss as
@@ -181,6 +185,42 @@ impl ActionPrior {
         if self.components.is_empty() {
             return Err(AgentError::Config(format!(
                 "action_prior.components = []: must name at least one of the {act_dim} components"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A critic per head (reward decomposition, as in van Seijen et al. 2017's hybrid reward
+/// architecture): a second SAC critic pair (with its own value network or target critics)
+/// regresses the *route reward* — each transition's reward without the team road-AoI term
+/// and the own-AoI credit, which the trainer stores beside the full one — and the actor's
+/// gradient for `components` comes from that pair alone, for the other components from the
+/// full-reward pair. Why: on `congested` SAC's direction outputs route worse under the AGDRP
+/// objective than under travel-time-only, and the AoI terms, which a CV's next hop barely
+/// moves, add return those outputs' critic slopes must see through (docs/RESULTS.md).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RouteCritic {
+    /// The action components trained through the route critics.
+    pub components: Vec<usize>,
+}
+
+impl RouteCritic {
+    /// The per-vehicle encoding's: the four direction scores.
+    pub fn per_vehicle_directions() -> Self {
+        RouteCritic {
+            components: vec![0, 1, 2, 3],
+        }
+    }
+
+    /// Checks the indices against the agent's action size: at least one, not all.
+    pub fn validate(&self, act_dim: usize) -> Result<(), AgentError> {
+        check_components("route_critic.components", &self.components, act_dim)?;
+        if self.components.is_empty() || self.components.len() == act_dim {
+            return Err(AgentError::Config(format!(
+                "route_critic.components = {:?}: must name at least one and not all {act_dim} components",
+                self.components
             )));
         }
         Ok(())
@@ -261,6 +301,7 @@ impl Default for AgentConfig {
             grad_clip_norm: None,
             action_mask: None,
             action_prior: None,
+            route_critic: None,
         }
     }
 }
@@ -316,6 +357,12 @@ impl AgentConfig {
         }
         if let Some(c) = self.grad_clip_norm {
             positive("grad_clip_norm", c)?;
+        }
+        if self.route_critic.is_some() && self.algo != Algo::Sac {
+            return Err(AgentError::Config(format!(
+                "route_critic is implemented for SAC only, not {}",
+                self.algo
+            )));
         }
         self.noise.validate()
     }

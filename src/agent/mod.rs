@@ -16,20 +16,23 @@ pub mod run_dir;
 pub mod torch;
 pub mod train;
 
-pub use config::{ActionPrior, AgentConfig, Algo};
+pub use config::{ActionPrior, AgentConfig, Algo, RouteCritic};
 
 use crate::model::rng::Rng;
 use thiserror::Error;
 
 /// A mini-batch of transitions, row-major: `obs` is `[n, obs_dim]`, `act` `[n, act_dim]`,
 /// `rew` and `done` `[n]` (`done` = 1.0 where the episode terminated after this transition:
-/// the bootstrap term is masked there).
+/// the bootstrap term is masked there). `rew_route` is `[n]` — the reward without its AoI
+/// terms, for an agent with a [`config::RouteCritic`] — or empty where the buffer keeps no
+/// second reward.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Batch {
     pub n: usize,
     pub obs: Vec<f32>,
     pub act: Vec<f32>,
     pub rew: Vec<f32>,
+    pub rew_route: Vec<f32>,
     pub next_obs: Vec<f32>,
     pub done: Vec<f32>,
 }

@@ -2,22 +2,26 @@
 //!
 //! Observations (`obs` and `next_obs`) are stored as IEEE half floats — the encodings are
 //! normalised features, so 11 significant bits lose nothing the networks can use — and actions,
-//! rewards and done flags as `f32`. Storage grows lazily with the data (never beyond the
+//! rewards and done flags as `f32`. A buffer keeps one reward per transition, or two
+//! ([`ReplayBuffer::with_route_reward`]: the full reward and the route reward an agent with a
+//! [`super::config::RouteCritic`] learns from). Storage grows lazily with the data (never beyond the
 //! capacity, never allocated up front), so a 10⁶-transition buffer costs memory only once it
 //! is full. Sampling is uniform with replacement from the caller's [`Rng`].
 //!
-//! # File format (version 1, little-endian)
+//! # File format (version 2, little-endian)
 //! ```text
 //! magic    8 bytes  b"AGDRPRB\0"
-//! version  u32      1
-//! obs_dim, act_dim, capacity, cursor, len   u64 each
+//! version  u32      2
+//! obs_dim, act_dim, capacity, cursor, len, rewards   u64 each (rewards: 1 or 2)
 //! obs      len·obs_dim f16   slot order 0..len (physical, so sampling resumes exactly)
 //! next_obs len·obs_dim f16
 //! act      len·act_dim f32
 //! rew      len f32
+//! rew_route len f32          only where rewards = 2
 //! done     len f32
 //! checksum u64      FNV-1a 64 of every byte from `version` to the end of `done`
 //! ```
+//! Version 1 (the same without `rewards` and `rew_route`) still reads, as a one-reward buffer.
 //! A short file is reported as truncated, a header that cannot describe a valid buffer or a
 //! checksum mismatch as corrupt.
 
@@ -31,8 +35,9 @@ use thiserror::Error;
 const F16_MAX: f32 = 65504.0;
 
 const MAGIC: &[u8; 8] = b"AGDRPRB\0";
-/// The file format version [`ReplayBuffer::save`] writes and [`ReplayBuffer::load`] reads.
-pub const REPLAY_FORMAT_VERSION: u32 = 1;
+/// The file format version [`ReplayBuffer::save`] writes; [`ReplayBuffer::load`] reads it and
+/// every earlier one.
+pub const REPLAY_FORMAT_VERSION: u32 = 2;
 const CHUNK: usize = 1 << 16;
 
 /// Why a replay file could not be written or read.
@@ -65,6 +70,8 @@ pub struct ReplayBuffer {
     next_obs: Vec<f16>,
     act: Vec<f32>,
     rew: Vec<f32>,
+    /// The route reward, in a two-reward buffer.
+    rew_route: Option<Vec<f32>>,
     done: Vec<f32>,
 }
 
@@ -98,8 +105,22 @@ impl ReplayBuffer {
             next_obs: Vec::new(),
             act: Vec::new(),
             rew: Vec::new(),
+            rew_route: None,
             done: Vec::new(),
         }
+    }
+
+    /// This (empty) buffer, keeping a second reward per transition: [`ReplayBuffer::push`]
+    /// then takes `[full, route]` and every [`Batch`] carries `rew_route`.
+    pub fn with_route_reward(mut self) -> Self {
+        assert!(self.is_empty(), "with_route_reward on a filled buffer");
+        self.rew_route = Some(Vec::new());
+        self
+    }
+
+    /// Rewards per transition: 1, or 2 with a route reward.
+    pub fn rewards(&self) -> usize {
+        1 + self.rew_route.is_some() as usize
     }
 
     pub fn obs_dim(&self) -> usize {
@@ -122,15 +143,18 @@ impl ReplayBuffer {
     /// Memory one stored transition takes (the buffer's footprint is about `len ×` this).
     pub fn bytes_per_transition(&self) -> usize {
         2 * self.obs_dim * std::mem::size_of::<f16>()
-            + (self.act_dim + 2) * std::mem::size_of::<f32>()
+            + (self.act_dim + 1 + self.rewards()) * std::mem::size_of::<f32>()
     }
 
-    /// Stores a transition, overwriting the oldest once full.
-    pub fn push(&mut self, obs: &[f32], act: &[f32], rew: f32, next_obs: &[f32], done: bool) {
+    /// Stores a transition, overwriting the oldest once full. `rew` holds
+    /// [`ReplayBuffer::rewards`] values: the reward, then (in a two-reward buffer) the route
+    /// reward.
+    pub fn push(&mut self, obs: &[f32], act: &[f32], rew: &[f32], next_obs: &[f32], done: bool) {
         let (od, ad) = (self.obs_dim, self.act_dim);
         assert_eq!(obs.len(), od, "replay push: obs length");
         assert_eq!(next_obs.len(), od, "replay push: next_obs length");
         assert_eq!(act.len(), ad, "replay push: act length");
+        assert_eq!(rew.len(), self.rewards(), "replay push: rewards");
         let d = if done { 1.0 } else { 0.0 };
         if self.len < self.capacity {
             let cap = self.capacity;
@@ -148,7 +172,10 @@ impl ReplayBuffer {
                 cap * od,
             );
             append(&mut self.act, act.iter().copied(), cap * ad);
-            append(&mut self.rew, std::iter::once(rew), cap);
+            append(&mut self.rew, std::iter::once(rew[0]), cap);
+            if let Some(r) = &mut self.rew_route {
+                append(r, std::iter::once(rew[1]), cap);
+            }
             append(&mut self.done, std::iter::once(d), cap);
             self.len += 1;
             self.cursor = self.len % self.capacity;
@@ -161,7 +188,10 @@ impl ReplayBuffer {
                 *o = f16::from_f32(x.clamp(-F16_MAX, F16_MAX));
             }
             self.act[i * ad..(i + 1) * ad].copy_from_slice(act);
-            self.rew[i] = rew;
+            self.rew[i] = rew[0];
+            if let Some(r) = &mut self.rew_route {
+                r[i] = rew[1];
+            }
             self.done[i] = d;
             self.cursor = (i + 1) % self.capacity;
         }
@@ -177,6 +207,11 @@ impl ReplayBuffer {
             obs: Vec::with_capacity(batch_size * od),
             act: Vec::with_capacity(batch_size * ad),
             rew: Vec::with_capacity(batch_size),
+            rew_route: Vec::with_capacity(if self.rew_route.is_some() {
+                batch_size
+            } else {
+                0
+            }),
             next_obs: Vec::with_capacity(batch_size * od),
             done: Vec::with_capacity(batch_size),
         };
@@ -191,6 +226,9 @@ impl ReplayBuffer {
             );
             b.act.extend_from_slice(&self.act[i * ad..(i + 1) * ad]);
             b.rew.push(self.rew[i]);
+            if let Some(r) = &self.rew_route {
+                b.rew_route.push(r[i]);
+            }
             b.done.push(self.done[i]);
         }
         b
@@ -212,6 +250,7 @@ impl ReplayBuffer {
             self.capacity,
             self.cursor,
             self.len,
+            self.rewards(),
         ] {
             put(&mut w, &(x as u64).to_le_bytes())?;
         }
@@ -223,7 +262,11 @@ impl ReplayBuffer {
                 put(&mut w, &buf)?;
             }
         }
-        for v in [&self.act, &self.rew, &self.done] {
+        let route = self.rew_route.as_ref();
+        for v in [Some(&self.act), Some(&self.rew), route, Some(&self.done)]
+            .into_iter()
+            .flatten()
+        {
             for c in v.chunks(CHUNK) {
                 buf.clear();
                 buf.extend(c.iter().flat_map(|x| x.to_le_bytes()));
@@ -247,14 +290,16 @@ impl ReplayBuffer {
         read_exact(&mut r, &mut v4, "the header")?;
         h.update(&v4);
         let version = u32::from_le_bytes(v4);
-        if version != REPLAY_FORMAT_VERSION {
+        if !(1..=REPLAY_FORMAT_VERSION).contains(&version) {
             return Err(ReplayError::Version {
                 got: version,
                 want: REPLAY_FORMAT_VERSION,
             });
         }
-        let mut head = [0usize; 5];
-        for x in &mut head {
+        // Version 1 has no `rewards` field: one reward.
+        let mut head = [0usize, 0, 0, 0, 0, 1];
+        let fields = if version == 1 { 5 } else { 6 };
+        for x in &mut head[..fields] {
             let mut b = [0u8; 8];
             read_exact(&mut r, &mut b, "the header")?;
             h.update(&b);
@@ -262,8 +307,13 @@ impl ReplayBuffer {
                 ReplayError::Corrupt("header value does not fit this machine".into())
             })?;
         }
-        let [obs_dim, act_dim, capacity, cursor, len] = head;
+        let [obs_dim, act_dim, capacity, cursor, len, rewards] = head;
         let corrupt = |s: String| Err(ReplayError::Corrupt(s));
+        if !(1..=2).contains(&rewards) {
+            return corrupt(format!(
+                "header has {rewards} rewards per transition (1 or 2)"
+            ));
+        }
         if obs_dim == 0 || act_dim == 0 || capacity == 0 {
             return corrupt(format!(
                 "header has obs_dim {obs_dim}, act_dim {act_dim}, capacity {capacity}"
@@ -289,6 +339,11 @@ impl ReplayBuffer {
         let f32_of = |b: &[u8]| f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         let act = read_vec(&mut r, &mut h, n_act, 4, "act", f32_of)?;
         let rew = read_vec(&mut r, &mut h, len, 4, "rew", f32_of)?;
+        let rew_route = if rewards == 2 {
+            Some(read_vec(&mut r, &mut h, len, 4, "rew_route", f32_of)?)
+        } else {
+            None
+        };
         let done = read_vec(&mut r, &mut h, len, 4, "done", f32_of)?;
         let mut sum = [0u8; 8];
         read_exact(&mut r, &mut sum, "the checksum")?;
@@ -308,6 +363,7 @@ impl ReplayBuffer {
             next_obs,
             act,
             rew,
+            rew_route,
             done,
         })
     }
@@ -367,18 +423,77 @@ mod tests {
     use super::*;
 
     fn filled(cap: usize, pushes: usize) -> ReplayBuffer {
-        let mut b = ReplayBuffer::new(3, 2, cap);
+        fill(ReplayBuffer::new(3, 2, cap), pushes)
+    }
+
+    /// `pushes` transitions into `b`: reward −x and (two-reward buffers) route reward 10x.
+    fn fill(mut b: ReplayBuffer, pushes: usize) -> ReplayBuffer {
         for i in 0..pushes {
             let x = i as f32;
+            let rew = [-x, 10.0 * x];
             b.push(
                 &[x, x + 0.5, -x],
                 &[x / 100.0, -0.25],
-                -x,
+                &rew[..b.rewards()],
                 &[x + 1.0, 0.0, 1.0],
                 i % 3 == 0,
             );
         }
         b
+    }
+
+    #[test]
+    fn a_two_reward_buffer_keeps_the_route_reward_beside_the_reward_everywhere() {
+        let b = fill(ReplayBuffer::new(3, 2, 4).with_route_reward(), 10);
+        assert_eq!(b.rewards(), 2);
+        assert_eq!(b.bytes_per_transition(), 2 * 3 * 2 + 5 * 4);
+        assert_eq!(b.rew_route.as_deref(), Some(&[80.0, 90.0, 60.0, 70.0][..]));
+        let batch = b.sample(16, &mut Rng::new(2, 0));
+        assert_eq!(batch.rew_route.len(), 16);
+        for (r, q) in batch.rew.iter().zip(&batch.rew_route) {
+            assert_eq!(*q, -10.0 * r);
+        }
+        assert!(filled(4, 3)
+            .sample(2, &mut Rng::new(2, 0))
+            .rew_route
+            .is_empty());
+        let mut bytes = Vec::new();
+        b.save(&mut bytes).unwrap();
+        let back = ReplayBuffer::load(bytes.as_slice()).unwrap();
+        assert_eq!(back, b);
+        let mut cut = bytes.clone();
+        cut.truncate(bytes.len() - 8 - 4 * 4 - 2);
+        assert!(matches!(
+            ReplayBuffer::load(cut.as_slice()),
+            Err(ReplayError::Truncated("rew_route"))
+        ));
+    }
+
+    #[test]
+    #[should_panic(expected = "replay push: rewards")]
+    fn a_two_reward_buffer_refuses_a_transition_with_one_reward() {
+        let mut b = ReplayBuffer::new(1, 1, 4).with_route_reward();
+        b.push(&[0.0], &[0.0], &[1.0], &[0.0], false);
+    }
+
+    #[test]
+    fn a_version_1_file_still_reads_as_a_one_reward_buffer() {
+        let b = filled(7, 12);
+        let mut v2 = Vec::new();
+        b.save(&mut v2).unwrap();
+        // Version 1: no `rewards` field (bytes 52..60), version 1, its own checksum.
+        let mut v1 = v2[..8].to_vec();
+        v1.extend(1u32.to_le_bytes());
+        v1.extend(&v2[12..52]);
+        v1.extend(&v2[60..v2.len() - 8]);
+        let mut h = Fnv::new();
+        h.update(&v1[8..]);
+        v1.extend(h.finish().to_le_bytes());
+        assert_eq!(ReplayBuffer::load(v1.as_slice()).unwrap(), b);
+        let mut three = v2.clone();
+        three[52] = 3;
+        let e = ReplayBuffer::load(three.as_slice()).unwrap_err();
+        assert!(e.to_string().contains("3 rewards per transition"), "{e}");
     }
 
     #[test]
@@ -404,6 +519,7 @@ mod tests {
         let b = ReplayBuffer::new(100, 5, 1_000_000);
         assert_eq!(b.obs.capacity(), 0);
         assert_eq!(b.bytes_per_transition(), 2 * 100 * 2 + 7 * 4);
+        assert_eq!(b.rewards(), 1);
         let b = filled(1_000_000, 5);
         assert!(b.obs.capacity() < 10_000, "{}", b.obs.capacity());
     }

@@ -272,11 +272,23 @@ pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
     t.agent.load_state(&arrays)?;
     let rp = ck.join("replay.bin");
     let f = std::fs::File::open(&rp).map_err(io(&rp))?;
-    t.replay =
+    let replay =
         ReplayBuffer::load(std::io::BufReader::new(f)).map_err(|e| RunDirError::Invalid {
             path: rp.clone(),
             reason: e.to_string(),
         })?;
+    let shape = |b: &ReplayBuffer| (b.obs_dim(), b.act_dim(), b.rewards());
+    if shape(&replay) != shape(&t.replay) {
+        let (o, a, r) = shape(&replay);
+        let (wo, wa, wr) = shape(&t.replay);
+        return Err(RunDirError::Invalid {
+            path: rp,
+            reason: format!(
+                "holds transitions of obs {o}, act {a} with {r} reward(s); the run's config needs obs {wo}, act {wa} with {wr}"
+            ),
+        });
+    }
+    t.replay = replay;
     let sp = ck.join("trainer.json");
     let text = std::fs::read_to_string(&sp).map_err(io(&sp))?;
     let s: TrainerState = serde_json::from_str(&text).map_err(|e| RunDirError::Invalid {

@@ -206,6 +206,8 @@ struct Pending {
     phi: Vec<f32>,
     act: Vec<f32>,
     reward: f32,
+    /// The team reward without its AoI term (stored only for a route critic).
+    reward_route: f32,
 }
 
 impl Trainer {
@@ -235,7 +237,14 @@ impl Trainer {
             decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding),
             prev_potential: potential.clone(),
             potential,
-            replay: ReplayBuffer::new(obs_dim, act_dim, cfg.agent.replay_capacity),
+            replay: {
+                let r = ReplayBuffer::new(obs_dim, act_dim, cfg.agent.replay_capacity);
+                if cfg.agent.route_critic.is_some() {
+                    r.with_route_reward()
+                } else {
+                    r
+                }
+            },
             noise: NoiseProcess::new(&cfg.agent.noise),
             rng: Rng::new(cfg.agent.seed, 0x7EA1),
             cfg,
@@ -357,18 +366,21 @@ impl Trainer {
             }
             let s = &p.obs[i * od..(i + 1) * od];
             let a = &p.act[i * ad..(i + 1) * ad];
+            let k = self.replay.rewards();
             if j < next_rows.len() && next_rows[j] == v {
                 let s2 = &next_obs[j * od..(j + 1) * od];
-                let r = p.reward
-                    + if per_vehicle {
-                        shaping * (p.phi[i] - next.phi_prev[j]) - credit * s2[0]
-                    } else {
-                        0.0
-                    };
-                self.replay.push(s, a, r, s2, false);
+                let (progress, own_aoi) = if per_vehicle {
+                    (shaping * (p.phi[i] - next.phi_prev[j]), credit * s2[0])
+                } else {
+                    (0.0, 0.0)
+                };
+                // The route reward leaves out both AoI terms: the team's and the CV's own.
+                let r = [p.reward + progress - own_aoi, p.reward_route + progress];
+                self.replay.push(s, a, &r[..k], s2, false);
             } else {
-                let r = p.reward + if per_vehicle { shaping * p.phi[i] } else { 0.0 };
-                self.replay.push(s, a, r, s, true);
+                let progress = if per_vehicle { shaping * p.phi[i] } else { 0.0 };
+                let r = [p.reward + progress, p.reward_route + progress];
+                self.replay.push(s, a, &r[..k], s, true);
             }
         }
     }
@@ -440,11 +452,11 @@ impl Trainer {
                 }
                 EncodingKind::Central => decode_central(&o, &act, &mut action),
             }
-            let reward = self
+            let step = self
                 .env
                 .step(&action)
-                .expect("decoded actions are valid by construction")
-                .reward;
+                .expect("decoded actions are valid by construction");
+            let (reward, reward_aoi) = (step.reward, step.info.reward_aoi);
             steps += 1;
             self.env_steps += 1;
             pending = Some(Pending {
@@ -453,6 +465,7 @@ impl Trainer {
                 phi: phi.clone(),
                 act,
                 reward: reward as f32,
+                reward_route: (reward - reward_aoi) as f32,
             });
             if self.env_steps >= self.cfg.agent.warmup_steps
                 && self.replay.len() >= self.cfg.agent.batch_size
@@ -653,6 +666,36 @@ mod tests {
             charged += (own_next_aoi > 0.0) as usize;
         }
         assert!(charged > a.n / 2, "most sampled CVs carry some AoI");
+    }
+
+    #[test]
+    fn the_route_reward_is_the_reward_without_its_aoi_terms() {
+        let mut split = config(None);
+        split.aoi_credit = 2.0;
+        split.agent.route_critic = Some(crate::agent::RouteCritic::per_vehicle_directions());
+        let mut split = constant_trainer(split);
+        // The travel-time objective (w′ = 0) on the same seed and constant actions: the same
+        // transitions, whose reward has no AoI terms at all.
+        let mut tt = config(None);
+        tt.objective = Objective::TravelTime;
+        let mut tt = constant_trainer(tt);
+        split.run_episode(&AtomicBool::new(false)).unwrap();
+        tt.run_episode(&AtomicBool::new(false)).unwrap();
+        assert_eq!((split.replay.rewards(), tt.replay.rewards()), (2, 1));
+        assert_eq!(split.replay.len(), tt.replay.len());
+        let a = split.replay.sample(256, &mut Rng::new(9, 0));
+        let b = tt.replay.sample(256, &mut Rng::new(9, 0));
+        assert_eq!(a.obs, b.obs);
+        for (r, want) in a.rew_route.iter().zip(&b.rew) {
+            assert!((r - want).abs() < 1e-5, "{r} vs {want}");
+        }
+        let dearer = a
+            .rew
+            .iter()
+            .zip(&a.rew_route)
+            .filter(|(r, q)| r < q)
+            .count();
+        assert!(dearer > a.n / 2, "the AoI terms cost most rows something");
     }
 
     #[test]

@@ -116,9 +116,12 @@ pub fn train_config(
         seed: args.seed,
         ..AgentConfig::default()
     };
-    let agent = args
+    let mut agent = args
         .knobs
         .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
+    agent.route_critic = args
+        .knobs
+        .route_critic(algo, objective, args.encoding, false)?;
     let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(
@@ -546,6 +549,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 args.knobs.route_prior_weight
             ));
         }
+        if cfg.agent.route_critic.is_some() {
+            cmd.push("--route-critic".to_string());
+        }
         cmd.extend(
             args.knobs
                 .set
@@ -900,6 +906,7 @@ mod tests {
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
+                route_critic: false,
             },
             quiet: true,
         };
@@ -942,6 +949,7 @@ mod tests {
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
+                route_critic: false,
             },
             quiet: true,
         };
@@ -950,5 +958,15 @@ mod tests {
         args.knobs.set = vec!["gamma=0.5".into()];
         let c = train_config(&scenario, Algo::Ddpg, Objective::TravelTime, &args).unwrap();
         assert_eq!((c.agent.gamma, c.agent.algo), (0.5, Algo::Ddpg));
+        // --route-critic goes to the SAC-AGDRP run only.
+        args.knobs.route_critic = true;
+        for (algo, objective, has) in [
+            (Algo::Sac, Objective::Agdrp, true),
+            (Algo::Sac, Objective::TravelTime, false),
+            (Algo::Ddpg, Objective::Agdrp, false),
+        ] {
+            let c = train_config(&scenario, algo, objective, &args).unwrap();
+            assert_eq!(c.agent.route_critic.is_some(), has, "{algo} {objective:?}");
+        }
     }
 }

@@ -1,7 +1,7 @@
 //! `agdrp train`: train DDPG or SAC on a scenario, with checkpoints and exact resume.
 
 use super::load_scenario;
-use crate::agent::config::{ActionMask, ActionPrior};
+use crate::agent::config::{ActionMask, ActionPrior, RouteCritic};
 use crate::agent::policy_file::scenario_sha256;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
@@ -108,6 +108,12 @@ pub struct Knobs {
     /// `aoi-aware`; the agent's `action_prior`; docs/TRAINING.md). 0: no pull, the paper's way.
     #[arg(long, default_value_t = 0.0)]
     pub route_prior_weight: f64,
+    /// Per-vehicle SAC, `agdrp` objective: train the direction outputs through a second
+    /// critic pair that learns the reward without its AoI terms, the RB output through the
+    /// full-reward pair (a critic per head; the agent's `route_critic`; docs/TRAINING.md).
+    /// `experiment` gives it to its SAC-AGDRP runs only. Off: one critic pair, the paper's way.
+    #[arg(long)]
+    pub route_critic: bool,
 }
 
 impl Knobs {
@@ -142,6 +148,35 @@ impl Knobs {
             agent.action_prior = Some(ActionPrior::per_vehicle_directions(w));
         }
         Ok(agent)
+    }
+
+    /// The agent's `route_critic` for an `algo`/`objective` run under `--route-critic` (`None`
+    /// without it). It exists for SAC under the `agdrp` objective only — the travel-time reward
+    /// has no AoI terms to leave out — so `train` refuses other runs (`refuse_elsewhere`) and
+    /// `experiment` leaves them without it.
+    pub fn route_critic(
+        &self,
+        algo: Algo,
+        objective: Objective,
+        encoding: EncodingKind,
+        refuse_elsewhere: bool,
+    ) -> anyhow::Result<Option<RouteCritic>> {
+        if !self.route_critic {
+            return Ok(None);
+        }
+        if encoding != EncodingKind::PerVehicle {
+            bail!("--route-critic needs --encoding per-vehicle");
+        }
+        if refuse_elsewhere {
+            if algo != Algo::Sac {
+                bail!("--route-critic is implemented for --algo sac only");
+            }
+            if objective != Objective::Agdrp {
+                bail!("--route-critic needs --objective agdrp (the travel-time reward has no AoI terms to leave out)");
+            }
+        }
+        Ok((algo == Algo::Sac && objective == Objective::Agdrp)
+            .then(RouteCritic::per_vehicle_directions))
     }
 
     /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
@@ -218,9 +253,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             };
             agent.algo = args.algo;
             agent.seed = args.seed;
-            let agent = args
+            let mut agent = args
                 .knobs
                 .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
+            agent.route_critic =
+                args.knobs
+                    .route_critic(args.algo, args.objective, args.encoding, true)?;
             let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(

@@ -63,6 +63,10 @@ pub struct StepInfo {
     pub mean_aoi_slots: f64,
     pub mean_road_travel_time_s: f64,
     pub mean_road_aoi_slots: f64,
+    /// The AoI part of the step's reward, `−w′·mean_roads A_l/τ_A` (so the travel-time part
+    /// is `reward − reward_aoi`): what a learner that credits the two parts to different
+    /// outputs needs (the SAC route critic, docs/TRAINING.md).
+    pub reward_aoi: f64,
 }
 
 /// The result of one step; `observation` is that of the next slot.
@@ -416,8 +420,8 @@ impl Environment {
         let mean_road_aoi =
             (self.on_link * t1 - self.on_link_since_sum) as f64 / self.net.num_roads() as f64;
         let r = &self.scenario.reward;
-        let reward =
-            -r.w * mean_tt / self.time_scale_s - r.w_aoi * mean_road_aoi / self.aoi_scale_slots;
+        let reward_aoi = -r.w_aoi * mean_road_aoi / self.aoi_scale_slots;
+        let reward = -r.w * mean_tt / self.time_scale_s + reward_aoi;
 
         self.metrics.step(
             aoi_before,
@@ -454,6 +458,7 @@ impl Environment {
             mean_aoi_slots: self.bs.mean_aoi_slots(),
             mean_road_travel_time_s: mean_tt,
             mean_road_aoi_slots: mean_road_aoi,
+            reward_aoi,
         };
         Ok(StepResult {
             observation: self.observation(),

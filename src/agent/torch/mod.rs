@@ -15,7 +15,8 @@
 //!   = true`, the paper's) `value.*`, `value_target.*`, or without it `critic1_target.*`,
 //!   `critic2_target.*`; then `log_alpha` `[1]` (only with `auto_entropy`); then
 //!   `adam.actor.*`, `adam.critic1.*`, `adam.critic2.*`, `adam.value.*` (with V),
-//!   `adam.alpha.*` (with `auto_entropy`).
+//!   `adam.alpha.*` (with `auto_entropy`); with a route critic then the route pair's, each
+//!   name prefixed `route.` (`route.critic1.*`, …, `adam.route.critic1.*`, …).
 //!
 //! An optimiser `adam.<opt>` holds `adam.<opt>.m.<var>` and `adam.<opt>.v.<var>` (the moments,
 //! shaped like `<var>`; for the temperature `<var>` is `log_alpha`) and `adam.<opt>.step` `[4]`:
@@ -28,6 +29,7 @@ pub mod ddpg;
 mod mask;
 pub mod nets;
 pub mod sac;
+mod sac_critics;
 
 pub use ddpg::Ddpg;
 pub(crate) use mask::{mask_weights, masked, prior_penalty};
@@ -59,6 +61,9 @@ pub fn build_agent(
     }
     if let Some(p) = &cfg.action_prior {
         p.validate(act_dim)?;
+    }
+    if let Some(r) = &cfg.route_critic {
+        r.validate(act_dim)?;
     }
     tch::manual_seed(cfg.seed as i64);
     Ok(match cfg.algo {
@@ -203,6 +208,8 @@ pub(crate) struct BatchTensors {
     /// The stored actions, with the components an [`ActionMask`] turns off zeroed.
     pub act: Tensor,
     pub rew: Tensor,
+    /// The route reward `[n]`, where the batch carries one.
+    pub rew_route: Option<Tensor>,
     pub next_obs: Tensor,
     pub done: Tensor,
     /// [`mask_weights`] of `obs` and of `next_obs`, under an [`ActionMask`].
@@ -220,6 +227,10 @@ impl BatchTensors {
         assert!(b.n > 0, "empty batch");
         assert_eq!(b.rew.len(), b.n, "batch rew length");
         assert_eq!(b.done.len(), b.n, "batch done length");
+        assert!(
+            b.rew_route.is_empty() || b.rew_route.len() == b.n,
+            "batch rew_route length"
+        );
         let obs = slice_to_tensor(&b.obs, b.n, obs_dim, device);
         let next_obs = slice_to_tensor(&b.next_obs, b.n, obs_dim, device);
         let mask = mask.map(|m| {
@@ -233,6 +244,8 @@ impl BatchTensors {
             act: masked(&act, mask.as_ref().map(|m| &m.0)),
             obs,
             rew: Tensor::from_slice(&b.rew).to_device(device),
+            rew_route: (!b.rew_route.is_empty())
+                .then(|| Tensor::from_slice(&b.rew_route).to_device(device)),
             next_obs,
             done: Tensor::from_slice(&b.done).to_device(device),
             mask,
@@ -397,11 +410,14 @@ pub(crate) mod test_util {
     ) -> Batch {
         let mut v = |k: usize| (0..k).map(|_| rng.normal() as f32).collect::<Vec<f32>>();
         let act = v(n * act_dim).into_iter().map(|x| x.tanh()).collect();
+        let (obs, rew): (Vec<f32>, Vec<f32>) = (v(n * obs_dim), v(n));
         Batch {
             n,
-            obs: v(n * obs_dim),
+            obs,
             act,
-            rew: v(n),
+            // A second reward without extra draws, so every other test sees the same batches.
+            rew_route: rew.iter().map(|r| 0.5 * r).collect(),
+            rew,
             next_obs: v(n * obs_dim),
             done: vec![done; n],
         }
@@ -419,6 +435,7 @@ pub(crate) mod test_util {
             act,
             rew,
             done: vec![1.0; n],
+            ..Batch::default()
         }
     }
 

@@ -14,23 +14,35 @@
 //!    `J(φ) = mean(−log φ · (log π(ã|s) + ē))` on log φ, ē = −act_dim by default;
 //! 3. soft update of V' (or of Q'ᵢ) by τ.
 //!
+//! With a [`crate::agent::RouteCritic`] (a critic per head) a second pair, with its own V or
+//! Q'ᵢ, does 1–3 on the batch's route reward, and the actor's `min Qᵢ(s, ã)` becomes
+//! `min Qᵢ(s, ã_main) + min Q^route_i(s, ã_route)`: ã with the route components (resp. the
+//! others) detached, so each pair's slope trains only its own components. The value-free
+//! targets of both pairs share one ã'.
+//!
 //! Random draws per update, in order, from the caller's RNG: (value-free only) ε' `[n, act_dim]`
 //! for ã', then ε `[n, act_dim]` for ã. `act(explore = true)` draws one ε `[n, act_dim]`.
 
 use super::adam::Adam;
-use super::nets::{Critic, GaussianActor, ValueNet};
+use super::nets::GaussianActor;
+use super::sac_critics::{CriticPair, Streams};
 use super::{
-    collect_state, make_target, normal_noise, prefixed_vars, prior_penalty, restore_state,
-    slice_to_tensor, soft_update, sorted_vars, td_target, tensor_to_named, tensor_to_vec,
-    BatchTensors, StateTensors,
+    collect_state, normal_noise, prefixed_vars, prior_penalty, restore_state, slice_to_tensor,
+    sorted_vars, td_target, tensor_to_named, tensor_to_vec, BatchTensors, StateTensors,
 };
 use crate::agent::{Agent, AgentConfig, AgentError, Algo, Batch, NamedArray, UpdateStats};
 use crate::model::rng::Rng;
 use tch::{nn::VarStore, Device, Kind, Tensor};
 
 const STREAM_ACTOR: u64 = 0x5A0;
-const STREAM_CRITIC: [u64; 2] = [0x5C1, 0x5C2];
-const STREAM_VALUE: u64 = 0x5B0;
+const STREAMS_MAIN: Streams = Streams {
+    critics: [0x5C1, 0x5C2],
+    value: 0x5B0,
+};
+const STREAMS_ROUTE: Streams = Streams {
+    critics: [0x5D1, 0x5D2],
+    value: 0x5E0,
+};
 
 /// The soft state value `min(Q₁, Q₂) − φ log π` (the value network's regression target).
 pub fn soft_value_target(q1: &Tensor, q2: &Tensor, logp: &Tensor, alpha: f64) -> Tensor {
@@ -55,21 +67,11 @@ pub fn soft_q_target(
     )
 }
 
-/// What the critics bootstrap from.
-enum Bootstrap {
-    /// The paper's: V(s) and its target V'(s).
-    Value {
-        vs: VarStore,
-        net: ValueNet,
-        target_vs: VarStore,
-        target: ValueNet,
-        opt: Adam,
-    },
-    /// Value-free: target critics Q'₁, Q'₂.
-    TwinTarget {
-        vs: [VarStore; 2],
-        nets: [Critic; 2],
-    },
+/// The route critic pair and which action components it trains (1.0 there, 0.0 elsewhere,
+/// `[act_dim]`).
+struct RouteHead {
+    critics: CriticPair,
+    weights: Tensor,
 }
 
 /// The SAC agent.
@@ -81,10 +83,8 @@ pub struct Sac {
     actor_vs: VarStore,
     actor: GaussianActor,
     actor_opt: Adam,
-    critic_vs: [VarStore; 2],
-    critics: [Critic; 2],
-    critic_opts: [Adam; 2],
-    boot: Bootstrap,
+    critics: CriticPair,
+    route: Option<RouteHead>,
     /// log φ, `[1]`; trainable only with automatic entropy tuning.
     log_alpha: Tensor,
     alpha_opt: Option<Adam>,
@@ -99,7 +99,6 @@ impl Sac {
         act_dim: usize,
         device: Device,
     ) -> Result<Self, AgentError> {
-        let clip = cfg.grad_clip_norm;
         let actor_vs = VarStore::new(device);
         let actor = GaussianActor::new(
             &actor_vs.root(),
@@ -108,51 +107,18 @@ impl Sac {
             act_dim,
             &mut Rng::new(cfg.seed, STREAM_ACTOR),
         );
-        let actor_opt = Adam::new(sorted_vars(&actor_vs), cfg.actor_lr, clip);
-        let critic = |i: usize, vs: &VarStore| {
-            Critic::new(
-                &vs.root(),
-                obs_dim,
-                act_dim,
-                &cfg.sac_critic_hidden,
-                None,
-                &mut Rng::new(cfg.seed, STREAM_CRITIC[i]),
-            )
-        };
-        let critic_vs = [VarStore::new(device), VarStore::new(device)];
-        let critics = [critic(0, &critic_vs[0]), critic(1, &critic_vs[1])];
-        let critic_opts =
-            [0, 1].map(|i| Adam::new(sorted_vars(&critic_vs[i]), cfg.critic_lr, clip));
-        let boot = if cfg.sac_value_network {
-            let value = |vs: &VarStore| {
-                ValueNet::new(
-                    &vs.root(),
-                    obs_dim,
-                    &cfg.sac_value_hidden,
-                    &mut Rng::new(cfg.seed, STREAM_VALUE),
-                )
-            };
-            let vs = VarStore::new(device);
-            let net = value(&vs);
-            let mut target_vs = VarStore::new(device);
-            let target = value(&target_vs);
-            make_target(&mut target_vs, &vs);
-            let opt = Adam::new(sorted_vars(&vs), cfg.value_lr, clip);
-            Bootstrap::Value {
-                vs,
-                net,
-                target_vs,
-                target,
-                opt,
+        let actor_opt = Adam::new(sorted_vars(&actor_vs), cfg.actor_lr, cfg.grad_clip_norm);
+        let critics = CriticPair::new(cfg, obs_dim, act_dim, device, "", STREAMS_MAIN);
+        let route = cfg.route_critic.as_ref().map(|r| {
+            let mut w = vec![0f32; act_dim];
+            for &c in &r.components {
+                w[c] = 1.0;
             }
-        } else {
-            let mut vs = [VarStore::new(device), VarStore::new(device)];
-            let nets = [critic(0, &vs[0]), critic(1, &vs[1])];
-            for (t, o) in vs.iter_mut().zip(&critic_vs) {
-                make_target(t, o);
+            RouteHead {
+                critics: CriticPair::new(cfg, obs_dim, act_dim, device, "route.", STREAMS_ROUTE),
+                weights: Tensor::from_slice(&w).to_device(device),
             }
-            Bootstrap::TwinTarget { vs, nets }
-        };
+        });
         let log_alpha = Tensor::from_slice(&[cfg.init_alpha.ln() as f32]).to_device(device);
         let (log_alpha, alpha_opt) = if cfg.auto_entropy {
             let la = log_alpha.set_requires_grad(true);
@@ -173,10 +139,8 @@ impl Sac {
             actor_vs,
             actor,
             actor_opt,
-            critic_vs,
             critics,
-            critic_opts,
-            boot,
+            route,
             log_alpha,
             alpha_opt,
             target_entropy: cfg.target_entropy_for(act_dim),
@@ -188,25 +152,28 @@ impl Sac {
         self.log_alpha.exp().double_value(&[0])
     }
 
-    /// The critics' regression target for a batch (no gradient); draws ε' in the value-free
-    /// variant.
-    fn critic_target_of(&self, b: &BatchTensors, alpha: f64, rng: &mut Rng) -> Tensor {
+    /// The regression targets of the main pair and (with a route head) of the route pair, for
+    /// a batch (no gradient); in the value-free variant one draw ε' gives both their ã'.
+    fn critic_targets_of(
+        &self,
+        b: &BatchTensors,
+        alpha: f64,
+        rng: &mut Rng,
+    ) -> (Tensor, Option<Tensor>) {
         let gamma = self.cfg.gamma;
-        tch::no_grad(|| match &self.boot {
-            Bootstrap::Value { target, .. } => {
-                td_target(&b.rew, &b.done, &target.forward(&b.next_obs), gamma)
-            }
-            Bootstrap::TwinTarget { nets, .. } => {
-                let eps = normal_noise(rng, b.rew.size()[0] as usize, self.act_dim, self.device);
-                let (a2, logp2) =
-                    self.sample_masked(&b.next_obs, &eps, b.mask.as_ref().map(|m| &m.1));
-                let (q1, q2) = (
-                    nets[0].forward(&b.next_obs, &a2),
-                    nets[1].forward(&b.next_obs, &a2),
-                );
-                soft_q_target(&b.rew, &b.done, &q1, &q2, &logp2, alpha, gamma)
-            }
-        })
+        let next = self.critics.needs_next_action().then(|| {
+            let eps = normal_noise(rng, b.rew.size()[0] as usize, self.act_dim, self.device);
+            tch::no_grad(|| self.sample_masked(&b.next_obs, &eps, b.mask.as_ref().map(|m| &m.1)))
+        });
+        let y = self.critics.target(b, &b.rew, next.as_ref(), alpha, gamma);
+        let y_route = self.route.as_ref().map(|r| {
+            let rew = b
+                .rew_route
+                .as_ref()
+                .expect("an agent with a route critic needs the batch's route reward");
+            r.critics.target(b, rew, next.as_ref(), alpha, gamma)
+        });
+        (y, y_route)
     }
 }
 
@@ -238,43 +205,29 @@ impl Sac {
 impl StateTensors for Sac {
     fn state_tensors(&self) -> Vec<(String, Tensor)> {
         let mut v = prefixed_vars("actor", &self.actor_vs);
-        v.extend(prefixed_vars("critic1", &self.critic_vs[0]));
-        v.extend(prefixed_vars("critic2", &self.critic_vs[1]));
-        match &self.boot {
-            Bootstrap::Value { vs, target_vs, .. } => {
-                v.extend(prefixed_vars("value", vs));
-                v.extend(prefixed_vars("value_target", target_vs));
-            }
-            Bootstrap::TwinTarget { vs, .. } => {
-                v.extend(prefixed_vars("critic1_target", &vs[0]));
-                v.extend(prefixed_vars("critic2_target", &vs[1]));
-            }
-        }
+        v.extend(self.critics.net_tensors());
         if self.alpha_opt.is_some() {
             v.push(("log_alpha".into(), self.log_alpha.shallow_clone()));
         }
         v.extend(self.actor_opt.state_tensors("adam.actor"));
-        v.extend(self.critic_opts[0].state_tensors("adam.critic1"));
-        v.extend(self.critic_opts[1].state_tensors("adam.critic2"));
-        if let Bootstrap::Value { opt, .. } = &self.boot {
-            v.extend(opt.state_tensors("adam.value"));
-        }
+        v.extend(self.critics.opt_tensors());
         if let Some(opt) = &self.alpha_opt {
             v.extend(opt.state_tensors("adam.alpha"));
+        }
+        if let Some(r) = &self.route {
+            v.extend(r.critics.net_tensors());
+            v.extend(r.critics.opt_tensors());
         }
         v
     }
     fn state_counters(&self) -> Vec<(String, u64)> {
-        let mut c = vec![
-            ("adam.actor.step".into(), self.actor_opt.step_count()),
-            ("adam.critic1.step".into(), self.critic_opts[0].step_count()),
-            ("adam.critic2.step".into(), self.critic_opts[1].step_count()),
-        ];
-        if let Bootstrap::Value { opt, .. } = &self.boot {
-            c.push(("adam.value.step".into(), opt.step_count()));
-        }
+        let mut c = vec![("adam.actor.step".into(), self.actor_opt.step_count())];
+        c.extend(self.critics.counters());
         if let Some(opt) = &self.alpha_opt {
             c.push(("adam.alpha.step".into(), opt.step_count()));
+        }
+        if let Some(r) = &self.route {
+            c.extend(r.critics.counters());
         }
         c
     }
@@ -282,13 +235,12 @@ impl StateTensors for Sac {
         let mut it = values.iter().copied();
         let mut next = || it.next().expect("one value per counter");
         self.actor_opt.set_step_count(next());
-        self.critic_opts[0].set_step_count(next());
-        self.critic_opts[1].set_step_count(next());
-        if let Bootstrap::Value { opt, .. } = &mut self.boot {
-            opt.set_step_count(next());
-        }
+        self.critics.set_counters(&mut next);
         if let Some(opt) = &mut self.alpha_opt {
             opt.set_step_count(next());
+        }
+        if let Some(r) = &mut self.route {
+            r.critics.set_counters(&mut next);
         }
     }
 }
@@ -331,20 +283,34 @@ impl Agent for Sac {
         );
         let alpha = self.alpha();
         // 1. Critics.
-        let y = self.critic_target_of(&b, alpha, rng);
-        let q = [0, 1].map(|i| self.critics[i].forward(&b.obs, &b.act));
-        let mean_q = q[0].minimum(&q[1]).mean(Kind::Float).double_value(&[]);
-        let mut critic_loss = 0.0;
-        for (opt, qi) in self.critic_opts.iter_mut().zip(&q) {
-            critic_loss += 0.5 * opt.minimize(&(qi - &y).square().mean(Kind::Float));
+        let (y, y_route) = self.critic_targets_of(&b, alpha, rng);
+        let (mut critic_loss, mean_q) = self.critics.fit(&b, &y);
+        if let (Some(r), Some(y)) = (&mut self.route, &y_route) {
+            critic_loss += r.critics.fit(&b, y).0;
         }
-        // 2. Actor, value and temperature, from one reparameterised draw.
+        // 2. Actor, value and temperature, from one reparameterised draw. With a route head
+        // the main pair's slope reaches only the other components and the route pair's only
+        // the route components (each sees the rest of ã detached; the values are unchanged).
         let eps = normal_noise(rng, batch.n, self.act_dim, self.device);
         let (a_new, logp) = self.sample_masked(&b.obs, &eps, b.mask.as_ref().map(|m| &m.0));
-        let q_new = self.critics[0]
-            .forward(&b.obs, &a_new)
-            .minimum(&self.critics[1].forward(&b.obs, &a_new));
-        let actor_loss = (&logp * alpha - &q_new).mean(Kind::Float);
+        let (q_new, q_route) = match &self.route {
+            None => (self.critics.min_q(&b.obs, &a_new), None),
+            Some(r) => {
+                let w = &r.weights;
+                let held = a_new.detach();
+                let a_main = &a_new * (w.neg() + 1.0) + &held * w;
+                let a_route = &held * (w.neg() + 1.0) + &a_new * w;
+                (
+                    self.critics.min_q(&b.obs, &a_main),
+                    Some(r.critics.min_q(&b.obs, &a_route)),
+                )
+            }
+        };
+        let actor_q = match &q_route {
+            None => q_new.shallow_clone(),
+            Some(q) => &q_new + q,
+        };
+        let actor_loss = (&logp * alpha - actor_q).mean(Kind::Float);
         let actor_loss = match &self.cfg.action_prior {
             // On the action the policy acts with, tanh(μ): the draw's spread is the entropy's.
             Some(p) => actor_loss + prior_penalty(p, &self.actor.deterministic(&b.obs)),
@@ -352,13 +318,12 @@ impl Agent for Sac {
         };
         let actor_loss = self.actor_opt.minimize(&actor_loss);
         let logp = logp.detach();
-        let value_loss = match &mut self.boot {
-            Bootstrap::Value { net, opt, .. } => {
-                let v_target = &q_new.detach() - &logp * alpha;
-                opt.minimize(&(net.forward(&b.obs) - v_target).square().mean(Kind::Float))
-            }
-            Bootstrap::TwinTarget { .. } => 0.0,
-        };
+        let mut value_loss = self
+            .critics
+            .fit_value(&b.obs, &q_new.detach(), &logp, alpha);
+        if let (Some(r), Some(q)) = (&mut self.route, &q_route) {
+            value_loss += r.critics.fit_value(&b.obs, &q.detach(), &logp, alpha);
+        }
         if let Some(opt) = &mut self.alpha_opt {
             let gap = match &b.mask {
                 None => logp + self.target_entropy,
@@ -372,14 +337,9 @@ impl Agent for Sac {
             opt.minimize(&loss);
         }
         // 3. Targets.
-        let tau = self.cfg.tau;
-        match &self.boot {
-            Bootstrap::Value { vs, target_vs, .. } => soft_update(target_vs, vs, tau),
-            Bootstrap::TwinTarget { vs, .. } => {
-                for (t, o) in vs.iter().zip(&self.critic_vs) {
-                    soft_update(t, o, tau);
-                }
-            }
+        self.critics.update_targets(self.cfg.tau);
+        if let Some(r) = &self.route {
+            r.critics.update_targets(self.cfg.tau);
         }
         UpdateStats {
             critic_loss,
@@ -412,6 +372,7 @@ mod tests {
         bandit_batch, check_actor_load, check_exact_resume, check_load_errors, random_batch, tiny,
     };
     use super::*;
+    use crate::agent::RouteCritic;
 
     fn variants() -> [AgentConfig; 2] {
         [
@@ -472,11 +433,14 @@ mod tests {
             let a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
             let mut rng = Rng::new(3, 0);
             let batch = random_batch(&mut rng, 6, 3, 2, 1.0);
-            let y = tensor_to_vec(&a.critic_target_of(
-                &BatchTensors::new(&batch, 3, 2, None, Device::Cpu),
-                0.2,
-                &mut rng,
-            ));
+            let y = tensor_to_vec(
+                &a.critic_targets_of(
+                    &BatchTensors::new(&batch, 3, 2, None, Device::Cpu),
+                    0.2,
+                    &mut rng,
+                )
+                .0,
+            );
             assert_eq!(y, batch.rew);
         }
     }
@@ -514,6 +478,85 @@ mod tests {
                 a.alpha()
             );
         }
+    }
+
+    /// A one-step bandit on two components whose reward wants a = (−0.5, 0.5) and whose route
+    /// reward wants a₀ = +0.5: terminal, uniformly random logged actions.
+    fn two_reward_bandit(rng: &mut Rng, n: usize) -> Batch {
+        let obs: Vec<f32> = (0..2 * n).map(|_| rng.normal() as f32).collect();
+        let act: Vec<f32> = (0..2 * n).map(|_| rng.uniform(-1.0, 1.0) as f32).collect();
+        let sq = |x: f32| x * x;
+        let (rew, rew_route) = act
+            .chunks(2)
+            .map(|a| {
+                (
+                    -sq(a[0] + 0.5) - sq(a[1] - 0.5),
+                    -sq(a[0] - 0.5) - sq(a[1] + 0.9),
+                )
+            })
+            .unzip();
+        Batch {
+            n,
+            next_obs: obs.clone(),
+            obs,
+            act,
+            rew,
+            rew_route,
+            done: vec![1.0; n],
+        }
+    }
+
+    #[test]
+    fn a_route_critic_trains_its_components_on_the_route_reward_and_the_rest_on_the_reward() {
+        // Without a route critic only with the value network: the value-free SAC's single
+        // pair is the one `sac_learns_a_one_step_bandit_in_both_variants` checks.
+        for (value_network, route) in [(true, false), (true, true), (false, true)] {
+            let cfg = AgentConfig {
+                actor_lr: 1e-3,
+                critic_lr: 3e-3,
+                value_lr: 3e-3,
+                alpha_lr: 3e-3,
+                sac_actor_hidden: vec![32, 32],
+                sac_critic_hidden: vec![32, 32],
+                sac_value_network: value_network,
+                route_critic: route.then(|| RouteCritic {
+                    components: vec![0],
+                }),
+                ..tiny(Algo::Sac)
+            };
+            let mut a = Sac::new(&cfg, 2, 2, Device::Cpu).unwrap();
+            let mut rng = Rng::new(1, 0);
+            for _ in 0..1500 {
+                let b = two_reward_bandit(&mut rng, 64);
+                a.update(&b, &mut rng);
+            }
+            let obs: Vec<f32> = (0..20).map(|_| rng.normal() as f32).collect();
+            let act = a.act(&obs, 10, false, &mut rng);
+            // Component 0 follows the route reward with a route critic, the reward
+            // without; component 1 follows the reward either way.
+            let want = [if route { 0.5 } else { -0.5 }, 0.5];
+            assert!(
+                act.chunks(2)
+                    .all(|x| (x[0] - want[0]).abs() < 0.15 && (x[1] - want[1]).abs() < 0.15),
+                "value network {value_network}, route critic {route}: {act:?}"
+            );
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "needs the batch's route reward")]
+    fn a_route_critic_refuses_a_batch_without_the_route_reward() {
+        let cfg = AgentConfig {
+            route_critic: Some(RouteCritic {
+                components: vec![0],
+            }),
+            ..tiny(Algo::Sac)
+        };
+        let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
+        let mut rng = Rng::new(2, 0);
+        let mut b = random_batch(&mut rng, 4, 3, 2, 0.0);
+        b.rew_route.clear();
+        a.update(&b, &mut rng);
     }
 
     #[test]
@@ -556,6 +599,12 @@ mod tests {
     fn sac_resumes_exactly_from_its_state_in_every_variant() {
         for cfg in variants() {
             check_exact_resume(&cfg);
+            check_exact_resume(&AgentConfig {
+                route_critic: Some(RouteCritic {
+                    components: vec![1],
+                }),
+                ..cfg
+            });
         }
         check_exact_resume(&AgentConfig {
             auto_entropy: false,
@@ -618,6 +667,52 @@ mod tests {
         assert!(
             matches!(a.load_state(&s), Err(AgentError::MissingTensor(n)) if n.starts_with("critic1_target"))
         );
+        // The route pair's names carry `route.`, and a checkpoint without them does not load.
+        for value_network in [true, false] {
+            let cfg = AgentConfig {
+                sac_value_network: value_network,
+                route_critic: Some(RouteCritic {
+                    components: vec![0],
+                }),
+                ..tiny(Algo::Sac)
+            };
+            let v3 = names(&cfg);
+            let plain = names(&AgentConfig {
+                route_critic: None,
+                ..cfg.clone()
+            });
+            let (route, main): (Vec<&String>, Vec<&String>) = v3
+                .iter()
+                .partition(|n| n.starts_with("route.") || n.starts_with("adam.route."));
+            assert_eq!(
+                main,
+                plain.iter().collect::<Vec<_>>(),
+                "the main pair's names"
+            );
+            let want = if value_network {
+                ["route.value_target.l0.weight", "adam.route.value.step"]
+            } else {
+                ["route.critic2_target.l0.weight", "adam.route.critic2.step"]
+            };
+            for n in ["route.critic1.l0.weight", want[0], want[1]] {
+                assert!(v3.contains(&n.to_string()), "{n} in {route:?}");
+            }
+            let mut a = Sac::new(&cfg, 3, 2, Device::Cpu).unwrap();
+            let s = Sac::new(
+                &AgentConfig {
+                    route_critic: None,
+                    ..cfg.clone()
+                },
+                3,
+                2,
+                Device::Cpu,
+            )
+            .unwrap()
+            .state();
+            assert!(
+                matches!(a.load_state(&s), Err(AgentError::MissingTensor(n)) if n.starts_with("route."))
+            );
+        }
     }
 
     #[test]
