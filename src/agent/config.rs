@@ -216,14 +216,7 @@ impl RouteCritic {
 
     /// Checks the indices against the agent's action size: at least one, not all.
     pub fn validate(&self, act_dim: usize) -> Result<(), AgentError> {
-        check_components("route_critic.components", &self.components, act_dim)?;
-        if self.components.is_empty() || self.components.len() == act_dim {
-            return Err(AgentError::Config(format!(
-                "route_critic.components = {:?}: must name at least one and not all {act_dim} components",
-                self.components
-            )));
-        }
-        Ok(())
+        check_some_not_all("route_critic.components", &self.components, act_dim)
     }
 }
 
@@ -262,14 +255,7 @@ impl ActionMask {
                 &format!("< obs_dim = {obs_dim}"),
             ));
         }
-        check_components("action_mask.components", &self.components, act_dim)?;
-        if self.components.is_empty() || self.components.len() == act_dim {
-            return Err(AgentError::Config(format!(
-                "action_mask.components = {:?}: must name at least one and not all {act_dim} components",
-                self.components
-            )));
-        }
-        Ok(())
+        check_some_not_all("action_mask.components", &self.components, act_dim)
     }
 }
 
@@ -406,6 +392,17 @@ fn check_components(field: &str, components: &[usize], act_dim: usize) -> Result
     Ok(())
 }
 
+/// [`check_components`], and at least one but not all of the `act_dim` components.
+fn check_some_not_all(field: &str, components: &[usize], act_dim: usize) -> Result<(), AgentError> {
+    check_components(field, components, act_dim)?;
+    if components.is_empty() || components.len() == act_dim {
+        return Err(AgentError::Config(format!(
+            "{field} = {components:?}: must name at least one and not all {act_dim} components"
+        )));
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -494,6 +491,33 @@ mod tests {
             ..Default::default()
         })
         .contains("updates_per_step"));
+    }
+
+    #[test]
+    fn a_route_critic_is_sac_only_and_names_some_but_not_all_components() {
+        let rc = |components: Vec<usize>| RouteCritic { components };
+        assert!(err_of(AgentConfig {
+            algo: Algo::Ddpg,
+            route_critic: Some(rc(vec![0])),
+            ..Default::default()
+        })
+        .contains("route_critic is implemented for SAC only, not ddpg"));
+        rc(vec![0, 1, 2, 3]).validate(5).unwrap();
+        for (bad, want) in [
+            (vec![], "at least one"),
+            (vec![0, 1, 2, 3, 4], "not all 5"),
+            (vec![5], "< act_dim = 5"),
+            (vec![1, 1], "distinct"),
+        ] {
+            let e = rc(bad).validate(5).unwrap_err().to_string();
+            assert!(
+                e.contains("route_critic.components") && e.contains(want),
+                "{e}"
+            );
+        }
+        let c: AgentConfig = toml::from_str("[route_critic]\ncomponents = [0, 1]\n").unwrap();
+        assert_eq!(c.route_critic, Some(rc(vec![0, 1])));
+        assert!(toml::from_str::<AgentConfig>("[route_critic]\ncomponent = [0]\n").is_err());
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //!
 //! Per-vehicle encoding: every active CV contributes its own transition each slot
 //! `(s_v, a_v, r_v, s'_v, done_v)`, r_v = the team reward r_t plus the CV's progress and
-//! own-AoI terms (`progress_shaping`, `aoi_credit`); `done_v = 1` when the CV arrived
+//! own-AoI terms (`progress_shaping`, `aoi_credit`) — and, for an agent with a route critic,
+//! beside it the route reward r_v minus both AoI terms; `done_v = 1` when the CV arrived
 //! (its episode ended), and a time-limit cut (`steps_per_episode` or `max_steps`) is not
 //! terminal — its transitions bootstrap. Central encoding: one transition per slot.
 //! Before `warmup_steps` environment steps actions are uniform in [−1, 1]; then SAC samples

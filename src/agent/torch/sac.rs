@@ -374,6 +374,19 @@ mod tests {
     use super::*;
     use crate::agent::RouteCritic;
 
+    /// `cfg` with the learning rates and sizes the bandit tests learn with.
+    fn bandit_cfg(cfg: AgentConfig) -> AgentConfig {
+        AgentConfig {
+            actor_lr: 1e-3,
+            critic_lr: 3e-3,
+            value_lr: 3e-3,
+            alpha_lr: 3e-3,
+            sac_actor_hidden: vec![32, 32],
+            sac_critic_hidden: vec![32, 32],
+            ..cfg
+        }
+    }
+
     fn variants() -> [AgentConfig; 2] {
         [
             tiny(Algo::Sac),
@@ -448,15 +461,7 @@ mod tests {
     #[test]
     fn sac_learns_a_one_step_bandit_in_both_variants() {
         for cfg in variants() {
-            let cfg = AgentConfig {
-                actor_lr: 1e-3,
-                critic_lr: 3e-3,
-                value_lr: 3e-3,
-                alpha_lr: 3e-3,
-                sac_actor_hidden: vec![32, 32],
-                sac_critic_hidden: vec![32, 32],
-                ..cfg
-            };
+            let cfg = bandit_cfg(cfg);
             let mut a = Sac::new(&cfg, 2, 1, Device::Cpu).unwrap();
             let mut rng = Rng::new(1, 0);
             for _ in 0..2000 {
@@ -511,19 +516,13 @@ mod tests {
         // Without a route critic only with the value network: the value-free SAC's single
         // pair is the one `sac_learns_a_one_step_bandit_in_both_variants` checks.
         for (value_network, route) in [(true, false), (true, true), (false, true)] {
-            let cfg = AgentConfig {
-                actor_lr: 1e-3,
-                critic_lr: 3e-3,
-                value_lr: 3e-3,
-                alpha_lr: 3e-3,
-                sac_actor_hidden: vec![32, 32],
-                sac_critic_hidden: vec![32, 32],
+            let cfg = bandit_cfg(AgentConfig {
                 sac_value_network: value_network,
                 route_critic: route.then(|| RouteCritic {
                     components: vec![0],
                 }),
                 ..tiny(Algo::Sac)
-            };
+            });
             let mut a = Sac::new(&cfg, 2, 2, Device::Cpu).unwrap();
             let mut rng = Rng::new(1, 0);
             for _ in 0..1500 {
