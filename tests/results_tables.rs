@@ -362,7 +362,7 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
         format!("t201={p}/sac-travel-time-w3-s201-eval-1001-1015.json"),
         format!("e1={r}/checkpoints/sac-agdrp-w3-s1-ep20-eval-1001-1015.json"),
         format!("e101={r}/checkpoints/sac-agdrp-w3-s101-ep20-eval-1001-1015.json"),
-        format!("oracle=docs/results/gap-decomposition/congested-oracle.json"),
+        "oracle=docs/results/gap-decomposition/congested-oracle.json".to_string(),
         "--".into(),
         "rc1,a1".into(),
         "rc101,a101".into(),
@@ -389,11 +389,23 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
     }
     for (pair, text) in [
         ("rc1 − a1: -16.41 ± 61.88 s", "| −16.4 ± 61.9 s (9 of 15) |"),
-        ("rc101 − a101: -49.08 ± 32.32 s", "| −49.1 ± 32.3 s (12 of 15) |"),
-        ("rc201 − a201: +30.27 ± 35.93 s", "| +30.3 ± 35.9 s (6 of 15) |"),
+        (
+            "rc101 − a101: -49.08 ± 32.32 s",
+            "| −49.1 ± 32.3 s (12 of 15) |",
+        ),
+        (
+            "rc201 − a201: +30.27 ± 35.93 s",
+            "| +30.3 ± 35.9 s (6 of 15) |",
+        ),
         ("rc1 − t1: +43.88 ± 57.23 s", "| +43.9 ± 57.2 s (4 of 15) |"),
-        ("rc101 − t101: -20.55 ± 20.91 s", "| −20.6 ± 20.9 s (11 of 15) |"),
-        ("rc201 − t201: -2.08 ± 21.61 s", "| −2.1 ± 21.6 s (7 of 15) |"),
+        (
+            "rc101 − t101: -20.55 ± 20.91 s",
+            "| −20.6 ± 20.9 s (11 of 15) |",
+        ),
+        (
+            "rc201 − t201: -2.08 ± 21.61 s",
+            "| −2.1 ± 21.6 s (7 of 15) |",
+        ),
         ("rc101 − oracle: +0.75 ± 14.48 s", "+0.8 ± 14.5"),
         ("e1 − a1: +37.22 ± 26.16 s", "+37.2 ± 26.2 s"),
         ("e101 − a101: -25.70 ± 24.63 s", "−25.7 ± 24.6 s"),
