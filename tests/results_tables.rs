@@ -354,6 +354,9 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
         format!("rc1={r}/sac-agdrp-rc-w3-s1-eval-1001-1015.json"),
         format!("rc101={r}/sac-agdrp-rc-w3-s101-eval-1001-1015.json"),
         format!("rc201={r}/sac-agdrp-rc-w3-s201-eval-1001-1015.json"),
+        format!("rc301={r}/sac-agdrp-rc-w3-s301-eval-1001-1015.json"),
+        format!("a301={r}/sac-agdrp-w3-s301-eval-1001-1015.json"),
+        format!("t301={r}/sac-travel-time-w3-s301-eval-1001-1015.json"),
         format!("a1={p}/sac-agdrp-w3-s1-eval-1001-1015.json"),
         format!("a101={p}/sac-agdrp-w3-s101-eval-1001-1015.json"),
         format!("a201={p}/sac-agdrp-w3-s201-eval-1001-1015.json"),
@@ -371,6 +374,9 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
         "rc101,t101".into(),
         "rc201,t201".into(),
         "rc101,oracle".into(),
+        "rc301,a301".into(),
+        "rc301,t301".into(),
+        "a301,t301".into(),
         "e1,a1".into(),
         "e101,a101".into(),
     ]);
@@ -381,6 +387,9 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
         ("379.44 ± 63.56", "| 379.44 ± 63.56 / 100% "),
         ("345.23 ± 46.47", "| 345.23 ± 46.47 / 100% "),
         ("355.09 ± 46.23", "| 355.09 ± 46.23 / 100% "),
+        ("340.07 ± 43.15", "| 340.07 ± 43.15 / 100% "),
+        ("360.68 ± 36.29", "SAC-AGDRP 360.68 ± 36.29 s"),
+        ("354.58 ± 37.42", "SAC-travel-time 354.58 ±"),
         ("433.07 ± 54.55", "seed 1 433.07 ± 54.55 s"),
         ("368.61 ± 49.41", "368.61 ± 49.41 s"),
     ] {
@@ -407,6 +416,18 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
             "| −2.1 ± 21.6 s (7 of 15) |",
         ),
         ("rc101 − oracle: +0.75 ± 14.48 s", "+0.8 ± 14.5"),
+        (
+            "rc301 − a301: -20.61 ± 37.99 s",
+            "| −20.6 ± 38.0 s (9 of 15) |",
+        ),
+        (
+            "rc301 − t301: -14.51 ± 44.74 s",
+            "| −14.5 ± 44.7 s (9 of 15) |",
+        ),
+        (
+            "a301 − t301: +6.10 ± 41.87 s",
+            "AGDRP − travel-time +6.1 ± 41.9 s",
+        ),
         ("e1 − a1: +37.22 ± 26.16 s", "+37.2 ± 26.2 s"),
         ("e101 − a101: -25.70 ± 24.63 s", "−25.7 ± 24.6 s"),
     ] {
