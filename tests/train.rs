@@ -697,4 +697,20 @@ fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it
     refused(&["--objective", "travel-time"], "needs --objective agdrp");
     refused(&["--algo", "ddpg"], "--algo sac only");
     refused(&["--encoding", "central"], "needs --encoding per-vehicle");
+    // Set through --set instead of the flag, it must fit the run all the same.
+    let out = tmp.path().join("set");
+    let e = err(agdrp(&[
+        "train",
+        "--scenario",
+        "tiny",
+        "--quiet",
+        "--objective",
+        "travel-time",
+        "--set",
+        "route_critic={components=[0,1,2,3]}",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(e.contains("route_critic needs"), "{e}");
+    assert!(!out.join("config.json").exists(), "nothing written");
 }

@@ -4,9 +4,9 @@
 //! normalised features, so 11 significant bits lose nothing the networks can use — and actions,
 //! rewards and done flags as `f32`. A buffer keeps one reward per transition, or two
 //! ([`ReplayBuffer::with_route_reward`]: the full reward and the route reward an agent with a
-//! [`super::config::RouteCritic`] learns from). Storage grows lazily with the data (never beyond the
-//! capacity, never allocated up front), so a 10⁶-transition buffer costs memory only once it
-//! is full. Sampling is uniform with replacement from the caller's [`Rng`].
+//! [`super::config::RouteCritic`] learns from). Storage grows lazily with the data (never
+//! beyond the capacity, never allocated up front), so a 10⁶-transition buffer costs memory
+//! only once it is full. Sampling is uniform with replacement from the caller's [`Rng`].
 //!
 //! # File format (version 2, little-endian)
 //! ```text
@@ -48,7 +48,7 @@ pub enum ReplayError {
     #[error("not a replay buffer file (bad magic bytes)")]
     BadMagic,
     #[error(
-        "replay buffer format version {got} is not supported (this build reads version {want})"
+        "replay buffer format version {got} is not supported (this build reads versions 1 to {want})"
     )]
     Version { got: u32, want: u32 },
     #[error("replay buffer file is truncated (ended inside {0})")]

@@ -119,9 +119,12 @@ pub fn train_config(
     let mut agent = args
         .knobs
         .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
-    agent.route_critic = args
+    if let Some(rc) = args
         .knobs
-        .route_critic(algo, objective, args.encoding, false)?;
+        .route_critic(algo, objective, args.encoding, false)?
+    {
+        agent.route_critic = Some(rc);
+    }
     let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
     if objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
         bail!(

@@ -256,9 +256,18 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             let mut agent = args
                 .knobs
                 .apply_to_agent(apply_overrides(&agent, &args.knobs.set)?, args.encoding)?;
-            agent.route_critic =
+            if let Some(rc) =
                 args.knobs
-                    .route_critic(args.algo, args.objective, args.encoding, true)?;
+                    .route_critic(args.algo, args.objective, args.encoding, true)?
+            {
+                agent.route_critic = Some(rc);
+            }
+            // One set through --agent-config or --set must fit the run as the flag's does.
+            if agent.route_critic.is_some()
+                && (args.encoding != EncodingKind::PerVehicle || args.objective != Objective::Agdrp)
+            {
+                bail!("route_critic needs --encoding per-vehicle and --objective agdrp (the route reward is a per-vehicle reward without its AoI terms)");
+            }
             let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
                 bail!(
