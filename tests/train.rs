@@ -74,6 +74,20 @@ fn train(dir: &Path, algo: &str, encoding: &str, episodes: &str, extra: &[&str])
     ok(agdrp(&args))
 }
 
+/// `agdrp train --resume DIR --episodes TOTAL` on CPU; it must succeed.
+fn resume(dir: &Path, total: &str) {
+    ok(agdrp(&[
+        "train",
+        "--resume",
+        dir.to_str().unwrap(),
+        "--episodes",
+        total,
+        "--quiet",
+        "--device",
+        "cpu",
+    ]));
+}
+
 /// A run directory's `config.json`.
 fn config_json(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("config.json")).unwrap()).unwrap()
@@ -155,16 +169,7 @@ fn resuming_continues_exactly_as_an_uninterrupted_run() {
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     train(&a, "sac", "per-vehicle", "3", &[]);
     train(&b, "sac", "per-vehicle", "2", &[]);
-    ok(agdrp(&[
-        "train",
-        "--resume",
-        b.to_str().unwrap(),
-        "--episodes",
-        "3",
-        "--quiet",
-        "--device",
-        "cpu",
-    ]));
+    resume(&b, "3");
     assert_eq!(metrics_rows(&b), 3);
     let pa = std::fs::read(a.join("policy.safetensors")).unwrap();
     let pb = std::fs::read(b.join("policy.safetensors")).unwrap();
@@ -369,16 +374,7 @@ fn sigint_saves_a_checkpoint_that_resumes() {
         "checkpoint at the last finished episode"
     );
     let total = (done + 1).to_string();
-    ok(agdrp(&[
-        "train",
-        "--resume",
-        dir.to_str().unwrap(),
-        "--episodes",
-        &total,
-        "--quiet",
-        "--device",
-        "cpu",
-    ]));
+    resume(&dir, &total);
     assert_eq!(metrics_rows(&dir), done + 1);
 }
 
@@ -670,16 +666,7 @@ fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it
     let replay = std::fs::read(b.join("checkpoint").join("replay.bin")).unwrap();
     assert_eq!(replay[8..12], 2u32.to_le_bytes());
     assert_eq!(replay[52..60], 2u64.to_le_bytes());
-    ok(agdrp(&[
-        "train",
-        "--resume",
-        b.to_str().unwrap(),
-        "--episodes",
-        "3",
-        "--quiet",
-        "--device",
-        "cpu",
-    ]));
+    resume(&b, "3");
     assert!(
         std::fs::read(a.join("policy.safetensors")).unwrap()
             == std::fs::read(b.join("policy.safetensors")).unwrap(),

@@ -40,6 +40,7 @@ pub struct Batch {
 /// Losses and diagnostics of one gradient update.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct UpdateStats {
+    /// The critics' summed half-MSE (with a SAC route critic, both pairs'; so is `value_loss`).
     pub critic_loss: f64,
     pub actor_loss: f64,
     /// SAC value-network loss (0 for DDPG and value-free SAC).

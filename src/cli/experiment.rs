@@ -552,7 +552,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 args.knobs.route_prior_weight
             ));
         }
-        if cfg.agent.route_critic.is_some() {
+        // The flag's runs only (a `--set route_critic=…` is repeated below as it was given).
+        if args.knobs.route_critic && cfg.agent.route_critic.is_some() {
             cmd.push("--route-critic".to_string());
         }
         cmd.extend(
