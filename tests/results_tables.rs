@@ -435,3 +435,38 @@ fn the_route_critic_table_and_the_checkpoint_figures_are_reproduced_from_the_com
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+#[test]
+fn the_route_critic_runs_episode_20_figures_are_reproduced_from_the_committed_files() {
+    let c = "docs/results/congested-route-critic/checkpoints";
+    let mut args = Vec::new();
+    for s in [1, 101, 201, 301] {
+        args.push(format!(
+            "e{s}={c}/sac-agdrp-rc-w3-s{s}-ep20-eval-1001-1015.json"
+        ));
+        args.push(format!(
+            "t{s}={c}/sac-travel-time-w3-s{s}-ep20-eval-1001-1015.json"
+        ));
+    }
+    args.push("--".into());
+    args.extend(["e1,t1", "e101,t101", "e201,t201", "e301,t301"].map(String::from));
+    let o = paired(&args);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = results_md();
+    for tt in [
+        "379.26", "339.93", "413.93", "377.78", "393.94", "361.67", "365.80", "335.49",
+    ] {
+        assert!(out.contains(&format!("{tt} ±")), "{tt} in {out}");
+        assert!(results.contains(tt), "{tt} in RESULTS.md");
+    }
+    for (pair, text) in [
+        ("e1 − t1: -14.67 ± 41.66 s", "−14.7 ± 41.7"),
+        ("e101 − t101: -21.74 ± 24.64 s", "−21.7 ± 24.6"),
+        ("e201 − t201: +48.13 ± 51.85 s", "+48.1 ± 51.9"),
+        ("e301 − t301: +42.28 ± 52.22 s", "+42.3 ± 52.2"),
+    ] {
+        assert!(out.contains(pair), "{pair} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}
