@@ -674,30 +674,31 @@ fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it
     );
     let refused = |extra: &[&str], want: &str| {
         let out = tmp.path().join("refused");
-        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--route-critic"];
+        let mut args = vec!["train", "--scenario", "tiny", "--quiet"];
         args.extend_from_slice(extra);
         args.extend(["--out", out.to_str().unwrap()]);
         let e = err(agdrp(&args));
         assert!(e.contains(want), "{want:?} in {e}");
         assert!(!out.join("config.json").exists(), "nothing written");
     };
-    refused(&["--objective", "travel-time"], "needs --objective agdrp");
-    refused(&["--algo", "ddpg"], "--algo sac only");
-    refused(&["--encoding", "central"], "needs --encoding per-vehicle");
+    let flag = |extra: &'static [&'static str]| [&["--route-critic"][..], extra].concat();
+    refused(
+        &flag(&["--objective", "travel-time"]),
+        "needs --objective agdrp",
+    );
+    refused(&flag(&["--algo", "ddpg"]), "--algo sac only");
+    refused(
+        &flag(&["--encoding", "central"]),
+        "needs --encoding per-vehicle",
+    );
     // Set through --set instead of the flag, it must fit the run all the same.
-    let out = tmp.path().join("set");
-    let e = err(agdrp(&[
-        "train",
-        "--scenario",
-        "tiny",
-        "--quiet",
-        "--objective",
-        "travel-time",
-        "--set",
-        "route_critic={components=[0,1,2,3]}",
-        "--out",
-        out.to_str().unwrap(),
-    ]));
-    assert!(e.contains("route_critic needs"), "{e}");
-    assert!(!out.join("config.json").exists(), "nothing written");
+    refused(
+        &[
+            "--objective",
+            "travel-time",
+            "--set",
+            "route_critic={components=[0,1,2,3]}",
+        ],
+        "route_critic needs",
+    );
 }
