@@ -24,9 +24,15 @@ const POLICIES: [&str; 16] = [
 ];
 
 fn experiment(out: &Path, episodes: &str) -> Output {
+    experiment_with(out, episodes, &[])
+}
+
+/// [`experiment`] with `extra` arguments.
+fn experiment_with(out: &Path, episodes: &str, extra: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .arg("experiment")
+        .args(extra)
         .args([
-            "experiment",
             "--scenario",
             "tiny",
             "--episodes",
@@ -229,5 +235,53 @@ fn an_experiment_refuses_a_run_directory_trained_with_other_settings() {
     assert!(
         e.contains("another configuration") && e.contains("steps_per_episode"),
         "{e}"
+    );
+}
+
+#[test]
+fn an_experiment_with_select_seeds_reports_each_runs_best_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let o = experiment_with(&out, "2", &["--select-seeds", "2,900"]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("seed 2 is also an evaluation seed"), "{e}");
+    assert!(
+        !out.exists(),
+        "a refused experiment wrote {}",
+        out.display()
+    );
+
+    ok(&experiment_with(&out, "2", &["--select-seeds", "900"]));
+    let summary: serde_json::Value =
+        serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
+    for (i, run) in [
+        "sac-agdrp",
+        "sac-travel-time",
+        "ddpg-agdrp",
+        "ddpg-travel-time",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let d = out.join("runs").join(run);
+        let sel: serde_json::Value =
+            serde_json::from_str(&read(&d.join("selection.json"))).unwrap();
+        // checkpoint_every 10 over 2 episodes: the last checkpoint is the only candidate.
+        assert_eq!(sel["evaluations"].as_array().unwrap().len(), 1, "{run}");
+        assert_eq!(sel["best"]["episode"], 2, "{run}");
+        assert!(d.join("best.safetensors").exists(), "{run}");
+        let train = summary["commands"]["train"][i].as_str().unwrap();
+        assert!(
+            train.contains("--select-seeds 900 --select-metric return"),
+            "{train}"
+        );
+        let eval = summary["commands"]["evaluate"][i].as_str().unwrap();
+        assert!(eval.contains(&format!("{run}/best.safetensors")), "{eval}");
+    }
+    let report = read(&out.join("REPORT.md"));
+    assert!(
+        report.contains("best checkpoint by return on the selection seeds 900"),
+        "{report}"
     );
 }

@@ -702,3 +702,164 @@ fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it
         "route_critic needs",
     );
 }
+
+/// `DIR/selection.json` with each evaluation's `wall_s` left out (it is a timing).
+fn selection(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("selection.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for e in v["evaluations"].as_array_mut().unwrap() {
+        e.as_object_mut().unwrap().remove("wall_s");
+    }
+    v
+}
+
+/// The episodes `selection.json` evaluated, and its best.
+fn evaluated(dir: &Path) -> (Vec<u64>, u64) {
+    let v = selection(dir);
+    let eps = v["evaluations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["episode"].as_u64().unwrap())
+        .collect();
+    (eps, v["best"]["episode"].as_u64().unwrap())
+}
+
+#[test]
+fn select_seeds_evaluates_each_checkpoint_keeps_the_best_and_changes_no_training() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b, c) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("c"),
+    );
+    let sel = [
+        "--select-seeds",
+        "900..901",
+        "--select-metric",
+        "travel-time",
+    ];
+    let out = train(&a, "sac", "per-vehicle", "3", &sel);
+    train(&b, "sac", "per-vehicle", "3", &[]);
+    // Training is bit-identical with and without the selection.
+    for f in ["policy.safetensors", "policies/ep-000002.safetensors"] {
+        assert!(
+            std::fs::read(a.join(f)).unwrap() == std::fs::read(b.join(f)).unwrap(),
+            "{f} differs with the selection on"
+        );
+    }
+    assert!(!b.join("selection.json").exists() && !b.join("best.safetensors").exists());
+    let (eps, best) = evaluated(&a);
+    assert_eq!(eps, vec![1, 2, 3]);
+    let v = selection(&a);
+    assert_eq!(v["seeds"], serde_json::json!([900, 901]));
+    assert_eq!(v["metric"], "travel-time");
+    let tts: Vec<f64> = v["evaluations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["mean_vehicle_travel_time_s"].as_f64().unwrap())
+        .collect();
+    let min = tts.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert_eq!(tts[best as usize - 1], min, "{tts:?}");
+    assert!(
+        std::fs::read(a.join("best.safetensors")).unwrap()
+            == std::fs::read(a.join(format!("policies/ep-{best:06}.safetensors"))).unwrap()
+    );
+    assert!(out.contains("best checkpoint"), "{out}");
+    assert_eq!(
+        config_json(&a)["select"]["seeds"],
+        serde_json::json!([900, 901])
+    );
+    // The best policy evaluates like any policy file, with the figures the selection saw.
+    let best_tt = ok(agdrp(&[
+        "evaluate",
+        "--policy",
+        a.join("best.safetensors").to_str().unwrap(),
+        "--scenario",
+        "tiny",
+        "--seeds",
+        "900..901",
+        "--json",
+    ]));
+    let e: serde_json::Value = serde_json::from_str(&best_tt).unwrap();
+    let got = e["mean_vehicle_travel_time_s"].as_f64().unwrap();
+    assert!((got - min).abs() < 1e-9, "{got} vs {min}");
+
+    // Resumed, the run selects as the uninterrupted one did.
+    train(&c, "sac", "per-vehicle", "2", &sel);
+    assert_eq!(evaluated(&c).0, vec![1, 2]);
+    resume(&c, "3");
+    assert_eq!(selection(&c), selection(&a));
+
+    // A training seed (tiny trains on seed 1) is refused before anything is written.
+    let d = tmp.path().join("d");
+    let e = err(agdrp(&[
+        "train",
+        "--scenario",
+        "tiny",
+        "--episodes",
+        "1",
+        "--select-seeds",
+        "0..3",
+        "--out",
+        d.to_str().unwrap(),
+    ]));
+    assert!(e.contains("selection seed 1 is a training seed"), "{e}");
+    assert!(!d.exists());
+}
+
+#[test]
+fn agdrp_select_evaluates_a_finished_run_reuses_its_evaluations_and_refuses_other_seeds() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    train(&dir, "ddpg", "per-vehicle", "2", &[]);
+    let d = dir.to_str().unwrap();
+    let select = |extra: &[&str]| {
+        let mut args = vec!["select", "--run", d];
+        args.extend_from_slice(extra);
+        agdrp(&args)
+    };
+    let out = ok(select(&["--seeds", "900,902"]));
+    assert!(out.contains("best: episode"), "{out}");
+    let (eps, _) = evaluated(&dir);
+    assert_eq!(eps, vec![1, 2]);
+    let raw = || std::fs::read_to_string(dir.join("selection.json")).unwrap();
+    let walls = |t: &str| -> Vec<f64> {
+        let v: serde_json::Value = serde_json::from_str(t).unwrap();
+        v["evaluations"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["wall_s"].as_f64().unwrap())
+            .collect()
+    };
+    let first = raw();
+    // Another metric re-picks from the same evaluations (their timings show none re-ran).
+    let json = ok(select(&[
+        "--seeds",
+        "900,902",
+        "--metric",
+        "travel-time",
+        "--json",
+    ]));
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(v["metric"], "travel-time");
+    assert_eq!(walls(&raw()), walls(&first));
+    // Other seeds, a training seed, and a directory that is no run are refused; the file
+    // stays as it was.
+    let before = raw();
+    let e = err(select(&["--seeds", "903"]));
+    assert!(e.contains("900,902") && e.contains("903"), "{e}");
+    let e = err(select(&["--seeds", "1"]));
+    assert!(e.contains("training seed"), "{e}");
+    assert_eq!(raw(), before);
+    let e = err(agdrp(&[
+        "select",
+        "--run",
+        tmp.path().to_str().unwrap(),
+        "--seeds",
+        "900",
+    ]));
+    assert!(e.contains("config.json"), "{e}");
+}

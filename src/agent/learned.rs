@@ -89,6 +89,21 @@ impl LearnedPolicy {
         let file = PolicyFile::load(path)?;
         let sha = super::policy_file::scenario_sha256(scenario);
         let note = file.fits(path, scenario, &sha, net)?;
+        let mut p = Self::from_file(&file, path, scenario, net, device)?;
+        p.note = note;
+        Ok(p)
+    }
+
+    /// A policy from a policy file already in memory (`path` names it in errors): what a
+    /// training run's checkpoint selection evaluates without a round trip through the disk.
+    /// Checks the actor's shapes, not whether it was trained on `scenario` (`note` is `None`).
+    pub fn from_file(
+        file: &PolicyFile,
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
         let m = &file.meta;
         let (od, ad) = match m.encoding {
             EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
@@ -166,7 +181,7 @@ impl LearnedPolicy {
             encoder: encoder_for(scenario, net),
             decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding),
             meta: Some(file.meta.clone()),
-            note,
+            note: None,
         })
     }
 

@@ -13,6 +13,7 @@ pub mod noise;
 pub mod policy_file;
 pub mod replay;
 pub mod run_dir;
+pub mod select;
 pub mod torch;
 pub mod train;
 

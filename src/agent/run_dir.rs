@@ -9,6 +9,7 @@
 //!     trainer.json                episode counter, step counters, RNG and noise state
 //! DIR/policy.safetensors          the latest actor as a self-describing policy file
 //! DIR/policies/ep-NNNNNN.safetensors  the actor at each checkpoint
+//! DIR/selection.json, best.safetensors  with `--select-seeds`: see [`super::select`]
 //! ```
 //! `--resume DIR` restores the checkpoint and continues exactly as an uninterrupted run would.
 
@@ -16,6 +17,7 @@ use super::checkpoint::{read_arrays, write_arrays, write_atomic, CheckpointError
 use super::noise::NoiseProcess;
 use super::policy_file::{ActorKind, PolicyFile, PolicyMeta, POLICY_FORMAT, POLICY_VERSION};
 use super::replay::ReplayBuffer;
+use super::select::{self, CheckpointEval};
 use super::train::{EpisodeLog, TrainConfig, Trainer};
 use super::Algo;
 use crate::model::rng::Rng;
@@ -265,7 +267,35 @@ pub fn save(dir: &Path, t: &Trainer) -> Result<(), RunDirError> {
     Ok(())
 }
 
-/// Restores the checkpoint in `dir` into a trainer built from the same config.
+/// Drops `metrics.csv` rows after episode `keep`: a run killed between checkpoints left
+/// them, and those episodes re-run on resume (rewritten atomically; no file, nothing to do).
+fn truncate_metrics(dir: &Path, keep: u64) -> Result<(), RunDirError> {
+    let path = dir.join("metrics.csv");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| {
+            *i == 0
+                || l.split(',')
+                    .next()
+                    .and_then(|e| e.parse::<u64>().ok())
+                    .is_some_and(|e| e <= keep)
+        })
+        .map(|(_, l)| l)
+        .collect();
+    if kept.len() != text.lines().count() {
+        let mut out = kept.join("\n");
+        out.push('\n');
+        write_atomic(&path, out.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Restores the checkpoint in `dir` into a trainer built from the same config, and drops the
+/// `metrics.csv` rows of episodes after it.
 pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
     let ck = dir.join("checkpoint");
     let (arrays, _) = read_arrays(&ck.join("agent.safetensors"))?;
@@ -300,7 +330,7 @@ pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
     t.updates = s.updates;
     t.rng = Rng::from_state(s.rng);
     t.noise = NoiseProcess::from_state(&t.cfg.agent.noise, t.agent.act_dim(), s.noise)?;
-    Ok(())
+    truncate_metrics(dir, t.episode)
 }
 
 /// How a [`train`] call ended.
@@ -311,23 +341,69 @@ pub enum TrainOutcome {
     Interrupted,
 }
 
+/// What [`train`] reports as it goes.
+pub enum TrainEvent<'a> {
+    /// An episode ended.
+    Episode(&'a EpisodeLog),
+    /// A checkpoint was evaluated on the selection seeds (`true`: it is now the best).
+    Selected(&'a CheckpointEval, bool),
+}
+
+/// The checkpoints on `t`'s schedule (every `checkpoint_every` episodes, and the last) among
+/// the files in `DIR/policies/`, up to the trainer's episode: the candidates of the selection.
+fn scheduled_checkpoints(dir: &Path, t: &Trainer) -> Result<Vec<u64>, RunDirError> {
+    let cfg = &t.cfg;
+    Ok(select::checkpoint_episodes(dir)?
+        .into_iter()
+        .filter(|&e| e <= t.episode && (e % cfg.checkpoint_every == 0 || e == cfg.episodes))
+        .collect())
+}
+
+/// Evaluates the scheduled checkpoints not yet evaluated (none without `cfg.select`); false
+/// when `stop` interrupted it.
+fn select_checkpoints(
+    dir: &Path,
+    t: &Trainer,
+    device: tch::Device,
+    stop: &std::sync::atomic::AtomicBool,
+    on_event: &mut impl FnMut(TrainEvent<'_>),
+) -> Result<bool, RunDirError> {
+    let Some(sel) = &t.cfg.select else {
+        return Ok(true);
+    };
+    let episodes = scheduled_checkpoints(dir, t)?;
+    let done = select::update(dir, &t.cfg, sel, &episodes, device, stop, |e, best| {
+        on_event(TrainEvent::Selected(e, best))
+    })?;
+    Ok(done.is_some())
+}
+
 /// Runs episodes until `t.cfg.episodes`, appending metrics and checkpointing every
-/// `checkpoint_every` episodes and at the end; `on_episode` sees every episode's log.
+/// `checkpoint_every` episodes and at the end. With `t.cfg.select`, each checkpoint's policy
+/// is then evaluated on the selection seeds on `device` ([`select`]); a resumed run first
+/// evaluates a checkpoint whose evaluation an interruption cut short.
 pub fn train(
     dir: &Path,
     t: &mut Trainer,
     stop: &std::sync::atomic::AtomicBool,
-    mut on_episode: impl FnMut(&EpisodeLog),
+    device: tch::Device,
+    mut on_event: impl FnMut(TrainEvent<'_>),
 ) -> Result<TrainOutcome, RunDirError> {
+    if !select_checkpoints(dir, t, device, stop, &mut on_event)? {
+        return Ok(TrainOutcome::Interrupted);
+    }
     while t.episode < t.cfg.episodes {
         let Some(log) = t.run_episode(stop) else {
             save(dir, t)?;
             return Ok(TrainOutcome::Interrupted);
         };
         append_metrics(dir, &log)?;
-        on_episode(&log);
+        on_event(TrainEvent::Episode(&log));
         if t.episode % t.cfg.checkpoint_every == 0 || t.episode == t.cfg.episodes {
             save(dir, t)?;
+            if !select_checkpoints(dir, t, device, stop, &mut on_event)? {
+                return Ok(TrainOutcome::Interrupted);
+            }
         }
     }
     Ok(TrainOutcome::Finished)
@@ -338,7 +414,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn metrics_rows_read_back_as_written() {
+    fn metrics_rows_read_back_as_written_and_rows_past_a_checkpoint_are_dropped() {
         let dir = tempfile::tempdir().unwrap();
         let log = |e: u64| EpisodeLog {
             episode: e,
@@ -369,5 +445,10 @@ mod tests {
             (back[0].mean_road_travel_time_s, back[0].arrived),
             (40.25, 3)
         );
+        append_metrics(dir.path(), &log(3)).unwrap();
+        truncate_metrics(dir.path(), 2).unwrap();
+        let kept = read_metrics(dir.path()).unwrap();
+        assert_eq!(kept.iter().map(|l| l.episode).collect::<Vec<_>>(), [1, 2]);
+        truncate_metrics(&dir.path().join("none"), 2).unwrap();
     }
 }

@@ -125,6 +125,10 @@ pub struct TrainConfig {
     /// `argmax`.
     #[serde(default)]
     pub route_decoding: RouteDecoding,
+    /// Checkpoint selection on held-out seeds ([`super::select`]); none in files written
+    /// before it existed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub select: Option<super::select::SelectConfig>,
 }
 
 fn default_shaping() -> f64 {
@@ -592,6 +596,7 @@ mod tests {
             aoi_credit: 0.0,
             rb_decoding: RbDecoding::Priority,
             route_decoding: RouteDecoding::Argmax,
+            select: None,
         }
     }
 

@@ -45,32 +45,7 @@ pub struct EvaluateArgs {
     pub route_audit: bool,
 }
 
-/// A list of episode seeds.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Seeds(pub Vec<u64>);
-
-/// Parses `A..B` (inclusive) or `a,b,c`.
-pub fn parse_seeds(s: &str) -> Result<Seeds, String> {
-    let err = || format!("{s:?}: expected seeds as A..B or a,b,c");
-    let v: Vec<u64> = if let Some((a, b)) = s.split_once("..") {
-        let (a, b): (u64, u64) = (
-            a.trim().parse().map_err(|_| err())?,
-            b.trim().parse().map_err(|_| err())?,
-        );
-        if b < a || b - a >= 100_000 {
-            return Err(format!("{s:?}: need A <= B and at most 100000 seeds"));
-        }
-        (a..=b).collect()
-    } else {
-        s.split(',')
-            .map(|x| x.trim().parse().map_err(|_| err()))
-            .collect::<Result<_, _>>()?
-    };
-    if v.is_empty() {
-        return Err(err());
-    }
-    Ok(Seeds(v))
-}
+pub use crate::sim::{parse_seeds, Seeds};
 
 /// Builds a policy from `--policy` for `scenario`.
 pub fn load_policy(

@@ -14,16 +14,18 @@
 
 use super::evaluate::{evaluate, load_policy, parse_seeds, Seeds};
 use super::load_scenario;
-use super::train::{apply_overrides, Knobs};
+use super::train::{apply_overrides, selection_line, Knobs};
 use crate::agent::policy_file::scenario_sha256;
+use crate::agent::run_dir::TrainEvent;
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, EpisodeLog, Objective, TrainConfig, Trainer};
-use crate::agent::{run_dir, AgentConfig, Algo};
+use crate::agent::{run_dir, select, AgentConfig, Algo};
 use crate::policy::{ROUTERS, SCHEDULERS};
 use crate::report::plots::{self, Interval, Reference, RoadSeries, Series};
 use crate::report::{self, Estimate, PolicyKind, PolicyRow, ReportInfo};
 use crate::sim::metrics::write_trace_csv;
 use crate::sim::runner::mean_ci95;
+use crate::sim::seeds::seeds_spec;
 use crate::sim::{run_episode, Environment, Scenario, TraceRow};
 use anyhow::{bail, Context};
 use clap::Args;
@@ -132,7 +134,7 @@ pub fn train_config(
             scenario.name
         );
     }
-    Ok(TrainConfig {
+    let mut cfg = TrainConfig {
         objective,
         encoding: args.encoding,
         episodes: args.episodes,
@@ -148,7 +150,10 @@ pub fn train_config(
         progress_potential: args.knobs.progress_potential,
         rb_decoding: args.knobs.rb_decoding,
         route_decoding: args.knobs.route_decoding,
-    })
+        select: None,
+    };
+    cfg.select = args.knobs.select(&cfg)?;
+    Ok(cfg)
 }
 
 /// Quotes `s` for a POSIX shell when it needs it.
@@ -168,19 +173,6 @@ fn shell_join<S: AsRef<str>>(args: impl IntoIterator<Item = S>) -> String {
         .map(|a| shell_quote(a.as_ref()))
         .collect::<Vec<_>>()
         .join(" ")
-}
-
-/// `A..B` when the seeds are consecutive, else a comma list.
-pub fn seeds_text(seeds: &[u64]) -> String {
-    let consecutive = seeds.windows(2).all(|w| w[1] == w[0] + 1);
-    match (seeds.first(), seeds.last()) {
-        (Some(a), Some(b)) if consecutive && seeds.len() > 1 => format!("{a}..{b}"),
-        _ => seeds
-            .iter()
-            .map(|s| s.to_string())
-            .collect::<Vec<_>>()
-            .join(","),
-    }
 }
 
 /// Paths where two configs differ, ignoring `episodes` (numbers compared with a relative
@@ -242,33 +234,6 @@ fn checkpoint_episode(dir: &Path) -> Option<u64> {
     serde_json::from_str::<Value>(&text).ok()?["episode"].as_u64()
 }
 
-/// Drops `metrics.csv` rows after episode `keep` (left by a run killed between checkpoints;
-/// those episodes re-run on resume).
-fn truncate_metrics(dir: &Path, keep: u64) -> anyhow::Result<()> {
-    let path = dir.join("metrics.csv");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(());
-    };
-    let kept: Vec<&str> = text
-        .lines()
-        .enumerate()
-        .filter(|(i, l)| {
-            *i == 0
-                || l.split(',')
-                    .next()
-                    .and_then(|e| e.parse::<u64>().ok())
-                    .is_some_and(|e| e <= keep)
-        })
-        .map(|(_, l)| l)
-        .collect();
-    if kept.len() != text.lines().count() {
-        let mut out = kept.join("\n");
-        out.push('\n');
-        std::fs::write(&path, out).with_context(|| format!("rewriting {}", path.display()))?;
-    }
-    Ok(())
-}
-
 /// How one training run went.
 enum RunOutcome {
     Trained {
@@ -321,7 +286,11 @@ fn train_run(
             );
         }
         match checkpoint_episode(dir) {
-            Some(e) if e >= cfg.episodes && dir.join("policy.safetensors").exists() => {
+            Some(e)
+                if e >= cfg.episodes
+                    && dir.join("policy.safetensors").exists()
+                    && (cfg.select.is_none() || select::has_evaluation(dir, e)) =>
+            {
                 return Ok(RunOutcome::Complete { episodes: e });
             }
             Some(_) => resume = true,
@@ -340,7 +309,6 @@ fn train_run(
     let mut t = Trainer::new(cfg.clone(), agent)?;
     if resume {
         run_dir::restore(dir, &mut t).with_context(|| format!("restoring {}", dir.display()))?;
-        truncate_metrics(dir, t.episode)?;
     }
     let from = t.episode;
     let bar = if quiet {
@@ -360,10 +328,13 @@ fn train_run(
         bar.set_message(format!("resumed at episode {from}"));
     }
     let mut last = None;
-    let outcome = run_dir::train(dir, &mut t, stop, |log| {
-        bar.set_message(log_line(log));
-        bar.set_position(log.episode);
-        last = Some(log.clone());
+    let outcome = run_dir::train(dir, &mut t, stop, device, |event| match event {
+        TrainEvent::Episode(log) => {
+            bar.set_message(log_line(log));
+            bar.set_position(log.episode);
+            last = Some(log.clone());
+        }
+        TrainEvent::Selected(e, best) => bar.set_message(selection_line(e, best)),
     })?;
     if outcome == run_dir::TrainOutcome::Interrupted {
         bar.abandon_with_message("interrupted");
@@ -483,7 +454,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let device = parse_device(&args.knobs.device)?;
     tch::set_num_threads(args.knobs.torch_threads);
     let seeds = args.eval_seeds.0.clone();
-    let seeds_str = seeds_text(&seeds);
+    let seeds_str = seeds_spec(&seeds);
     let out = args.out.clone();
     let configs: Vec<(String, Algo, Objective, TrainConfig)> = RUNS
         .iter()
@@ -501,6 +472,11 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
         );
         eprintln!("warning: {n}");
         notes.push(n);
+    }
+    if let Some(sel) = &args.knobs.select_seeds {
+        if let Some(s) = sel.0.iter().find(|s| seeds.contains(s)) {
+            bail!("--select-seeds {sel}: seed {s} is also an evaluation seed (--eval-seeds {seeds_str}); the selection must not see the evaluation's fleets");
+        }
     }
     std::fs::create_dir_all(out.join("runs"))
         .with_context(|| format!("creating {}", out.display()))?;
@@ -562,6 +538,13 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
                 .iter()
                 .map(|s| format!("--set {}", shell_quote(s))),
         );
+        if let Some(sel) = &cfg.select {
+            cmd.push(format!(
+                "--select-seeds {} --select-metric {}",
+                seeds_spec(&sel.seeds),
+                sel.metric.name()
+            ));
+        }
         cmd.push(format!("--device {}", shell_quote(&args.knobs.device)));
         cmd.push(format!("--torch-threads {}", args.knobs.torch_threads));
         cmd.push(format!("--out {}", quote(&dir)));
@@ -599,12 +582,40 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
     let eval_start = Instant::now();
     let mut env = Environment::new(scenario.clone()).context("building the environment")?;
     let mut specs: Vec<(String, PolicyRow)> = Vec::new();
-    for (name, algo, objective, _) in &configs {
+    for (name, algo, objective, cfg) in &configs {
         let mut row = empty_row(name.clone(), PolicyKind::Learned);
         row.algo = Some(algo.as_str().into());
         row.objective = Some(objective.name().into());
-        let path = out.join("runs").join(name).join("policy.safetensors");
-        specs.push((path.display().to_string(), row));
+        let dir = out.join("runs").join(name);
+        let file = if cfg.select.is_some() {
+            "best.safetensors"
+        } else {
+            "policy.safetensors"
+        };
+        specs.push((dir.join(file).display().to_string(), row));
+    }
+    if let Some(sel) = configs.iter().find_map(|c| c.3.select.as_ref()) {
+        let picked: Vec<String> = configs
+            .iter()
+            .map(|(name, ..)| {
+                let dir = out.join("runs").join(name);
+                let best = select::read_selection(&dir)
+                    .ok()
+                    .flatten()
+                    .and_then(|s| s.best);
+                match best {
+                    Some(b) => format!("`{name}` episode {}", b.episode),
+                    None => format!("`{name}` none"),
+                }
+            })
+            .collect();
+        notes.push(format!(
+            "Learned policies: each run's best checkpoint by {} on the selection seeds {} \
+             (`runs/*/selection.json`), not its last: {}.",
+            sel.metric.name(),
+            seeds_spec(&sel.seeds),
+            picked.join(", ")
+        ));
     }
     for r in ROUTERS {
         for s in SCHEDULERS {
@@ -880,13 +891,6 @@ mod tests {
     }
 
     #[test]
-    fn seeds_print_as_a_range_when_consecutive() {
-        assert_eq!(seeds_text(&[3, 4, 5]), "3..5");
-        assert_eq!(seeds_text(&[3, 5]), "3,5");
-        assert_eq!(seeds_text(&[7]), "7");
-    }
-
-    #[test]
     fn config_differences_name_the_fields_and_ignore_episodes() {
         let scenario = load_scenario("tiny").unwrap();
         let args = ExperimentArgs {
@@ -911,6 +915,8 @@ mod tests {
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,
+                select_seeds: None,
+                select_metric: crate::agent::select::SelectMetric::Return,
             },
             quiet: true,
         };
@@ -954,6 +960,8 @@ mod tests {
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,
+                select_seeds: None,
+                select_metric: crate::agent::select::SelectMetric::Return,
             },
             quiet: true,
         };

@@ -4,6 +4,7 @@ pub mod evaluate;
 pub mod experiment;
 pub mod loadgen;
 pub mod migrate;
+pub mod select;
 pub mod serve;
 mod simulate;
 pub mod train;
@@ -32,6 +33,8 @@ pub enum Command {
     /// Train DDPG and SAC (AGDRP and travel-time), evaluate them against the analytic
     /// policies, and write the summary, report and the paper's Figs. 3–6.
     Experiment(experiment::ExperimentArgs),
+    /// Evaluate a training run's checkpoints on held-out seeds and keep the best.
+    Select(select::SelectArgs),
     /// Run the base-station server (gRPC) until SIGINT/SIGTERM.
     Serve(serve::ServeArgs),
     /// Drive a running server with the simulator's fleet as real gRPC clients.
@@ -84,6 +87,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Evaluate(args) => evaluate::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Select(args) => select::run(args),
         Command::Serve(args) => serve::run(args),
         Command::Loadgen(args) => loadgen::run(args),
         Command::Migrate(args) => migrate::run(args),

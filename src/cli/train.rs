@@ -3,12 +3,16 @@
 use super::load_scenario;
 use crate::agent::config::{ActionMask, ActionPrior, RouteCritic};
 use crate::agent::policy_file::scenario_sha256;
+use crate::agent::run_dir::TrainEvent;
+use crate::agent::select::CheckpointEval;
+use crate::agent::select::{SelectConfig, SelectMetric};
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
 use crate::agent::{run_dir, AgentConfig, Algo};
 use crate::policy::encoding::RbDecoding;
 use crate::policy::potential::ProgressPotential;
 use crate::policy::route_decoding::RouteDecoding;
+use crate::sim::{parse_seeds, Seeds};
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -114,6 +118,16 @@ pub struct Knobs {
     /// `experiment` gives it to its SAC-AGDRP runs only. Off: one critic pair, the paper's way.
     #[arg(long)]
     pub route_critic: bool,
+    /// Evaluate each checkpoint's policy on these held-out seeds (`A..B` or `a,b,c`; none
+    /// may be a training seed) and keep the best as `DIR/best.safetensors`, its figures in
+    /// `DIR/selection.json` (SB3's EvalCallback; docs/TRAINING.md). `experiment` then reports
+    /// its learned policies' best checkpoints. Off: the last checkpoint is the policy.
+    #[arg(long, value_name = "SEEDS", value_parser = parse_seeds)]
+    pub select_seeds: Option<Seeds>,
+    /// What the selection keeps: the highest mean `return` under the run's objective, or the
+    /// lowest mean vehicle `travel-time` (either way, a higher arrival rate first).
+    #[arg(long, value_enum, default_value = "return")]
+    pub select_metric: SelectMetric,
 }
 
 impl Knobs {
@@ -179,6 +193,21 @@ impl Knobs {
             .then(RouteCritic::per_vehicle_directions))
     }
 
+    /// The checkpoint selection of `run` under `--select-seeds` (`None` without it), checked
+    /// against the run's training seeds.
+    pub fn select(&self, run: &TrainConfig) -> anyhow::Result<Option<SelectConfig>> {
+        let Some(seeds) = &self.select_seeds else {
+            return Ok(None);
+        };
+        let sel = SelectConfig {
+            seeds: seeds.0.clone(),
+            metric: self.select_metric,
+        };
+        sel.validate(run)
+            .map_err(|e| anyhow::anyhow!("--select-seeds {seeds}: {e}"))?;
+        Ok(Some(sel))
+    }
+
     /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
     pub fn per_vehicle(&self) -> anyhow::Result<(f64, Option<usize>)> {
         if !(self.progress_shaping.is_finite() && self.progress_shaping >= 0.0) {
@@ -234,6 +263,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             if let Some(e) = args.episodes {
                 cfg.episodes = e;
             }
+            if args.knobs.select_seeds.is_some() && args.knobs.select(&cfg)? != cfg.select {
+                bail!("--select-seeds: the run in {} was started with another selection (or none); a run's selection is fixed at its start (`agdrp select --run DIR` evaluates its checkpoints on other seeds)", dir.display());
+            }
+            if let Some(sel) = &cfg.select {
+                sel.validate(&cfg)
+                    .map_err(|e| anyhow::anyhow!("--episodes {}: {e}", cfg.episodes))?;
+            }
             (dir.clone(), cfg, true)
         }
         None => {
@@ -275,7 +311,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                     scenario.name
                 );
             }
-            let cfg = TrainConfig {
+            let mut cfg = TrainConfig {
                 objective: args.objective,
                 encoding: args.encoding,
                 episodes: args.episodes.unwrap_or(1000),
@@ -291,7 +327,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 progress_potential: args.knobs.progress_potential,
                 rb_decoding: args.knobs.rb_decoding,
                 route_decoding: args.knobs.route_decoding,
+                select: None,
             };
+            cfg.select = args.knobs.select(&cfg)?;
             (dir, cfg, false)
         }
     };
@@ -329,7 +367,18 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         .expect("template"),
     );
     bar.set_position(t.episode);
-    let outcome = run_dir::train(&dir, &mut t, &stop, |log| {
+    let outcome = run_dir::train(&dir, &mut t, &stop, device, |event| {
+        let log = match event {
+            TrainEvent::Episode(log) => log,
+            TrainEvent::Selected(e, best) => {
+                let msg = selection_line(e, best);
+                bar.println(&msg);
+                if args.quiet {
+                    eprintln!("{msg}");
+                }
+                return;
+            }
+        };
         let msg = format!(
             "ep {} reward {:.4}/step  AoI {:.2} slots  TT {:.1} s  arrived {}  {:.0} upd/s",
             log.episode,
@@ -360,5 +409,26 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         t.episode,
         dir.join("policy.safetensors").display()
     );
+    if let Some(b) = crate::agent::select::read_selection(&dir)?.and_then(|s| s.best) {
+        println!(
+            "best checkpoint on the selection seeds: episode {} ({}): {}",
+            b.episode,
+            b.policy,
+            dir.join("best.safetensors").display()
+        );
+    }
     Ok(())
+}
+
+/// One line per checkpoint evaluation.
+pub fn selection_line(e: &CheckpointEval, best: bool) -> String {
+    format!(
+        "selection: episode {}  return {:.1}  TT {:.1} s  AoI {:.2} slots  arrived {:.1}%{}",
+        e.episode,
+        e.mean_return,
+        e.mean_vehicle_travel_time_s,
+        e.mean_aoi_slots,
+        100.0 * e.arrival_rate,
+        if best { "  (best so far)" } else { "" }
+    )
 }

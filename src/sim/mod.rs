@@ -5,8 +5,10 @@ pub mod env;
 pub mod metrics;
 pub mod runner;
 pub mod scenario;
+pub mod seeds;
 
 pub use env::{ActionError, Environment, StepInfo, StepResult};
 pub use metrics::{EpisodeMetrics, TraceRow};
 pub use runner::{run_episode, RunError, RunSummary};
 pub use scenario::{Scenario, ScenarioError};
+pub use seeds::{parse_seeds, Seeds};

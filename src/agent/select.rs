@@ -1,0 +1,385 @@
+//! Checkpoint selection on held-out seeds, as Stable-Baselines3's `EvalCallback` keeps a
+//! `best_model`: each checkpoint's policy acts deterministically on seeds the training never
+//! drew, and the best one is copied to `DIR/best.safetensors`.
+//!
+//! A run's checkpoints a few thousand updates apart differ by ~10% in travel time, in both
+//! directions (docs/RESULTS.md), so the last checkpoint is a draw. Selecting on seeds apart
+//! from the final evaluation's turns it into a choice the final figures do not see.
+//!
+//! ```text
+//! DIR/selection.json    the seeds, the metric, one evaluation per checkpoint, the best
+//! DIR/best.safetensors  a copy of the best checkpoint's policy file
+//! ```
+//! The evaluation runs in the run's own scenario under its objective (a travel-time run's
+//! return has w′ = 0), the policy built from the checkpoint's file as `agdrp evaluate` builds
+//! it. It draws nothing from the trainer's RNG, so a run with selection trains exactly as one
+//! without.
+
+use super::checkpoint::write_atomic;
+use super::learned::LearnedPolicy;
+use super::policy_file::PolicyFile;
+use super::run_dir::RunDirError;
+use super::train::TrainConfig;
+use crate::sim::runner::mean_ci95;
+use crate::sim::{run_episode, seeds::seeds_spec, Environment};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// What "best" means.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SelectMetric {
+    /// The highest mean episode return under the run's objective (SB3's choice).
+    Return,
+    /// The lowest mean vehicle travel time.
+    TravelTime,
+}
+
+impl SelectMetric {
+    pub fn name(self) -> &'static str {
+        match self {
+            SelectMetric::Return => "return",
+            SelectMetric::TravelTime => "travel-time",
+        }
+    }
+
+    /// The figure compared, lower better (NaN, e.g. no CV arrived, counts as worst).
+    pub fn loss(self, e: &CheckpointEval) -> f64 {
+        let x = match self {
+            SelectMetric::Return => -e.mean_return,
+            SelectMetric::TravelTime => e.mean_vehicle_travel_time_s,
+        };
+        if x.is_nan() {
+            f64::INFINITY
+        } else {
+            x
+        }
+    }
+}
+
+/// A run's checkpoint selection (`TrainConfig::select`; `--select-seeds`, `--select-metric`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SelectConfig {
+    pub seeds: Vec<u64>,
+    pub metric: SelectMetric,
+}
+
+impl SelectConfig {
+    /// Refuses an empty seed list and seeds the run trains on (seed, or seed + episode with
+    /// `vary_seed`): a selection on training fleets would favour the checkpoint that fits
+    /// them, not the one that generalises.
+    pub fn validate(&self, run: &TrainConfig) -> Result<(), String> {
+        let last = if run.vary_seed {
+            run.agent
+                .seed
+                .saturating_add(run.episodes.saturating_sub(1))
+        } else {
+            run.agent.seed
+        };
+        self.check_held_out(run.agent.seed, last)
+    }
+
+    fn check_held_out(&self, first: u64, last: u64) -> Result<(), String> {
+        if self.seeds.is_empty() {
+            return Err("selection seeds: none given".into());
+        }
+        if let Some(s) = self.seeds.iter().find(|s| (first..=last).contains(*s)) {
+            return Err(format!(
+                "selection seed {s} is a training seed (the run trains on seeds {first}..{last}); choose held-out seeds"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// One checkpoint's evaluation on the selection seeds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointEval {
+    pub episode: u64,
+    pub arrival_rate: f64,
+    pub mean_vehicle_travel_time_s: f64,
+    pub mean_vehicle_travel_time_s_ci95: f64,
+    pub mean_aoi_slots: f64,
+    /// Mean total reward per episode under the run's objective.
+    pub mean_return: f64,
+    pub mean_return_ci95: f64,
+    pub wall_s: f64,
+}
+
+/// The selected checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Best {
+    pub episode: u64,
+    /// `policies/ep-NNNNNN.safetensors`, relative to the run directory.
+    pub policy: String,
+    /// The metric's figure (return: the mean return; travel-time: seconds).
+    pub value: f64,
+}
+
+/// `DIR/selection.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Selection {
+    pub seeds: Vec<u64>,
+    pub metric: SelectMetric,
+    /// By episode.
+    pub evaluations: Vec<CheckpointEval>,
+    pub best: Option<Best>,
+}
+
+impl Selection {
+    /// The best evaluation: the highest arrival rate first (a policy that strands CVs is never
+    /// preferred for a shorter mean over those that arrived), then the metric, then the
+    /// earliest episode.
+    pub fn pick(&self) -> Option<&CheckpointEval> {
+        let key = |e: &CheckpointEval| (-e.arrival_rate, self.metric.loss(e), e.episode);
+        self.evaluations
+            .iter()
+            .min_by(|a, b| key(a).partial_cmp(&key(b)).expect("no NaN in the key"))
+    }
+}
+
+/// `policies/ep-NNNNNN.safetensors`: the checkpoint file of `episode`.
+pub fn policy_rel(episode: u64) -> String {
+    format!("policies/ep-{episode:06}.safetensors")
+}
+
+/// The episodes of the checkpoint files in `DIR/policies/`, ascending.
+pub fn checkpoint_episodes(dir: &Path) -> Result<Vec<u64>, RunDirError> {
+    let p = dir.join("policies");
+    let rd = std::fs::read_dir(&p).map_err(|error| RunDirError::Io {
+        path: p.clone(),
+        error,
+    })?;
+    let mut out: Vec<u64> = rd
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.strip_prefix("ep-")?
+                .strip_suffix(".safetensors")?
+                .parse()
+                .ok()
+        })
+        .collect();
+    out.sort_unstable();
+    Ok(out)
+}
+
+fn invalid(path: PathBuf, reason: String) -> RunDirError {
+    RunDirError::Invalid { path, reason }
+}
+
+/// Reads `DIR/selection.json` (None if the run has none).
+pub fn read_selection(dir: &Path) -> Result<Option<Selection>, RunDirError> {
+    let path = dir.join("selection.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(|error| RunDirError::Io {
+        path: path.clone(),
+        error,
+    })?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| invalid(path, format!("bad selection file: {e}")))
+}
+
+/// Whether `DIR/selection.json` holds an evaluation of `episode` (false if it cannot be read).
+pub fn has_evaluation(dir: &Path, episode: u64) -> bool {
+    read_selection(dir)
+        .ok()
+        .flatten()
+        .is_some_and(|s| s.evaluations.iter().any(|e| e.episode == episode))
+}
+
+/// Evaluates `file` on `seeds` in `run`'s scenario under its objective; `None` when `stop` was
+/// raised (checked between seeds).
+pub fn evaluate_file(
+    file: &PolicyFile,
+    origin: &Path,
+    run: &TrainConfig,
+    seeds: &[u64],
+    device: tch::Device,
+    stop: &AtomicBool,
+) -> Result<Option<CheckpointEval>, RunDirError> {
+    let scenario = run.effective_scenario();
+    let failed = |reason: String| invalid(origin.into(), reason);
+    let mut env = Environment::new(scenario.clone()).map_err(|e| failed(e.to_string()))?;
+    let mut policy = LearnedPolicy::from_file(file, origin, &scenario, env.network(), device)
+        .map_err(|e| failed(e.to_string()))?;
+    let mut runs = Vec::with_capacity(seeds.len());
+    for &s in seeds {
+        if stop.load(Ordering::SeqCst) {
+            return Ok(None);
+        }
+        runs.push(run_episode(&mut env, &mut policy, s).map_err(|e| failed(e.to_string()))?);
+    }
+    let col =
+        |f: fn(&crate::sim::RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
+    let tt = col(|r| r.metrics.mean_vehicle_travel_time_s);
+    let ret = col(|r| r.metrics.total_reward);
+    Ok(Some(CheckpointEval {
+        episode: file.meta.episodes,
+        arrival_rate: col(|r| r.metrics.arrival_rate).0,
+        mean_vehicle_travel_time_s: tt.0,
+        mean_vehicle_travel_time_s_ci95: tt.1,
+        mean_aoi_slots: col(|r| r.metrics.mean_aoi_slots).0,
+        mean_return: ret.0,
+        mean_return_ci95: ret.1,
+        wall_s: runs.iter().map(|r| r.wall_s).sum(),
+    }))
+}
+
+/// Brings `DIR/selection.json` and `DIR/best.safetensors` up to date: evaluates each of
+/// `episodes` (checkpoint files in `DIR/policies/`) not yet evaluated, writing the selection
+/// after each so an interruption loses at most the evaluation in progress, and re-picks the
+/// best under `sel.metric`. Refuses a selection file made on other seeds (it changes
+/// nothing then). Returns `None` when `stop` was raised.
+pub fn update(
+    dir: &Path,
+    run: &TrainConfig,
+    sel: &SelectConfig,
+    episodes: &[u64],
+    device: tch::Device,
+    stop: &AtomicBool,
+    mut on_eval: impl FnMut(&CheckpointEval, bool),
+) -> Result<Option<Selection>, RunDirError> {
+    let path = dir.join("selection.json");
+    let mut s = match read_selection(dir)? {
+        Some(s) if s.seeds != sel.seeds => {
+            return Err(invalid(
+                path,
+                format!(
+                    "holds evaluations on seeds {}, not the {} asked for; use those seeds or move the file away",
+                    seeds_spec(&s.seeds),
+                    seeds_spec(&sel.seeds)
+                ),
+            ))
+        }
+        Some(s) => s,
+        None => Selection {
+            seeds: sel.seeds.clone(),
+            metric: sel.metric,
+            evaluations: Vec::new(),
+            best: None,
+        },
+    };
+    let metric_changed = s.metric != sel.metric;
+    s.metric = sel.metric;
+    let todo: Vec<u64> = episodes
+        .iter()
+        .copied()
+        .filter(|e| !s.evaluations.iter().any(|x| x.episode == *e))
+        .collect();
+    let mut changed =
+        metric_changed || s.best.as_ref().map(|b| b.episode) != s.pick().map(|e| e.episode);
+    for e in todo {
+        let origin = dir.join(policy_rel(e));
+        let file = PolicyFile::load(&origin)?;
+        let Some(ev) = evaluate_file(&file, &origin, run, &sel.seeds, device, stop)? else {
+            return Ok(None);
+        };
+        s.evaluations.push(ev);
+        s.evaluations.sort_by_key(|x| x.episode);
+        let is_best = s.pick().map(|x| x.episode) == Some(e);
+        changed |= is_best;
+        if let Some(x) = s.evaluations.iter().find(|x| x.episode == e) {
+            on_eval(x, is_best);
+        }
+        write_selection(dir, &mut s, changed)?;
+        changed = false;
+    }
+    if changed {
+        write_selection(dir, &mut s, true)?;
+    }
+    Ok(Some(s))
+}
+
+/// Sets `s.best` from [`Selection::pick`], copies its policy to `best.safetensors` when
+/// `copy`, and writes `selection.json` (both atomically; the policy first, so the file never
+/// names a best that `best.safetensors` does not hold).
+fn write_selection(dir: &Path, s: &mut Selection, copy: bool) -> Result<(), RunDirError> {
+    s.best = s.pick().map(|e| Best {
+        episode: e.episode,
+        policy: policy_rel(e.episode),
+        value: match s.metric {
+            SelectMetric::Return => e.mean_return,
+            SelectMetric::TravelTime => e.mean_vehicle_travel_time_s,
+        },
+    });
+    if let (true, Some(b)) = (copy, &s.best) {
+        let src = dir.join(&b.policy);
+        let bytes = std::fs::read(&src).map_err(|error| RunDirError::Io { path: src, error })?;
+        write_atomic(&dir.join("best.safetensors"), &bytes)?;
+    }
+    let json = serde_json::to_string_pretty(&*s).expect("selection serialises");
+    write_atomic(&dir.join("selection.json"), json.as_bytes())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn eval(episode: u64, arrival_rate: f64, tt: f64, ret: f64) -> CheckpointEval {
+        CheckpointEval {
+            episode,
+            arrival_rate,
+            mean_vehicle_travel_time_s: tt,
+            mean_vehicle_travel_time_s_ci95: 0.0,
+            mean_aoi_slots: 1.0,
+            mean_return: ret,
+            mean_return_ci95: 0.0,
+            wall_s: 0.0,
+        }
+    }
+
+    fn picked(metric: SelectMetric, evaluations: Vec<CheckpointEval>) -> Option<u64> {
+        let s = Selection {
+            seeds: vec![1],
+            metric,
+            evaluations,
+            best: None,
+        };
+        s.pick().map(|e| e.episode)
+    }
+
+    #[test]
+    fn the_pick_prefers_arrivals_then_the_metric_then_the_earliest_checkpoint() {
+        let evals = || {
+            vec![
+                eval(10, 1.0, 300.0, -900.0),
+                eval(20, 1.0, 280.0, -950.0),
+                eval(30, 0.9, 200.0, -100.0),
+                eval(40, 1.0, 280.0, -950.0),
+            ]
+        };
+        // Episode 30 strands CVs: never picked for its shorter mean or higher return.
+        assert_eq!(picked(SelectMetric::TravelTime, evals()), Some(20));
+        assert_eq!(picked(SelectMetric::Return, evals()), Some(10));
+        assert_eq!(picked(SelectMetric::Return, vec![]), None);
+    }
+
+    #[test]
+    fn a_checkpoint_with_no_figure_is_never_the_best() {
+        let evals = vec![eval(1, 1.0, f64::NAN, f64::NAN), eval(2, 1.0, 900.0, -1e6)];
+        assert_eq!(picked(SelectMetric::TravelTime, evals.clone()), Some(2));
+        assert_eq!(picked(SelectMetric::Return, evals), Some(2));
+    }
+
+    #[test]
+    fn selection_seeds_that_are_training_seeds_are_refused() {
+        let sel = |seeds: Vec<u64>| SelectConfig {
+            seeds,
+            metric: SelectMetric::Return,
+        };
+        assert!(sel(vec![]).check_held_out(1, 1).is_err());
+        let e = sel(vec![50, 7]).check_held_out(1, 24).unwrap_err();
+        assert!(e.contains("seed 7") && e.contains("1..24"), "{e}");
+        assert!(sel(vec![25, 5001]).check_held_out(1, 24).is_ok());
+    }
+}
