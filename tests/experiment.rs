@@ -252,7 +252,11 @@ fn an_experiment_with_select_seeds_reports_each_runs_best_checkpoint() {
         out.display()
     );
 
-    ok(&experiment_with(&out, "2", &["--select-seeds", "900"]));
+    ok(&experiment_with(
+        &out,
+        "2",
+        &["--select-seeds", "900", "--checkpoint-every", "1"],
+    ));
     let summary: serde_json::Value =
         serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
     for (i, run) in [
@@ -267,13 +271,18 @@ fn an_experiment_with_select_seeds_reports_each_runs_best_checkpoint() {
         let d = out.join("runs").join(run);
         let sel: serde_json::Value =
             serde_json::from_str(&read(&d.join("selection.json"))).unwrap();
-        // checkpoint_every 10 over 2 episodes: the last checkpoint is the only candidate.
-        assert_eq!(sel["evaluations"].as_array().unwrap().len(), 1, "{run}");
-        assert_eq!(sel["best"]["episode"], 2, "{run}");
-        assert!(d.join("best.safetensors").exists(), "{run}");
+        // A checkpoint per episode: both are candidates.
+        assert_eq!(sel["evaluations"].as_array().unwrap().len(), 2, "{run}");
+        let best = sel["best"]["episode"].as_u64().unwrap();
+        assert!(
+            std::fs::read(d.join("best.safetensors")).unwrap()
+                == std::fs::read(d.join(format!("policies/ep-{best:06}.safetensors"))).unwrap(),
+            "{run}"
+        );
         let train = summary["commands"]["train"][i].as_str().unwrap();
         assert!(
-            train.contains("--select-seeds 900 --select-metric return"),
+            train.contains("--checkpoint-every 1 ")
+                && train.contains("--select-seeds 900 --select-metric return"),
             "{train}"
         );
         let eval = summary["commands"]["evaluate"][i].as_str().unwrap();

@@ -94,17 +94,41 @@ impl SelectConfig {
     }
 }
 
+/// Figures that may be NaN (a travel time with no arrival, a CI95 over one seed) are written
+/// as JSON `null` and read back as NaN.
+mod nan_as_null {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if x.is_finite() {
+            s.serialize_f64(*x)
+        } else {
+            s.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
+}
+
 /// One checkpoint's evaluation on the selection seeds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CheckpointEval {
     pub episode: u64,
+    #[serde(with = "nan_as_null")]
     pub arrival_rate: f64,
+    #[serde(with = "nan_as_null")]
     pub mean_vehicle_travel_time_s: f64,
+    #[serde(with = "nan_as_null")]
     pub mean_vehicle_travel_time_s_ci95: f64,
+    #[serde(with = "nan_as_null")]
     pub mean_aoi_slots: f64,
     /// Mean total reward per episode under the run's objective.
+    #[serde(with = "nan_as_null")]
     pub mean_return: f64,
+    #[serde(with = "nan_as_null")]
     pub mean_return_ci95: f64,
     pub wall_s: f64,
 }
@@ -117,6 +141,7 @@ pub struct Best {
     /// `policies/ep-NNNNNN.safetensors`, relative to the run directory.
     pub policy: String,
     /// The metric's figure (return: the mean return; travel-time: seconds).
+    #[serde(with = "nan_as_null")]
     pub value: f64,
 }
 
@@ -136,7 +161,14 @@ impl Selection {
     /// preferred for a shorter mean over those that arrived), then the metric, then the
     /// earliest episode.
     pub fn pick(&self) -> Option<&CheckpointEval> {
-        let key = |e: &CheckpointEval| (-e.arrival_rate, self.metric.loss(e), e.episode);
+        let arrived = |e: &CheckpointEval| {
+            if e.arrival_rate.is_nan() {
+                0.0
+            } else {
+                e.arrival_rate
+            }
+        };
+        let key = |e: &CheckpointEval| (-arrived(e), self.metric.loss(e), e.episode);
         self.evaluations
             .iter()
             .min_by(|a, b| key(a).partial_cmp(&key(b)).expect("no NaN in the key"))
@@ -366,9 +398,32 @@ mod tests {
 
     #[test]
     fn a_checkpoint_with_no_figure_is_never_the_best() {
-        let evals = vec![eval(1, 1.0, f64::NAN, f64::NAN), eval(2, 1.0, 900.0, -1e6)];
+        let evals = vec![
+            eval(1, 1.0, f64::NAN, f64::NAN),
+            eval(2, 1.0, 900.0, -1e6),
+            eval(3, f64::NAN, 100.0, 0.0),
+        ];
         assert_eq!(picked(SelectMetric::TravelTime, evals.clone()), Some(2));
         assert_eq!(picked(SelectMetric::Return, evals), Some(2));
+    }
+
+    #[test]
+    fn a_selection_with_nan_figures_reads_back_as_written() {
+        let s = Selection {
+            seeds: vec![7],
+            metric: SelectMetric::TravelTime,
+            evaluations: vec![eval(1, 0.0, f64::NAN, -5.0)],
+            best: None,
+        };
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(
+            json.contains("\"mean_vehicle_travel_time_s\":null"),
+            "{json}"
+        );
+        let back: Selection = serde_json::from_str(&json).unwrap();
+        let e = &back.evaluations[0];
+        assert!(e.mean_vehicle_travel_time_s.is_nan());
+        assert_eq!((e.episode, e.mean_return), (1, -5.0));
     }
 
     #[test]

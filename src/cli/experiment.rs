@@ -51,6 +51,10 @@ pub struct ExperimentArgs {
     /// Steps per training episode (Table I: 1000; a time-limit cut, not terminal).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub steps_per_episode: u64,
+    /// Checkpoint every K training episodes (and at the end): the candidates of
+    /// `--select-seeds`.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub checkpoint_every: u64,
     /// Observation encoding of the learned policies.
     #[arg(long, value_enum, default_value = "per-vehicle")]
     pub encoding: EncodingKind,
@@ -81,8 +85,6 @@ pub const RUNS: [(Algo, Objective); 4] = [
     (Algo::Ddpg, Objective::TravelTime),
 ];
 
-/// Checkpoint interval of the runs (the `train` default).
-pub const CHECKPOINT_EVERY: u64 = 10;
 /// The figures in `DIR/plots/` (file, title), each as SVG and (with a system font) PNG.
 pub const FIGURES: [(&str, &str); 4] = [
     ("fig3_reward.svg", "Fig. 3: training reward"),
@@ -139,7 +141,7 @@ pub fn train_config(
         encoding: args.encoding,
         episodes: args.episodes,
         steps_per_episode: args.steps_per_episode,
-        checkpoint_every: CHECKPOINT_EVERY,
+        checkpoint_every: args.checkpoint_every,
         vary_seed: args.vary_seed,
         scenario_sha256: scenario_sha256(scenario),
         scenario: scenario.clone(),
@@ -508,7 +510,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             cmd.push("--vary-seed".to_string());
         }
         cmd.extend([
-            format!("--checkpoint-every {CHECKPOINT_EVERY}"),
+            format!("--checkpoint-every {}", args.checkpoint_every),
             format!("--progress-shaping {}", args.knobs.progress_shaping),
             format!(
                 "--progress-potential {}",
@@ -898,6 +900,7 @@ mod tests {
             out: PathBuf::from("x"),
             episodes: 3,
             steps_per_episode: 10,
+            checkpoint_every: 10,
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
@@ -943,6 +946,7 @@ mod tests {
             out: PathBuf::from("x"),
             episodes: 1,
             steps_per_episode: 1,
+            checkpoint_every: 10,
             encoding: EncodingKind::PerVehicle,
             eval_seeds: Seeds(vec![1]),
             seed: 1,
