@@ -854,6 +854,18 @@ fn agdrp_select_evaluates_a_finished_run_reuses_its_evaluations_and_refuses_othe
     let e = err(select(&["--seeds", "1"]));
     assert!(e.contains("training seed"), "{e}");
     assert_eq!(raw(), before);
+    // A checkpoint file that is not the episode its name says is refused by name.
+    std::fs::copy(
+        dir.join("policies/ep-000001.safetensors"),
+        dir.join("policies/ep-000005.safetensors"),
+    )
+    .unwrap();
+    let e = err(select(&["--seeds", "900,902"]));
+    assert!(
+        e.contains("ep-000005.safetensors") && e.contains("policy of episode 1, not 5"),
+        "{e}"
+    );
+    assert_eq!(raw(), before);
     let e = err(agdrp(&[
         "select",
         "--run",

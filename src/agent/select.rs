@@ -312,6 +312,15 @@ pub fn update(
     for e in todo {
         let origin = dir.join(policy_rel(e));
         let file = PolicyFile::load(&origin)?;
+        if file.meta.episodes != e {
+            return Err(invalid(
+                origin,
+                format!(
+                    "holds the policy of episode {}, not {e}",
+                    file.meta.episodes
+                ),
+            ));
+        }
         let Some(ev) = evaluate_file(&file, &origin, run, &sel.seeds, device, stop)? else {
             return Ok(None);
         };
