@@ -470,3 +470,108 @@ fn the_route_critic_runs_episode_20_figures_are_reproduced_from_the_committed_fi
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+/// The episode a committed `docs/results/congested-selection/{run}-selection.json` picks by
+/// `metric`, re-derived with the library's own rule.
+fn selected(run: &str, metric: agdrp::agent::select::SelectMetric) -> u64 {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!(
+        "docs/results/congested-selection/{run}-selection.json"
+    ));
+    let text = std::fs::read_to_string(&path).expect("selection file");
+    let mut s: agdrp::agent::select::Selection = serde_json::from_str(&text).expect("selection");
+    s.metric = metric;
+    s.pick().expect("an evaluation").episode
+}
+
+/// The committed test-seed evaluation of `run`'s checkpoint `episode` (20 or 24).
+fn test_eval(run: &str, episode: u64) -> String {
+    let (p, r) = (
+        "docs/results/congested-aoi-base",
+        "docs/results/congested-route-critic",
+    );
+    match episode {
+        20 => format!("{r}/checkpoints/{run}-ep20-eval-1001-1015.json"),
+        24 if run.contains("-rc-") || run.ends_with("-s301") => {
+            format!("{r}/{run}-eval-1001-1015.json")
+        }
+        24 => format!("{p}/{run}-eval-1001-1015.json"),
+        e => panic!("{run}: no test evaluation of episode {e}"),
+    }
+}
+
+#[test]
+fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
+    use agdrp::agent::select::SelectMetric::{Return, TravelTime};
+    let seeds = [1, 101, 201, 301];
+    let arms = [
+        ("rc", "sac-agdrp-rc-w3", [24, 24, 24, 24]),
+        ("t", "sac-travel-time-w3", [24, 20, 20, 20]),
+        ("a", "sac-agdrp-w3", [24, 20, 24, 24]),
+    ];
+    let mut args = Vec::new();
+    for (label, prefix, picks) in arms {
+        for (s, want) in seeds.iter().zip(picks) {
+            let run = format!("{prefix}-s{s}");
+            let got = selected(&run, TravelTime);
+            assert_eq!(got, want, "{run} picks episode {got} by travel time");
+            args.push(format!("{label}{s}={}", test_eval(&run, got)));
+            // By the return the picks are the same but for travel-time seed 201.
+            let by_return = selected(&run, Return);
+            let same = !(label == "t" && *s == 201);
+            assert_eq!(by_return == got, same, "{run} by return: {by_return}");
+        }
+    }
+    let c = "docs/results/congested-route-critic/checkpoints";
+    args.push(format!(
+        "e301={c}/sac-agdrp-w3-s301-ep20-eval-1001-1015.json"
+    ));
+    args.push(format!("r201={}", test_eval("sac-travel-time-w3-s201", 24)));
+    args.push("--".into());
+    for s in seeds {
+        args.push(format!("rc{s},t{s}"));
+        args.push(format!("a{s},t{s}"));
+    }
+    args.extend(["e301,a301", "rc201,r201"].map(String::from));
+    let o = paired(&args);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = results_md();
+    for row in [
+        "| 1 | ep 24 → 379.44 | ep 24 → 335.56 | ep 24 → 395.85 |",
+        "| 101 | ep 24 → 345.23 | ep 20 → 361.67 | ep 20 → 368.61 |",
+        "| 201 | ep 24 → 355.09 | ep 20 → 365.80 | ep 24 → 324.82 |",
+        "| 301 | ep 24 → 340.07 | ep 20 → 335.49 | ep 24 → 360.68 |",
+    ] {
+        assert!(results.contains(row), "{row:?} in RESULTS.md");
+        for tt in row.split("→ ").skip(1) {
+            let tt = tt.split(' ').next().unwrap();
+            assert!(out.contains(&format!("{tt} ±")), "{tt} in {out}");
+        }
+    }
+    for (pair, text) in [
+        ("rc1 − t1: +43.88 ± 57.23 s", "| +43.9 ± 57.2 s (4 of 15) |"),
+        (
+            "rc101 − t101: -16.44 ± 21.93 s",
+            "| −16.4 ± 21.9 s (10 of 15) |",
+        ),
+        (
+            "rc201 − t201: -10.71 ± 13.38 s",
+            "| −10.7 ± 13.4 s (10 of 15) |",
+        ),
+        (
+            "rc301 − t301: +4.58 ± 23.97 s",
+            "| +4.6 ± 24.0 s (8 of 15) |",
+        ),
+        ("a1 − t1: +60.29", "+60.3, +6.9, −41.0, +25.2 s"),
+        ("a101 − t101: +6.94", "+60.3, +6.9"),
+        ("a201 − t201: -40.98", "−41.0"),
+        ("a301 − t301: +25.18", "+25.2 s (+12.9 s)"),
+        ("e301 − a301: -38.89 ± 29.35 s", "−38.9 ± 29.4 s paired"),
+        ("rc201 − r201: -2.08 ± 21.61 s", "−2.1 ± 21.6 s"),
+    ] {
+        assert!(out.contains(pair), "{pair} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+    assert!(out.contains("321.79 ± 23.95"), "{out}");
+    assert!(results.contains("321.79 ± 23.95 s"));
+}
