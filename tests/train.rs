@@ -791,6 +791,18 @@ fn select_seeds_evaluates_each_checkpoint_keeps_the_best_and_changes_no_training
     assert_eq!(evaluated(&c).0, vec![1, 2]);
     resume(&c, "3");
     assert_eq!(selection(&c), selection(&a));
+    // A resumed run keeps the selection it started with.
+    let e = err(agdrp(&[
+        "train",
+        "--resume",
+        c.to_str().unwrap(),
+        "--episodes",
+        "4",
+        "--select-seeds",
+        "950",
+    ]));
+    assert!(e.contains("fixed at its start"), "{e}");
+    assert_eq!(selection(&c), selection(&a));
 
     // A training seed (tiny trains on seed 1) is refused before anything is written.
     let d = tmp.path().join("d");

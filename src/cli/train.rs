@@ -4,8 +4,7 @@ use super::load_scenario;
 use crate::agent::config::{ActionMask, ActionPrior, RouteCritic};
 use crate::agent::policy_file::scenario_sha256;
 use crate::agent::run_dir::TrainEvent;
-use crate::agent::select::CheckpointEval;
-use crate::agent::select::{SelectConfig, SelectMetric};
+use crate::agent::select::{CheckpointEval, SelectConfig, SelectMetric};
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
 use crate::agent::{run_dir, AgentConfig, Algo};
@@ -409,7 +408,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         t.episode,
         dir.join("policy.safetensors").display()
     );
-    if let Some(b) = crate::agent::select::read_selection(&dir)?.and_then(|s| s.best) {
+    let selection = match cfg.select {
+        Some(_) => crate::agent::select::read_selection(&dir)?,
+        None => None,
+    };
+    if let Some(b) = selection.and_then(|s| s.best) {
         println!(
             "best checkpoint on the selection seeds: episode {} ({}): {}",
             b.episode,
