@@ -575,3 +575,47 @@ fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
     assert!(out.contains("321.79 ± 23.95"), "{out}");
     assert!(results.contains("321.79 ± 23.95 s"));
 }
+
+#[test]
+fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_files() {
+    use agdrp::agent::select::SelectMetric::TravelTime;
+    let d = "docs/results/congested-selection";
+    for run in ["sac-agdrp-rc-s401", "sac-travel-time-s401"] {
+        assert_eq!(selected(run, TravelTime), 24, "{run}");
+        let cfg: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{d}/{run}-config.json")),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        assert_eq!(
+            cfg["select"]["seeds"],
+            serde_json::json!([5001, 5002, 5003, 5004, 5005])
+        );
+        assert_eq!(cfg["checkpoint_every"], 4);
+    }
+    let o = paired(&[
+        format!("rc401={d}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
+        format!("t401={d}/sac-travel-time-s401-best-eval-1001-1015.json"),
+        "oracle=docs/results/gap-decomposition/congested-oracle.json".into(),
+        "--".into(),
+        "rc401,t401".into(),
+        "rc401,oracle".into(),
+        "t401,oracle".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = results_md();
+    for (fig, text) in [
+        ("333.44 ± 34.55", "333.44 ± 34.55 s (−3.2% from the oracle)"),
+        ("326.66 ± 37.83", "326.66 ± 37.83 s (−5.2%)"),
+        (
+            "rc401 − t401: +6.78 ± 14.17 s",
+            "+6.8 ± 14.2 s (lower on 7 of 15)",
+        ),
+    ] {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}
