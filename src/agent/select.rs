@@ -86,8 +86,13 @@ impl SelectConfig {
             return Err("selection seeds: none given".into());
         }
         if let Some(s) = self.seeds.iter().find(|s| (first..=last).contains(*s)) {
+            let trains = if first == last {
+                format!("seed {first}")
+            } else {
+                format!("seeds {first}..{last}")
+            };
             return Err(format!(
-                "selection seed {s} is a training seed (the run trains on seeds {first}..{last}); choose held-out seeds"
+                "selection seed {s} is a training seed (the run trains on {trains}); choose held-out seeds"
             ));
         }
         Ok(())
@@ -95,7 +100,7 @@ impl SelectConfig {
 }
 
 /// Figures that may be NaN (a travel time with no arrival, a CI95 over one seed) are written
-/// as JSON `null` and read back as NaN.
+/// as JSON `null` (as is any other non-finite value) and read back as NaN.
 mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};
 
@@ -443,7 +448,9 @@ mod tests {
         };
         assert!(sel(vec![]).check_held_out(1, 1).is_err());
         let e = sel(vec![50, 7]).check_held_out(1, 24).unwrap_err();
-        assert!(e.contains("seed 7") && e.contains("1..24"), "{e}");
+        assert!(e.contains("seed 7") && e.contains("seeds 1..24"), "{e}");
+        let e = sel(vec![3]).check_held_out(3, 3).unwrap_err();
+        assert!(e.contains("trains on seed 3)"), "{e}");
         assert!(sel(vec![25, 5001]).check_held_out(1, 24).is_ok());
     }
 }
