@@ -580,8 +580,13 @@ fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
 fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_files() {
     use agdrp::agent::select::SelectMetric::TravelTime;
     let d = "docs/results/congested-selection";
-    for run in ["sac-agdrp-rc-s401", "sac-travel-time-s401"] {
-        assert_eq!(selected(run, TravelTime), 24, "{run}");
+    for (run, pick) in [
+        ("sac-agdrp-rc-s401", 24),
+        ("sac-travel-time-s401", 24),
+        ("sac-agdrp-rc-s501", 24),
+        ("sac-travel-time-s501", 12),
+    ] {
+        assert_eq!(selected(run, TravelTime), pick, "{run}");
         let cfg: serde_json::Value = serde_json::from_str(
             &std::fs::read_to_string(
                 Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{d}/{run}-config.json")),
@@ -598,11 +603,15 @@ fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_file
     let o = paired(&[
         format!("rc401={d}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
         format!("t401={d}/sac-travel-time-s401-best-eval-1001-1015.json"),
+        format!("rc501={d}/sac-agdrp-rc-s501-best-eval-1001-1015.json"),
+        format!("t501={d}/sac-travel-time-s501-best-eval-1001-1015.json"),
+        format!("l501={d}/sac-travel-time-s501-ep24-eval-1001-1015.json"),
         "oracle=docs/results/gap-decomposition/congested-oracle.json".into(),
         "--".into(),
         "rc401,t401".into(),
-        "rc401,oracle".into(),
-        "t401,oracle".into(),
+        "rc501,t501".into(),
+        "t501,l501".into(),
+        "rc501,l501".into(),
     ]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -614,6 +623,15 @@ fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_file
             "rc401 − t401: +6.78 ± 14.17 s",
             "+6.8 ± 14.2 s (lower on 7 of 15)",
         ),
+        ("332.52 ± 34.37", "332.52 ± 34.37 s (−3.5%)"),
+        ("361.78 ± 48.22", "361.78 ± 48.22 s (+5.0%)"),
+        ("354.58 ± 40.98", "354.58 ± 40.98 s on"),
+        (
+            "rc501 − t501: -29.26 ± 31.72 s",
+            "−29.3 ± 31.7 s (lower on 10 of 15)",
+        ),
+        ("t501 − l501: +7.20 ± 37.37 s", "+7.2 ± 37.4 s"),
+        ("rc501 − l501: -22.05 ± 25.37 s", "−22.1 ± 25.4 s"),
     ] {
         assert!(out.contains(fig), "{fig} in {out}");
         assert!(results.contains(text), "{text:?} in RESULTS.md");
