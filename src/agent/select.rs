@@ -44,11 +44,19 @@ impl SelectMetric {
         }
     }
 
+    /// The figure of `e` this metric reads (the mean return, or the vehicle travel time in s).
+    pub fn value(self, e: &CheckpointEval) -> f64 {
+        match self {
+            SelectMetric::Return => e.mean_return,
+            SelectMetric::TravelTime => e.mean_vehicle_travel_time_s,
+        }
+    }
+
     /// The figure compared, lower better (NaN, e.g. no CV arrived, counts as worst).
     pub fn loss(self, e: &CheckpointEval) -> f64 {
         let x = match self {
-            SelectMetric::Return => -e.mean_return,
-            SelectMetric::TravelTime => e.mean_vehicle_travel_time_s,
+            SelectMetric::Return => -self.value(e),
+            SelectMetric::TravelTime => self.value(e),
         };
         if x.is_nan() {
             f64::INFINITY
@@ -307,14 +315,15 @@ pub fn update(
     };
     let metric_changed = s.metric != sel.metric;
     s.metric = sel.metric;
+    // The episode whose policy `best.safetensors` holds: it is copied only when the pick moves.
+    let mut held = s.best.as_ref().map(|b| b.episode);
+    let stale = metric_changed || held != s.pick().map(|e| e.episode);
     let todo: Vec<u64> = episodes
         .iter()
         .copied()
         .filter(|e| !s.evaluations.iter().any(|x| x.episode == *e))
         .collect();
-    let mut changed =
-        metric_changed || s.best.as_ref().map(|b| b.episode) != s.pick().map(|e| e.episode);
-    for e in todo {
+    for &e in &todo {
         let origin = dir.join(policy_rel(e));
         let file = PolicyFile::load(&origin)?;
         if file.meta.episodes != e {
@@ -329,38 +338,38 @@ pub fn update(
         let Some(ev) = evaluate_file(&file, &origin, run, &sel.seeds, device, stop)? else {
             return Ok(None);
         };
-        s.evaluations.push(ev);
+        s.evaluations.push(ev.clone());
         s.evaluations.sort_by_key(|x| x.episode);
-        let is_best = s.pick().map(|x| x.episode) == Some(e);
-        changed |= is_best;
-        if let Some(x) = s.evaluations.iter().find(|x| x.episode == e) {
-            on_eval(x, is_best);
-        }
-        write_selection(dir, &mut s, changed)?;
-        changed = false;
+        on_eval(&ev, s.pick().map(|x| x.episode) == Some(e));
+        write_selection(dir, &mut s, &mut held)?;
     }
-    if changed {
-        write_selection(dir, &mut s, true)?;
+    if todo.is_empty() && stale {
+        write_selection(dir, &mut s, &mut held)?;
     }
     Ok(Some(s))
 }
 
-/// Sets `s.best` from [`Selection::pick`], copies its policy to `best.safetensors` when
-/// `copy`, and writes `selection.json` (both atomically; the policy first, so the file never
-/// names a best that `best.safetensors` does not hold).
-fn write_selection(dir: &Path, s: &mut Selection, copy: bool) -> Result<(), RunDirError> {
+/// Sets `s.best` from [`Selection::pick`], copies its policy to `best.safetensors` unless
+/// that already holds it (`held`, updated), and writes `selection.json` (both atomically; the
+/// policy first, so the file never names a best that `best.safetensors` does not hold).
+fn write_selection(
+    dir: &Path,
+    s: &mut Selection,
+    held: &mut Option<u64>,
+) -> Result<(), RunDirError> {
     s.best = s.pick().map(|e| Best {
         episode: e.episode,
         policy: policy_rel(e.episode),
-        value: match s.metric {
-            SelectMetric::Return => e.mean_return,
-            SelectMetric::TravelTime => e.mean_vehicle_travel_time_s,
-        },
+        value: s.metric.value(e),
     });
-    if let (true, Some(b)) = (copy, &s.best) {
-        let src = dir.join(&b.policy);
-        let bytes = std::fs::read(&src).map_err(|error| RunDirError::Io { path: src, error })?;
-        write_atomic(&dir.join("best.safetensors"), &bytes)?;
+    if let Some(b) = &s.best {
+        if *held != Some(b.episode) {
+            let src = dir.join(&b.policy);
+            let bytes =
+                std::fs::read(&src).map_err(|error| RunDirError::Io { path: src, error })?;
+            write_atomic(&dir.join("best.safetensors"), &bytes)?;
+            *held = Some(b.episode);
+        }
     }
     let json = serde_json::to_string_pretty(&*s).expect("selection serialises");
     write_atomic(&dir.join("selection.json"), json.as_bytes())?;
