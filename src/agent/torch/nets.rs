@@ -234,9 +234,11 @@ impl GaussianActor {
         (mu, log_std)
     }
 
-    /// The deterministic action tanh(μ(s)).
+    /// The deterministic action tanh(μ(s)) (the log σ head is not computed: a policy acting
+    /// in the server or an evaluation runs only this).
     pub fn deterministic(&self, obs: &Tensor) -> Tensor {
-        self.dist(obs).0.tanh()
+        let h = self.trunk.forward(obs);
+        h.linear(&self.mean.ws, self.mean.bs.as_ref()).tanh()
     }
 
     /// A reparameterised sample a = tanh(μ + σ·ε) for standard-normal `eps` `[n, act_dim]`,
