@@ -637,3 +637,148 @@ fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_file
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+const Q: &str = "docs/results/paper-time-to-quality";
+
+/// The training wall time through `episode` of a committed `metrics.csv` (the sum of its
+/// per-episode `wall_s`), in seconds.
+fn wall_through(metrics: &str, episode: u64) -> f64 {
+    let text = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join(metrics))
+        .expect("metrics.csv");
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).expect(name);
+    let (ep, wall) = (col("episode"), col("wall_s"));
+    lines
+        .map(|l| l.split(',').collect::<Vec<_>>())
+        .filter(|f| f[ep].parse::<u64>().expect("episode") <= episode)
+        .map(|f| f[wall].parse::<f64>().expect("wall_s"))
+        .sum()
+}
+
+#[test]
+fn the_paper_time_to_quality_figures_are_reproduced_from_the_committed_files() {
+    use agdrp::agent::select::SelectMetric::{Return, TravelTime};
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{Q}/residual-selection.json")),
+    )
+    .expect("selection file");
+    let mut sel: agdrp::agent::select::Selection = serde_json::from_str(&text).expect("selection");
+    assert_eq!(sel.pick().expect("a pick").episode, 4);
+    sel.metric = Return;
+    assert_eq!(sel.pick().expect("a pick").episode, 20);
+    sel.metric = TravelTime;
+    let stranding: Vec<u64> = sel
+        .evaluations
+        .iter()
+        .filter(|e| e.arrival_rate < 1.0)
+        .map(|e| e.episode)
+        .collect();
+    assert_eq!(
+        stranding,
+        [6, 10, 16],
+        "the selection seeds see the strandings"
+    );
+    let mut args = vec![
+        format!("oracle={Q}/oracle+round-robin-1001-1020.json"),
+        format!("tt={Q}/travel-time+round-robin-1001-1020.json"),
+        format!("r01={Q}/residual-ep01-eval-1001-1020.json"),
+    ];
+    for e in (2..=20).step_by(2) {
+        for arm in ["residual", "argmax"] {
+            let a = &arm[..1];
+            args.push(format!("{a}{e:02}={Q}/{arm}-ep{e:02}-eval-1001-1020.json"));
+        }
+    }
+    args.extend(
+        [
+            "--",
+            "r01,oracle",
+            "r04,oracle",
+            "a08,oracle",
+            "a08,tt",
+            "a12,oracle",
+        ]
+        .map(String::from),
+    );
+    let o = paired(&args);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let results = results_md();
+    for (fig, text) in [
+        (
+            "r01 − oracle: +1.69 ± 2.45 s",
+            "131.23 ± 4.90 s (+1.7 ± 2.5 s",
+        ),
+        (
+            "r04 − oracle: +0.05 ± 1.76 s",
+            "129.59 ± 4.63 s, +0.05 ± 1.76 s",
+        ),
+        (
+            "a08 − oracle: +3.91 ± 2.03 s",
+            "133.45 ± 5.57 s (+3.9 ± 2.0 s",
+        ),
+        ("a08 − tt: +4.08", "+4.1 s against"),
+        (
+            "a12 − oracle: +1.46 ± 1.83 s",
+            "131.00 ± 4.91 s, +1.5 ± 1.8 s",
+        ),
+        (
+            "| `a02` | 0.66 ± 0.05 | 196.72 ± 34.51 | 48.6 | 0 of 20 |",
+            "| 2 | 36 | 130.64 / 100 | 32 | 196.72 / 48.6 |",
+        ),
+        (
+            "| `r06` | 0.27 ± 0.10 | 127.52 ± 5.01 | 97.1 | 9 of 20 |",
+            "| 6 | 147 | 127.52 / 97.1 | 122 | 134.01 / 99.4 |",
+        ),
+    ] {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+    let r4 = wall_through(&format!("{Q}/residual-metrics.csv"), 4);
+    let a8 = wall_through(&format!("{Q}/argmax-metrics.csv"), 8);
+    let r20 = wall_through(&format!("{Q}/residual-metrics.csv"), 20);
+    let sel_s: f64 = sel.evaluations.iter().map(|e| e.wall_s).sum();
+    assert_eq!(
+        format!("{r4:.0} {a8:.0} {r20:.0} {sel_s:.0}"),
+        "92 164 491 91"
+    );
+    // The argmax run's selection: episode 12 by either metric, and what it cost.
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{Q}/argmax-selection.json")),
+    )
+    .expect("selection file");
+    let mut a: agdrp::agent::select::Selection = serde_json::from_str(&text).expect("selection");
+    assert_eq!(a.pick().expect("a pick").episode, 12);
+    a.metric = Return;
+    assert_eq!(a.pick().expect("a pick").episode, 12);
+    let walls = |upto: u64| -> f64 {
+        a.evaluations
+            .iter()
+            .filter(|e| e.episode <= upto)
+            .map(|e| e.wall_s)
+            .sum()
+    };
+    let (a12, a20) = (
+        wall_through(&format!("{Q}/argmax-metrics.csv"), 12),
+        wall_through(&format!("{Q}/argmax-metrics.csv"), 20),
+    );
+    assert_eq!(
+        format!(
+            "{a12:.0} {:.0} {:.0} {a20:.0} {:.0}",
+            walls(12),
+            a12 + walls(12),
+            walls(20)
+        ),
+        "249 130 379 453 175"
+    );
+    for text in [
+        "92 s of training",
+        "164 s of training",
+        "491 s of training and 91 s",
+        "from 379 s on (249 s of training and\n  130 s of selection",
+        "453 s of training and 175 s",
+    ] {
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}
