@@ -279,6 +279,11 @@ async fn a_policy_over_its_latency_budget_falls_back_to_the_router_and_is_counte
 /// Trains a one-episode per-vehicle DDPG policy on `tiny` with `route` as its next-hop
 /// decoding, through the real binary, into `dir`.
 fn train_tiny_policy(dir: &std::path::Path, route: &str) -> PathBuf {
+    train_tiny_policy_with(dir, route, &[])
+}
+
+/// [`train_tiny_policy`] with more `agdrp train` arguments.
+fn train_tiny_policy_with(dir: &std::path::Path, route: &str, extra: &[&str]) -> PathBuf {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_agdrp"))
         .args([
             "train",
@@ -306,6 +311,7 @@ fn train_tiny_policy(dir: &std::path::Path, route: &str) -> PathBuf {
             "--out",
         ])
         .arg(dir)
+        .args(extra)
         .output()
         .expect("run agdrp train");
     assert!(
@@ -319,6 +325,35 @@ fn train_tiny_policy(dir: &std::path::Path, route: &str) -> PathBuf {
 /// A policy whose residual base is `aoi-aware` is swapped in over the shipped (T̂-based) one:
 /// the server shows its decoding with its λ and its hops bring a vehicle home; swapping back
 /// works too (the server's per-slot route costs follow the policy's decoding).
+/// A policy trained with `--route-guard downhill` is shown with its guard (`GetPolicy`) and
+/// its hops bring a vehicle home; the shipped policy shows `none`.
+#[tokio::test]
+async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = train_tiny_policy_with(
+        &tmp.path().join("guard"),
+        "residual",
+        &["--route-guard", "downhill"],
+    );
+    let server = start(|_| {}).await;
+    assert_eq!(
+        server.cell.policy_info().route_guard,
+        Some(agdrp::policy::route_guard::RouteGuard::None)
+    );
+    let mut a = server.admin().await;
+    let info = set_policy(&mut a, file.to_str().unwrap()).await.unwrap();
+    assert_eq!(
+        (info.route_decoding.as_str(), info.route_guard.as_str()),
+        ("residual", "downhill")
+    );
+    let mut c = server.client().await;
+    attach(&mut c, "car-11").await;
+    let (at, _, answered) = drive_home(&mut c, "car-11", 30).await;
+    assert_eq!(at, "r1c2");
+    assert!(answered.iter().all(|p| *p == info.name), "{answered:?}");
+    server.shutdown().await;
+}
+
 #[tokio::test]
 async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_routes_home() {
     let tmp = tempfile::tempdir().unwrap();

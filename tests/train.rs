@@ -887,3 +887,107 @@ fn agdrp_select_evaluates_a_finished_run_reuses_its_evaluations_and_refuses_othe
     ]));
     assert!(e.contains("config.json"), "{e}");
 }
+
+#[test]
+fn a_route_guard_is_saved_in_the_policy_file_can_be_overridden_and_is_refused_where_it_means_nothing(
+) {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("guarded");
+    train(
+        &dir,
+        "ddpg",
+        "per-vehicle",
+        "1",
+        &["--route-guard", "downhill"],
+    );
+    assert_eq!(config_json(&dir)["route_guard"], "downhill");
+    let policy = dir.join("policy.safetensors");
+    let file = agdrp::agent::policy_file::PolicyFile::load(&policy).expect("policy file");
+    assert_eq!(
+        file.meta.route_guard,
+        agdrp::policy::route_guard::RouteGuard::Downhill
+    );
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["evaluate", "--policy", policy.to_str().unwrap()];
+        args.extend_from_slice(&["--scenario", "tiny", "--seeds", "1", "--json"]);
+        args.extend_from_slice(extra);
+        serde_json::from_str::<serde_json::Value>(&ok(agdrp(&args))).unwrap()
+    };
+    assert_eq!(eval(&[])["note"], serde_json::Value::Null);
+    let v = eval(&["--route-guard", "none"]);
+    let note = v["note"].as_str().unwrap_or_default();
+    assert!(
+        note.contains("route guard none") && note.contains("the file's is downhill"),
+        "{v}"
+    );
+    // Without the flag a run writes no guard, and its files read as before.
+    let plain = tmp.path().join("plain");
+    train(&plain, "ddpg", "per-vehicle", "1", &[]);
+    assert!(config_json(&plain).get("route_guard").is_none());
+    let refused = |args: &[&str], want: &[&str]| {
+        let e = err(agdrp(args));
+        for w in want {
+            assert!(e.contains(w), "{w:?} in {e}");
+        }
+    };
+    let out = tmp.path().join("refused");
+    let o = out.to_str().unwrap();
+    refused(
+        &[
+            "train",
+            "--scenario",
+            "tiny",
+            "--quiet",
+            "--out",
+            o,
+            "--route-decoding",
+            "argmax",
+            "--route-guard",
+            "downhill",
+        ],
+        &["--route-guard downhill", "residual", "argmax"],
+    );
+    refused(
+        &[
+            "train",
+            "--scenario",
+            "tiny",
+            "--quiet",
+            "--out",
+            o,
+            "--encoding",
+            "central",
+            "--route-guard",
+            "downhill",
+        ],
+        &["--route-guard downhill", "per-vehicle"],
+    );
+    assert!(!out.join("config.json").exists(), "nothing written");
+    refused(
+        &[
+            "train",
+            "--scenario",
+            "tiny",
+            "--quiet",
+            "--out",
+            o,
+            "--route-guard",
+            "uphill",
+        ],
+        &["uphill", "none or downhill"],
+    );
+    refused(
+        &[
+            "evaluate",
+            "--policy",
+            "travel-time+round-robin",
+            "--scenario",
+            "tiny",
+            "--seeds",
+            "1",
+            "--route-guard",
+            "downhill",
+        ],
+        &["--route-guard downhill", "analytic"],
+    );
+}

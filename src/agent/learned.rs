@@ -19,6 +19,7 @@ use crate::policy::encoding::{
     PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
 };
 use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::route_guard::RouteGuard;
 use crate::policy::{Action, Observation, Policy, PolicyError};
 use crate::sim::Scenario;
 use std::path::Path;
@@ -179,7 +180,8 @@ impl LearnedPolicy {
             _vs: Some(vs),
             device,
             encoder: encoder_for(scenario, net),
-            decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding),
+            decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding)
+                .with_route_guard(m.route_guard),
             meta: Some(file.meta.clone()),
             note: None,
         })
@@ -235,6 +237,29 @@ impl LearnedPolicy {
     /// How the per-vehicle direction outputs pick a next hop (the server decodes them itself).
     pub fn route_decoding(&self) -> RouteDecoding {
         self.decoding.route.kind()
+    }
+
+    /// The guard its residual decoding applies (from its file, or [`Self::set_route_guard`]).
+    pub fn route_guard(&self) -> RouteGuard {
+        self.decoding.route.guard()
+    }
+
+    /// Overrides the file's route guard (`evaluate --route-guard`): a deployment choice that
+    /// needs no retraining, since the base router's hop is always admitted. Refused for a
+    /// policy without a residual per-vehicle decoding, where it would mean nothing.
+    pub fn set_route_guard(&mut self, guard: RouteGuard) -> Result<(), String> {
+        if self.encoding != EncodingKind::PerVehicle || !self.route_decoding().is_residual() {
+            return Err(format!(
+                "--route-guard {guard}: {} decodes its next hops by {} (a route guard needs a residual per-vehicle decoding)",
+                self.name,
+                match self.encoding {
+                    EncodingKind::PerVehicle => self.route_decoding().to_string(),
+                    EncodingKind::Central => "the central encoding".to_owned(),
+                }
+            ));
+        }
+        self.decoding.route.set_guard(guard);
+        Ok(())
     }
 
     /// The algorithm that trained it (`sac`, `ddpg`), or `torchscript` for a module.

@@ -14,6 +14,7 @@ use super::NamedArray;
 use crate::model::Network;
 use crate::policy::encoding::RbDecoding;
 use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::route_guard::RouteGuard;
 use crate::sim::Scenario;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -63,6 +64,10 @@ pub struct PolicyMeta {
     /// `argmax`).
     #[serde(default)]
     pub route_decoding: RouteDecoding,
+    /// Which directions a residual decoding may pick (files without it: `none`, every legal
+    /// one; not written when `none`, so such files read as before).
+    #[serde(default, skip_serializing_if = "RouteGuard::is_none")]
+    pub route_guard: RouteGuard,
 }
 
 /// Why a policy file cannot be used.

@@ -216,6 +216,7 @@ pub fn policy_file(t: &Trainer) -> PolicyFile {
             episodes: t.episode,
             rb_decoding: cfg.rb_decoding,
             route_decoding: cfg.route_decoding,
+            route_guard: cfg.route_guard,
         },
         arrays: t.agent.actor_state(),
     }

@@ -21,6 +21,7 @@ use crate::policy::encoding::{
 };
 use crate::policy::potential::{Potential, ProgressPotential};
 use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::route_guard::RouteGuard;
 use crate::policy::Action;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
@@ -125,6 +126,11 @@ pub struct TrainConfig {
     /// `argmax`.
     #[serde(default)]
     pub route_decoding: RouteDecoding,
+    /// Per-vehicle, residual decodings only: which directions the decoding may pick
+    /// ([`RouteGuard`]); saved in the policy file. `none` in run directories written before
+    /// it existed (and not written when `none`).
+    #[serde(default, skip_serializing_if = "RouteGuard::is_none")]
+    pub route_guard: RouteGuard,
     /// Checkpoint selection on held-out seeds ([`super::select`]); none in files written
     /// before it existed.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -239,7 +245,8 @@ impl Trainer {
         );
         let potential = Potential::new(env.network(), cfg.progress_potential, time_scale_s);
         Ok(Trainer {
-            decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding),
+            decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding)
+                .with_route_guard(cfg.route_guard),
             prev_potential: potential.clone(),
             potential,
             replay: {
@@ -596,6 +603,7 @@ mod tests {
             aoi_credit: 0.0,
             rb_decoding: RbDecoding::Priority,
             route_decoding: RouteDecoding::Argmax,
+            route_guard: RouteGuard::None,
             select: None,
         }
     }

@@ -5,6 +5,7 @@ use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
 use crate::policy::audit::{AuditCounts, AuditHandle, RouteAudit};
+use crate::policy::route_guard::RouteGuard;
 use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
 use crate::sim::runner::mean_ci95;
 use crate::sim::{run_episode, Environment, RunSummary, Scenario};
@@ -43,19 +44,29 @@ pub struct EvaluateArgs {
     /// departure was truly cheaper (`route_audit` in the JSON; docs/RESULTS.md).
     #[arg(long)]
     pub route_audit: bool,
+    /// Override a residual policy file's route guard: `downhill` admits only next hops nearer
+    /// the destination under the decoding's base costs, `none` every legal one
+    /// (docs/TRAINING.md, "Route guard"). Default: the file's.
+    #[arg(long)]
+    pub route_guard: Option<RouteGuard>,
 }
 
 pub use crate::sim::{parse_seeds, Seeds};
 
-/// Builds a policy from `--policy` for `scenario`.
+/// Builds a policy from `--policy` for `scenario`, with `guard` overriding a learned
+/// policy's route guard (and said so in the returned note).
 pub fn load_policy(
     spec: &str,
     scenario: &Scenario,
     env: &Environment,
     device: &str,
+    guard: Option<RouteGuard>,
 ) -> anyhow::Result<(Box<dyn Policy>, Option<String>)> {
     if let Some((router, scheduler)) = spec.split_once('+') {
         if !Path::new(spec).exists() {
+            if let Some(g) = guard {
+                bail!("--route-guard {g}: {spec} is an analytic policy (a route guard needs a residual learned policy)");
+            }
             let p = scenario.policy.router_params();
             return Ok((
                 Box::new(analytic(
@@ -74,9 +85,18 @@ pub fn load_policy(
         bail!("policy {spec:?}: no such file (and not ROUTER+SCHEDULER)");
     }
     let device = parse_device(device)?;
-    let p = LearnedPolicy::load(path, scenario, env.network(), device)
+    let mut p = LearnedPolicy::load(path, scenario, env.network(), device)
         .with_context(|| format!("loading policy {spec}"))?;
-    let note = p.note.clone();
+    let mut note = p.note.clone();
+    if let Some(g) = guard {
+        let file = p.route_guard();
+        p.set_route_guard(g).map_err(anyhow::Error::msg)?;
+        let says = format!("route guard {g} (--route-guard; the file's is {file})");
+        note = Some(match note {
+            Some(n) => format!("{n}; {says}"),
+            None => says,
+        });
+    }
     Ok((Box::new(p), note))
 }
 
@@ -178,7 +198,13 @@ pub fn evaluate(
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
     let scenario = load_scenario(&args.scenario)?;
     let mut env = Environment::new(scenario.clone()).context("building the environment")?;
-    let (mut policy, note) = load_policy(&args.policy, &scenario, &env, &args.device)?;
+    let (mut policy, note) = load_policy(
+        &args.policy,
+        &scenario,
+        &env,
+        &args.device,
+        args.route_guard,
+    )?;
     if args.router.is_some() || args.scheduler.is_some() {
         let p = scenario.policy.router_params();
         let router = (args.router.as_deref())

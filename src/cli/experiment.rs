@@ -152,6 +152,7 @@ pub fn train_config(
         progress_potential: args.knobs.progress_potential,
         rb_decoding: args.knobs.rb_decoding,
         route_decoding: args.knobs.route_decoding,
+        route_guard: args.knobs.route_guard(args.encoding)?,
         select: None,
     };
     cfg.select = args.knobs.select(&cfg)?;
@@ -375,7 +376,7 @@ fn evaluate_policy(
     device: &str,
     command: String,
 ) -> anyhow::Result<Evaluated> {
-    let (mut policy, note) = load_policy(spec, scenario, env, device)?;
+    let (mut policy, note) = load_policy(spec, scenario, env, device, None)?;
     if let Some(n) = &note {
         eprintln!("note: {}: {n}", row.policy);
     }
@@ -521,6 +522,9 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
             format!("--route-decoding {}", args.knobs.route_decoding),
         ]);
+        if args.knobs.route_guard != crate::policy::route_guard::RouteGuard::None {
+            cmd.push(format!("--route-guard {}", args.knobs.route_guard));
+        }
         if args.knobs.mask_idle_directions {
             cmd.push("--mask-idle-directions".to_string());
         }
@@ -915,6 +919,7 @@ mod tests {
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
+                route_guard: crate::policy::route_guard::RouteGuard::None,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,
@@ -961,6 +966,7 @@ mod tests {
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
                 rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
                 route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
+                route_guard: crate::policy::route_guard::RouteGuard::None,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,

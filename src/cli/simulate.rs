@@ -41,6 +41,10 @@ pub struct SimulateArgs {
     /// With --compare: the number of seeds (seed, seed+1, …).
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub seeds: u64,
+    /// With --policy: override a residual policy file's route guard (`none`, `downhill`; as
+    /// `agdrp evaluate --route-guard`).
+    #[arg(long, requires = "policy")]
+    pub route_guard: Option<crate::policy::route_guard::RouteGuard>,
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
@@ -54,7 +58,8 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
     env.set_trace(args.trace.is_some());
     let mut policy: Box<dyn crate::policy::Policy> = match &args.policy {
         Some(spec) => {
-            let (p, note) = super::evaluate::load_policy(spec, &scenario, &env, "cpu")?;
+            let (p, note) =
+                super::evaluate::load_policy(spec, &scenario, &env, "cpu", args.route_guard)?;
             if let Some(n) = note {
                 eprintln!("note: {n}");
             }

@@ -11,6 +11,7 @@ use crate::agent::{run_dir, AgentConfig, Algo};
 use crate::policy::encoding::RbDecoding;
 use crate::policy::potential::ProgressPotential;
 use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::route_guard::RouteGuard;
 use crate::sim::{parse_seeds, Seeds};
 use anyhow::{bail, Context};
 use clap::Args;
@@ -127,6 +128,11 @@ pub struct Knobs {
     /// lowest mean vehicle `travel-time` (either way, a higher arrival rate first).
     #[arg(long, value_enum, default_value = "return")]
     pub select_metric: SelectMetric,
+    /// Per-vehicle, a residual route decoding: `downhill` admits only next hops nearer the
+    /// destination under the decoding's base costs, so no CV can be sent round in circles;
+    /// `none` every legal one (docs/TRAINING.md, "Route guard"). Saved in the policy file.
+    #[arg(long, default_value = "none")]
+    pub route_guard: RouteGuard,
 }
 
 impl Knobs {
@@ -208,6 +214,23 @@ impl Knobs {
     }
 
     /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
+    /// `--route-guard`, refused where it would mean nothing (the central encoding, `argmax`).
+    pub fn route_guard(&self, encoding: EncodingKind) -> anyhow::Result<RouteGuard> {
+        let g = self.route_guard;
+        if g != RouteGuard::None {
+            if encoding != EncodingKind::PerVehicle {
+                bail!("--route-guard {g} needs --encoding per-vehicle");
+            }
+            if !self.route_decoding.is_residual() {
+                bail!(
+                    "--route-guard {g} needs a residual --route-decoding (under {} the scores alone pick the hop)",
+                    self.route_decoding
+                );
+            }
+        }
+        Ok(g)
+    }
+
     pub fn per_vehicle(&self) -> anyhow::Result<(f64, Option<usize>)> {
         if !(self.progress_shaping.is_finite() && self.progress_shaping >= 0.0) {
             bail!(
@@ -326,6 +349,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
                 progress_potential: args.knobs.progress_potential,
                 rb_decoding: args.knobs.rb_decoding,
                 route_decoding: args.knobs.route_decoding,
+                route_guard: args.knobs.route_guard(args.encoding)?,
                 select: None,
             };
             cfg.select = args.knobs.select(&cfg)?;

@@ -365,6 +365,12 @@ impl PerVehicleDecoding {
             route: RouteDecoder::new(route),
         }
     }
+
+    /// The same with the next-hop decoder's guard set (it applies to residual decodings).
+    pub fn with_route_guard(mut self, guard: super::route_guard::RouteGuard) -> Self {
+        self.route.set_guard(guard);
+        self
+    }
 }
 
 /// Decodes per-vehicle actor outputs into an action. `rows[i]` is the vehicle whose output is

@@ -11,6 +11,7 @@ pub mod audit;
 pub mod encoding;
 pub mod potential;
 pub mod route_decoding;
+pub mod route_guard;
 pub mod routers;
 pub mod schedulers;
 

@@ -16,8 +16,12 @@
 //!   file), not to the scenario's `policy.aoi_penalty`: the learned correction was trained
 //!   against this base.
 //!
+//! A [`RouteGuard`] can narrow the directions a residual decoding picks from
+//! (`policy::route_guard`).
+//!
 //! Pure: no I/O, no tch. The per-destination distances are computed once per slot and cached.
 
+use super::route_guard::RouteGuard;
 use crate::model::routing::DistCache;
 use crate::model::{Direction, IntersectionId, LinkEstimate, Network};
 use serde::{Deserialize, Serialize};
@@ -158,6 +162,7 @@ impl std::str::FromStr for RouteDecoding {
 #[derive(Clone, Debug, Default)]
 pub struct RouteDecoder {
     kind: RouteDecoding,
+    guard: RouteGuard,
     cost: Vec<f64>,
     /// T̂ cost to each destination asked this slot, from every intersection.
     dist: DistCache,
@@ -175,6 +180,15 @@ impl RouteDecoder {
         self.kind
     }
 
+    /// The guard a residual decoding applies (`none` unless set; ignored under `argmax`).
+    pub fn guard(&self) -> RouteGuard {
+        self.guard
+    }
+
+    pub fn set_guard(&mut self, guard: RouteGuard) {
+        self.guard = guard;
+    }
+
     /// Starts a slot: `estimates` are the BS's link estimates the slot's encoding used,
     /// `slot_s` the slot length (the `aoi-aware` cost's AoI is in slots).
     pub fn begin_slot(&mut self, net: &Network, estimates: &[LinkEstimate], slot_s: f64) {
@@ -190,7 +204,7 @@ impl RouteDecoder {
         net: &Network,
         at: IntersectionId,
         dest: IntersectionId,
-    ) -> [f64; 4] {
+    ) -> DirectionCosts {
         assert!(
             self.kind.is_residual(),
             "direction costs of a residual decoding"
@@ -217,47 +231,81 @@ impl RouteDecoder {
         match self.kind {
             RouteDecoding::Argmax => super::encoding::masked_argmax(net, at, scores),
             RouteDecoding::Residual | RouteDecoding::ResidualAoiAware(_) => {
-                let dir_cost = self.direction_costs(net, at, dest);
-                residual_pick(net, at, &dir_cost, scores)
+                let costs = self.direction_costs(net, at, dest);
+                residual_pick(net, at, &costs, scores, self.guard)
             }
         }
     }
 }
 
-/// The T̂ route cost through each direction out of `at`, `link_cost[l] + dist[to(l)]` (N, E,
-/// S, W; infinite where there is no link), with `dist` the `link_cost`-shortest cost from every
-/// intersection to the destination.
+/// What a residual pick at one intersection needs: per direction (N, E, S, W) the route cost
+/// through it and the base router's cost-to-go from its end, and the cost-to-go from the
+/// intersection itself (for the [`RouteGuard`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DirectionCosts {
+    /// `link_cost[l] + dist[to(l)]`; infinite where there is no link.
+    pub through: [f64; 4],
+    /// `dist[to(l)]`; infinite where there is no link.
+    pub rest: [f64; 4],
+    /// `dist[at]`.
+    pub here: f64,
+}
+
+/// The route costs out of `at` on `link_cost` (the decoding's base costs), with `dist` the
+/// `link_cost`-shortest cost from every intersection to the destination.
 pub fn direction_costs(
     net: &Network,
     at: IntersectionId,
     link_cost: &[f64],
     dist: &[f64],
-) -> [f64; 4] {
-    Direction::ALL.map(|d| match net.outgoing_in(at, d) {
-        Some(l) => link_cost[l.index()] + dist[net.link(l).to.index()],
+) -> DirectionCosts {
+    let rest = Direction::ALL.map(|d| match net.outgoing_in(at, d) {
+        Some(l) => dist[net.link(l).to.index()],
         None => f64::INFINITY,
-    })
+    });
+    let through = Direction::ALL.map(|d| match net.outgoing_in(at, d) {
+        Some(l) => link_cost[l.index()] + rest[d.index()],
+        None => f64::INFINITY,
+    });
+    DirectionCosts {
+        through,
+        rest,
+        here: dist[at.index()],
+    }
 }
 
-/// The residual pick at `at`: the feasible direction minimising `dir_cost[d]·e^{−o_d}` (NaN
-/// scores rank lowest; ties go N, E, S, W). Shared by the simulator's decoder and the server,
-/// which computes `dir_cost` under its cell lock and picks off it.
+/// The residual pick at `at`: the feasible direction `guard` admits minimising
+/// `through[d]·e^{−o_d}` (NaN scores rank lowest; ties go N, E, S, W). Shared by the
+/// simulator's decoder and the server, which computes the costs under its cell lock and picks
+/// off it.
 pub fn residual_pick(
     net: &Network,
     at: IntersectionId,
-    dir_cost: &[f64; 4],
+    costs: &DirectionCosts,
     scores: &[f32],
+    guard: RouteGuard,
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
-    super::encoding::min_direction(net, at, |d| {
+    let mut best: Option<(f64, IntersectionId)> = None;
+    for d in Direction::ALL {
+        let Some(l) = net.outgoing_in(at, d) else {
+            continue;
+        };
+        if !guard.admits(costs, d) {
+            continue;
+        }
         let o = scores[d.index()];
         let scale = if o.is_nan() {
             f64::INFINITY
         } else {
             (-f64::from(o)).exp()
         };
-        dir_cost[d.index()] * scale
-    })
+        let k = costs.through[d.index()] * scale;
+        if best.is_none_or(|(b, _)| k < b) {
+            best = Some((k, net.link(l).to));
+        }
+    }
+    best.map(|(_, to)| to)
 }
 
 #[cfg(test)]
@@ -331,6 +379,57 @@ mod tests {
                 .expect("every grid intersection has an out-link");
             prop_assert!(net.outgoing(at).iter().any(|&l| net.link(l).to == next));
         }
+    }
+
+    proptest! {
+        #[test]
+        fn a_downhill_guarded_hop_always_lowers_the_cost_to_go_and_a_zero_output_is_unchanged(
+            t in proptest::collection::vec(1.0f64..200.0, 80),
+            o in proptest::collection::vec(-1.0f32..1.0, 4),
+            at in 0usize..25,
+            dest in 0usize..25,
+        ) {
+            prop_assume!(at != dest);
+            let net = grid();
+            let est = estimates(&net, &t);
+            let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
+            let mut guarded = RouteDecoder::new(RouteDecoding::Residual);
+            guarded.set_guard(RouteGuard::Downhill);
+            guarded.begin_slot(&net, &est, 0.1);
+            let next = guarded.next_hop(&net, at, dest, &o).expect("a hop");
+            let dist = Dijkstra::default().costs_to(&net, dest, &t).to_vec();
+            prop_assert!(dist[next.index()] < dist[at.index()]);
+            let mut plain = RouteDecoder::new(RouteDecoding::Residual);
+            plain.begin_slot(&net, &est, 0.1);
+            prop_assert_eq!(
+                guarded.next_hop(&net, at, dest, &[0.0; 4]),
+                plain.next_hop(&net, at, dest, &[0.0; 4])
+            );
+        }
+    }
+
+    #[test]
+    fn the_downhill_guard_stops_the_u_turn_a_high_score_would_take_near_the_destination() {
+        let net = grid();
+        // At 13, one block west of the destination 14: east costs 10 s, north (a detour of
+        // three blocks) 30 s, within the factor e² a score can bridge.
+        let (at, dest) = (
+            IntersectionId::from_index(13),
+            IntersectionId::from_index(14),
+        );
+        let mut dec = RouteDecoder::new(RouteDecoding::Residual);
+        dec.begin_slot(&net, &estimates(&net, &vec![10.0; net.num_links()]), 0.1);
+        let to = |d: Direction| net.link(net.outgoing_in(at, d).expect("link")).to;
+        let away = [1.0, -1.0, 0.0, 0.0];
+        assert_eq!(
+            dec.next_hop(&net, at, dest, &away),
+            Some(to(Direction::North))
+        );
+        dec.set_guard(RouteGuard::Downhill);
+        assert_eq!(
+            dec.next_hop(&net, at, dest, &away),
+            Some(to(Direction::East))
+        );
     }
 
     #[test]

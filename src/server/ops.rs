@@ -343,7 +343,7 @@ impl CellHandle {
         let mut chosen = None;
         if let (Some(w), Some((x, dir_cost))) = (&learned, features) {
             let pick = |y: &[f32]| match &dir_cost {
-                Some(cost) => residual_pick(net, at, cost, y),
+                Some(cost) => residual_pick(net, at, cost, y, w.route_guard()),
                 None => masked_argmax(net, at, y),
             };
             match w.infer(x).await {

@@ -18,6 +18,7 @@ use crate::agent::learned::LearnedPolicy;
 use crate::agent::train::EncodingKind;
 use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::route_guard::RouteGuard;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -59,6 +60,9 @@ pub struct PolicyInfo {
     /// How a learned policy's direction outputs pick the hop (`residual`, `argmax`): the same
     /// weights route differently under the two, so an operator needs to see which is in use.
     pub route_decoding: Option<RouteDecoding>,
+    /// The residual decoding's guard (`downhill`: only hops nearer the destination), for the
+    /// same reason.
+    pub route_guard: Option<RouteGuard>,
 }
 
 /// Why a learned decision was answered by the fallback router.
@@ -151,9 +155,14 @@ impl LearnedWorker {
         self.info.route_decoding.unwrap_or_default()
     }
 
+    /// The guard the residual decoding applies (`none` under `argmax`).
+    pub fn route_guard(&self) -> RouteGuard {
+        self.info.route_guard.unwrap_or_default()
+    }
+
     /// Starts the thread that owns `policy` (which must use the per-vehicle encoding: a
     /// central actor is sized for one fleet and cannot answer one vehicle). `info`'s
-    /// `route_decoding` is set from the policy.
+    /// `route_decoding` and `route_guard` are set from the policy.
     pub fn spawn(
         policy: LearnedPolicy,
         info: PolicyInfo,
@@ -168,6 +177,7 @@ impl LearnedWorker {
         }
         let info = PolicyInfo {
             route_decoding: Some(policy.route_decoding()),
+            route_guard: Some(policy.route_guard()),
             ..info
         };
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
@@ -320,6 +330,7 @@ pub fn load_worker(
         budget_ms: Some(cfg.worker.budget.as_secs_f64() * 1e3),
         // Filled in by `LearnedWorker::spawn`, from the policy itself.
         route_decoding: None,
+        route_guard: None,
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))
@@ -367,6 +378,7 @@ impl super::CellHandle {
                 .load(std::sync::atomic::Ordering::Relaxed),
             budget_ms: None,
             route_decoding: None,
+            route_guard: None,
         }
     }
 

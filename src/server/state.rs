@@ -108,7 +108,7 @@ impl Cell {
         kind: crate::policy::route_decoding::RouteDecoding,
         at: IntersectionId,
         dest: IntersectionId,
-    ) -> [f64; 4] {
+    ) -> crate::policy::route_decoding::DirectionCosts {
         if kind == crate::policy::route_decoding::RouteDecoding::Residual {
             let dist = self.dist.to(net, dest, &self.costs);
             return crate::policy::route_decoding::direction_costs(net, at, &self.costs, dist);

@@ -58,6 +58,10 @@ pub struct PolicyView {
     /// `residual-aoi-aware:λ` or `argmax` (null for analytic policies).
     #[schema(example = "residual")]
     pub route_decoding: Option<String>,
+    /// A residual decoding's guard, `downhill` or `none` (null for analytic and argmax
+    /// policies).
+    #[schema(example = "none")]
+    pub route_guard: Option<String>,
 }
 
 /// Trip statistics the server has observed (see `GET /api/v1/summary`).
@@ -349,6 +353,10 @@ impl CellHandle {
             loaded_at_ms: info.loaded_at_ms,
             budget_ms: info.budget_ms,
             route_decoding: info.route_decoding.map(|r| r.to_string()),
+            route_guard: info
+                .route_guard
+                .filter(|_| info.route_decoding.is_some_and(|r| r.is_residual()))
+                .map(|g| g.to_string()),
         }
     }
 
