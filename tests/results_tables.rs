@@ -782,3 +782,79 @@ fn the_paper_time_to_quality_figures_are_reproduced_from_the_committed_files() {
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+#[test]
+fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
+    const G: &str = "docs/results/route-guard";
+    let mut args = vec![format!("oracle={Q}/oracle+round-robin-1001-1020.json")];
+    for e in (2..=20).step_by(2) {
+        args.push(format!(
+            "g{e:02}={G}/residual-ep{e:02}-guarded-eval-1001-1020.json"
+        ));
+    }
+    args.extend([
+        format!("c={G}/congested-policy-guarded-eval-1001-1008.json"),
+        format!("c={G}/congested-policy-guarded-eval-1009-1015.json"),
+        "s=docs/results/congested-aoi-base/sac-agdrp-w3-s201-eval-1001-1015.json".into(),
+        "o=docs/results/gap-decomposition/congested-oracle.json".into(),
+        "--".into(),
+    ]);
+    for e in (2..=20).step_by(2) {
+        args.push(format!("g{e:02},oracle"));
+    }
+    for e in (2..=20).step_by(2) {
+        args.insert(1, format!("t{e:02}={G}/guard-ep{e:02}-eval-1001-1020.json"));
+        args.push(format!("t{e:02},oracle"));
+    }
+    args.insert(1, format!("tt={Q}/travel-time+round-robin-1001-1020.json"));
+    args.insert(1, format!("r20={Q}/residual-ep20-eval-1001-1020.json"));
+    args.extend(["c,s", "c,o", "t14,tt", "t20,r20"].map(String::from));
+    let o = paired(&args);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for e in (2..=20).step_by(2) {
+        assert!(
+            out.contains(&format!("| `g{e:02}` |")) && out.contains(&format!("g{e:02} − oracle")),
+            "{out}"
+        );
+    }
+    assert_eq!(
+        out.matches("| 100.0 | 20 of 20 |").count(),
+        23,
+        "every guarded checkpoint (ten put on at evaluation, ten trained with it), the oracle, travel-time and r20 bring every CV home: {out}"
+    );
+    let results = results_md();
+    for (fig, text) in [
+        (
+            "g06 − oracle: -0.12",
+            "| 6 | 127.52 / 97.1 | 129.42 / 100 | -0.12 |",
+        ),
+        (
+            "g14 − oracle: +2.06",
+            "| 14 | 132.05 / 100 | 131.60 / 100 | +2.06 |",
+        ),
+        ("c − s: +6.09 ± 4.78 s", "+6.1 ± 4.8 s paired, +1.9%"),
+        ("c − o: -13.57", "−3.9% from the oracle"),
+        ("330.91 ± 40.85", "330.91 ± 40.85 s"),
+        (
+            "t14 − oracle: -1.80 ± 1.73 s",
+            "1.8 ± 1.7 s below the oracle",
+        ),
+        (
+            "t14 − tt: -1.63 ± 1.66 s (-1.3%), lower on 14 of 20",
+            "1.6 ± 1.7 s below Dijkstra",
+        ),
+        (
+            "t20 − oracle: -0.42 ± 0.97 s",
+            "(−0.4 ± 1.0 s against the oracle)",
+        ),
+        (
+            "t20 − r20: -1.33 ± 1.90 s",
+            "1.3 ± 1.9 s below the unguarded",
+        ),
+        ("127.74 ± 4.34", "| 127.74 |"),
+    ] {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}
