@@ -931,51 +931,25 @@ fn a_route_guard_is_saved_in_the_policy_file_can_be_overridden_and_is_refused_wh
         }
     };
     let out = tmp.path().join("refused");
-    let o = out.to_str().unwrap();
-    refused(
-        &[
-            "train",
-            "--scenario",
-            "tiny",
-            "--quiet",
-            "--out",
-            o,
-            "--route-decoding",
-            "argmax",
-            "--route-guard",
-            "downhill",
-        ],
+    let train_refused = |extra: &[&str], want: &[&str]| {
+        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--out"];
+        args.push(out.to_str().unwrap());
+        args.extend_from_slice(extra);
+        refused(&args, want);
+    };
+    train_refused(
+        &["--route-decoding", "argmax", "--route-guard", "downhill"],
         &["--route-guard downhill", "residual", "argmax"],
     );
-    refused(
-        &[
-            "train",
-            "--scenario",
-            "tiny",
-            "--quiet",
-            "--out",
-            o,
-            "--encoding",
-            "central",
-            "--route-guard",
-            "downhill",
-        ],
+    train_refused(
+        &["--encoding", "central", "--route-guard", "downhill"],
         &["--route-guard downhill", "per-vehicle"],
     );
-    assert!(!out.join("config.json").exists(), "nothing written");
-    refused(
-        &[
-            "train",
-            "--scenario",
-            "tiny",
-            "--quiet",
-            "--out",
-            o,
-            "--route-guard",
-            "uphill",
-        ],
+    train_refused(
+        &["--route-guard", "uphill"],
         &["uphill", "none or downhill"],
     );
+    assert!(!out.join("config.json").exists(), "nothing written");
     refused(
         &[
             "evaluate",
@@ -989,5 +963,28 @@ fn a_route_guard_is_saved_in_the_policy_file_can_be_overridden_and_is_refused_wh
             "downhill",
         ],
         &["--route-guard downhill", "analytic"],
+    );
+    let argmax = tmp.path().join("argmax");
+    train(
+        &argmax,
+        "ddpg",
+        "per-vehicle",
+        "1",
+        &["--route-decoding", "argmax"],
+    );
+    let file = argmax.join("policy.safetensors");
+    refused(
+        &[
+            "evaluate",
+            "--policy",
+            file.to_str().unwrap(),
+            "--scenario",
+            "tiny",
+            "--seeds",
+            "1",
+            "--route-guard",
+            "downhill",
+        ],
+        &["--route-guard downhill", "decodes its next hops by argmax"],
     );
 }

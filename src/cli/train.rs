@@ -129,8 +129,8 @@ pub struct Knobs {
     #[arg(long, value_enum, default_value = "return")]
     pub select_metric: SelectMetric,
     /// Per-vehicle, a residual route decoding: `downhill` admits only next hops nearer the
-    /// destination under the decoding's base costs, so no CV can be sent round in circles;
-    /// `none` every legal one (docs/TRAINING.md, "Route guard"). Saved in the policy file.
+    /// destination under the decoding's base costs, so while those hold no CV can be sent
+    /// round in circles; `none` every legal one (docs/TRAINING.md, "Route guard"). Saved in the policy file.
     #[arg(long, default_value = "none")]
     pub route_guard: RouteGuard,
 }
@@ -213,7 +213,6 @@ impl Knobs {
         Ok(Some(sel))
     }
 
-    /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
     /// `--route-guard`, refused where it would mean nothing (the central encoding, `argmax`).
     pub fn route_guard(&self, encoding: EncodingKind) -> anyhow::Result<RouteGuard> {
         let g = self.route_guard;
@@ -231,6 +230,7 @@ impl Knobs {
         Ok(g)
     }
 
+    /// `(progress_shaping, idle_transitions_per_step)` for a [`TrainConfig`], validated.
     pub fn per_vehicle(&self) -> anyhow::Result<(f64, Option<usize>)> {
         if !(self.progress_shaping.is_finite() && self.progress_shaping >= 0.0) {
             bail!(
