@@ -8,10 +8,10 @@
 //! that way (docs/RESULTS.md, "A guard against circling"). The `downhill` guard admits only
 //! directions whose end is strictly nearer the destination under the decoding's own link
 //! costs (its base router's cost-to-go). The base router's hop is always admitted (its link
-//! costs are positive, as every T̂ is), so an actor
-//! that outputs 0 routes exactly as without the guard, and while the costs hold every hop
-//! lowers the cost-to-go, so no CV can circle. Where no direction qualifies (the destination
-//! unreachable under the costs) every feasible one is admitted.
+//! costs are positive, as every T̂ is), so an actor that outputs 0 routes exactly as without
+//! the guard, and while the costs hold every hop lowers the cost-to-go, so no CV can circle.
+//! Where no direction qualifies (the destination unreachable under the costs) every feasible
+//! one is admitted.
 //!
 //! Pure: no I/O.
 
