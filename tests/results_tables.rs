@@ -858,3 +858,93 @@ fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
 }
+
+#[test]
+fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_committed_files() {
+    const G: &str = "docs/results/route-guard";
+    const S: &str = "docs/results/congested-selection";
+    for run in [
+        "sac-agdrp-rc-guard-s401",
+        "sac-agdrp-rc-guard-s501",
+        "sac-travel-time-guard-s401",
+        "sac-travel-time-guard-s501",
+    ] {
+        let text = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{G}/congested-{run}-config.json")),
+        )
+        .expect("config");
+        let cfg: serde_json::Value = serde_json::from_str(&text).expect("config json");
+        assert_eq!(cfg["route_guard"], "downhill", "{run}");
+        assert!(cfg.get("select").is_none(), "{run}");
+    }
+    let g = |run: &str, part: &str| format!("{G}/congested-{run}-ep24-eval-{part}.json");
+    let o = paired(&[
+        format!("a401={}", g("sac-agdrp-rc-guard-s401", "1001-1008")),
+        format!("a401={}", g("sac-agdrp-rc-guard-s401", "1009-1015")),
+        format!("a501={}", g("sac-agdrp-rc-guard-s501", "1001-1015")),
+        format!("t401={}", g("sac-travel-time-guard-s401", "1001-1015")),
+        format!("t501={}", g("sac-travel-time-guard-s501", "1001-1008")),
+        format!("t501={}", g("sac-travel-time-guard-s501", "1009-1015")),
+        format!("ua401={S}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
+        format!("ua501={S}/sac-agdrp-rc-s501-best-eval-1001-1015.json"),
+        format!("ut401={S}/sac-travel-time-s401-best-eval-1001-1015.json"),
+        format!("ut501={S}/sac-travel-time-s501-ep24-eval-1001-1015.json"),
+        format!("e401={G}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1001-1008.json"),
+        format!("e401={G}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1009-1015.json"),
+        "o=docs/results/gap-decomposition/congested-oracle.json".into(),
+        "--".into(),
+        "a401,ua401".into(),
+        "a501,ua501".into(),
+        "t401,ut401".into(),
+        "t501,ut501".into(),
+        "a401,t401".into(),
+        "a501,t501".into(),
+        "a401,o".into(),
+        "e401,ua401".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(out.matches("| 100.0 | 15 of 15 |").count(), 10, "{out}");
+    let results = results_md();
+    for (fig, text) in [
+        (
+            "a401 − ua401: -32.50 ± 19.03 s",
+            "333.44 → 300.94 ± 28.01 (−32.5 ± 19.0)",
+        ),
+        (
+            "a501 − ua501: +6.57 ± 19.87 s",
+            "332.52 → 339.09 ± 42.17 (+6.6 ± 19.9)",
+        ),
+        (
+            "t401 − ut401: +19.18 ± 20.12 s",
+            "326.66 → 345.84 ± 39.10 (+19.2 ± 20.1)",
+        ),
+        (
+            "t501 − ut501: -0.33 ± 31.31 s",
+            "354.58 → 354.25 ± 44.68 (−0.3 ± 31.3)",
+        ),
+        (
+            "a401 − t401: -44.89 ± 26.49 s (-13.0%), lower on 11 of 15",
+            "−44.9 ± 26.5 (lower on 11 of 15)",
+        ),
+        (
+            "a501 − t501: -15.16 ± 27.33 s (-4.3%), lower on 8 of 15",
+            "−15.2 ± 27.3 (lower on 8 of 15)",
+        ),
+        ("a401 − o: -43.54", "12.6% below the oracle"),
+        ("e401 − ua401: +6.38 ± 8.22 s", "+6.4 ±\n8.2 s slower"),
+    ] {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+    // The averages the text gives: AGDRP 320.0 s, travel-time 350.0 s with the guard.
+    assert!(results.contains("320.0 s (−7.1% from the oracle), SAC-travel-time 350.0 s (+1.6%)"));
+    assert_eq!(
+        format!(
+            "{:.1} {:.1}",
+            (300.94 + 339.09) / 2.0,
+            (345.84 + 354.25) / 2.0
+        ),
+        "320.0 350.0"
+    );
+}
