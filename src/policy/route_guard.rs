@@ -4,8 +4,9 @@
 //! `e^{−o}`, so a learned correction can make a direction up to e² ≈ 7.4× dearer than another
 //! look cheaper. Near its destination, where the best direction costs one link and a U-turn
 //! three, that is enough for a deterministic actor to send a CV round the same block for the
-//! rest of the episode: trained SAC-AGDRP checkpoints on `paper` strand 0.6–2.9% of the CVs
-//! that way (docs/RESULTS.md, "A guard against circling"). The `downhill` guard admits only
+//! rest of the episode. Trained SAC-AGDRP checkpoints on `paper` strand 0.6–2.9% of the CVs,
+//! and this guard brings all of them home (docs/RESULTS.md, "A guard against circling"; their
+//! paths were not traced). The `downhill` guard admits only
 //! directions whose end is strictly nearer the destination under the decoding's own link
 //! costs (its base router's cost-to-go). The base router's hop is always admitted (its link
 //! costs are positive, as every T̂ is), so an actor that outputs 0 routes exactly as without
