@@ -639,6 +639,8 @@ fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_file
 }
 
 const Q: &str = "docs/results/paper-time-to-quality";
+const RG: &str = "docs/results/route-guard";
+const SEL: &str = "docs/results/congested-selection";
 
 /// The training wall time through `episode` of a committed `metrics.csv` (the sum of its
 /// per-episode `wall_s`), in seconds.
@@ -785,25 +787,27 @@ fn the_paper_time_to_quality_figures_are_reproduced_from_the_committed_files() {
 
 #[test]
 fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
-    const G: &str = "docs/results/route-guard";
     let mut args = vec![format!("oracle={Q}/oracle+round-robin-1001-1020.json")];
     for e in (2..=20).step_by(2) {
         args.push(format!(
-            "g{e:02}={G}/residual-ep{e:02}-guarded-eval-1001-1020.json"
+            "g{e:02}={RG}/residual-ep{e:02}-guarded-eval-1001-1020.json"
         ));
     }
     args.extend([
-        format!("c={G}/congested-policy-guarded-eval-1001-1008.json"),
-        format!("c={G}/congested-policy-guarded-eval-1009-1015.json"),
+        format!("c={RG}/congested-policy-guarded-eval-1001-1008.json"),
+        format!("c={RG}/congested-policy-guarded-eval-1009-1015.json"),
         "s=docs/results/congested-aoi-base/sac-agdrp-w3-s201-eval-1001-1015.json".into(),
-        "o=docs/results/gap-decomposition/congested-oracle.json".into(),
+        format!("o={G}/congested-oracle.json"),
         "--".into(),
     ]);
     for e in (2..=20).step_by(2) {
         args.push(format!("g{e:02},oracle"));
     }
     for e in (2..=20).step_by(2) {
-        args.insert(1, format!("t{e:02}={G}/guard-ep{e:02}-eval-1001-1020.json"));
+        args.insert(
+            1,
+            format!("t{e:02}={RG}/guard-ep{e:02}-eval-1001-1020.json"),
+        );
         args.push(format!("t{e:02},oracle"));
     }
     args.insert(1, format!("tt={Q}/travel-time+round-robin-1001-1020.json"));
@@ -861,8 +865,6 @@ fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
 
 #[test]
 fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_committed_files() {
-    const G: &str = "docs/results/route-guard";
-    const S: &str = "docs/results/congested-selection";
     for run in [
         "sac-agdrp-rc-guard-s401",
         "sac-agdrp-rc-guard-s501",
@@ -870,14 +872,14 @@ fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_commi
         "sac-travel-time-guard-s501",
     ] {
         let text = std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{G}/congested-{run}-config.json")),
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{RG}/congested-{run}-config.json")),
         )
         .expect("config");
         let cfg: serde_json::Value = serde_json::from_str(&text).expect("config json");
         assert_eq!(cfg["route_guard"], "downhill", "{run}");
         assert!(cfg.get("select").is_none(), "{run}");
     }
-    let g = |run: &str, part: &str| format!("{G}/congested-{run}-ep24-eval-{part}.json");
+    let g = |run: &str, part: &str| format!("{RG}/congested-{run}-ep24-eval-{part}.json");
     let o = paired(&[
         format!("a401={}", g("sac-agdrp-rc-guard-s401", "1001-1008")),
         format!("a401={}", g("sac-agdrp-rc-guard-s401", "1009-1015")),
@@ -885,13 +887,13 @@ fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_commi
         format!("t401={}", g("sac-travel-time-guard-s401", "1001-1015")),
         format!("t501={}", g("sac-travel-time-guard-s501", "1001-1008")),
         format!("t501={}", g("sac-travel-time-guard-s501", "1009-1015")),
-        format!("ua401={S}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
-        format!("ua501={S}/sac-agdrp-rc-s501-best-eval-1001-1015.json"),
-        format!("ut401={S}/sac-travel-time-s401-best-eval-1001-1015.json"),
-        format!("ut501={S}/sac-travel-time-s501-ep24-eval-1001-1015.json"),
-        format!("e401={G}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1001-1008.json"),
-        format!("e401={G}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1009-1015.json"),
-        "o=docs/results/gap-decomposition/congested-oracle.json".into(),
+        format!("ua401={SEL}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
+        format!("ua501={SEL}/sac-agdrp-rc-s501-best-eval-1001-1015.json"),
+        format!("ut401={SEL}/sac-travel-time-s401-best-eval-1001-1015.json"),
+        format!("ut501={SEL}/sac-travel-time-s501-ep24-eval-1001-1015.json"),
+        format!("e401={RG}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1001-1008.json"),
+        format!("e401={RG}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1009-1015.json"),
+        format!("o={G}/congested-oracle.json"),
         "--".into(),
         "a401,ua401".into(),
         "a501,ua501".into(),
@@ -937,14 +939,24 @@ fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_commi
         assert!(out.contains(fig), "{fig} in {out}");
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
-    // The averages the text gives: AGDRP 320.0 s, travel-time 350.0 s with the guard.
+    // The averages the text gives, from the evaluations' own means.
+    let avg = |x: &str, y: &str| (tt_mean(&out, x) + tt_mean(&out, y)) / 2.0;
+    let (agdrp, tt) = (avg("a401", "a501"), avg("t401", "t501"));
+    assert_eq!(format!("{agdrp:.1} {tt:.1}"), "320.0 350.0");
     assert!(results.contains("320.0 s (−7.1% from the oracle), SAC-travel-time 350.0 s (+1.6%)"));
-    assert_eq!(
-        format!(
-            "{:.1} {:.1}",
-            (300.94 + 339.09) / 2.0,
-            (345.84 + 354.25) / 2.0
-        ),
-        "320.0 350.0"
-    );
+}
+
+/// The mean vehicle travel time of `label`'s Markdown row in `scripts/paired.py`'s output.
+fn tt_mean(out: &str, label: &str) -> f64 {
+    let row = out
+        .lines()
+        .find(|l| l.starts_with(&format!("| `{label}` |")))
+        .unwrap_or_else(|| panic!("no row {label} in {out}"));
+    let tt = row.split('|').nth(3).expect("a travel-time column");
+    tt.split('±')
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .expect("a number")
 }

@@ -259,19 +259,18 @@ pub fn direction_costs(
     link_cost: &[f64],
     dist: &[f64],
 ) -> DirectionCosts {
-    let rest = Direction::ALL.map(|d| match net.outgoing_in(at, d) {
-        Some(l) => dist[net.link(l).to.index()],
-        None => f64::INFINITY,
-    });
-    let through = Direction::ALL.map(|d| match net.outgoing_in(at, d) {
-        Some(l) => link_cost[l.index()] + rest[d.index()],
-        None => f64::INFINITY,
-    });
-    DirectionCosts {
-        through,
-        rest,
+    let mut c = DirectionCosts {
+        through: [f64::INFINITY; 4],
+        rest: [f64::INFINITY; 4],
         here: dist[at.index()],
+    };
+    for d in Direction::ALL {
+        if let Some(l) = net.outgoing_in(at, d) {
+            c.rest[d.index()] = dist[net.link(l).to.index()];
+            c.through[d.index()] = link_cost[l.index()] + c.rest[d.index()];
+        }
     }
+    c
 }
 
 /// The residual pick at `at`: the feasible direction `guard` admits minimising
@@ -286,12 +285,13 @@ pub fn residual_pick(
     guard: RouteGuard,
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
+    let admitted = guard.admitted(costs);
     let mut best: Option<(f64, IntersectionId)> = None;
     for d in Direction::ALL {
         let Some(l) = net.outgoing_in(at, d) else {
             continue;
         };
-        if !guard.admits(costs, d) {
+        if !admitted[d.index()] {
             continue;
         }
         let o = scores[d.index()];

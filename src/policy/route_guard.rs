@@ -45,16 +45,19 @@ impl RouteGuard {
         *self == RouteGuard::None
     }
 
-    /// Whether direction `d` may be picked, given the costs out of the decision point (a
-    /// direction without a link has an infinite `through` and is never picked anyway).
-    pub fn admits(self, c: &DirectionCosts, d: Direction) -> bool {
+    /// Which directions (N, E, S, W) may be picked, given the costs out of the decision
+    /// point; a direction without a link is left to the caller, who never picks it.
+    pub fn admitted(self, c: &DirectionCosts) -> [bool; 4] {
         match self {
-            RouteGuard::None => true,
+            RouteGuard::None => [true; 4],
             RouteGuard::Downhill => {
-                let any_downhill = Direction::ALL
-                    .iter()
-                    .any(|&e| c.through[e.index()].is_finite() && c.rest[e.index()] < c.here);
-                !any_downhill || c.rest[d.index()] < c.here
+                let downhill = Direction::ALL
+                    .map(|d| c.through[d.index()].is_finite() && c.rest[d.index()] < c.here);
+                if downhill.contains(&true) {
+                    downhill
+                } else {
+                    [true; 4]
+                }
             }
         }
     }
@@ -97,18 +100,18 @@ mod tests {
         // North leads away (rest 30 > here 10), east reaches the destination, south and west
         // have no link.
         let c = costs([40.0, 10.0, inf, inf], [30.0, 0.0, inf, inf], 10.0);
-        let ok = |g: RouteGuard| Direction::ALL.map(|d| g.admits(&c, d));
-        assert_eq!(ok(RouteGuard::Downhill), [false, true, false, false]);
-        assert_eq!(ok(RouteGuard::None), [true; 4]);
+        assert_eq!(
+            RouteGuard::Downhill.admitted(&c),
+            [false, true, false, false]
+        );
+        assert_eq!(RouteGuard::None.admitted(&c), [true; 4]);
     }
 
     #[test]
     fn downhill_admits_every_direction_where_none_is_nearer() {
         let inf = f64::INFINITY;
         let c = costs([inf, 20.0, 30.0, inf], [inf, inf, inf, inf], inf);
-        assert!(Direction::ALL
-            .iter()
-            .all(|&d| RouteGuard::Downhill.admits(&c, d)));
+        assert_eq!(RouteGuard::Downhill.admitted(&c), [true; 4]);
     }
 
     #[test]

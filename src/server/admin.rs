@@ -80,10 +80,7 @@ pub fn to_pb(i: PolicyInfo) -> pb::PolicyInfo {
         loaded_at_ms: i.loaded_at_ms,
         budget_ms: i.budget_ms.unwrap_or(0.0),
         route_decoding: i.route_decoding.map_or_else(String::new, |r| r.to_string()),
-        route_guard: i
-            .route_guard
-            .filter(|_| i.route_decoding.is_some_and(|r| r.is_residual()))
-            .map_or_else(String::new, |g| g.to_string()),
+        route_guard: i.route_guard.map_or_else(String::new, |g| g.to_string()),
     }
 }
 

@@ -61,7 +61,7 @@ pub struct PolicyInfo {
     /// weights route differently under the two, so an operator needs to see which is in use.
     pub route_decoding: Option<RouteDecoding>,
     /// The residual decoding's guard (`downhill`: only hops nearer the destination), for the
-    /// same reason.
+    /// same reason; None for analytic and argmax policies.
     pub route_guard: Option<RouteGuard>,
 }
 
@@ -177,7 +177,11 @@ impl LearnedWorker {
         }
         let info = PolicyInfo {
             route_decoding: Some(policy.route_decoding()),
-            route_guard: Some(policy.route_guard()),
+            // Only a residual decoding has a guard to show.
+            route_guard: policy
+                .route_decoding()
+                .is_residual()
+                .then(|| policy.route_guard()),
             ..info
         };
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));

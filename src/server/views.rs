@@ -353,10 +353,7 @@ impl CellHandle {
             loaded_at_ms: info.loaded_at_ms,
             budget_ms: info.budget_ms,
             route_decoding: info.route_decoding.map(|r| r.to_string()),
-            route_guard: info
-                .route_guard
-                .filter(|_| info.route_decoding.is_some_and(|r| r.is_residual()))
-                .map(|g| g.to_string()),
+            route_guard: info.route_guard.map(|g| g.to_string()),
         }
     }
 
