@@ -8,7 +8,7 @@ use agdrp::agent::learned::{encoder_for, LearnedPolicy};
 use agdrp::cli::load_scenario;
 use agdrp::model::bs::Position;
 use agdrp::model::ids::VehicleId;
-use agdrp::policy::encoding::PER_VEHICLE_OBS_DIM;
+use agdrp::policy::encoding::{active_rows, PER_VEHICLE_OBS_DIM};
 use agdrp::policy::route_decoding::RouteDecoder;
 use agdrp::policy::{analytic, Action, Policy};
 use agdrp::sim::Environment;
@@ -54,17 +54,41 @@ fn decide(c: &mut Criterion) {
         Position::At(m) => m,
         Position::On { link, .. } => net.link(link).to,
     };
+    let mut libtorch = LearnedPolicy::load(
+        Path::new(POLICY),
+        &scenario,
+        env.network(),
+        tch::Device::Cpu,
+    )
+    .expect("the shipped paper policy");
+    libtorch.use_libtorch();
     let mut decoder = RouteDecoder::new(policy.route_decoding());
     let mut x = [0f32; PER_VEHICLE_OBS_DIM];
+    encoder.per_vehicle(&obs, v, Some(at), &mut x);
+    // The server batches concurrent next hops and the simulator all of a slot's CVs: the
+    // cost per decision of a batch of 40, the rows this slot gives the actor (its active
+    // CVs, waiting or on a link), repeated up to 40.
+    let (cvs, waiting) = active_rows(&obs);
+    let mut rows = vec![0f32; 40 * PER_VEHICLE_OBS_DIM];
+    for (r, row) in rows.chunks_exact_mut(PER_VEHICLE_OBS_DIM).enumerate() {
+        let i = r % cvs.len();
+        encoder.per_vehicle(&obs, cvs[i], waiting[i], row);
+    }
+    if let Some(z) = policy.relu_zero_fractions(&rows, 40) {
+        eprintln!("hidden layers' ReLU zeros on the 40 rows: {z:.3?}");
+    }
     let mut g = c.benchmark_group("policy");
     g.bench_function("sac-per-vehicle/forward/1cv", |b| {
         b.iter(|| black_box(policy.forward(&x, 1).expect("forward")))
     });
-    // The server batches concurrent next hops and the simulator all of a slot's CVs: the
-    // cost per decision of a batch of 40.
-    let rows = vec![0f32; 40 * PER_VEHICLE_OBS_DIM];
     g.bench_function("sac-per-vehicle/forward/40cvs", |b| {
         b.iter(|| black_box(policy.forward(&rows, 40).expect("forward")))
+    });
+    g.bench_function("sac-per-vehicle/forward-libtorch/1cv", |b| {
+        b.iter(|| black_box(libtorch.forward(&x, 1).expect("forward")))
+    });
+    g.bench_function("sac-per-vehicle/forward-libtorch/40cvs", |b| {
+        b.iter(|| black_box(libtorch.forward(&rows, 40).expect("forward")))
     });
     g.bench_function("sac-per-vehicle/decide/1cv", |b| {
         b.iter(|| {

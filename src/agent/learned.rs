@@ -3,7 +3,9 @@
 //! [`LearnedPolicy`] encodes the BS's observation exactly as in training
 //! ([`crate::policy::encoding`]), runs the actor (DDPG: `tanh(MLP(s))`; SAC: `tanh(μ(s))`, the
 //! deterministic action), and decodes with the masked argmax and greedy RB matching, so the
-//! simulator and the server use a trained policy the way it was trained.
+//! simulator and the server use a trained policy the way it was trained. On CPU a policy
+//! file's actor runs in plain Rust ([`agdrp_mlp`]: a row's action independent of its
+//! batch, and no libtorch call per decision); on CUDA, and for TorchScript, through libtorch.
 //!
 //! A TorchScript module (`*.pt`, e.g. a traced Stable-Baselines3 actor) is accepted for the
 //! per-vehicle encoding under this contract (docs/POLICY_FORMAT.md): input `float32 [n, 30]`,
@@ -22,6 +24,7 @@ use crate::policy::route_decoding::RouteDecoding;
 use crate::policy::route_guard::RouteGuard;
 use crate::policy::{Action, Observation, Policy, PolicyError};
 use crate::sim::Scenario;
+use agdrp_mlp::{Kernel, NativeActor};
 use std::path::Path;
 use tch::{nn, CModule, Device, Kind, Tensor};
 use thiserror::Error;
@@ -51,6 +54,8 @@ pub struct LearnedPolicy {
     encoding: EncodingKind,
     obs_dim: usize,
     net: Net,
+    /// The same actor in plain Rust, used instead of `net` when set (policy files on CPU).
+    native: Option<NativeActor>,
     _vs: Option<nn::VarStore>,
     device: Device,
     encoder: Encoder,
@@ -172,11 +177,16 @@ impl LearnedPolicy {
             Ok(())
         })?;
         let name = format!("{}-{}-{}", m.algo, m.objective.name(), m.encoding.name());
+        let native = match device {
+            Device::Cpu => Some(native_actor(file).map_err(bad)?),
+            _ => None,
+        };
         Ok(LearnedPolicy {
             name,
             encoding: m.encoding,
             obs_dim: od,
             net: netw,
+            native,
             _vs: Some(vs),
             device,
             encoder: encoder_for(scenario, net),
@@ -220,6 +230,7 @@ impl LearnedPolicy {
             encoding: EncodingKind::PerVehicle,
             obs_dim: PER_VEHICLE_OBS_DIM,
             net: Net::Script(m),
+            native: None,
             _vs: None,
             device,
             encoder: encoder_for(scenario, net),
@@ -227,6 +238,29 @@ impl LearnedPolicy {
             meta: None,
             note: None,
         })
+    }
+
+    /// Runs the actor through libtorch even on CPU (benchmarks and cross-checks of the plain
+    /// Rust forward pass; the actions agree to float rounding).
+    pub fn use_libtorch(&mut self) {
+        self.native = None;
+    }
+
+    /// What runs the actor: `native-avx2` / `native` (plain Rust on CPU) or `libtorch`.
+    pub fn backend(&self) -> &'static str {
+        match &self.native {
+            Some(a) if a.kernel() == Kernel::Avx2 => "native-avx2",
+            Some(_) => "native",
+            None => "libtorch",
+        }
+    }
+
+    /// [`NativeActor::relu_zero_fractions`] on encoded rows, when the actor runs natively.
+    pub fn relu_zero_fractions(&self, obs: &[f32], n: usize) -> Option<Vec<f64>> {
+        self.native
+            .as_ref()
+            .filter(|_| obs.len() == n * self.obs_dim)
+            .map(|a| a.relu_zero_fractions(obs, n))
     }
 
     /// Which encoding the actor reads.
@@ -283,6 +317,9 @@ impl LearnedPolicy {
                 ),
             });
         }
+        if let Some(a) = &self.native {
+            return Ok(a.forward(obs, n));
+        }
         let x = Tensor::from_slice(obs)
             .view([n as i64, self.obs_dim as i64])
             .to_device(self.device);
@@ -301,6 +338,33 @@ impl LearnedPolicy {
             reason: e.to_string(),
         })
     }
+}
+
+/// The file's actor as a [`NativeActor`]: its linear layers in forward order (DDPG `l0…lk`;
+/// SAC `trunk.l0…` then `mean`, the log σ head being unused by the deterministic action).
+fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
+    let m = &file.meta;
+    let hidden = m.hidden.len();
+    let names: Vec<String> = match m.actor {
+        ActorKind::Deterministic => (0..=hidden).map(|i| format!("l{i}")).collect(),
+        ActorKind::SquashedGaussian => (0..hidden)
+            .map(|i| format!("trunk.l{i}"))
+            .chain(["mean".to_owned()])
+            .collect(),
+    };
+    let array = |name: String| {
+        file.arrays
+            .iter()
+            .find(|a| a.name.strip_prefix("actor.").unwrap_or(&a.name) == name)
+            .ok_or_else(|| format!("no tensor {name:?}"))
+    };
+    let mut layers = Vec::with_capacity(names.len());
+    for n in names {
+        let w = array(format!("{n}.weight"))?;
+        let b = array(format!("{n}.bias"))?;
+        layers.push((w.shape.as_slice(), w.data.as_slice(), b.data.as_slice()));
+    }
+    NativeActor::new(&layers)
 }
 
 impl Policy for LearnedPolicy {
@@ -355,5 +419,124 @@ impl Policy for LearnedPolicy {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::config::{AgentConfig, Algo};
+    use crate::agent::run_dir::policy_file;
+    use crate::agent::torch::build_agent;
+    use crate::agent::train::{Objective, TrainConfig, Trainer};
+    use crate::sim::{run_episode, Environment};
+
+    /// A policy file of a freshly initialised `algo` actor (hidden [64, 48]) for `encoding`
+    /// on a 12-CV scenario, and that scenario.
+    fn fresh_file(algo: Algo, encoding: EncodingKind) -> (PolicyFile, Scenario) {
+        let scenario = Scenario::from_toml(
+            "name = \"t\"\n[fleet]\nvehicles = 12\n[radio]\nrbs = 3\n",
+            Path::new("."),
+        )
+        .expect("scenario");
+        let cfg = TrainConfig {
+            objective: Objective::Agdrp,
+            encoding,
+            episodes: 1,
+            steps_per_episode: 10,
+            checkpoint_every: 1,
+            vary_seed: false,
+            scenario_sha256: String::new(),
+            scenario: scenario.clone(),
+            agent: AgentConfig {
+                algo,
+                ddpg_actor_hidden: vec![64, 48],
+                sac_actor_hidden: vec![64, 48],
+                ..AgentConfig::default()
+            },
+            progress_shaping: 1.0,
+            progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
+            idle_transitions_per_step: None,
+            aoi_credit: 0.0,
+            rb_decoding: RbDecoding::AoiWeighted,
+            route_decoding: RouteDecoding::Argmax,
+            route_guard: RouteGuard::None,
+            select: None,
+        };
+        let env = Environment::new(scenario.clone()).expect("environment");
+        let (od, ad) = encoding.dims(&env);
+        let agent = build_agent(&cfg.agent, od, ad, Device::Cpu).expect("agent");
+        let t = Trainer::new(cfg, agent).expect("trainer");
+        (policy_file(&t), scenario)
+    }
+
+    #[test]
+    fn on_cpu_a_policy_file_runs_natively_and_agrees_with_libtorch_to_rounding() {
+        for algo in [Algo::Sac, Algo::Ddpg] {
+            for encoding in [EncodingKind::PerVehicle, EncodingKind::Central] {
+                let (file, scenario) = fresh_file(algo, encoding);
+                let env = Environment::new(scenario.clone()).expect("environment");
+                let load = || {
+                    LearnedPolicy::from_file(
+                        &file,
+                        Path::new("t"),
+                        &scenario,
+                        env.network(),
+                        Device::Cpu,
+                    )
+                    .expect("loads")
+                };
+                let native = load();
+                let mut torch = load();
+                torch.use_libtorch();
+                assert!(
+                    native.backend().starts_with("native"),
+                    "{}",
+                    native.backend()
+                );
+                assert_eq!(torch.backend(), "libtorch");
+                let n = 37;
+                let mut rng = Rng::new(3, 0);
+                let x: Vec<f32> = (0..n * native.obs_dim)
+                    .map(|_| rng.uniform(-2.0, 2.0) as f32)
+                    .collect();
+                let (a, b) = (
+                    native.forward(&x, n).unwrap(),
+                    torch.forward(&x, n).unwrap(),
+                );
+                assert_eq!(a.len(), b.len());
+                let worst = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0f32, f32::max);
+                assert!(
+                    worst <= 1e-5,
+                    "{algo:?} {encoding:?}: max |native − libtorch| = {worst}"
+                );
+            }
+        }
+    }
+
+    /// The shipped `paper` policy routes and schedules exactly as it does through libtorch
+    /// (checked on `tiny` here; docs/BENCHMARKS.md has the release binary's 20 `paper` seeds).
+    #[test]
+    fn the_shipped_paper_policy_plays_the_same_episodes_natively_and_through_libtorch() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("policies/sac-agdrp-per-vehicle-paper.safetensors");
+        let scenario = crate::cli::load_scenario("tiny").expect("built-in scenario");
+        let mut env = Environment::new(scenario.clone()).expect("environment");
+        let mut native =
+            LearnedPolicy::load(&path, &scenario, env.network(), Device::Cpu).expect("loads");
+        let mut torch =
+            LearnedPolicy::load(&path, &scenario, env.network(), Device::Cpu).expect("loads");
+        torch.use_libtorch();
+        let a = run_episode(&mut env, &mut native, 1001)
+            .expect("runs")
+            .metrics;
+        let b = run_episode(&mut env, &mut torch, 1001)
+            .expect("runs")
+            .metrics;
+        assert_eq!(a, b);
     }
 }

@@ -322,6 +322,7 @@ pub fn load_worker(
     if let Some(note) = &policy.note {
         tracing::info!(policy = %shown, %note, "policy trained on another scenario");
     }
+    tracing::info!(policy = %shown, backend = policy.backend(), "policy loaded");
     let info = PolicyInfo {
         name: crate::policy::Policy::name(&policy),
         kind: "learned",
