@@ -40,7 +40,8 @@ pub struct ServeArgs {
     #[arg(long, env = "AGDRP_ROUTER",
           value_parser = PossibleValuesParser::new(ROUTERS))]
     pub router: Option<String>,
-    /// libtorch device for a learned policy: auto, cpu, cuda or cuda:N.
+    /// Device of a learned policy: auto, cpu (a policy file's actor in plain Rust), cuda or
+    /// cuda:N (libtorch).
     #[arg(long, env = "AGDRP_DEVICE", default_value = "cpu")]
     pub device: String,
     /// Latency budget of one learned decision, in ms; past it the fallback router answers.

@@ -34,7 +34,8 @@ pub struct ServerConfig {
     /// A learned per-vehicle policy file (`.safetensors` or TorchScript `.pt`) answering next
     /// hops, with `router` as its fallback; None: `router` answers them.
     pub policy: Option<std::path::PathBuf>,
-    /// libtorch device for the learned policy (`auto`, `cpu`, `cuda`, `cuda:N`).
+    /// Device of the learned policy (`auto`, `cpu`, `cuda`, `cuda:N`): on `cpu` a policy
+    /// file's actor runs in plain Rust (`agdrp-mlp`), on CUDA through libtorch.
     pub device: String,
     /// Queue, batch size and latency budget of the learned policy's thread.
     pub worker: super::policy::WorkerConfig,
