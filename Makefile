@@ -54,7 +54,7 @@ deploy-check: bootstrap test-deps
 	scripts/deploy-check
 
 bench: bootstrap
-	$(CARGO) bench --bench sim_step
+	$(CARGO) bench --bench sim_step --bench decide
 
 fmt:
 	$(CARGO) fmt --all
