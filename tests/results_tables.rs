@@ -864,6 +864,35 @@ fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
 }
 
 #[test]
+fn the_shipped_paper_policy_with_the_route_guard_is_reproduced_from_the_committed_files() {
+    let o = paired(&[
+        format!("p={RG}/shipped-paper-eval-1001-1020.json"),
+        format!("g={RG}/shipped-paper-guarded-eval-1001-1020.json"),
+        "--".into(),
+        "g,p".into(),
+    ]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(out.matches("| 100.0 | 20 of 20 |").count(), 2, "{out}");
+    let results = results_md();
+    for (fig, text) in [
+        (
+            "129.20 ± 4.69",
+            "129.20 ± 4.69 s against 129.66 ± 4.83 s without",
+        ),
+        (
+            "g − p: -0.46 ± 0.54 s (-0.4%), lower on 3 of 20",
+            "faster on 3 (−0.46 ± 0.54 s paired)",
+        ),
+    ] {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+    // The unguarded file is the table's shipped row.
+    assert!(out.contains("129.66 ± 4.83") && results.contains("| 129.66 ± 4.83 |"));
+}
+
+#[test]
 fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_committed_files() {
     for run in [
         "sac-agdrp-rc-guard-s401",
