@@ -346,6 +346,8 @@ async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
         (info.route_decoding.as_str(), info.route_guard.as_str()),
         ("residual", "downhill")
     );
+    // On CPU the actor runs in plain Rust (AVX2 where the CPU has it).
+    assert!(info.backend.starts_with("native"), "{}", info.backend);
     let mut c = server.client().await;
     attach(&mut c, "car-11").await;
     let (at, _, answered) = drive_home(&mut c, "car-11", 30).await;

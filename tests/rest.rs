@@ -351,8 +351,8 @@ async fn summary_network_roads_and_policy_describe_the_live_cell() {
     );
     assert_eq!(p["fallback"], "aoi-aware");
     assert!(
-        p["route_decoding"].is_null(),
-        "an analytic router decodes nothing: {p}"
+        p["route_decoding"].is_null() && p["backend"].is_null(),
+        "an analytic router decodes nothing and runs no actor: {p}"
     );
     server.shutdown().await;
 }

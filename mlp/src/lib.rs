@@ -8,10 +8,10 @@
 //! `tanh(μ(s))` (SAC, the trunk and the mean head). Through libtorch one row of the paper's
 //! SAC actor costs ~70 µs on this project's CPUs: the per-call overhead of building tensors,
 //! and a GEMV that reads the 1024 × 512 layer's 2 MB from L3 for every decision
-//! (agdrp's docs/BENCHMARKS.md, "One decision"). This module stores each layer input-major
+//! (agdrp's docs/BENCHMARKS.md, "One decision"). This crate stores each layer input-major
 //! (`[in][out]`) and computes it as the bias plus one scaled weight row per *nonzero* input:
-//! the ReLU before the wide layer zeroes about half its inputs, so about half its weights are
-//! never read.
+//! the ReLU before the wide layer zeroes most of its inputs (78% on the benchmark's rows of
+//! the shipped `paper` policy), and the weights of a zero input are never read.
 //!
 //! Two properties follow from the loop's shape, and are tested:
 //! - **a row's result does not depend on its batch**: each output is summed over the inputs in
@@ -22,9 +22,9 @@
 //!   does the same multiplies and adds in the same order as the portable SSE2 one (Rust never
 //!   fuses them into FMAs).
 //!
-//! The results are not bit-identical to libtorch's (whose kernels sum in other orders): they
-//! agree to float rounding (≲ 10⁻⁶; tested on the shipped policies), the same difference a
-//! batch of another size makes inside libtorch.
+//! The results are not bit-identical to libtorch's, whose kernels sum in other orders: they
+//! agree to float rounding (agdrp's `agent::learned` tests: within 10⁻⁵ on random actors, and
+//! the shipped policy plays the same episodes).
 
 /// One dense layer, weights stored input-major.
 #[derive(Clone, Debug)]

@@ -81,6 +81,7 @@ pub fn to_pb(i: PolicyInfo) -> pb::PolicyInfo {
         budget_ms: i.budget_ms.unwrap_or(0.0),
         route_decoding: i.route_decoding.map_or_else(String::new, |r| r.to_string()),
         route_guard: i.route_guard.map_or_else(String::new, |g| g.to_string()),
+        backend: i.backend.unwrap_or_default().to_owned(),
     }
 }
 

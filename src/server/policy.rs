@@ -63,6 +63,9 @@ pub struct PolicyInfo {
     /// The residual decoding's guard (`downhill`: only hops nearer the destination), for the
     /// same reason; None for analytic and argmax policies.
     pub route_guard: Option<RouteGuard>,
+    /// What runs the learned actor: `native-avx2` / `native` (plain Rust on CPU) or
+    /// `libtorch` (CUDA, TorchScript); None for analytic.
+    pub backend: Option<&'static str>,
 }
 
 /// Why a learned decision was answered by the fallback router.
@@ -162,7 +165,7 @@ impl LearnedWorker {
 
     /// Starts the thread that owns `policy` (which must use the per-vehicle encoding: a
     /// central actor is sized for one fleet and cannot answer one vehicle). `info`'s
-    /// `route_decoding` and `route_guard` are set from the policy.
+    /// `route_decoding`, `route_guard` and `backend` are set from the policy.
     pub fn spawn(
         policy: LearnedPolicy,
         info: PolicyInfo,
@@ -182,6 +185,7 @@ impl LearnedWorker {
                 .route_decoding()
                 .is_residual()
                 .then(|| policy.route_guard()),
+            backend: Some(policy.backend()),
             ..info
         };
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
@@ -336,6 +340,7 @@ pub fn load_worker(
         // Filled in by `LearnedWorker::spawn`, from the policy itself.
         route_decoding: None,
         route_guard: None,
+        backend: None,
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))
@@ -384,6 +389,7 @@ impl super::CellHandle {
             budget_ms: None,
             route_decoding: None,
             route_guard: None,
+            backend: None,
         }
     }
 

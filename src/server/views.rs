@@ -62,6 +62,10 @@ pub struct PolicyView {
     /// policies).
     #[schema(example = "none")]
     pub route_guard: Option<String>,
+    /// What runs a learned actor: `native-avx2` or `native` (plain Rust, CPU) or `libtorch`
+    /// (null for analytic policies).
+    #[schema(example = "native-avx2")]
+    pub backend: Option<String>,
 }
 
 /// Trip statistics the server has observed (see `GET /api/v1/summary`).
@@ -354,6 +358,7 @@ impl CellHandle {
             budget_ms: info.budget_ms,
             route_decoding: info.route_decoding.map(|r| r.to_string()),
             route_guard: info.route_guard.map(|g| g.to_string()),
+            backend: info.backend.map(str::to_owned),
         }
     }
 
