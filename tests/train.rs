@@ -31,6 +31,19 @@ fn err(o: Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `agdrp train --scenario tiny --quiet EXTRA… --out OUT` fails, its message holds every
+/// `want`, and it leaves no run in `out`.
+fn train_refused(out: &Path, extra: &[&str], want: &[&str]) {
+    let mut args = vec!["train", "--scenario", "tiny", "--quiet"];
+    args.extend_from_slice(extra);
+    args.extend(["--out", out.to_str().unwrap()]);
+    let e = err(agdrp(&args));
+    for w in want {
+        assert!(e.contains(w), "{w:?} in {e}");
+    }
+    assert!(!out.join("config.json").exists(), "nothing written");
+}
+
 const SMALL: [&str; 14] = [
     "--set",
     "sac_actor_hidden=[32,32]",
@@ -524,17 +537,8 @@ fn route_prior_weight_is_saved_with_the_run_and_refused_where_zero_routes_nowher
         cfg["agent"]["action_prior"],
         serde_json::json!({ "components": [0, 1, 2, 3], "weight": 0.5 })
     );
-    let refused = |extra: &[&str], want: &[&str]| {
-        let out = tmp.path().join("refused");
-        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--out"];
-        args.push(out.to_str().unwrap());
-        args.extend_from_slice(extra);
-        let e = err(agdrp(&args));
-        for w in want {
-            assert!(e.contains(w), "{w:?} in {e}");
-        }
-        assert!(!out.join("config.json").exists(), "nothing written");
-    };
+    let refused =
+        |extra: &[&str], want: &[&str]| train_refused(&tmp.path().join("refused"), extra, want);
     refused(
         &["--encoding", "central", "--route-prior-weight", "1"],
         &["--route-prior-weight", "per-vehicle"],
@@ -672,15 +676,8 @@ fn a_route_critic_run_saves_both_rewards_resumes_exactly_and_is_refused_where_it
             == std::fs::read(b.join("policy.safetensors")).unwrap(),
         "the resumed route-critic run's policy differs from the uninterrupted one"
     );
-    let refused = |extra: &[&str], want: &str| {
-        let out = tmp.path().join("refused");
-        let mut args = vec!["train", "--scenario", "tiny", "--quiet"];
-        args.extend_from_slice(extra);
-        args.extend(["--out", out.to_str().unwrap()]);
-        let e = err(agdrp(&args));
-        assert!(e.contains(want), "{want:?} in {e}");
-        assert!(!out.join("config.json").exists(), "nothing written");
-    };
+    let refused =
+        |extra: &[&str], want: &str| train_refused(&tmp.path().join("refused"), extra, &[want]);
     let flag = |extra: &'static [&'static str]| [&["--route-critic"][..], extra].concat();
     refused(
         &flag(&["--objective", "travel-time"]),
@@ -931,25 +928,19 @@ fn a_route_guard_is_saved_in_the_policy_file_can_be_overridden_and_is_refused_wh
         }
     };
     let out = tmp.path().join("refused");
-    let train_refused = |extra: &[&str], want: &[&str]| {
-        let mut args = vec!["train", "--scenario", "tiny", "--quiet", "--out"];
-        args.push(out.to_str().unwrap());
-        args.extend_from_slice(extra);
-        refused(&args, want);
-    };
-    train_refused(
+    let guard_refused = |extra: &[&str], want: &[&str]| train_refused(&out, extra, want);
+    guard_refused(
         &["--route-decoding", "argmax", "--route-guard", "downhill"],
         &["--route-guard downhill", "residual", "argmax"],
     );
-    train_refused(
+    guard_refused(
         &["--encoding", "central", "--route-guard", "downhill"],
         &["--route-guard downhill", "per-vehicle"],
     );
-    train_refused(
+    guard_refused(
         &["--route-guard", "uphill"],
         &["uphill", "none or downhill"],
     );
-    assert!(!out.join("config.json").exists(), "nothing written");
     refused(
         &[
             "evaluate",
