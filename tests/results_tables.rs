@@ -474,9 +474,7 @@ fn the_route_critic_runs_episode_20_figures_are_reproduced_from_the_committed_fi
 /// The episode a committed `docs/results/congested-selection/{run}-selection.json` picks by
 /// `metric`, re-derived with the library's own rule.
 fn selected(run: &str, metric: agdrp::agent::select::SelectMetric) -> u64 {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!(
-        "docs/results/congested-selection/{run}-selection.json"
-    ));
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{SEL}/{run}-selection.json"));
     let text = std::fs::read_to_string(&path).expect("selection file");
     let mut s: agdrp::agent::select::Selection = serde_json::from_str(&text).expect("selection");
     s.metric = metric;
@@ -579,7 +577,7 @@ fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
 #[test]
 fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_files() {
     use agdrp::agent::select::SelectMetric::TravelTime;
-    let d = "docs/results/congested-selection";
+    let d = SEL;
     for (run, pick) in [
         ("sac-agdrp-rc-s401", 24),
         ("sac-travel-time-s401", 24),
