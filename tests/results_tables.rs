@@ -890,87 +890,241 @@ fn the_shipped_paper_policy_with_the_route_guard_is_reproduced_from_the_committe
     assert!(out.contains("129.66 ± 4.83") && results.contains("| 129.66 ± 4.83 |"));
 }
 
+/// The six training seeds of the guarded `congested` runs, and where each seed's unguarded
+/// last-checkpoint evaluations are (AGDRP, travel-time).
+fn unguarded(seed: u64) -> (String, String) {
+    match seed {
+        401 | 501 => (
+            format!("{SEL}/sac-agdrp-rc-s{seed}-best-eval-1001-1015.json"),
+            if seed == 401 {
+                format!("{SEL}/sac-travel-time-s401-best-eval-1001-1015.json")
+            } else {
+                format!("{SEL}/sac-travel-time-s501-ep24-eval-1001-1015.json")
+            },
+        ),
+        s => (
+            test_eval(&format!("sac-agdrp-rc-w3-s{s}"), 24),
+            test_eval(&format!("sac-travel-time-w3-s{s}"), 24),
+        ),
+    }
+}
+
+/// Every number in `text` (`−` read as a minus sign).
+fn numbers(text: &str) -> Vec<f64> {
+    text.replace('−', "-")
+        .split(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
+        .filter_map(|t| t.trim_start_matches('+').parse().ok())
+        .collect()
+}
+
+/// `(mean, 95% half-width, lower on)` of the `a − b` line of `scripts/paired.py`'s output.
+fn paired_diff(out: &str, pair: &str) -> [f64; 3] {
+    let line = out
+        .lines()
+        .find(|l| l.starts_with(&format!("{pair}: ")))
+        .unwrap_or_else(|| panic!("no {pair} in {out}"));
+    let n = numbers(line.split_once(": ").unwrap().1);
+    // "-4.85 ± 36.68 s (-1.4%), lower on 9 of 15"
+    [n[0], n[1], n[3]]
+}
+
+/// Every number of the row `| {label} | …` of a RESULTS.md table (the guard table's seed and
+/// mean rows), after the label.
+fn table_row(results: &str, label: &str) -> Vec<f64> {
+    let row = results
+        .lines()
+        .find(|l| l.starts_with(&format!("| {label} | ")))
+        .unwrap_or_else(|| panic!("no row {label} in RESULTS.md"));
+    numbers(row.split_once(&format!("| {label} |")).unwrap().1)
+}
+
 #[test]
 fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_committed_files() {
-    for run in [
-        "sac-agdrp-rc-guard-s401",
-        "sac-agdrp-rc-guard-s501",
-        "sac-travel-time-guard-s401",
-        "sac-travel-time-guard-s501",
-    ] {
+    let seeds = [1u64, 101, 201, 301, 401, 501];
+    let config = |run: &str| -> serde_json::Value {
         let text = std::fs::read_to_string(
             Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{RG}/congested-{run}-config.json")),
         )
         .expect("config");
-        let cfg: serde_json::Value = serde_json::from_str(&text).expect("config json");
-        assert_eq!(cfg["route_guard"], "downhill", "{run}");
-        assert!(cfg.get("select").is_none(), "{run}");
+        serde_json::from_str(&text).expect("config json")
+    };
+    for agent in ["sac-agdrp-rc-guard", "sac-travel-time-guard"] {
+        let mut base = config(&format!("{agent}-s401"));
+        base["agent"]["seed"] = serde_json::Value::Null;
+        for s in seeds {
+            let mut cfg = config(&format!("{agent}-s{s}"));
+            assert_eq!(cfg["route_guard"], "downhill", "{agent} {s}");
+            assert!(cfg.get("select").is_none(), "{agent} {s}");
+            assert_eq!(cfg["agent"]["seed"], s, "{agent} {s}");
+            cfg["agent"]["seed"] = serde_json::Value::Null;
+            assert_eq!(cfg, base, "{agent} seed {s}: only the seed differs");
+        }
     }
     let g = |run: &str, part: &str| format!("{RG}/congested-{run}-ep24-eval-{part}.json");
-    let o = paired(&[
+    let mut args = vec![
         format!("a401={}", g("sac-agdrp-rc-guard-s401", "1001-1008")),
         format!("a401={}", g("sac-agdrp-rc-guard-s401", "1009-1015")),
-        format!("a501={}", g("sac-agdrp-rc-guard-s501", "1001-1015")),
-        format!("t401={}", g("sac-travel-time-guard-s401", "1001-1015")),
         format!("t501={}", g("sac-travel-time-guard-s501", "1001-1008")),
         format!("t501={}", g("sac-travel-time-guard-s501", "1009-1015")),
-        format!("ua401={SEL}/sac-agdrp-rc-s401-best-eval-1001-1015.json"),
-        format!("ua501={SEL}/sac-agdrp-rc-s501-best-eval-1001-1015.json"),
-        format!("ut401={SEL}/sac-travel-time-s401-best-eval-1001-1015.json"),
-        format!("ut501={SEL}/sac-travel-time-s501-ep24-eval-1001-1015.json"),
         format!("e401={RG}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1001-1008.json"),
         format!("e401={RG}/congested-sac-agdrp-rc-s401-ep24-guarded-eval-1009-1015.json"),
         format!("o={G}/congested-oracle.json"),
-        "--".into(),
-        "a401,ua401".into(),
-        "a501,ua501".into(),
-        "t401,ut401".into(),
-        "t501,ut501".into(),
-        "a401,t401".into(),
-        "a501,t501".into(),
-        "a401,o".into(),
-        "e401,ua401".into(),
-    ]);
+    ];
+    for s in seeds {
+        if s != 401 {
+            args.push(format!(
+                "a{s}={}",
+                g(&format!("sac-agdrp-rc-guard-s{s}"), "1001-1015")
+            ));
+        }
+        if s != 501 {
+            args.push(format!(
+                "t{s}={}",
+                g(&format!("sac-travel-time-guard-s{s}"), "1001-1015")
+            ));
+        }
+        let (ua, ut) = unguarded(s);
+        args.extend([format!("ua{s}={ua}"), format!("ut{s}={ut}")]);
+    }
+    args.push("--".into());
+    for s in seeds {
+        args.extend([
+            format!("a{s},ua{s}"),
+            format!("t{s},ut{s}"),
+            format!("a{s},t{s}"),
+            format!("ua{s},ut{s}"),
+        ]);
+    }
+    args.extend(["a401,o".into(), "e401,ua401".into()]);
+    let o = paired(&args);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(out.matches("| 100.0 | 15 of 15 |").count(), 10, "{out}");
+    assert_eq!(out.matches("| 100.0 | 15 of 15 |").count(), 26, "{out}");
     let results = results_md();
+    let close = |got: f64, want: f64, what: &str| {
+        assert!(
+            (got - want).abs() <= 0.051,
+            "{what}: RESULTS.md has {got}, the files {want}"
+        );
+    };
+    let ci = |row: &str| -> f64 {
+        let md = out
+            .lines()
+            .find(|l| l.starts_with(&format!("| `{row}` |")))
+            .unwrap_or_else(|| panic!("no row {row}"));
+        numbers(md.split('|').nth(3).unwrap())[1]
+    };
+    let mut cols: [Vec<f64>; 4] = Default::default();
+    for s in seeds {
+        let row = table_row(&results, &s.to_string());
+        let (au, tu) = (
+            paired_diff(&out, &format!("a{s} − ua{s}")),
+            paired_diff(&out, &format!("t{s} − ut{s}")),
+        );
+        let (at, uu) = (
+            paired_diff(&out, &format!("a{s} − t{s}")),
+            paired_diff(&out, &format!("ua{s} − ut{s}")),
+        );
+        let want = [
+            tt_mean(&out, &format!("ua{s}")),
+            tt_mean(&out, &format!("a{s}")),
+            ci(&format!("a{s}")),
+            au[0],
+            au[1],
+            tt_mean(&out, &format!("ut{s}")),
+            tt_mean(&out, &format!("t{s}")),
+            ci(&format!("t{s}")),
+            tu[0],
+            tu[1],
+            at[0],
+            at[1],
+            at[2],
+            15.0,
+            uu[0],
+            uu[1],
+        ];
+        assert_eq!(row.len(), want.len(), "seed {s}: {row:?}");
+        for (i, (g, w)) in row.iter().zip(want).enumerate() {
+            close(*g, w, &format!("seed {s}, number {i}"));
+        }
+        for (c, d) in cols.iter_mut().zip([au[0], tu[0], at[0], uu[0]]) {
+            c.push(d);
+        }
+    }
+    // The mean row: over the six training seeds, ± the 95% t half-width (5 df: 2.571).
+    let over_seeds = |xs: &[f64]| -> (f64, f64) {
+        let n = xs.len() as f64;
+        let m = xs.iter().sum::<f64>() / n;
+        let var = xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0);
+        (m, 2.571 * (var / n).sqrt())
+    };
+    let avg = |p: &str| {
+        seeds
+            .iter()
+            .map(|s| tt_mean(&out, &format!("{p}{s}")))
+            .sum::<f64>()
+            / 6.0
+    };
+    let (au, tu, at, uu) = (
+        over_seeds(&cols[0]),
+        over_seeds(&cols[1]),
+        over_seeds(&cols[2]),
+        over_seeds(&cols[3]),
+    );
+    let want = [
+        avg("ua"),
+        avg("a"),
+        au.0,
+        au.1,
+        avg("ut"),
+        avg("t"),
+        tu.0,
+        tu.1,
+        at.0,
+        at.1,
+        uu.0,
+        uu.1,
+    ];
+    let row = table_row(&results, "mean");
+    assert_eq!(row.len(), want.len(), "mean row: {row:?}");
+    for (i, (g, w)) in row.iter().zip(want).enumerate() {
+        close(*g, w, &format!("mean row, number {i}"));
+    }
     for (fig, text) in [
         (
-            "a401 − ua401: -32.50 ± 19.03 s",
-            "333.44 → 300.94 ± 28.01 (−32.5 ± 19.0)",
+            "a401 − o: -43.54",
+            "significantly in one (seed 401, −44.9 ± 26.5 s)",
         ),
         (
-            "a501 − ua501: +6.57 ± 19.87 s",
-            "332.52 → 339.09 ± 42.17 (+6.6 ± 19.9)",
+            "e401 − ua401: +6.38 ± 8.22 s",
+            "+6.4 ± 8.2 s slower with it",
         ),
-        (
-            "t401 − ut401: +19.18 ± 20.12 s",
-            "326.66 → 345.84 ± 39.10 (+19.2 ± 20.1)",
-        ),
-        (
-            "t501 − ut501: -0.33 ± 31.31 s",
-            "354.58 → 354.25 ± 44.68 (−0.3 ± 31.3)",
-        ),
-        (
-            "a401 − t401: -44.89 ± 26.49 s (-13.0%), lower on 11 of 15",
-            "−44.9 ± 26.5 (lower on 11 of 15)",
-        ),
-        (
-            "a501 − t501: -15.16 ± 27.33 s (-4.3%), lower on 8 of 15",
-            "−15.2 ± 27.3 (lower on 8 of 15)",
-        ),
-        ("a401 − o: -43.54", "12.6% below the oracle"),
-        ("e401 − ua401: +6.38 ± 8.22 s", "+6.4 ±\n8.2 s slower"),
     ] {
         assert!(out.contains(fig), "{fig} in {out}");
         assert!(results.contains(text), "{text:?} in RESULTS.md");
     }
-    // The averages the text gives, from the evaluations' own means.
-    let avg = |x: &str, y: &str| (tt_mean(&out, x) + tt_mean(&out, y)) / 2.0;
-    let (agdrp, tt) = (avg("a401", "a501"), avg("t401", "t501"));
-    assert_eq!(format!("{agdrp:.1} {tt:.1}"), "320.0 350.0");
-    assert!(results.contains("320.0 s (−7.1% from the oracle), SAC-travel-time 350.0 s (+1.6%)"));
+    // Against the oracle, and the AoI both agents reach (the "why").
+    let oracle = tt_mean(&out, "o");
+    let pct = |x: f64| 100.0 * (x - oracle) / oracle;
+    assert_eq!(
+        format!("{:.1} {:.1}", pct(avg("a")), pct(avg("t"))),
+        "-4.2 -1.4"
+    );
+    let aoi = |p: &str| {
+        seeds
+            .iter()
+            .map(|s| {
+                let md = out
+                    .lines()
+                    .find(|l| l.starts_with(&format!("| `{p}{s}` |")))
+                    .unwrap();
+                numbers(md.split('|').nth(2).unwrap())[0]
+            })
+            .sum::<f64>()
+            / 6.0
+    };
+    assert_eq!(format!("{:.1} {:.1}", aoi("t"), aoi("a")), "14.9 15.4");
+    assert!(results.contains("(evaluated above: 14.9 slots on average against\nAGDRP's 15.4)"));
 }
 
 /// The mean vehicle travel time of `label`'s Markdown row in `scripts/paired.py`'s output.
