@@ -25,6 +25,14 @@ fn results_md() -> String {
         .expect("docs/RESULTS.md")
 }
 
+/// Each `(fig, text)`: `fig` is in `scripts/paired.py`'s output `out` and `text` in RESULTS.md.
+fn figures_in_both(out: &str, results: &str, pairs: &[(&str, &str)]) {
+    for (fig, text) in pairs {
+        assert!(out.contains(fig), "{fig} in {out}");
+        assert!(results.contains(text), "{text:?} in RESULTS.md");
+    }
+}
+
 fn shipped_and_oracle() -> Vec<String> {
     vec![
         format!("shipped={M}/shipped-1001-1003.json"),
@@ -614,26 +622,27 @@ fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_file
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let results = results_md();
-    for (fig, text) in [
-        ("333.44 ± 34.55", "333.44 ± 34.55 s (−3.2% from the oracle)"),
-        ("326.66 ± 37.83", "326.66 ± 37.83 s (−5.2%)"),
-        (
-            "rc401 − t401: +6.78 ± 14.17 s",
-            "+6.8 ± 14.2 s (lower on 7 of 15)",
-        ),
-        ("332.52 ± 34.37", "332.52 ± 34.37 s (−3.5%)"),
-        ("361.78 ± 48.22", "361.78 ± 48.22 s (+5.0%)"),
-        ("354.58 ± 40.98", "354.58 ± 40.98 s on"),
-        (
-            "rc501 − t501: -29.26 ± 31.72 s",
-            "−29.3 ± 31.7 s (lower on 10 of 15)",
-        ),
-        ("t501 − l501: +7.20 ± 37.37 s", "+7.2 ± 37.4 s"),
-        ("rc501 − l501: -22.05 ± 25.37 s", "−22.1 ± 25.4 s"),
-    ] {
-        assert!(out.contains(fig), "{fig} in {out}");
-        assert!(results.contains(text), "{text:?} in RESULTS.md");
-    }
+    figures_in_both(
+        &out,
+        &results,
+        &[
+            ("333.44 ± 34.55", "333.44 ± 34.55 s (−3.2% from the oracle)"),
+            ("326.66 ± 37.83", "326.66 ± 37.83 s (−5.2%)"),
+            (
+                "rc401 − t401: +6.78 ± 14.17 s",
+                "+6.8 ± 14.2 s (lower on 7 of 15)",
+            ),
+            ("332.52 ± 34.37", "332.52 ± 34.37 s (−3.5%)"),
+            ("361.78 ± 48.22", "361.78 ± 48.22 s (+5.0%)"),
+            ("354.58 ± 40.98", "354.58 ± 40.98 s on"),
+            (
+                "rc501 − t501: -29.26 ± 31.72 s",
+                "−29.3 ± 31.7 s (lower on 10 of 15)",
+            ),
+            ("t501 − l501: +7.20 ± 37.37 s", "+7.2 ± 37.4 s"),
+            ("rc501 − l501: -22.05 ± 25.37 s", "−22.1 ± 25.4 s"),
+        ],
+    );
 }
 
 const Q: &str = "docs/results/paper-time-to-quality";
@@ -705,36 +714,37 @@ fn the_paper_time_to_quality_figures_are_reproduced_from_the_committed_files() {
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let results = results_md();
-    for (fig, text) in [
-        (
-            "r01 − oracle: +1.69 ± 2.45 s",
-            "131.23 ± 4.90 s (+1.7 ± 2.5 s",
-        ),
-        (
-            "r04 − oracle: +0.05 ± 1.76 s",
-            "129.59 ± 4.63 s, +0.05 ± 1.76 s",
-        ),
-        (
-            "a08 − oracle: +3.91 ± 2.03 s",
-            "133.45 ± 5.57 s (+3.9 ± 2.0 s",
-        ),
-        ("a08 − tt: +4.08", "+4.1 s against"),
-        (
-            "a12 − oracle: +1.46 ± 1.83 s",
-            "131.00 ± 4.91 s, +1.5 ± 1.8 s",
-        ),
-        (
-            "| `a02` | 0.66 ± 0.05 | 196.72 ± 34.51 | 48.6 | 0 of 20 |",
-            "| 2 | 36 | 130.64 / 100 | 32 | 196.72 / 48.6 |",
-        ),
-        (
-            "| `r06` | 0.27 ± 0.10 | 127.52 ± 5.01 | 97.1 | 9 of 20 |",
-            "| 6 | 147 | 127.52 / 97.1 | 122 | 134.01 / 99.4 |",
-        ),
-    ] {
-        assert!(out.contains(fig), "{fig} in {out}");
-        assert!(results.contains(text), "{text:?} in RESULTS.md");
-    }
+    figures_in_both(
+        &out,
+        &results,
+        &[
+            (
+                "r01 − oracle: +1.69 ± 2.45 s",
+                "131.23 ± 4.90 s (+1.7 ± 2.5 s",
+            ),
+            (
+                "r04 − oracle: +0.05 ± 1.76 s",
+                "129.59 ± 4.63 s, +0.05 ± 1.76 s",
+            ),
+            (
+                "a08 − oracle: +3.91 ± 2.03 s",
+                "133.45 ± 5.57 s (+3.9 ± 2.0 s",
+            ),
+            ("a08 − tt: +4.08", "+4.1 s against"),
+            (
+                "a12 − oracle: +1.46 ± 1.83 s",
+                "131.00 ± 4.91 s, +1.5 ± 1.8 s",
+            ),
+            (
+                "| `a02` | 0.66 ± 0.05 | 196.72 ± 34.51 | 48.6 | 0 of 20 |",
+                "| 2 | 36 | 130.64 / 100 | 32 | 196.72 / 48.6 |",
+            ),
+            (
+                "| `r06` | 0.27 ± 0.10 | 127.52 ± 5.01 | 97.1 | 9 of 20 |",
+                "| 6 | 147 | 127.52 / 97.1 | 122 | 134.01 / 99.4 |",
+            ),
+        ],
+    );
     let r4 = wall_through(&format!("{Q}/residual-metrics.csv"), 4);
     let a8 = wall_through(&format!("{Q}/argmax-metrics.csv"), 8);
     let r20 = wall_through(&format!("{Q}/residual-metrics.csv"), 20);
@@ -826,39 +836,40 @@ fn the_route_guard_figures_are_reproduced_from_the_committed_files() {
         "every guarded checkpoint (ten put on at evaluation, ten trained with it), the oracle, travel-time and r20 bring every CV home: {out}"
     );
     let results = results_md();
-    for (fig, text) in [
-        (
-            "g06 − oracle: -0.12",
-            "| 6 | 127.52 / 97.1 | 129.42 / 100 | -0.12 |",
-        ),
-        (
-            "g14 − oracle: +2.06",
-            "| 14 | 132.05 / 100 | 131.60 / 100 | +2.06 |",
-        ),
-        ("c − s: +6.09 ± 4.78 s", "+6.1 ± 4.8 s paired, +1.9%"),
-        ("c − o: -13.57", "−3.9% from the oracle"),
-        ("330.91 ± 40.85", "330.91 ± 40.85 s"),
-        (
-            "t14 − oracle: -1.80 ± 1.73 s",
-            "1.8 ± 1.7 s below the oracle",
-        ),
-        (
-            "t14 − tt: -1.63 ± 1.66 s (-1.3%), lower on 14 of 20",
-            "1.6 ± 1.7 s below Dijkstra",
-        ),
-        (
-            "t20 − oracle: -0.42 ± 0.97 s",
-            "(−0.4 ± 1.0 s against the oracle)",
-        ),
-        (
-            "t20 − r20: -1.33 ± 1.90 s",
-            "1.3 ± 1.9 s below the unguarded",
-        ),
-        ("127.74 ± 4.34", "| 127.74 |"),
-    ] {
-        assert!(out.contains(fig), "{fig} in {out}");
-        assert!(results.contains(text), "{text:?} in RESULTS.md");
-    }
+    figures_in_both(
+        &out,
+        &results,
+        &[
+            (
+                "g06 − oracle: -0.12",
+                "| 6 | 127.52 / 97.1 | 129.42 / 100 | -0.12 |",
+            ),
+            (
+                "g14 − oracle: +2.06",
+                "| 14 | 132.05 / 100 | 131.60 / 100 | +2.06 |",
+            ),
+            ("c − s: +6.09 ± 4.78 s", "+6.1 ± 4.8 s paired, +1.9%"),
+            ("c − o: -13.57", "−3.9% from the oracle"),
+            ("330.91 ± 40.85", "330.91 ± 40.85 s"),
+            (
+                "t14 − oracle: -1.80 ± 1.73 s",
+                "1.8 ± 1.7 s below the oracle",
+            ),
+            (
+                "t14 − tt: -1.63 ± 1.66 s (-1.3%), lower on 14 of 20",
+                "1.6 ± 1.7 s below Dijkstra",
+            ),
+            (
+                "t20 − oracle: -0.42 ± 0.97 s",
+                "(−0.4 ± 1.0 s against the oracle)",
+            ),
+            (
+                "t20 − r20: -1.33 ± 1.90 s",
+                "1.3 ± 1.9 s below the unguarded",
+            ),
+            ("127.74 ± 4.34", "| 127.74 |"),
+        ],
+    );
 }
 
 #[test]
@@ -873,19 +884,20 @@ fn the_shipped_paper_policy_with_the_route_guard_is_reproduced_from_the_committe
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(out.matches("| 100.0 | 20 of 20 |").count(), 2, "{out}");
     let results = results_md();
-    for (fig, text) in [
-        (
-            "129.20 ± 4.69",
-            "129.20 ± 4.69 s against 129.66 ± 4.83 s without",
-        ),
-        (
-            "g − p: -0.46 ± 0.54 s (-0.4%), lower on 3 of 20",
-            "faster on 3 (−0.46 ± 0.54 s paired)",
-        ),
-    ] {
-        assert!(out.contains(fig), "{fig} in {out}");
-        assert!(results.contains(text), "{text:?} in RESULTS.md");
-    }
+    figures_in_both(
+        &out,
+        &results,
+        &[
+            (
+                "129.20 ± 4.69",
+                "129.20 ± 4.69 s against 129.66 ± 4.83 s without",
+            ),
+            (
+                "g − p: -0.46 ± 0.54 s (-0.4%), lower on 3 of 20",
+                "faster on 3 (−0.46 ± 0.54 s paired)",
+            ),
+        ],
+    );
     // The unguarded file is the table's shipped row.
     assert!(out.contains("129.66 ± 4.83") && results.contains("| 129.66 ± 4.83 |"));
 }
@@ -1090,19 +1102,20 @@ fn the_congested_runs_trained_with_the_route_guard_are_reproduced_from_the_commi
     for (i, (g, w)) in row.iter().zip(want).enumerate() {
         close(*g, w, &format!("mean row, number {i}"));
     }
-    for (fig, text) in [
-        (
-            "a401 − o: -43.54",
-            "significantly in one (seed 401, −44.9 ± 26.5 s)",
-        ),
-        (
-            "e401 − ua401: +6.38 ± 8.22 s",
-            "+6.4 ± 8.2 s slower with it",
-        ),
-    ] {
-        assert!(out.contains(fig), "{fig} in {out}");
-        assert!(results.contains(text), "{text:?} in RESULTS.md");
-    }
+    figures_in_both(
+        &out,
+        &results,
+        &[
+            (
+                "a401 − o: -43.54",
+                "significantly in one (seed 401, −44.9 ± 26.5 s)",
+            ),
+            (
+                "e401 − ua401: +6.38 ± 8.22 s",
+                "+6.4 ± 8.2 s slower with it",
+            ),
+        ],
+    );
     // Against the oracle, and the AoI both agents reach (the "why").
     let oracle = tt_mean(&out, "o");
     let pct = |x: f64| 100.0 * (x - oracle) / oracle;
