@@ -1,7 +1,8 @@
 //! One per-vehicle decision of a learned policy on CPU: the CV's features, the actor on that
 //! one row, and the residual next-hop decoding (its base router's Dijkstra begun afresh, as
 //! for the first CV bound for a destination in a slot). The shipped `paper` policy acts on
-//! the `paper` scenario 50 slots in; the actor alone on one row and on a batch of 40. Run:
+//! the `paper` scenario 50 slots in; the actor alone on one row and on a batch of 40, through
+//! the plain-Rust actor (what a policy file on CPU uses) and through libtorch. Run:
 //! `cargo bench --bench decide`; results in docs/BENCHMARKS.md (the target: ≤ 50 µs).
 
 use agdrp::agent::learned::{encoder_for, LearnedPolicy};

@@ -171,9 +171,14 @@ impl NativeActor {
     }
 }
 
+/// [`forward_rows`] compiled for AVX2.
+///
+/// # Safety
+/// The CPU must have AVX2 (an `unsafe fn`, not a safe `#[target_feature]` one, so that the
+/// crate builds on Rust 1.85, its `rust-version`).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn forward_avx2(layers: &[Dense], x: &[f32], n: usize, y: &mut [f32]) {
+unsafe fn forward_avx2(layers: &[Dense], x: &[f32], n: usize, y: &mut [f32]) {
     forward_rows(layers, x, n, y, |_, _| {})
 }
 
