@@ -193,9 +193,11 @@ fn forward_rows(
     mut hidden: impl FnMut(usize, &[f32]),
 ) {
     let (inp, out) = (layers[0].inp, layers[layers.len() - 1].out);
-    let width = layers.iter().map(|d| d.out).max().unwrap_or(0);
-    let mut a = vec![0f32; TILE * width.max(inp)];
-    let mut b = vec![0f32; TILE * width.max(inp)];
+    let width = layers.iter().map(|d| d.out).max().unwrap_or(0).max(inp);
+    // Scratch for one tile; a single row (one decision) needs only one row's worth.
+    let rows = TILE.min(n);
+    let mut a = vec![0f32; rows * width];
+    let mut b = vec![0f32; rows * width];
     for start in (0..n).step_by(TILE) {
         let r = TILE.min(n - start);
         a[..r * inp].copy_from_slice(&x[start * inp..(start + r) * inp]);

@@ -155,15 +155,11 @@ impl Knobs {
             bail!("--route-prior-weight {w}: must be finite and >= 0");
         }
         if w > 0.0 {
-            if encoding != EncodingKind::PerVehicle {
-                bail!("--route-prior-weight needs --encoding per-vehicle");
-            }
-            if !self.route_decoding.is_residual() {
-                bail!(
-                    "--route-prior-weight needs a residual --route-decoding (under {} a direction output of 0 is no router's choice)",
-                    self.route_decoding
-                );
-            }
+            self.needs_residual(
+                "--route-prior-weight",
+                encoding,
+                "a direction output of 0 is no router's choice",
+            )?;
             agent.action_prior = Some(ActionPrior::per_vehicle_directions(w));
         }
         Ok(agent)
@@ -213,19 +209,30 @@ impl Knobs {
         Ok(Some(sel))
     }
 
+    /// Refuses `flag` unless the run is per-vehicle with a residual `--route-decoding`; `why`
+    /// says what the flag would miss under the run's decoding.
+    fn needs_residual(&self, flag: &str, encoding: EncodingKind, why: &str) -> anyhow::Result<()> {
+        if encoding != EncodingKind::PerVehicle {
+            bail!("{flag} needs --encoding per-vehicle");
+        }
+        if !self.route_decoding.is_residual() {
+            bail!(
+                "{flag} needs a residual --route-decoding (under {} {why})",
+                self.route_decoding
+            );
+        }
+        Ok(())
+    }
+
     /// `--route-guard`, refused where it would mean nothing (the central encoding, `argmax`).
     pub fn route_guard(&self, encoding: EncodingKind) -> anyhow::Result<RouteGuard> {
         let g = self.route_guard;
         if g != RouteGuard::None {
-            if encoding != EncodingKind::PerVehicle {
-                bail!("--route-guard {g} needs --encoding per-vehicle");
-            }
-            if !self.route_decoding.is_residual() {
-                bail!(
-                    "--route-guard {g} needs a residual --route-decoding (under {} the scores alone pick the hop)",
-                    self.route_decoding
-                );
-            }
+            self.needs_residual(
+                &format!("--route-guard {g}"),
+                encoding,
+                "the scores alone pick the hop",
+            )?;
         }
         Ok(g)
     }
