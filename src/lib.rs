@@ -6,11 +6,17 @@
 //!
 //! - [`model`]: the pure world model (network, BPR, AoI, BS estimates, RB grants, routing);
 //! - [`sim`]: scenarios and the discrete-time simulator;
-//! - [`policy`]: the one decision interface and the analytic policies;
+//! - [`policy`]: the one decision interface, the analytic policies and the learned outputs'
+//!   encoding and decoding;
+//! - [`agent`]: the learned policies — DDPG and SAC training on tch, policy files, the
+//!   checkpointed run directory, checkpoint selection;
 //! - [`report`]: experiment summaries and the paper's figures as SVG;
 //! - [`api`]: the gRPC API (`agdrp.v1`) and its validated conversions;
-//! - [`server`]: the base-station server (live cell, slot clock, gRPC service);
+//! - [`server`]: the base-station server — the live cell (`server::cell`, the one owner of
+//!   its state, telling the rest through one event stream), the slot clock, gRPC, REST, the
+//!   dashboard, metrics, persistence;
 //! - [`store`]: persistence (SQLite or PostgreSQL via sqlx) and the batching store writer;
+//! - [`loadgen`]: the simulator's fleet as real gRPC clients of a running server;
 //! - [`cli`]: the command-line front end used by the `agdrp` binary.
 
 pub mod agent;

@@ -27,7 +27,7 @@ fn config(db: &str, scenario: &str) -> ServerConfig {
 async fn start(cfg: ServerConfig) -> Server {
     let server = Server::start_with(cfg).await;
     for _ in 0..400 {
-        if server.cell.store().is_some() && std::net::TcpStream::connect(server.http).is_ok() {
+        if server.cell.is_persisted() && std::net::TcpStream::connect(server.http).is_ok() {
             break;
         }
         tokio::time::sleep(Duration::from_millis(25)).await;
@@ -57,11 +57,7 @@ async fn a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them(u
     lg.duration = Some(Duration::from_secs(60));
     let report = agdrp::loadgen::run(lg).await.unwrap();
     assert_eq!(report.arrived, 6, "{report:#?}");
-    let made = server
-        .cell
-        .counters()
-        .next_hops
-        .load(std::sync::atomic::Ordering::Relaxed);
+    let made = server.cell.metrics().next_hops_total();
     server.shutdown().await;
 
     let store = Store::open(&url).await.unwrap();
@@ -147,13 +143,7 @@ async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
     });
     // Let the fleet attach and drive a while, then pull the plug mid-run.
     for _ in 0..400 {
-        if server
-            .cell
-            .counters()
-            .next_hops
-            .load(std::sync::atomic::Ordering::Relaxed)
-            > 250
-        {
+        if server.cell.metrics().next_hops_total() > 250 {
             break;
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
@@ -161,10 +151,7 @@ async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
     let cell = server.cell.clone();
     server.shutdown().await;
     let _ = fleet.await; // the fleet sees the server go away: an error is expected
-    let made = cell
-        .counters()
-        .next_hops
-        .load(std::sync::atomic::Ordering::Relaxed);
+    let made = cell.metrics().next_hops_total();
     assert!(made > 250);
 
     let store = Store::open(&url).await.unwrap();

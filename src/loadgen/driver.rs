@@ -10,7 +10,7 @@ use crate::policy::{Action, NextHop};
 use crate::sim::Environment;
 use futures_util::StreamExt as _;
 use std::collections::{BTreeMap, HashMap};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use tokio::task::JoinSet;
 use tonic::transport::Channel;
@@ -36,12 +36,6 @@ pub(super) struct Driver {
     lat: BTreeMap<&'static str, Latency>,
     errors: Errors,
     out: LoadgenReport,
-}
-
-fn now_ms() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
 }
 
 fn call_err(call: &'static str, s: &Status) -> LoadgenError {
@@ -264,6 +258,7 @@ impl Driver {
         let mut hops = Latency::default();
         let mut decided: BTreeMap<String, u64> = BTreeMap::new();
         let mut action = Action::default();
+        let mut server_trips_s = 0.0;
         while !self.env.is_done() {
             if self.cfg.duration.is_some_and(|d| begun.elapsed() >= d) {
                 break;
@@ -360,7 +355,7 @@ impl Driver {
                         at: net.intersection(bv.destination).name.clone(),
                     };
                     let mut c = self.clients[i % self.clients.len()].clone();
-                    arrivals.spawn(async move { c.next_hop(req).await.map(|_| ()) });
+                    arrivals.spawn(async move { c.next_hop(req).await.map(|r| r.into_inner()) });
                 }
             }
             // Reports on this slot's grants, from the new positions.
@@ -377,7 +372,7 @@ impl Driver {
                     vehicle_id: self.ids[i].clone(),
                     position: Some(to_pb(&net, pos)),
                     speed_mps: self.env.scenario().fleet.speed_max_mps,
-                    vehicle_time_ms: now_ms(),
+                    vehicle_time_ms: crate::api::now_ms(),
                     slot: tick.slot,
                     rb: g.rb.0,
                     seq: self.seq[i],
@@ -398,13 +393,22 @@ impl Driver {
                 }
             }
             while let Some(r) = arrivals.join_next().await {
-                if let Ok(Err(s)) = r {
-                    self.errors.add("NextHop", s.code());
+                match r {
+                    Ok(Ok(h)) if h.arrived => {
+                        self.out.server_arrived += 1;
+                        server_trips_s += h.trip_travel_time_s;
+                    }
+                    Ok(Ok(_)) | Err(_) => {}
+                    Ok(Err(s)) => self.errors.add("NextHop", s.code()),
                 }
             }
             while let Some(r) = self.open_loop_reports.try_join_next() {
                 self.count_unary_report(r);
             }
+        }
+        if self.out.server_arrived > 0 {
+            self.out.server_mean_travel_time_s =
+                Some(server_trips_s / self.out.server_arrived as f64);
         }
         self.finish(begun, hops, decided).await
     }

@@ -110,8 +110,16 @@ pub struct LoadgenReport {
     /// The fleet's mean AoI under the server's grants (as `agdrp simulate` computes it).
     pub mean_aoi_slots: f64,
     pub aoi_bound_slots: f64,
+    /// The fleet's mean travel time in its own model time (from its first step, as `agdrp
+    /// simulate` computes it).
     pub mean_vehicle_travel_time_s: f64,
     pub mean_road_travel_time_s: f64,
+    /// Arrivals the server confirmed, and their mean realised travel time as the server
+    /// measured it (from the attach slot to the arrival slot: the figure of its dashboard,
+    /// `/api/v1/summary` and database). It counts from the attach, which comes before the
+    /// fleet's first step, so it is the larger of the two.
+    pub server_arrived: usize,
+    pub server_mean_travel_time_s: Option<f64>,
     /// Policies that answered the next hops, by name.
     pub decided_by: std::collections::BTreeMap<String, u64>,
 }
@@ -123,7 +131,8 @@ impl LoadgenReport {
             "loadgen → {} ({}, {} vehicles, {} connections{})\n\
              {:.1} s, {} slots ({} skipped), arrived {}/{}\n\
              reports: {} sent, {} accepted, {} refused, {:.0} accepted/s\n\
-             mean AoI {:.3} slots (bound {:.3}); vehicle travel time {:.2} s; road {:.2} s\n",
+             mean AoI {:.3} slots (bound {:.3}); vehicle travel time {:.2} s; road {:.2} s\n\
+             server trips: {} arrived, mean travel time {} (from attach)\n",
             self.target,
             self.scenario,
             self.vehicles,
@@ -142,6 +151,9 @@ impl LoadgenReport {
             self.aoi_bound_slots,
             self.mean_vehicle_travel_time_s,
             self.mean_road_travel_time_s,
+            self.server_arrived,
+            self.server_mean_travel_time_s
+                .map_or_else(|| "-".to_owned(), |t| format!("{t:.2} s")),
         );
         s.push_str("latency (ms)      count      p50      p99    p99.9      max\n");
         for (call, l) in &self.latency {

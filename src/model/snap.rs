@@ -104,6 +104,27 @@ pub fn choose(
         .expect("at least one candidate")
 }
 
+/// Where a position is on the map: the inverse of [`snap`] (a point at an intersection, or
+/// `offset_m` along a link's straight line).
+pub fn xy(net: &Network, p: Position) -> (f64, f64) {
+    match p {
+        Position::At(m) => {
+            let i = net.intersection(m);
+            (i.x_m, i.y_m)
+        }
+        Position::On { link, offset_m } => {
+            let l = net.link(link);
+            let (a, b) = (net.intersection(l.from), net.intersection(l.to));
+            let f = if l.length_m > 0.0 {
+                (offset_m / l.length_m).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (a.x_m + (b.x_m - a.x_m) * f, a.y_m + (b.y_m - a.y_m) * f)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

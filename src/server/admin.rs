@@ -6,8 +6,9 @@
 //! a missing or wrong token is UNAUTHENTICATED. A swap that cannot load its policy is
 //! INVALID_ARGUMENT with the reason and changes nothing.
 
-use super::policy::{PolicyInfo, SwapError};
-use super::state::CellHandle;
+use super::cell::policy_swap::SwapError;
+use super::cell::CellHandle;
+use super::policy::PolicyInfo;
 use crate::api::pb;
 use crate::api::pb::admin_server::Admin;
 use tonic::{Request, Response, Status};
@@ -103,10 +104,7 @@ impl Admin for AdminService {
             check(&self.cell, &req)?;
             let spec = req.into_inner().policy;
             match self.cell.swap_policy(&spec).await {
-                Ok(info) => {
-                    self.cell.metrics().policy_swaps.inc();
-                    Ok(Response::new(to_pb(info)))
-                }
+                Ok(info) => Ok(Response::new(to_pb(info))),
                 Err(e @ SwapError::Invalid(_)) => Err(Status::invalid_argument(e.to_string())),
                 Err(e @ SwapError::Unavailable) => Err(Status::unavailable(e.to_string())),
             }

@@ -1,18 +1,18 @@
 //! The `agdrp.v1.BaseStation` gRPC service over the live cell.
 //!
 //! Each call converts its request (`crate::api::convert`, which names the offending field),
-//! runs one synchronous cell operation, and maps the outcome onto a status: INVALID_ARGUMENT,
+//! runs one cell operation, and maps the outcome onto a status: INVALID_ARGUMENT,
 //! NOT_FOUND, ALREADY_EXISTS, FAILED_PRECONDITION (with the reason), UNAVAILABLE while shutting
 //! down. Internal errors are logged and answered with a fixed message, never their detail.
-//! Every call is counted by method and final status code in `agdrp_grpc_requests_total`.
+//! Every call is counted by method and final status code in `agdrp_grpc_requests_total`. What
+//! is recorded is not decided here: the cell tells its subscribers (persistence among them)
+//! what each call changed.
 
+use super::cell::{CellEvent, CellHandle, Report};
 use super::config::CellError;
-use super::ops::Report;
-use super::state::CellHandle;
 use crate::api::convert;
 use crate::api::pb;
 use crate::api::pb::base_station_server::BaseStation;
-use crate::store::{DecisionRow, TripEnd, TripStart, Write};
 use std::pin::Pin;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
@@ -67,19 +67,19 @@ fn report_of(cell: &CellHandle, r: &pb::ReportRequest) -> Result<Report, CellErr
     })
 }
 
-fn one_report(
+async fn one_report(
     cell: &CellHandle,
     r: &pb::ReportRequest,
-) -> Result<(pb::ReportResponse, Option<TripEnd>), CellError> {
+) -> Result<pb::ReportResponse, CellError> {
     convert::vehicle_id("vehicle_id", &r.vehicle_id)?;
     let report = report_of(cell, r)?;
-    let a = cell.report(&r.vehicle_id, &report)?;
-    let resp = pb::ReportResponse {
+    let a = cell.report(&r.vehicle_id, &report).await?;
+    Ok(pb::ReportResponse {
         accepted: true,
         aoi_slots: a.aoi_slots,
         arrived: a.arrived,
-    };
-    Ok((resp, a.trip))
+        trip_travel_time_s: a.trip_travel_time_s.unwrap_or(0.0),
+    })
 }
 
 type GrantStream = Pin<Box<dyn Stream<Item = Result<pb::Grant, Status>> + Send + 'static>>;
@@ -94,17 +94,8 @@ impl Service {
         let a = self
             .cell
             .attach(&r.vehicle_id, &r.origin, &r.destination)
+            .await
             .map_err(status)?;
-        tracing::debug!(vehicle = %r.vehicle_id, index = a.vehicle_index, "attached");
-        self.cell
-            .record(Write::TripStarted(TripStart {
-                session_id: a.session_id.clone(),
-                vehicle_id: r.vehicle_id.clone(),
-                origin: r.origin.clone(),
-                destination: r.destination.clone(),
-                attached_at_ms: crate::server::persist::now_ms(),
-            }))
-            .await;
         Ok(Response::new(pb::AttachResponse {
             session_id: a.session_id,
             vehicle_index: a.vehicle_index,
@@ -133,10 +124,9 @@ impl Service {
         &self,
         req: Request<pb::ReportRequest>,
     ) -> Result<Response<pb::ReportResponse>, Status> {
-        let (resp, trip) = one_report(&self.cell, req.get_ref()).map_err(status)?;
-        if let Some(t) = trip {
-            self.cell.record(Write::TripEnded(t)).await;
-        }
+        let resp = one_report(&self.cell, req.get_ref())
+            .await
+            .map_err(status)?;
         Ok(Response::new(resp))
     }
 
@@ -148,13 +138,8 @@ impl Service {
         let (mut accepted, mut refused) = (0u64, 0u64);
         while let Some(msg) = stream.next().await {
             let r = msg?;
-            match one_report(&self.cell, &r) {
-                Ok((_, trip)) => {
-                    accepted += 1;
-                    if let Some(t) = trip {
-                        self.cell.record(Write::TripEnded(t)).await;
-                    }
-                }
+            match one_report(&self.cell, &r).await {
+                Ok(_) => accepted += 1,
                 Err(CellError::Internal(detail)) => {
                     return Err(status(CellError::Internal(detail)));
                 }
@@ -175,39 +160,16 @@ impl Service {
         req: Request<pb::NextHopRequest>,
     ) -> Result<Response<pb::NextHopResponse>, Status> {
         let r = req.into_inner();
-        let begun = std::time::Instant::now();
         let hop = self
             .cell
             .next_hop(&r.vehicle_id, &r.at)
             .await
             .map_err(status)?;
-        let latency_us = begun.elapsed().as_micros() as u64;
         let net = self.cell.network();
         let (next_intersection, link) = match hop.next {
             Some((m, l)) => (net.intersection(m).name.clone(), convert::link_name(net, l)),
             None => (String::new(), String::new()),
         };
-        if let Some(t) = hop.trip.clone() {
-            self.cell.record(Write::TripEnded(t)).await;
-        }
-        if !hop.arrived {
-            self.cell
-                .record(Write::Decision(DecisionRow {
-                    session_id: hop.session.clone(),
-                    vehicle_id: r.vehicle_id.clone(),
-                    slot: hop.slot,
-                    decided_at_ms: crate::server::persist::now_ms(),
-                    intersection: r.at.clone(),
-                    link: link.clone(),
-                    estimated_link_s: hop.link_travel_time_s,
-                    estimated_remaining_s: hop.remaining_travel_time_s,
-                    uncertainty_s: hop.uncertainty_s,
-                    policy: hop.policy.clone(),
-                    latency_us,
-                    fallback: hop.fallback.is_some(),
-                }))
-                .await;
-        }
         Ok(Response::new(pb::NextHopResponse {
             next_intersection,
             link,
@@ -216,27 +178,30 @@ impl Service {
             uncertainty_s: hop.uncertainty_s,
             policy: hop.policy,
             arrived: hop.arrived,
+            trip_travel_time_s: hop.trip_travel_time_s.unwrap_or(0.0),
         }))
     }
 
     async fn clock_call(&self) -> Result<Response<ClockStream>, Status> {
-        let mut rx = self.cell.clock();
-        let mut closing = self.cell.closing();
+        let mut rx = self
+            .cell
+            .subscribe_live()
+            .ok_or_else(|| status(CellError::Unavailable))?;
         let slot_ms = self.cell.config().slot_ms;
         let period_us = self.cell.config().slot_period().as_micros() as u64;
         let (tx, out) = tokio::sync::mpsc::channel(64);
         tokio::spawn(async move {
             use tokio::sync::broadcast::error::RecvError;
             loop {
-                let t = tokio::select! {
-                    t = rx.recv() => t,
-                    _ = closing.wait_for(|c| *c) => break,
-                };
-                let t = match t {
-                    Ok(t) => t,
+                let e = match rx.recv().await {
+                    Ok(e) => e,
                     // A client that fell behind skips the slots it missed.
                     Err(RecvError::Lagged(_)) => continue,
+                    // The cell closed (shutdown): the stream ends.
                     Err(RecvError::Closed) => break,
+                };
+                let CellEvent::SlotEnded(t) = &*e else {
+                    continue;
                 };
                 let tick = pb::SlotTick {
                     slot: t.slot,
@@ -259,9 +224,7 @@ impl Service {
         req: Request<pb::DetachRequest>,
     ) -> Result<Response<pb::DetachResponse>, Status> {
         let id = req.into_inner().vehicle_id;
-        let trip = self.cell.detach(&id).map_err(status)?;
-        self.cell.record(Write::TripEnded(trip)).await;
-        tracing::debug!(vehicle = %id, "detached");
+        self.cell.detach(&id).await.map_err(status)?;
         Ok(Response::new(pb::DetachResponse {}))
     }
 }

@@ -1,14 +1,18 @@
 //! Prometheus metrics of the live cell, in a private [`Registry`] per cell.
 //!
-//! Counters and histograms are updated on the code paths that move them (a report, a next hop,
-//! a slot, a gRPC call); the gauges that describe the cell's state — attached vehicles, mean AoI
-//! and its bound, and the per-road estimates — are refreshed from the [`BsView`] at scrape time
-//! ([`CellHandle::render_metrics`]), so they are never staler than the last slot. Every name has
+//! These are the cell's only counters. The ones that count what happens in the cell (reports,
+//! decisions, fallbacks, trips, grants, swaps) are moved by its event stream: [`Metrics`] is an
+//! inline observer of `server::cell::events`, so each event is counted once. The slot clock
+//! times its slots and the gRPC layer counts its calls. The gauges that describe the cell's
+//! state — attached vehicles, mean AoI and its bound, the per-road estimates — are read from
+//! what the cell already computes (the slot's estimates, the `BsView`'s AoI) at scrape time
+//! ([`CellHandle::render_metrics`]). Every name has
 //! the `agdrp_` prefix and a base unit; no label carries a vehicle id (roads are bounded by the
 //! network). The list, with meanings, is in docs/API.md.
 
-use super::state::CellHandle;
-use crate::model::{Position, RoadId, VehicleId};
+use super::cell::{CellEvent, CellHandle, Observer};
+use crate::model::RoadId;
+use crate::store::TripOutcome;
 use prometheus::{
     Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
     Registry, TextEncoder,
@@ -122,6 +126,11 @@ pub struct Metrics {
     pub rb_utilisation: Gauge,
     pub slot_duration: Histogram,
     pub slot_overruns: IntCounter,
+    pub grants: IntCounter,
+    pub grants_dropped: IntCounter,
+    pub grant_errors: IntCounter,
+    pub trips_started: IntCounter,
+    pub trips_ended: IntCounterVec,
     pub mean_aoi: Gauge,
     pub aoi_bound: Gauge,
     pub grpc_requests: IntCounterVec,
@@ -219,6 +228,27 @@ impl Metrics {
                 "agdrp_slot_overruns_total",
                 "Slots that started more than one period late or took longer than one period.",
             ),
+            grants: counter(
+                "agdrp_grants_total",
+                "RBs granted, over all slots.",
+            ),
+            grants_dropped: counter(
+                "agdrp_grants_dropped_total",
+                "Grants not pushed because the vehicle's grant stream was full.",
+            ),
+            grant_errors: counter(
+                "agdrp_grant_errors_total",
+                "Slots whose scheduler broke C1/C2 (those slots granted nothing).",
+            ),
+            trips_started: counter(
+                "agdrp_trips_started_total",
+                "Trips begun (attaches).",
+            ),
+            trips_ended: counter_vec(
+                "agdrp_trips_ended_total",
+                "Trips ended, by outcome (arrived, detached, silent, shutdown).",
+                &["outcome"],
+            ),
             mean_aoi: gauge(
                 "agdrp_mean_aoi_slots",
                 "Mean AoI of the attached vehicles, in slots.",
@@ -249,19 +279,46 @@ impl Metrics {
         for method in GRPC_METHODS {
             m.grpc_requests.with_label_values(&[method, "OK"]);
         }
+        for outcome in TripOutcome::ALL {
+            m.trips_ended.with_label_values(&[outcome.as_str()]);
+        }
         m
+    }
+
+    /// Trips ended as `outcome`.
+    pub fn trips_ended(&self, outcome: TripOutcome) -> u64 {
+        self.trips_ended
+            .with_label_values(&[outcome.as_str()])
+            .get()
+    }
+
+    /// Reports refused, all reasons.
+    pub fn reports_refused_total(&self) -> u64 {
+        RefusalReason::ALL
+            .iter()
+            .map(|r| self.reports_refused.with_label_values(&[r.label()]).get())
+            .sum()
+    }
+
+    /// Next hops decided, by every policy.
+    pub fn next_hops_total(&self) -> u64 {
+        use prometheus::core::Collector;
+        self.decisions
+            .collect()
+            .iter()
+            .flat_map(|f| f.get_metric())
+            .map(|m| m.get_counter().get_value() as u64)
+            .sum()
+    }
+
+    /// Slots run (the slot-duration histogram's count).
+    pub fn slots_total(&self) -> u64 {
+        self.slot_duration.get_sample_count()
     }
 
     /// The registry every metric of the cell lives in (the store's writer adds its own).
     pub fn registry(&self) -> &Registry {
         &self.registry
-    }
-
-    /// Counts one refused report.
-    pub fn refused(&self, reason: RefusalReason) {
-        self.reports_refused
-            .with_label_values(&[reason.label()])
-            .inc();
     }
 
     /// Counts a call's outcome (its status code, OK on success) and passes it through.
@@ -294,51 +351,66 @@ impl Metrics {
     }
 }
 
+impl Observer for Metrics {
+    fn observe(&self, event: &CellEvent) {
+        match event {
+            CellEvent::TripStarted(_) => self.trips_started.inc(),
+            CellEvent::ReportAccepted { .. } => self.reports_accepted.inc(),
+            CellEvent::ReportRefused { reason, .. } => self
+                .reports_refused
+                .with_label_values(&[reason.label()])
+                .inc(),
+            CellEvent::HopDecided(h) => {
+                self.decisions.with_label_values(&[h.policy.as_str()]).inc();
+                if let Some(why) = h.fallback {
+                    self.policy_fallbacks
+                        .with_label_values(&[why.label()])
+                        .inc();
+                }
+            }
+            CellEvent::TripEnded(t) => self
+                .trips_ended
+                .with_label_values(&[t.outcome.as_str()])
+                .inc(),
+            CellEvent::PolicyLoaded(_) => {}
+            CellEvent::PolicySwapped { .. } => self.policy_swaps.inc(),
+            CellEvent::SlotEnded(s) => {
+                self.grants.inc_by(u64::from(s.grants));
+                self.grants_dropped.inc_by(u64::from(s.dropped));
+                if s.grant_error {
+                    self.grant_errors.inc();
+                }
+            }
+        }
+    }
+}
+
 impl CellHandle {
-    /// Refreshes the state gauges from the BS's view and renders every metric in the Prometheus
-    /// text format (version 0.0.4).
+    /// Refreshes the state gauges from what the cell knows and renders every metric in the
+    /// Prometheus text format (version 0.0.4).
     pub fn render_metrics(&self) -> String {
         let m = self.metrics();
         m.attached.set(self.attached() as i64);
         let net = self.network();
-        if let Ok(mut guard) = self.cell() {
-            let c = &mut *guard;
-            let active = c.bs.active_count();
-            // One pass over the CVs with each age clamped at 0: between a report and the next
-            // slot the BS's incremental sums count a fresh CV as −1 (its age starts next slot).
-            let mut total = 0u64;
-            let mut road_aoi = vec![0u64; net.num_roads()];
-            for (i, v) in c.bs.vehicles().iter().enumerate() {
-                if !v.active {
-                    continue;
-                }
-                let a = c.bs.aoi(VehicleId::from_index(i));
-                total += a;
-                if let Position::On { link, .. } = v.reported {
-                    road_aoi[link.index() / 2] += a;
-                }
-            }
-            m.mean_aoi.set(if active == 0 {
-                0.0
-            } else {
-                total as f64 / active as f64
-            });
+        if let (Ok(g), Ok((_, est)), Ok(road_aoi)) =
+            (self.glance(), self.slot_estimates(), self.road_aoi_slots())
+        {
+            m.mean_aoi.set(g.mean_aoi_slots);
             m.aoi_bound
-                .set(crate::model::aoi::aoi_bound_slots(active, self.0.rbs));
-            // Scrape-time estimates into a buffer of their own: the slot's (`c.estimates`)
-            // are what next hops answer with until the next tick.
-            let mut est = Vec::with_capacity(net.num_links());
-            c.bs.estimate_all(net, &mut est);
+                .set(crate::model::aoi::aoi_bound_slots(g.vehicles, self.rbs()));
+            m.rb_utilisation
+                .set(g.granted as f64 / self.rbs().max(1) as f64);
             for (r, aoi) in road_aoi.iter().enumerate() {
                 let name = net.road_name(RoadId::from_index(r));
-                let (ef, er) = (est[2 * r], est[2 * r + 1]);
-                m.road_aoi.with_label_values(&[name]).set(*aoi as f64);
-                m.road_flow
-                    .with_label_values(&[name])
-                    .set(ef.flow + er.flow);
-                m.road_travel_time
-                    .with_label_values(&[name])
-                    .set((ef.travel_time_s + er.travel_time_s) / 2.0);
+                m.road_aoi.with_label_values(&[name]).set(*aoi);
+                if let (Some(ef), Some(er)) = (est.get(2 * r), est.get(2 * r + 1)) {
+                    m.road_flow
+                        .with_label_values(&[name])
+                        .set(ef.flow + er.flow);
+                    m.road_travel_time
+                        .with_label_values(&[name])
+                        .set((ef.travel_time_s + er.travel_time_s) / 2.0);
+                }
             }
         }
         m.encode()

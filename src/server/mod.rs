@@ -8,37 +8,35 @@
 //! calls a bounded grace to finish.
 //!
 //! With an HTTP listener ([`Listeners::bind_with_http`]) it also serves `/metrics` ([`metrics`]),
-//! `/healthz` and `/readyz` ([`http`]); that listener stops with the gRPC one.
+//! `/healthz`, `/readyz`, the REST API and the dashboard ([`http`]); that listener stops with the
+//! gRPC one.
+//!
+//! The live cell ([`cell`]) owns all state of the base station and tells the rest —
+//! persistence ([`persist`]), the dashboard, the `Clock` streams, the metrics — through one
+//! event stream; [`shutdown`] is the one signal every task of the server ends on.
 
 pub mod admin;
+pub mod cell;
 pub mod clock;
 pub mod config;
-pub mod events;
 pub mod grpc;
-pub mod history;
 pub mod http;
 pub mod metrics;
-pub mod openapi;
-pub mod ops;
 pub mod persist;
 pub mod policy;
-pub mod rest;
-pub mod state;
+pub mod shutdown;
 #[cfg(test)]
 mod tests;
-pub mod views;
 
+pub use cell::CellHandle;
 pub use config::{CellError, ServerConfig, ServerError};
-pub use state::CellHandle;
 
 use crate::api::pb::base_station_server::BaseStationServer;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
-use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
 use tokio::net::TcpListener;
-use tokio::sync::watch;
 use tokio_stream::StreamExt;
 use tonic_health::ServingStatus;
 
@@ -108,7 +106,41 @@ pub async fn run(
     run_cell(cell, listeners, shutdown).await
 }
 
+/// Sets SERVING once the cell has ended its first slot, and NOT_SERVING at the shutdown
+/// signal (or when the cell closes first).
+async fn follow_health(cell: CellHandle, health: Health, mut stop: shutdown::Listener) {
+    use tokio::sync::broadcast::error::RecvError;
+    let Some(mut events) = cell.subscribe_live() else {
+        return;
+    };
+    let first_slot = async {
+        loop {
+            match events.recv().await {
+                Ok(e) if matches!(*e, cell::CellEvent::SlotEnded(_)) => return true,
+                Ok(_) | Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => return false,
+            }
+        }
+    };
+    tokio::select! {
+        up = first_slot => if up {
+            set_health(&health, ServingStatus::Serving).await;
+            tracing::info!("serving");
+        },
+        () = stop.recv() => {}
+    }
+    drop(events);
+    stop.recv().await;
+    set_health(&health, ServingStatus::NotServing).await;
+}
+
 /// [`run`] on a cell built by the caller (who can keep a handle to inspect it).
+///
+/// Shutdown, in order: health NOT_SERVING and the cell closed (no new work; grant streams,
+/// `Clock` streams and dashboard events end) and the one signal fired (the clock, snapshots
+/// and HTTP stop); the gRPC listener drains in-flight calls within the grace, then HTTP; the
+/// cell ends the trips still open and closes its durable queue; and the server waits for
+/// every task — persistence flushing the database last — to finish.
 pub async fn run_cell(
     cell: CellHandle,
     listeners: Listeners,
@@ -127,27 +159,29 @@ pub async fn run_cell(
         .map_err(|e| ServerError::Config(format!("reflection: {e}")))?;
     let addr = listeners.grpc_addr()?;
     let grace = cell.config().shutdown_grace;
-    if let Some(url) = cell.config().database.clone() {
-        let p = persist::open(&cell, &url).await?;
-        if cell.0.persist.set(p).is_err() {
-            return Err(ServerError::Config(
-                "the cell already has a database".into(),
+    let signal = shutdown::Shutdown::new();
+    let persist = match cell.config().database.clone() {
+        Some(url) => {
+            let p = persist::open(&cell, &url, signal.done()).await?;
+            tokio::spawn(persist::snapshots(
+                cell.clone(),
+                p.writer.clone(),
+                cell.config().snapshot_interval,
+                signal.listener(),
             ));
+            Some(p)
         }
-        cell.record(crate::store::Write::PolicyLoaded(cell.policy_version()))
-            .await;
-        tokio::spawn(persist::snapshots(
-            cell.clone(),
-            cell.config().snapshot_interval,
-        ));
-    }
-
-    let (stop_clock, clock_stopped) = watch::channel(false);
-    let (started_tx, started_rx) = tokio::sync::oneshot::channel();
+        None => None,
+    };
+    tokio::spawn(follow_health(
+        cell.clone(),
+        health.clone(),
+        signal.listener(),
+    ));
     let clock = {
-        let (cell, health) = (cell.clone(), health.clone());
+        let (cell, health, stop) = (cell.clone(), health.clone(), signal.listener());
         tokio::spawn(async move {
-            let r = clock::run(cell, clock_stopped, started_tx).await;
+            let r = clock::run(cell, stop).await;
             if let Err(e) = &r {
                 // No slots, no service: tell the load balancer before anything else.
                 set_health(&health, ServingStatus::NotServing).await;
@@ -156,43 +190,16 @@ pub async fn run_cell(
             r
         })
     };
-    let health_up = {
-        let health = health.clone();
-        tokio::spawn(async move {
-            if started_rx.await.is_ok() {
-                set_health(&health, ServingStatus::Serving).await;
-                tracing::info!("serving");
-            }
-        })
-    };
-
-    let (draining_tx, mut draining_rx) = watch::channel(false);
-    let signal = {
-        let (cell, health) = (cell.clone(), health.clone());
-        async move {
-            shutdown.await;
-            tracing::info!("shutting down: health NOT_SERVING, draining");
-            health_up.abort();
-            set_health(&health, ServingStatus::NotServing).await;
-            cell.close();
-            let _ = draining_tx.send(true);
-        }
-    };
     let http = match listeners.http {
         Some(l) => {
             let http_addr = l.local_addr()?;
-            let app = http::router_with_store(
-                cell.clone(),
-                health.serving.clone(),
-                cell.store().cloned(),
-            );
-            let mut draining = draining_rx.clone();
+            let store = persist.as_ref().map(|p| p.store.clone());
+            let app = http::router_with_store(cell.clone(), health.serving.clone(), store);
+            let mut stop = signal.listener();
             tracing::info!(addr = %http_addr, "HTTP listening");
             Some(tokio::spawn(async move {
                 axum::serve(l, app)
-                    .with_graceful_shutdown(async move {
-                        let _ = draining.wait_for(|d| *d).await;
-                    })
+                    .with_graceful_shutdown(async move { stop.recv().await })
                     .await
             }))
         }
@@ -204,6 +211,14 @@ pub async fn run_cell(
         crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(cell.clone()))
             .max_decoding_message_size(MAX_REQUEST_BYTES);
     tracing::info!(%addr, "gRPC listening");
+    let mut draining = signal.listener();
+    let begin = async {
+        shutdown.await;
+        tracing::info!("shutting down: health NOT_SERVING, draining");
+        set_health(&health, ServingStatus::NotServing).await;
+        cell.close();
+        signal.fire();
+    };
     let serve = tonic::transport::Server::builder()
         .add_service(health_service)
         .add_service(reflection)
@@ -217,10 +232,10 @@ pub async fn run_cell(
                 }
                 s
             }),
-            signal,
+            begin,
         );
     let grace_expired = async {
-        let _ = draining_rx.wait_for(|d| *d).await;
+        draining.recv().await;
         tokio::time::sleep(grace).await;
     };
     let result = tokio::select! {
@@ -230,6 +245,10 @@ pub async fn run_cell(
             Ok(())
         }
     };
+    drop(draining);
+    // Whether it drained or failed, nothing new starts from here (both are idempotent).
+    cell.close();
+    signal.fire();
     if let Some(mut http) = http {
         // The gRPC side has drained (or its grace ran out); give HTTP what is left of it.
         match tokio::time::timeout(grace, &mut http).await {
@@ -242,17 +261,29 @@ pub async fn run_cell(
             }
         }
     }
-    let _ = stop_clock.send(true);
     if let Err(e) = clock.await {
         tracing::error!(error = %e, "slot clock panicked");
     }
     // Everything accepted reaches the database before we return.
-    cell.flush_store().await;
-    let c = cell.counters();
+    let open = cell.end_open_trips().await;
+    cell.close_durable();
+    let written = match persist {
+        Some(p) => p.task.await.ok().flatten(),
+        None => None,
+    };
+    if !signal.complete(grace).await {
+        tracing::warn!(
+            ?grace,
+            "some server tasks were still running after the grace"
+        );
+    }
+    let m = cell.metrics();
     tracing::info!(
-        slots = c.slots.load(Relaxed),
-        overruns = c.slot_overruns.load(Relaxed),
-        reports = c.reports_accepted.load(Relaxed),
+        slots = m.slots_total(),
+        overruns = m.slot_overruns.get(),
+        reports = m.reports_accepted.get(),
+        trips_left_open = open,
+        database_rows = written.map(|w| w.written.total()),
         "stopped"
     );
     result

@@ -10,7 +10,7 @@
 //! past its latency budget, or gets an error is answered by the fallback router, and counted by
 //! reason in `agdrp_policy_fallbacks_total`.
 //!
-//! Swapping ([`super::CellHandle::swap_policy`]) replaces the shared `Arc<LearnedWorker>`; a
+//! Swapping (`server::cell::policy_swap`) replaces the shared `Arc<LearnedWorker>`; a
 //! request in flight holds its own clone, so it finishes on the old actor, and the old thread
 //! exits once the last clone is gone and its queue is drained. No request is dropped.
 
@@ -302,13 +302,6 @@ mod tests {
     }
 }
 
-/// Milliseconds since the Unix epoch.
-pub fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
-}
-
 /// Loads the policy file at `path` for the server's scenario and starts its thread. Blocking
 /// (file I/O, libtorch): call it off the async runtime.
 pub fn load_worker(
@@ -335,7 +328,7 @@ pub fn load_worker(
         file_sha256: Some(sha),
         fallback: cfg.router.clone(),
         note: policy.note.clone(),
-        loaded_at_ms: now_ms(),
+        loaded_at_ms: crate::api::now_ms(),
         budget_ms: Some(cfg.worker.budget.as_secs_f64() * 1e3),
         // Filled in by `LearnedWorker::spawn`, from the policy itself.
         route_decoding: None,
@@ -344,126 +337,4 @@ pub fn load_worker(
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))
-}
-
-/// Why a policy swap was refused (nothing changed).
-#[derive(Debug, thiserror::Error, PartialEq, Eq)]
-pub enum SwapError {
-    /// The spec names no router and no loadable per-vehicle policy file.
-    #[error("{0}")]
-    Invalid(String),
-    /// The server is shutting down.
-    #[error("the server is shutting down")]
-    Unavailable,
-}
-
-impl super::CellHandle {
-    /// The learned policy in use, if any.
-    pub(super) fn learned(&self) -> Option<Arc<LearnedWorker>> {
-        match self.0.learned.read() {
-            Ok(g) => g.clone(),
-            Err(p) => p.into_inner().clone(),
-        }
-    }
-
-    /// The policy answering next hops now.
-    pub fn policy_info(&self) -> PolicyInfo {
-        if let Some(w) = self.learned() {
-            let mut info = w.info.clone();
-            info.fallback = self.router_name();
-            return info;
-        }
-        let name = self.router_name();
-        PolicyInfo {
-            name: name.clone(),
-            kind: "analytic",
-            algorithm: None,
-            file: None,
-            file_sha256: None,
-            fallback: name,
-            note: None,
-            loaded_at_ms: self
-                .0
-                .router_since_ms
-                .load(std::sync::atomic::Ordering::Relaxed),
-            budget_ms: None,
-            route_decoding: None,
-            route_guard: None,
-            backend: None,
-        }
-    }
-
-    /// The analytic router's name (the fallback of a learned policy).
-    pub fn router_name(&self) -> String {
-        self.cell()
-            .map(|c| c.router.name().to_owned())
-            .unwrap_or_default()
-    }
-
-    /// Swaps the next-hop policy: `spec` is a router name (which then also becomes the
-    /// fallback) or a per-vehicle policy file on the server. The file is loaded off the
-    /// runtime; only a fully loaded policy replaces the old one, and requests in flight finish
-    /// on the old one. Returns the new policy.
-    pub async fn swap_policy(&self, spec: &str) -> Result<PolicyInfo, SwapError> {
-        let _one_at_a_time = self.0.swapping.lock().await;
-        let old = self.policy_info().name;
-        if self.cell().map(|c| c.closed).unwrap_or(true) {
-            return Err(SwapError::Unavailable);
-        }
-        let spec = spec.trim();
-        if spec.is_empty() {
-            return Err(SwapError::Invalid(
-                "`policy` is empty: give a router name or a policy file path".into(),
-            ));
-        }
-        match PolicySpec::parse(spec) {
-            PolicySpec::Router(name) => {
-                let params = self.0.cfg.scenario.policy.router_params();
-                let router = crate::policy::router_by_name(&name, &self.0.network, params)
-                    .map_err(|e| SwapError::Invalid(e.to_string()))?;
-                if router.needs_truth() {
-                    return Err(SwapError::Invalid(format!(
-                        "router {name:?} needs the true link state, which a server never has"
-                    )));
-                }
-                let mut c = self.cell().map_err(|e| SwapError::Invalid(e.to_string()))?;
-                c.router = router;
-                drop(c);
-                self.0
-                    .router_since_ms
-                    .store(now_ms(), std::sync::atomic::Ordering::Relaxed);
-                self.set_learned(None);
-            }
-            PolicySpec::File(path) => {
-                let (cell, p) = (self.clone(), path.clone());
-                let worker = tokio::task::spawn_blocking(move || {
-                    load_worker(&p, &cell.0.cfg, &cell.0.network)
-                })
-                .await
-                .map_err(|e| SwapError::Invalid(format!("loading {}: {e}", path.display())))?
-                .map_err(|e| match e {
-                    super::ServerError::Config(m) => SwapError::Invalid(m),
-                    other => SwapError::Invalid(other.to_string()),
-                })?;
-                self.set_learned(Some(Arc::new(worker)));
-            }
-        }
-        let info = self.policy_info();
-        tracing::info!(policy = %info.name, kind = info.kind, "policy swapped");
-        self.record(crate::store::Write::PolicyUnloaded {
-            name: old,
-            unloaded_at_ms: now_ms(),
-        })
-        .await;
-        self.record(crate::store::Write::PolicyLoaded(self.policy_version()))
-            .await;
-        Ok(info)
-    }
-
-    fn set_learned(&self, w: Option<Arc<LearnedWorker>>) {
-        match self.0.learned.write() {
-            Ok(mut g) => *g = w,
-            Err(p) => *p.into_inner() = w,
-        }
-    }
 }

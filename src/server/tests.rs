@@ -1,6 +1,6 @@
 //! Unit tests of the live cell without the network: slot ticks, grant bookkeeping, silence.
 
-use super::ops::Report;
+use super::cell::Report;
 use super::{CellError, CellHandle, ServerConfig};
 use crate::model::Position;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -25,11 +25,11 @@ fn report_on(slot: u64, rb: u32, seq: u64, cell: &CellHandle) -> Report {
     }
 }
 
-#[test]
-fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
+#[tokio::test]
+async fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
     let c = cell(|_| {});
     for i in 0..5 {
-        c.attach(&format!("v{i}"), "r0c0", "r1c2").unwrap();
+        c.attach(&format!("v{i}"), "r0c0", "r1c2").await.unwrap();
     }
     let mut rx: Vec<_> = (0..5)
         .map(|i| c.subscribe(&format!("v{i}")).unwrap())
@@ -43,37 +43,43 @@ fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
     }
 }
 
-#[test]
-fn a_grant_carries_one_report_and_expires_after_the_grace() {
+#[tokio::test]
+async fn a_grant_carries_one_report_and_expires_after_the_grace() {
     let c = cell(|cfg| cfg.grant_grace_slots = 2);
-    c.attach("v", "r0c0", "r1c2").unwrap();
+    c.attach("v", "r0c0", "r1c2").await.unwrap();
     let mut rx = c.subscribe("v").unwrap();
     c.tick().unwrap();
     let g = rx.try_recv().unwrap();
-    let ok = c.report("v", &report_on(g.slot, g.rb, 1, &c)).unwrap();
+    let ok = c
+        .report("v", &report_on(g.slot, g.rb, 1, &c))
+        .await
+        .unwrap();
     assert_eq!(ok.aoi_slots, 0);
-    let again = c.report("v", &report_on(g.slot, g.rb, 2, &c));
+    let again = c.report("v", &report_on(g.slot, g.rb, 2, &c)).await;
     assert!(matches!(again, Err(CellError::FailedPrecondition(r)) if r.contains("already")));
     for _ in 0..3 {
         c.tick().unwrap();
     }
-    let late = c.report("v", &report_on(g.slot, g.rb, 3, &c));
+    let late = c.report("v", &report_on(g.slot, g.rb, 3, &c)).await;
     assert!(matches!(late, Err(CellError::FailedPrecondition(r)) if r.contains("expired")));
-    assert_eq!(c.counters().reports_refused.load(super::Relaxed), 2);
+    assert_eq!(c.metrics().reports_refused_total(), 2);
 }
 
-#[test]
-fn a_vehicle_silent_past_the_timeout_is_detached() {
+#[tokio::test]
+async fn a_vehicle_silent_past_the_timeout_is_detached() {
     let c = cell(|cfg| cfg.silence_timeout = Duration::from_millis(50));
-    c.attach("quiet", "r0c0", "r1c2").unwrap();
-    c.attach("chatty", "r0c0", "r1c2").unwrap();
-    assert_eq!(c.sweep_silent(Instant::now()).len(), 0);
+    c.attach("quiet", "r0c0", "r1c2").await.unwrap();
+    c.attach("chatty", "r0c0", "r1c2").await.unwrap();
+    assert_eq!(c.sweep_silent(Instant::now()).await, 0);
     let later = Instant::now() + Duration::from_millis(100);
     c.touch("chatty").unwrap();
     // Both look silent from `later` unless heard from after it; only a re-check saves one.
-    assert_eq!(c.sweep_silent(later).len(), 2);
+    assert_eq!(c.sweep_silent(later).await, 2);
     assert_eq!(c.attached(), 0);
-    assert!(matches!(c.detach("quiet"), Err(CellError::NotFound(_))));
+    assert!(matches!(
+        c.detach("quiet").await,
+        Err(CellError::NotFound(_))
+    ));
 }
 
 #[test]
@@ -90,19 +96,19 @@ fn a_router_that_needs_the_truth_or_an_unknown_name_is_a_configuration_error() {
     }
 }
 
-#[test]
-fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
+#[tokio::test]
+async fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
     let c = cell(|cfg| cfg.grant_grace_slots = 1);
     c.tick().unwrap();
-    let first = c.attach("a", "r0c0", "r1c2").unwrap().vehicle_index;
-    c.detach("a").unwrap();
+    let first = c.attach("a", "r0c0", "r1c2").await.unwrap().vehicle_index;
+    c.detach("a").await.unwrap();
     // Within the quarantine (grace + 2 slots) a new vehicle gets a new record.
-    let second = c.attach("b", "r0c0", "r1c2").unwrap().vehicle_index;
+    let second = c.attach("b", "r0c0", "r1c2").await.unwrap().vehicle_index;
     assert_ne!(second, first);
     for _ in 0..3 {
         c.tick().unwrap();
     }
-    let third = c.attach("c", "r0c1", "r1c2").unwrap().vehicle_index;
+    let third = c.attach("c", "r0c1", "r1c2").await.unwrap().vehicle_index;
     assert_eq!(third, first, "the record of `a` is reused");
     assert_eq!(c.attached(), 2);
     // The reused record is a fresh vehicle: at its own origin, no next hop, its own grants.
@@ -119,5 +125,5 @@ fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
     let r = report_on(g.slot, g.rb, 1, &c);
     let mut r = r;
     r.position = Position::At(c.network().intersection_by_name("r0c1").unwrap());
-    assert_eq!(c.report("c", &r).unwrap().aoi_slots, 0);
+    assert_eq!(c.report("c", &r).await.unwrap().aoi_slots, 0);
 }

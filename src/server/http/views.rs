@@ -1,27 +1,19 @@
-//! Read-only snapshots of the live cell for the REST API and the dashboard's event frames.
-//!
-//! Every function here takes the cell mutex once, for a short synchronous section, copies out
-//! what it needs and lets go; none holds the mutex or a `DashMap` guard across an `.await`
-//! (they are all synchronous). Lock order is the cell's own: a vehicle entry is read and
-//! dropped before the cell is locked, never the other way round.
+//! The REST API's and the dashboard's views of the live cell: serialisable types, built from
+//! the cell's read-only queries (`server::cell::read`), which copy out what they need under
+//! one short lock.
 //!
 //! The server never knows the true state of the roads, so every `true_*` field is `null`.
 
-use super::config::CellError;
-use super::events::TripStats;
-use super::state::CellHandle;
 use crate::api::convert::link_name;
-use crate::model::{IntersectionId, LinkEstimate, LinkId, Network, Position, VehicleId};
+use crate::api::now_ms;
+use crate::model::snap::xy;
+use crate::model::{IntersectionId, LinkEstimate, LinkId, Network, Position};
+use crate::server::cell::read::VehicleRow;
+use crate::server::cell::CellHandle;
+use crate::server::cell::TripSummary;
+use crate::server::config::CellError;
 use serde::Serialize;
-use std::time::Instant;
 use utoipa::ToSchema;
-
-/// Milliseconds since the Unix epoch, now.
-pub(super) fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
-}
 
 /// A finite number or `null` (JSON has no NaN or infinity).
 fn finite(x: f64) -> Option<f64> {
@@ -66,22 +58,6 @@ pub struct PolicyView {
     /// (null for analytic policies).
     #[schema(example = "native-avx2")]
     pub backend: Option<String>,
-}
-
-/// Trip statistics the server has observed (see `GET /api/v1/summary`).
-#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
-pub struct TripSummary {
-    /// Arrivals observed since the server started.
-    pub arrivals: u64,
-    /// Mean estimated trip travel time of those arrivals: the T̂ shortest-path cost from
-    /// origin to destination when the vehicle was first seen, in model seconds.
-    pub mean_estimated_travel_time_s: Option<f64>,
-    /// Mean realised trip travel time (attach to arrival), in model seconds.
-    pub mean_realised_travel_time_s: Option<f64>,
-    /// How many of the latest arrivals the `recent_*` means cover (at most 100).
-    pub recent: usize,
-    pub recent_mean_estimated_travel_time_s: Option<f64>,
-    pub recent_mean_realised_travel_time_s: Option<f64>,
 }
 
 /// The cell at a glance.
@@ -264,26 +240,6 @@ pub struct VehiclePage {
     pub total: usize,
 }
 
-/// Where a position is on the map.
-pub(super) fn xy(net: &Network, p: Position) -> (f64, f64) {
-    match p {
-        Position::At(m) => {
-            let i = net.intersection(m);
-            (i.x_m, i.y_m)
-        }
-        Position::On { link, offset_m } => {
-            let l = net.link(link);
-            let (a, b) = (net.intersection(l.from), net.intersection(l.to));
-            let f = if l.length_m > 0.0 {
-                (offset_m / l.length_m).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            (a.x_m + (b.x_m - a.x_m) * f, a.y_m + (b.y_m - a.y_m) * f)
-        }
-    }
-}
-
 fn position_view(net: &Network, p: Position) -> PositionView {
     let (x_m, y_m) = xy(net, p);
     match p {
@@ -329,22 +285,11 @@ fn road_view(net: &Network, l: LinkId, e: &LinkEstimate) -> RoadView {
     }
 }
 
-/// What one vehicle entry holds, copied out of the map (no guard kept).
-struct EntryCopy {
-    id: String,
-    index: VehicleId,
-    last_seq: Option<u64>,
-    last_heard: Instant,
-}
-
 impl CellHandle {
     /// The policy in use, with the scheduler.
     pub(super) fn policy_view(&self) -> PolicyView {
         let info = self.policy_info();
-        let scheduler = self
-            .cell()
-            .map(|c| c.scheduler.name().to_owned())
-            .unwrap_or_default();
+        let scheduler = self.scheduler_name();
         PolicyView {
             name: info.name,
             kind: info.kind.to_owned(),
@@ -405,17 +350,10 @@ impl CellHandle {
         }
     }
 
-    /// The BS's estimate of every link now, with the slot (one short lock).
-    pub(super) fn link_estimates(&self, out: &mut Vec<LinkEstimate>) -> Result<u64, CellError> {
-        let c = self.cell()?;
-        c.bs.estimate_all(self.network(), out);
-        Ok(c.bs.slot())
-    }
-
     /// Every link as the BS sees it now.
     pub(super) fn roads_view(&self) -> Result<RoadList, CellError> {
         let mut est = Vec::new();
-        let slot = self.link_estimates(&mut est)?;
+        let slot = self.estimates_now(&mut est)?;
         let net = self.network();
         let roads = est
             .iter()
@@ -427,42 +365,32 @@ impl CellHandle {
 
     /// One link as the BS sees it now.
     pub(super) fn road_view(&self, l: LinkId) -> Result<RoadView, CellError> {
-        let e = self.cell()?.bs.estimate(self.network(), l);
+        let e = self.estimate_now(l)?;
         Ok(road_view(self.network(), l, &e))
     }
 
-    /// The summary; `trips` comes from the event producer's trip tracker.
-    pub(super) fn summary_view(&self, trips: &TripStats) -> Result<Summary, CellError> {
-        let net = self.network();
+    /// The summary, with the cell's own trip statistics and counters.
+    pub(super) fn summary_view(&self) -> Result<Summary, CellError> {
         let mut est = Vec::new();
-        let (slot, vehicles, mean_aoi, granted) = {
-            let c = self.cell()?;
-            c.bs.estimate_all(net, &mut est);
-            (
-                c.bs.slot(),
-                c.bs.active_count(),
-                c.bs.mean_aoi_slots().max(0.0),
-                c.grants.len(),
-            )
-        };
+        self.estimates_now(&mut est)?;
+        let g = self.glance()?;
         let n = est.len().max(1) as f64;
         let cfg = self.config();
-        let rbs = self.0.rbs;
-        let counters = self.counters();
-        use std::sync::atomic::Ordering::Relaxed;
+        let rbs = self.rbs();
+        let m = self.metrics();
         Ok(Summary {
-            slot,
+            slot: g.slot,
             slot_ms: cfg.slot_ms,
             time_scale: cfg.time_scale,
             server_time_ms: now_ms(),
-            vehicles,
-            arrived: counters.arrived.load(Relaxed),
-            mean_aoi_slots: mean_aoi,
-            mean_aoi_ms: mean_aoi * cfg.slot_ms,
-            aoi_bound_slots: finite(crate::model::aoi::aoi_bound_slots(vehicles, rbs))
+            vehicles: g.vehicles,
+            arrived: m.trips_ended(crate::store::TripOutcome::Arrived),
+            mean_aoi_slots: g.mean_aoi_slots,
+            mean_aoi_ms: g.mean_aoi_slots * cfg.slot_ms,
+            aoi_bound_slots: finite(crate::model::aoi::aoi_bound_slots(g.vehicles, rbs))
                 .unwrap_or(0.0),
             rbs,
-            rb_utilisation: granted as f64 / rbs.max(1) as f64,
+            rb_utilisation: g.granted as f64 / rbs.max(1) as f64,
             mean_estimated_link_travel_time_s: est.iter().map(|e| e.travel_time_s).sum::<f64>() / n,
             mean_congestion: est
                 .iter()
@@ -475,84 +403,46 @@ impl CellHandle {
                 })
                 .sum::<f64>()
                 / n,
-            trips: trips.summary(),
+            trips: self.trips().summary(),
             policy: self.policy_view(),
-            reports_accepted: counters.reports_accepted.load(Relaxed),
-            reports_refused: counters.reports_refused.load(Relaxed),
-            next_hops: counters.next_hops.load(Relaxed),
+            reports_accepted: m.reports_accepted.get(),
+            reports_refused: m.reports_refused_total(),
+            next_hops: m.next_hops_total(),
         })
     }
 
-    /// Up to `limit` attached vehicles with ids after `after`, in id order, and whether more
-    /// follow. Ids are copied out of the map first (no guard kept), then the cell is locked
-    /// once for the page.
+    /// Up to `limit` attached vehicles with ids after `after`, in id order, whether more
+    /// follow, and how many are attached.
     pub(super) fn vehicles_page(
         &self,
         after: Option<&str>,
         limit: usize,
     ) -> Result<(Vec<VehicleView>, bool, usize), CellError> {
-        let mut ids: Vec<EntryCopy> = self
-            .0
-            .vehicles
-            .iter()
-            .filter(|e| after.is_none_or(|a| e.key().as_str() > a))
-            .map(|e| EntryCopy {
-                id: e.key().clone(),
-                index: e.index,
-                last_seq: e.last_seq,
-                last_heard: e.last_heard,
-            })
-            .collect();
-        let total = self.attached();
-        ids.sort_unstable_by(|a, b| a.id.cmp(&b.id));
-        let more = ids.len() > limit;
-        ids.truncate(limit);
-        let views = self.vehicle_views(ids)?;
+        let (rows, more, total) = self.vehicles_after(after, limit)?;
+        let views = rows.into_iter().map(|r| self.vehicle_row_view(r)).collect();
         Ok((views, more, total))
     }
 
     /// One attached vehicle, if it is attached.
     pub(super) fn vehicle_view(&self, id: &str) -> Result<Option<VehicleView>, CellError> {
-        let entry = self.0.vehicles.get(id).map(|e| EntryCopy {
-            id: e.key().clone(),
-            index: e.index,
-            last_seq: e.last_seq,
-            last_heard: e.last_heard,
-        });
-        let Some(entry) = entry else {
-            return Ok(None);
-        };
-        Ok(self.vehicle_views(vec![entry])?.pop())
+        Ok(self.vehicle(id)?.map(|r| self.vehicle_row_view(r)))
     }
 
-    fn vehicle_views(&self, entries: Vec<EntryCopy>) -> Result<Vec<VehicleView>, CellError> {
+    fn vehicle_row_view(&self, r: VehicleRow) -> VehicleView {
         let net = self.network();
         let slot_ms = self.config().slot_ms;
-        let now = Instant::now();
-        let c = self.cell()?;
         let name = |m: IntersectionId| net.intersection(m).name.clone();
-        Ok(entries
-            .into_iter()
-            .filter_map(|e| {
-                let v = c.bs.vehicles().get(e.index.index())?;
-                // Detached between the copy and the lock: no longer attached.
-                if !v.active {
-                    return None;
-                }
-                let aoi = c.bs.aoi(e.index);
-                Some(VehicleView {
-                    index: e.index.0,
-                    origin: name(v.origin),
-                    destination: name(v.destination),
-                    position: position_view(net, v.reported),
-                    aoi_slots: aoi,
-                    aoi_ms: aoi as f64 * slot_ms,
-                    next_hop: v.next_hop.map(name),
-                    last_seq: e.last_seq,
-                    silent_ms: now.saturating_duration_since(e.last_heard).as_millis() as u64,
-                    id: e.id,
-                })
-            })
-            .collect())
+        VehicleView {
+            index: r.index.0,
+            origin: name(r.origin),
+            destination: name(r.destination),
+            position: position_view(net, r.reported),
+            aoi_slots: r.aoi_slots,
+            aoi_ms: r.aoi_slots as f64 * slot_ms,
+            next_hop: r.next_hop.map(name),
+            last_seq: r.last_seq,
+            silent_ms: r.silent.as_millis() as u64,
+            id: r.id,
+        }
     }
 }

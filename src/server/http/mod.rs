@@ -1,40 +1,39 @@
 //! The HTTP listener (axum): operations (`/metrics`, `/healthz`, `/readyz`), the REST API
 //! under `/api/v1` ([`super::rest`]), its OpenAPI document ([`super::openapi`]), the live
-//! event stream ([`super::events`]) and the dashboard page (`/`).
+//! event stream ([`super::frames`]) and the dashboard page (`/`).
 //!
 //! `/metrics` renders the cell's private registry in the Prometheus text format
-//! ([`CellHandle::render_metrics`]); `/healthz` answers 200 while the process runs; `/readyz`
+//! ([`crate::server::CellHandle::render_metrics`]); `/healthz` answers 200 while the process runs; `/readyz`
 //! answers 200 only while the gRPC health is SERVING (the first slot has run and shutdown has
 //! not begun), else 503. It serves on a listener the caller bound and stops with the gRPC
-//! server ([`super::run_cell`]).
+//! server ([`crate::server::run_cell`]).
 //!
 //! Every route is in one table ([`ROUTES`]); the router is built from it, and the OpenAPI
 //! document lists exactly the same (method, path) pairs (a test checks both ways). Unknown
 //! paths and methods are RFC 9457 problems.
 
-use super::events::Hub;
-use super::rest::{Kind, Problem};
-use super::state::CellHandle;
+pub mod frames;
+pub mod history;
+pub mod openapi;
+pub mod problem;
+pub mod query;
+pub mod rest;
+pub mod state;
+pub mod views;
+
+use crate::server::cell::CellHandle;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{header, HeaderValue, Method, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, put, MethodRouter};
 use axum::Router;
+use problem::{Kind, Problem};
+pub use state::AppState;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 /// The content type of the Prometheus text exposition format.
 pub const METRICS_CONTENT_TYPE: &str = "text/plain; version=0.0.4; charset=utf-8";
-
-/// What every handler shares.
-#[derive(Clone)]
-pub struct AppState {
-    pub(super) cell: CellHandle,
-    pub(super) serving: Arc<AtomicBool>,
-    pub(super) hub: Hub,
-    /// The database trips and decisions are read from, if the server has one.
-    pub(super) store: Option<crate::store::Store>,
-}
 
 /// One registered route.
 pub struct Route {
@@ -62,18 +61,18 @@ pub static ROUTES: &[Route] = &[
     route!(GET, get, "/metrics", metrics),
     route!(GET, get, "/healthz", healthz),
     route!(GET, get, "/readyz", readyz),
-    route!(GET, get, "/api/v1/summary", super::rest::summary),
-    route!(GET, get, "/api/v1/network", super::rest::network),
-    route!(GET, get, "/api/v1/roads", super::rest::roads),
-    route!(GET, get, "/api/v1/roads/{id}", super::rest::road),
-    route!(GET, get, "/api/v1/vehicles", super::rest::vehicles),
-    route!(GET, get, "/api/v1/vehicles/{id}", super::rest::vehicle),
-    route!(GET, get, "/api/v1/trips", super::rest::trips),
-    route!(GET, get, "/api/v1/decisions", super::rest::decisions),
-    route!(GET, get, "/api/v1/policy", super::rest::get_policy),
-    route!(PUT, put, "/api/v1/policy", super::rest::put_policy),
-    route!(GET, get, "/api/v1/events", super::rest::events),
-    route!(GET, get, "/api/v1/openapi.json", super::openapi::document),
+    route!(GET, get, "/api/v1/summary", rest::summary),
+    route!(GET, get, "/api/v1/network", rest::network),
+    route!(GET, get, "/api/v1/roads", rest::roads),
+    route!(GET, get, "/api/v1/roads/{id}", rest::road),
+    route!(GET, get, "/api/v1/vehicles", rest::vehicles),
+    route!(GET, get, "/api/v1/vehicles/{id}", rest::vehicle),
+    route!(GET, get, "/api/v1/trips", rest::trips),
+    route!(GET, get, "/api/v1/decisions", rest::decisions),
+    route!(GET, get, "/api/v1/policy", rest::get_policy),
+    route!(PUT, put, "/api/v1/policy", rest::put_policy),
+    route!(GET, get, "/api/v1/events", rest::events),
+    route!(GET, get, "/api/v1/openapi.json", openapi::document),
 ];
 
 /// The router; `serving` mirrors the gRPC health (true exactly while SERVING). Starts the
@@ -88,14 +87,14 @@ pub fn router_with_store(
     serving: Arc<AtomicBool>,
     store: Option<crate::store::Store>,
 ) -> Router {
-    let hub = super::events::spawn(&cell);
+    let hub = frames::spawn(&cell);
     let mut r: Router<AppState> = Router::new();
     for route in ROUTES {
         r = r.route(route.path, (route.handler)());
     }
     r.method_not_allowed_fallback(method_not_allowed)
         .fallback(no_such_route)
-        .layer(DefaultBodyLimit::max(super::rest::MAX_POLICY_BODY))
+        .layer(DefaultBodyLimit::max(rest::MAX_POLICY_BODY))
         .with_state(AppState {
             cell,
             serving,

@@ -6,8 +6,9 @@
 //! database error is logged and answered with a generic 503 (the detail never reaches the
 //! client).
 
-use super::http::AppState;
-use super::rest::{HistoryQuery, Kind, Problem};
+use super::problem::{Kind, Problem};
+use super::query::HistoryQuery;
+use super::state::AppState;
 use crate::store::{Decision, ListQuery, StoreError, Trip};
 use serde::Serialize;
 use utoipa::ToSchema;

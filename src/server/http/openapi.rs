@@ -1,7 +1,7 @@
 //! The OpenAPI 3.1 document of the HTTP listener, generated from the handlers' annotations
 //! (utoipa) and served at `/api/v1/openapi.json`.
 //!
-//! It lists every route of [`super::http::ROUTES`] and nothing else; `tests/rest.rs` checks
+//! It lists every route of [`super::ROUTES`] and nothing else; `tests/rest.rs` checks
 //! that both ways against the live server.
 
 use axum::http::{header, HeaderValue};
@@ -38,12 +38,12 @@ impl Modify for AdminToken {
         license(name = "MIT"),
     ),
     paths(
-        super::http::dashboard_page,
-        super::http::dashboard_js,
-        super::http::dashboard_css,
-        super::http::metrics,
-        super::http::healthz,
-        super::http::readyz,
+        super::dashboard_page,
+        super::dashboard_js,
+        super::dashboard_css,
+        super::metrics,
+        super::healthz,
+        super::readyz,
         super::rest::summary,
         super::rest::network,
         super::rest::roads,
@@ -57,7 +57,7 @@ impl Modify for AdminToken {
         super::rest::events,
         document,
     ),
-    components(schemas(super::rest::Problem)),
+    components(schemas(super::problem::Problem)),
     modifiers(&AdminToken),
     tags(
         (name = "cell", description = "The live cell as the base station sees it"),

@@ -1,0 +1,132 @@
+//! Detach: a trip ends — the vehicle asked, arrived, fell silent, or the server shut down.
+//!
+//! Every way out goes through [`CellHandle::leave`], which removes the vehicle from the model
+//! (its record is freed for reuse after a quarantine), closes its grant stream and tells
+//! `TripEnded` with the trip's exact figures, under the cell mutex.
+
+use super::events::{CellEvent, Room, TripEnded};
+use super::state::VehicleEntry;
+use super::CellHandle;
+use crate::model::VehicleId;
+use crate::server::config::CellError;
+use crate::store::TripOutcome;
+use std::time::Instant;
+
+impl CellHandle {
+    /// Detaches `id` on request (waits for room to record the trip's end first).
+    pub async fn detach(&self, id: &str) -> Result<(), CellError> {
+        let mut room = self.reserve().await;
+        self.detach_in(&mut room, id)
+    }
+
+    /// [`CellHandle::detach`] with the room already reserved.
+    pub fn detach_in(&self, room: &mut Room, id: &str) -> Result<(), CellError> {
+        let (_, e) = self
+            .0
+            .vehicles
+            .remove(id)
+            .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+        self.leave(room, &e, TripOutcome::Detached)?;
+        tracing::debug!(vehicle = %id, "detached");
+        Ok(())
+    }
+
+    /// Ends `id`'s trip as `outcome` if it is still the attachment with model index `index`;
+    /// the trip's end if it was.
+    pub(super) fn end_if(
+        &self,
+        room: &mut Room,
+        id: &str,
+        index: VehicleId,
+        outcome: TripOutcome,
+    ) -> Result<Option<TripEnded>, CellError> {
+        match self.0.vehicles.remove_if(id, |_, e| e.index == index) {
+            Some((_, e)) => Ok(Some(self.leave(room, &e, outcome)?)),
+            None => Ok(None),
+        }
+    }
+
+    /// Removes `e`'s vehicle from the model and tells how its trip ended; returns that.
+    fn leave(
+        &self,
+        room: &mut Room,
+        e: &VehicleEntry,
+        outcome: TripOutcome,
+    ) -> Result<TripEnded, CellError> {
+        let mut c = self.cell()?;
+        let index = e.index;
+        if c.bs.vehicle(index).active {
+            c.bs.detach(index);
+            let now = c.bs.slot();
+            c.free.push_back((index, now));
+        }
+        c.streams[index.index()] = None;
+        let slot = c.bs.slot();
+        let slot_s = self.0.cfg.slot_ms / 1000.0;
+        let ended = TripEnded {
+            session: e.session.clone(),
+            vehicle: e.id.clone(),
+            outcome,
+            attached_slot: e.attached_slot,
+            slot,
+            travel_time_s: (outcome == TripOutcome::Arrived)
+                .then(|| slot.saturating_sub(e.attached_slot) as f64 * slot_s),
+            estimated_s: e.estimated_s,
+            hops: e.hops,
+            at_ms: crate::api::now_ms(),
+        };
+        self.emit(room, CellEvent::TripEnded(ended.clone()));
+        Ok(ended)
+    }
+
+    /// The vehicles silent for longer than the configured timeout at `now`.
+    fn silent(&self, now: Instant) -> Vec<(String, VehicleId)> {
+        let limit = self.0.cfg.silence_timeout;
+        self.0
+            .vehicles
+            .iter()
+            .filter(|e| now.saturating_duration_since(e.last_heard) > limit)
+            .map(|e| (e.key().clone(), e.index))
+            .collect()
+    }
+
+    /// Detaches every vehicle silent for longer than the configured timeout at `now` (each
+    /// after room to record its trip's end); returns how many.
+    pub async fn sweep_silent(&self, now: Instant) -> usize {
+        let silent = self.silent(now);
+        if silent.is_empty() {
+            return 0;
+        }
+        let limit = self.0.cfg.silence_timeout;
+        let mut ended = 0;
+        for (id, index) in &silent {
+            let mut room = self.reserve().await;
+            // Re-check under the entry: it may have been heard from since.
+            let removed = self.0.vehicles.remove_if(id, |_, e| {
+                e.index == *index && now.saturating_duration_since(e.last_heard) > limit
+            });
+            if let Some((_, e)) = removed {
+                if self.leave(&mut room, &e, TripOutcome::Silent).is_ok() {
+                    tracing::info!(vehicle = %id, "detached after silence");
+                    ended += 1;
+                }
+            }
+        }
+        ended
+    }
+
+    /// Ends every trip still open with `Shutdown` (after the listeners have drained).
+    pub async fn end_open_trips(&self) -> usize {
+        let open: Vec<String> = self.0.vehicles.iter().map(|e| e.key().clone()).collect();
+        let mut ended = 0;
+        for id in open {
+            let mut room = self.reserve().await;
+            if let Some((_, e)) = self.0.vehicles.remove(&id) {
+                if self.leave(&mut room, &e, TripOutcome::Shutdown).is_ok() {
+                    ended += 1;
+                }
+            }
+        }
+        ended
+    }
+}

@@ -1,0 +1,258 @@
+//! The cell's one ordered stream of typed events, and how it reaches its subscribers.
+//!
+//! Every change the cell makes is told once, as a [`CellEvent`], by the operation that made
+//! it, while that operation still holds the cell mutex: the stream's order is the order of
+//! the changes. Three kinds of subscriber hear it, each in the way it can afford:
+//!
+//! - **Observers** run inline, synchronously, on every event (they must be cheap and never
+//!   block): the Prometheus metrics (the only counters there are) and the dashboard's trip
+//!   statistics.
+//! - **The durable subscriber** (persistence, when the server has a database) gets the
+//!   events it keeps ([`CellEvent::is_durable`]) through a bounded queue. An operation that
+//!   may emit one first waits for [`Room`] in that queue, *before* it changes the cell, so a
+//!   change is never made whose record has nowhere to go, and a full queue slows the calls
+//!   (back-pressure) instead of dropping what they did.
+//! - **Live subscribers** (the dashboard's frames, the `Clock` streams) get every event
+//!   through a broadcast channel; one that falls behind skips ahead. Closing the cell drops
+//!   the channel's sender, which ends every live subscription.
+
+use super::super::metrics::RefusalReason;
+use super::super::policy::Fallback;
+use crate::model::{IntersectionId, LinkId, VehicleId};
+use crate::store::{PolicyVersion, TripOutcome};
+use std::sync::{Arc, Mutex};
+use tokio::sync::{broadcast, mpsc};
+
+/// One thing that happened in the cell.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CellEvent {
+    /// A vehicle attached: its trip began.
+    TripStarted(TripStarted),
+    /// A report was accepted (the vehicle's AoI was reset).
+    ReportAccepted {
+        vehicle: Arc<str>,
+        index: VehicleId,
+        slot: u64,
+    },
+    /// A report from an attached vehicle was refused, and why (nothing changed).
+    ReportRefused {
+        vehicle: Arc<str>,
+        reason: RefusalReason,
+    },
+    /// A next hop was decided.
+    HopDecided(HopDecided),
+    /// A trip ended (arrival, detach, silence, shutdown).
+    TripEnded(TripEnded),
+    /// The policy answering next hops at start-up (the durable subscriber's first event).
+    PolicyLoaded(PolicyVersion),
+    /// The next-hop policy was swapped.
+    PolicySwapped {
+        /// The name of the policy that stopped answering.
+        old: String,
+        at_ms: i64,
+        new: PolicyVersion,
+    },
+    /// A slot's work is done: its grants were made and pushed.
+    SlotEnded(SlotEnded),
+}
+
+/// A trip's start.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TripStarted {
+    pub session: Arc<str>,
+    pub vehicle: Arc<str>,
+    pub index: VehicleId,
+    pub origin: IntersectionId,
+    pub destination: IntersectionId,
+    /// The slot it attached in (its travel time counts from here).
+    pub slot: u64,
+    pub at_ms: i64,
+}
+
+/// A next-hop decision.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HopDecided {
+    pub session: Arc<str>,
+    pub vehicle: Arc<str>,
+    pub slot: u64,
+    pub at: IntersectionId,
+    pub link: LinkId,
+    /// The BS's T̂ of the chosen link, and its standard deviation (s).
+    pub estimated_link_s: f64,
+    pub uncertainty_s: f64,
+    /// T̂ shortest-path cost from the next intersection to the destination (s).
+    pub estimated_remaining_s: f64,
+    /// The policy that decided (the fallback router's name when it stood in).
+    pub policy: String,
+    /// Why the learned policy did not decide, if it was asked and could not.
+    pub fallback: Option<Fallback>,
+    /// From the start of the call to the decision, inside the cell.
+    pub latency_us: u64,
+    pub at_ms: i64,
+}
+
+/// A trip's end, with everything known of it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TripEnded {
+    pub session: Arc<str>,
+    pub vehicle: Arc<str>,
+    pub outcome: TripOutcome,
+    /// The slot it attached in and the slot it left in.
+    pub attached_slot: u64,
+    pub slot: u64,
+    /// Model time from the attach slot to the arrival slot (arrivals only).
+    pub travel_time_s: Option<f64>,
+    /// The BS's T̂ shortest-path cost from origin to destination when it attached (s).
+    pub estimated_s: f64,
+    /// Next hops answered on this trip.
+    pub hops: u32,
+    pub at_ms: i64,
+}
+
+/// The end of a slot.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlotEnded {
+    pub slot: u64,
+    /// RBs granted this slot.
+    pub grants: u32,
+    /// Grants not pushed because the vehicle's stream was full.
+    pub dropped: u32,
+    /// The scheduler broke C1/C2, and this slot granted nothing.
+    pub grant_error: bool,
+}
+
+impl CellEvent {
+    /// Whether persistence keeps it (trips, decisions, policy versions).
+    pub fn is_durable(&self) -> bool {
+        matches!(
+            self,
+            CellEvent::TripStarted(_)
+                | CellEvent::HopDecided(_)
+                | CellEvent::TripEnded(_)
+                | CellEvent::PolicyLoaded(_)
+                | CellEvent::PolicySwapped { .. }
+        )
+    }
+}
+
+/// A subscriber called inline on every event (cheap, never blocking).
+pub trait Observer: Send + Sync {
+    fn observe(&self, event: &CellEvent);
+}
+
+/// Room for one durable event, reserved in the durable subscriber's queue (empty without
+/// one). Unused room is given back when this is dropped. Every operation emits at most one
+/// durable event, so nobody ever holds room while waiting for more (which could deadlock a
+/// full queue).
+#[derive(Default)]
+pub struct Room(Option<mpsc::OwnedPermit<CellEvent>>);
+
+/// Events the live channel holds for a subscriber that has not read them.
+pub const LIVE_CAPACITY: usize = 4096;
+
+/// Where the cell's events go.
+pub(super) struct Bus {
+    observers: Vec<Arc<dyn Observer>>,
+    durable: Mutex<Option<mpsc::Sender<CellEvent>>>,
+    live: Mutex<Option<broadcast::Sender<Arc<CellEvent>>>>,
+}
+
+impl Bus {
+    pub fn new(observers: Vec<Arc<dyn Observer>>) -> Self {
+        Bus {
+            observers,
+            durable: Mutex::new(None),
+            live: Mutex::new(Some(broadcast::channel(LIVE_CAPACITY).0)),
+        }
+    }
+
+    fn durable_sender(&self) -> Option<mpsc::Sender<CellEvent>> {
+        match self.durable.lock() {
+            Ok(g) => g.clone(),
+            Err(p) => p.into_inner().clone(),
+        }
+    }
+
+    /// Whether the durable queue is open.
+    pub fn has_durable(&self) -> bool {
+        self.durable_sender().is_some()
+    }
+
+    /// Opens the durable queue (one subscriber at most); None if one is open already.
+    pub fn subscribe_durable(&self, capacity: usize) -> Option<mpsc::Receiver<CellEvent>> {
+        let mut g = self.durable.lock().unwrap_or_else(|p| p.into_inner());
+        if g.is_some() {
+            return None;
+        }
+        let (tx, rx) = mpsc::channel(capacity.max(2));
+        *g = Some(tx);
+        Some(rx)
+    }
+
+    /// Drops the durable queue's sender: its subscriber ends once the room reserved in it is
+    /// used or given back.
+    pub fn close_durable(&self) {
+        self.durable
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take();
+    }
+
+    /// A live subscription (None once the cell has closed).
+    pub fn subscribe_live(&self) -> Option<broadcast::Receiver<Arc<CellEvent>>> {
+        let g = self.live.lock().unwrap_or_else(|p| p.into_inner());
+        g.as_ref().map(broadcast::Sender::subscribe)
+    }
+
+    /// Ends every live subscription.
+    pub fn close_live(&self) {
+        self.live.lock().unwrap_or_else(|p| p.into_inner()).take();
+    }
+
+    /// Waits for room for one durable event (at once without a durable subscriber).
+    pub async fn reserve(&self) -> Room {
+        let Some(tx) = self.durable_sender() else {
+            return Room::default();
+        };
+        // An error: the subscriber is gone, there is nothing to keep room in.
+        Room(tx.reserve_owned().await.ok())
+    }
+
+    /// Tells every subscriber. A durable event goes into `room`; without room reserved it is
+    /// offered to the queue, and if the queue is full it is logged and not kept (a path that
+    /// can emit durable events must reserve, so this is a bug, not an overload).
+    pub fn emit(&self, room: &mut Room, event: CellEvent) {
+        for o in &self.observers {
+            o.observe(&event);
+        }
+        let live = {
+            let g = self.live.lock().unwrap_or_else(|p| p.into_inner());
+            g.as_ref().filter(|s| s.receiver_count() > 0).cloned()
+        };
+        let durable = event.is_durable();
+        match (durable, live) {
+            (true, Some(live)) => {
+                let _ = live.send(Arc::new(event.clone()));
+                self.keep(room, event);
+            }
+            (true, None) => self.keep(room, event),
+            (false, Some(live)) => {
+                let _ = live.send(Arc::new(event));
+            }
+            (false, None) => {}
+        }
+    }
+
+    fn keep(&self, room: &mut Room, event: CellEvent) {
+        if let Some(permit) = room.0.take() {
+            permit.send(event);
+            return;
+        }
+        let Some(tx) = self.durable_sender() else {
+            return;
+        };
+        if let Err(e) = tx.try_send(event) {
+            tracing::error!(error = %e, "a durable cell event had no room reserved and was not kept");
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! The live cell: the one owner of everything that happens in the base station's cell.
+//!
+//! [`CellHandle`] is a cheap, cloneable handle over a private `Arc<Inner>`: nothing outside
+//! this module reaches into the cell's state ([`state`]). Each operation lives in its own file
+//! — [`attach`], [`report`], [`next_hop`], [`detach`], [`tick`] (the slot), [`policy_swap`] —
+//! and tells what it changed through the cell's one ordered stream of typed events
+//! ([`events`]): persistence, the dashboard's trip statistics and frames, the `Clock` streams
+//! and the metrics all subscribe to it, and nobody re-derives what the cell knows by polling.
+//! Read-only queries for the REST API, the dashboard and `/metrics` are in [`read`].
+
+pub mod attach;
+pub mod detach;
+pub mod events;
+pub mod next_hop;
+pub mod policy_swap;
+pub mod read;
+pub mod report;
+mod state;
+pub mod tick;
+pub mod trips;
+
+pub use attach::Attached;
+pub use events::{CellEvent, Observer, Room};
+pub use next_hop::Hop;
+pub use report::{Accepted, Report, SNAP_AT_INTERSECTION_M};
+pub use state::SlotGrant;
+pub use trips::{TripStats, TripSummary, TripTally};
+
+use super::config::{CellError, ServerConfig};
+use super::metrics::Metrics;
+use super::policy::LearnedWorker;
+use crate::model::radio::GrantChecker;
+use crate::model::routing::DistCache;
+use crate::model::{BsView, Network, Position};
+use dashmap::DashMap;
+use state::{Cell, VehicleEntry};
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicI64, AtomicU64};
+use std::sync::{Arc, Mutex, MutexGuard, RwLock};
+
+struct Inner {
+    network: Network,
+    cfg: ServerConfig,
+    rbs: usize,
+    vehicles: DashMap<String, VehicleEntry>,
+    cell: Mutex<Cell>,
+    sessions: AtomicU64,
+    epoch: u128,
+    metrics: Arc<Metrics>,
+    trips: Arc<TripTally>,
+    bus: events::Bus,
+    /// The learned policy answering next hops, if any (the cell's router is its fallback).
+    learned: RwLock<Option<Arc<LearnedWorker>>>,
+    /// When the analytic router now in use was chosen (ms since the epoch).
+    router_since_ms: AtomicI64,
+    /// Serialises policy swaps.
+    swapping: tokio::sync::Mutex<()>,
+}
+
+/// A cloneable handle on the live cell.
+#[derive(Clone)]
+pub struct CellHandle(Arc<Inner>);
+
+/// A handle that does not keep the cell alive (for tasks that must end with it).
+#[derive(Clone)]
+pub struct WeakCell(std::sync::Weak<Inner>);
+
+impl WeakCell {
+    pub fn upgrade(&self) -> Option<CellHandle> {
+        self.0.upgrade().map(CellHandle)
+    }
+}
+
+impl CellHandle {
+    /// Builds the cell for `cfg` (unknown router/scheduler names, a router that needs the
+    /// truth, or a broken scenario are configuration errors).
+    pub fn new(cfg: ServerConfig) -> Result<Self, super::ServerError> {
+        use super::ServerError::Config;
+        cfg.validate()?;
+        let sc = &cfg.scenario;
+        let network = sc.build_network().map_err(|e| Config(e.to_string()))?;
+        let params = sc.policy.router_params();
+        let router = crate::policy::router_by_name(&cfg.router, &network, params)
+            .map_err(|e| Config(e.to_string()))?;
+        if router.needs_truth() {
+            return Err(Config(format!(
+                "router {:?} needs the true link state, which a server never has",
+                cfg.router
+            )));
+        }
+        let scheduler = crate::policy::scheduler_by_name(&cfg.scheduler, sc.seed)
+            .map_err(|e| Config(e.to_string()))?;
+        let mut bs_cfg = sc.bs_config(sc.seed);
+        bs_cfg.slot_s = cfg.slot_ms / 1000.0;
+        let learned = match &cfg.policy {
+            Some(path) => Some(Arc::new(super::policy::load_worker(path, &cfg, &network)?)),
+            None => None,
+        };
+        let cell = Cell {
+            bs: BsView::new(&network, bs_cfg),
+            scheduler,
+            router,
+            checker: GrantChecker::default(),
+            grants: Vec::new(),
+            hops: Vec::new(),
+            estimates: Arc::new(Vec::new()),
+            costs: Vec::new(),
+            dist: DistCache::default(),
+            route: Default::default(),
+            route_fresh: false,
+            encoder: crate::agent::learned::encoder_for(sc, &network),
+            recent: VecDeque::new(),
+            streams: Vec::new(),
+            free: VecDeque::new(),
+            started: false,
+            closed: false,
+        };
+        let roads: Vec<String> = (0..network.num_roads())
+            .map(|r| {
+                network
+                    .road_name(crate::model::RoadId::from_index(r))
+                    .to_owned()
+            })
+            .collect();
+        let policy_name = learned
+            .as_ref()
+            .map_or_else(|| cell.router.name().to_owned(), |w| w.info.name.clone());
+        let metrics = Arc::new(Metrics::new(&roads, &policy_name));
+        let trips = Arc::new(TripTally::default());
+        let observers: Vec<Arc<dyn Observer>> = vec![metrics.clone(), trips.clone()];
+        let bus = events::Bus::new(observers);
+        let epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos());
+        Ok(CellHandle(Arc::new(Inner {
+            rbs: sc.radio.rbs,
+            network,
+            cfg,
+            vehicles: DashMap::new(),
+            cell: Mutex::new(cell),
+            sessions: AtomicU64::new(0),
+            epoch,
+            metrics,
+            trips,
+            bus,
+            learned: RwLock::new(learned),
+            router_since_ms: AtomicI64::new(crate::api::now_ms()),
+            swapping: tokio::sync::Mutex::new(()),
+        })))
+    }
+
+    pub fn network(&self) -> &Network {
+        &self.0.network
+    }
+    pub fn config(&self) -> &ServerConfig {
+        &self.0.cfg
+    }
+    /// The cell's Prometheus metrics: its only counters, moved by its events.
+    pub fn metrics(&self) -> &Metrics {
+        &self.0.metrics
+    }
+    /// The trips that ended in the cell (the dashboard's and `/api/v1/summary`'s figures).
+    pub fn trips(&self) -> TripStats {
+        self.0.trips.stats()
+    }
+    /// RBs per slot.
+    pub fn rbs(&self) -> usize {
+        self.0.rbs
+    }
+    /// Vehicles attached now.
+    pub fn attached(&self) -> usize {
+        self.0.vehicles.len()
+    }
+    /// A handle that does not keep the cell alive.
+    pub fn downgrade(&self) -> WeakCell {
+        WeakCell(Arc::downgrade(&self.0))
+    }
+
+    fn cell(&self) -> Result<MutexGuard<'_, Cell>, CellError> {
+        self.0
+            .cell
+            .lock()
+            .map_err(|_| CellError::Internal("cell state poisoned by an earlier panic".into()))
+    }
+
+    /// The current slot.
+    pub fn slot(&self) -> Result<u64, CellError> {
+        Ok(self.cell()?.bs.slot())
+    }
+
+    /// Waits for room for one durable event (see [`events`]); at once without a database.
+    pub async fn reserve(&self) -> Room {
+        self.0.bus.reserve().await
+    }
+
+    fn emit(&self, room: &mut Room, event: CellEvent) {
+        self.0.bus.emit(room, event);
+    }
+
+    /// The durable subscriber's queue (persistence); its first event is the policy in use.
+    /// None if it is taken already.
+    pub fn subscribe_durable(
+        &self,
+        capacity: usize,
+    ) -> Option<tokio::sync::mpsc::Receiver<CellEvent>> {
+        let rx = self.0.bus.subscribe_durable(capacity)?;
+        let loaded = CellEvent::PolicyLoaded(self.policy_version());
+        self.emit(&mut Room::default(), loaded);
+        Some(rx)
+    }
+
+    /// Whether a durable subscriber (the database) hears the cell.
+    pub fn is_persisted(&self) -> bool {
+        self.0.bus.has_durable()
+    }
+
+    /// Every event from now on, for subscribers that may skip (None once closed).
+    pub fn subscribe_live(&self) -> Option<tokio::sync::broadcast::Receiver<Arc<CellEvent>>> {
+        self.0.bus.subscribe_live()
+    }
+
+    /// Closes the durable queue (after [`CellHandle::end_open_trips`]): persistence writes
+    /// what it holds and ends.
+    pub fn close_durable(&self) {
+        self.0.bus.close_durable();
+    }
+
+    /// Whether the cell has closed (shutdown has begun).
+    pub fn is_closed(&self) -> bool {
+        self.cell().map(|c| c.closed).unwrap_or(true)
+    }
+
+    /// Refuses new work and ends every grant stream and live subscription (shutdown).
+    pub fn close(&self) {
+        if let Ok(mut c) = self.cell() {
+            c.closed = true;
+            c.streams.iter_mut().for_each(|s| *s = None);
+        }
+        self.0.bus.close_live();
+    }
+}
+
+/// How a position reads in a refusal.
+pub(super) fn describe(net: &Network, p: Position) -> String {
+    match p {
+        Position::At(m) => format!("at intersection {:?}", net.intersection(m).name),
+        Position::On { link, offset_m } => format!(
+            "on link {:?} at {offset_m} m",
+            crate::api::convert::link_name(net, link)
+        ),
+    }
+}

@@ -1,0 +1,136 @@
+//! What the cell keeps: the vehicles' entries and everything behind the cell mutex.
+//!
+//! Vehicles live in a `DashMap<String, VehicleEntry>`; everything the model owns — the
+//! [`BsView`], the scheduler and router, the grants of the last few slots and each vehicle's
+//! grant stream — sits in one [`Cell`] behind a `std::sync::Mutex`, held only for short
+//! synchronous sections and never across an `.await`. Lock order is always vehicle entry →
+//! cell (the slot tick takes only the cell), so no two operations can deadlock. Nothing
+//! outside `server::cell` sees these types.
+
+use crate::model::radio::GrantChecker;
+use crate::model::routing::DistCache;
+use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, VehicleId};
+use crate::policy::encoding::Encoder;
+use crate::policy::{NextHop, Router, Scheduler};
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::time::Instant;
+use tokio::sync::mpsc;
+
+/// One grant as the vehicle's stream carries it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlotGrant {
+    pub slot: u64,
+    pub rb: u32,
+    /// The vehicle's AoI at that slot.
+    pub aoi_slots: u64,
+}
+
+/// What the cell keeps per attached vehicle (the model keeps the rest, by `index`).
+#[derive(Clone, Debug)]
+pub(super) struct VehicleEntry {
+    pub id: Arc<str>,
+    pub index: VehicleId,
+    pub destination: IntersectionId,
+    /// The attachment's session id (the trip's key in the database).
+    pub session: Arc<str>,
+    /// The slot it attached in (its trip's travel time counts from here).
+    pub attached_slot: u64,
+    /// T̂ shortest-path cost from origin to destination when it attached (s).
+    pub estimated_s: f64,
+    /// Next hops answered on this trip.
+    pub hops: u32,
+    pub last_seq: Option<u64>,
+    pub last_heard: Instant,
+}
+
+/// A grant slot of the last few slots: who holds each RB and whether it was reported on.
+pub(super) type GrantRow = Vec<(Option<VehicleId>, bool)>;
+
+/// Everything behind the cell mutex.
+pub(super) struct Cell {
+    pub bs: BsView,
+    pub scheduler: Box<dyn Scheduler>,
+    pub router: Box<dyn Router>,
+    pub checker: GrantChecker,
+    pub grants: Vec<Grant>,
+    pub hops: Vec<NextHop>,
+    /// The BS link estimates of the current slot (refreshed by every tick; shared with readers
+    /// such as the dashboard, so a refresh copies only while one still holds the last slot's).
+    pub estimates: Arc<Vec<LinkEstimate>>,
+    /// `max(T̂, 0)` per link, for the rest-of-route estimate.
+    pub costs: Vec<f64>,
+    /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
+    pub dist: DistCache,
+    /// The learned policy's residual route costs when its base is not T̂ (`aoi-aware` at the
+    /// policy's λ), begun lazily for the slot's `estimates`.
+    pub route: crate::policy::route_decoding::RouteDecoder,
+    /// Whether `route` has begun the current `estimates` (cleared with every refresh).
+    pub route_fresh: bool,
+    /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
+    pub encoder: Encoder,
+    /// Grants of slots `current − grace ..= current`, oldest first.
+    pub recent: VecDeque<(u64, GrantRow)>,
+    /// Each vehicle index's grant stream, if it has one open.
+    pub streams: Vec<Option<mpsc::Sender<SlotGrant>>>,
+    /// Records of departed vehicles and the slot they left, oldest first (reused by attach).
+    pub free: VecDeque<(VehicleId, u64)>,
+    pub started: bool,
+    pub closed: bool,
+}
+
+impl Cell {
+    /// Takes the BS's link estimates for the slot and resets everything derived from them.
+    pub fn refresh_estimates(&mut self, net: &Network) {
+        self.bs
+            .estimate_all(net, Arc::make_mut(&mut self.estimates));
+        self.costs.clear();
+        self.costs
+            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
+        self.encoder.refresh_from(&self.estimates);
+        self.dist.reset();
+        self.route_fresh = false;
+    }
+
+    /// Estimates now if no slot has run yet (a call before the first tick).
+    pub fn ensure_estimates(&mut self, net: &Network) {
+        if self.estimates.len() != net.num_links() {
+            self.refresh_estimates(net);
+        }
+    }
+
+    /// T̂ shortest-path cost from `from` to `to` on this slot's estimates (s).
+    pub fn cost_to_go(&mut self, net: &Network, from: IntersectionId, to: IntersectionId) -> f64 {
+        self.ensure_estimates(net);
+        let Cell { dist, costs, .. } = self;
+        dist.to(net, to, costs)[from.index()]
+    }
+
+    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
+    /// bound for `dest`, on this slot's estimates. Plain `residual` routes on `costs` itself
+    /// and shares `dist` with the rest-of-route estimate (one Dijkstra per destination and
+    /// slot); another base is begun in `route` lazily, again when the slot or the kind changed
+    /// (a policy can be swapped while the server runs).
+    pub fn direction_costs(
+        &mut self,
+        net: &Network,
+        kind: crate::policy::route_decoding::RouteDecoding,
+        at: IntersectionId,
+        dest: IntersectionId,
+    ) -> crate::policy::route_decoding::DirectionCosts {
+        if kind == crate::policy::route_decoding::RouteDecoding::Residual {
+            let dist = self.dist.to(net, dest, &self.costs);
+            return crate::policy::route_decoding::direction_costs(net, at, &self.costs, dist);
+        }
+        if self.route.kind() != kind {
+            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
+            self.route_fresh = false;
+        }
+        if !self.route_fresh {
+            let slot_s = self.bs.config().slot_s;
+            self.route.begin_slot(net, &self.estimates, slot_s);
+            self.route_fresh = true;
+        }
+        self.route.direction_costs(net, at, dest)
+    }
+}

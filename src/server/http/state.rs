@@ -1,0 +1,17 @@
+//! What every HTTP handler shares: the cell, the health mirror, the dashboard's frame hub, and
+//! the database trips and decisions are read from. A leaf.
+
+use super::frames::Hub;
+use crate::server::cell::CellHandle;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// What every handler shares.
+#[derive(Clone)]
+pub struct AppState {
+    pub(crate) cell: CellHandle,
+    pub(crate) serving: Arc<AtomicBool>,
+    pub(crate) hub: Hub,
+    /// The database trips and decisions are read from, if the server has one.
+    pub(crate) store: Option<crate::store::Store>,
+}

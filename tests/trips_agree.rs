@@ -1,0 +1,134 @@
+//! One owner, one set of figures: after several load-generator rounds on one server with a
+//! database — so departed vehicles' records are reused by new ones — the dashboard's trip
+//! statistics (its event frames), `/api/v1/summary`, the database and the load generator agree
+//! exactly on the arrivals and their mean travel time, and on the counters.
+
+mod common;
+
+use agdrp::cli::load_scenario;
+use agdrp::loadgen::LoadgenConfig;
+use agdrp::store::{Store, TripOutcome, TripQuery};
+use common::db::on_sqlite;
+use common::server::Server;
+use serde_json::Value;
+use std::time::Duration;
+
+/// The first `event: frame` of `GET /api/v1/events`, as JSON.
+async fn first_frame(addr: std::net::SocketAddr) -> Value {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = "GET /api/v1/events HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n";
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut buf = Vec::new();
+    let mut chunk = [0u8; 4096];
+    loop {
+        let n = common::server::within(s.read(&mut chunk)).await.unwrap();
+        assert!(n > 0, "the event stream ended before a frame");
+        buf.extend_from_slice(&chunk[..n]);
+        let text = String::from_utf8_lossy(&buf);
+        // A frame is one `data:` line (chunked transfer may split it; wait for its end).
+        if let Some(at) = text.find("data:") {
+            if let Some(end) = text[at..].find('\n') {
+                let line = &text[at + 5..at + end];
+                return serde_json::from_str(line.trim())
+                    .unwrap_or_else(|e| panic!("a frame is JSON: {e}: {line}"));
+            }
+        }
+    }
+}
+
+/// `GET path` as JSON (until tests/common has the one shared client).
+async fn get_json(addr: std::net::SocketAddr, path: &str) -> Value {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let req = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
+    s.write_all(req.as_bytes()).await.unwrap();
+    let mut buf = Vec::new();
+    s.read_to_end(&mut buf).await.unwrap();
+    let text = String::from_utf8(buf).unwrap();
+    let body = text.split_once("\r\n\r\n").unwrap().1;
+    serde_json::from_str(body).unwrap_or_else(|e| panic!("{path}: {e}: {text}"))
+}
+
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(1.0)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_summary_database_and_loadgen_agree_on_every_trip_after_records_are_reused() {
+    on_sqlite(|url| async move {
+        let mut cfg = common::server::tiny();
+        cfg.time_scale = 20.0;
+        // Records are reused 4 slots after a vehicle leaves: every round after the first
+        // attaches into its predecessors' records.
+        cfg.grant_grace_slots = 2;
+        cfg.database = Some(url.clone());
+        cfg.shutdown_grace = Duration::from_secs(2);
+        let server = Server::start_with(cfg).await;
+        for _ in 0..400 {
+            if server.cell.is_persisted() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        let (mut arrived, mut sum_s) = (0usize, 0.0f64);
+        for (round, seed) in [11u64, 12, 13, 14].into_iter().enumerate() {
+            let mut lg = LoadgenConfig::new(server.url(), load_scenario("tiny").unwrap());
+            lg.seed = Some(seed);
+            lg.id_prefix = format!("round{round}");
+            lg.duration = Some(Duration::from_secs(60));
+            let r = agdrp::loadgen::run(lg).await.unwrap();
+            assert_eq!(r.errors, 0, "{r:#?}");
+            assert_eq!(r.server_arrived, r.arrived, "{r:#?}");
+            arrived += r.server_arrived;
+            sum_s += r.server_mean_travel_time_s.unwrap_or(0.0) * r.server_arrived as f64;
+        }
+        assert!(
+            arrived >= 20,
+            "four rounds of tiny's fleet arrive: {arrived}"
+        );
+        let loadgen_mean = sum_s / arrived as f64;
+
+        let summary = get_json(server.http, "/api/v1/summary").await;
+        let frame = first_frame(server.http).await;
+        for (what, s) in [("summary", &summary), ("frame", &frame["summary"])] {
+            assert_eq!(s["arrived"], arrived, "{what}: {s}");
+            assert_eq!(s["trips"]["arrivals"], arrived, "{what}: {s}");
+            let mean = s["trips"]["mean_realised_travel_time_s"].as_f64().unwrap();
+            assert!(
+                close(mean, loadgen_mean),
+                "{what} {mean} vs loadgen {loadgen_mean}"
+            );
+        }
+        let records = server.cell.glance().unwrap().records;
+        assert!(
+            records < arrived,
+            "{records} records for {arrived} trips: none was reused"
+        );
+        let next_hops = server.cell.metrics().next_hops_total();
+        assert_eq!(summary["next_hops"], next_hops);
+        server.shutdown().await;
+
+        let store = Store::open(&url).await.unwrap();
+        let trips = store
+            .trips(&TripQuery {
+                page_size: 1000,
+                ..TripQuery::default()
+            })
+            .await
+            .unwrap();
+        let done: Vec<f64> = trips
+            .items
+            .iter()
+            .filter(|t| t.outcome == Some(TripOutcome::Arrived))
+            .map(|t| t.travel_time_s.expect("an arrival has a travel time"))
+            .collect();
+        assert_eq!(done.len(), arrived, "{trips:#?}");
+        let db_mean = done.iter().sum::<f64>() / done.len() as f64;
+        assert!(
+            close(db_mean, loadgen_mean),
+            "database {db_mean} vs loadgen {loadgen_mean}"
+        );
+    })
+    .await;
+}
