@@ -6,12 +6,11 @@
 //! times its slots and the gRPC layer counts its calls. The gauges that describe the cell's
 //! state — attached vehicles, mean AoI and its bound, the per-road estimates — are read from
 //! what the cell already computes (the slot's estimates, the `BsView`'s AoI) at scrape time
-//! ([`CellHandle::render_metrics`]). Every name has
+//! (`CellHandle::render_metrics`, in `server::cell::tally`). A leaf: it knows nothing of the
+//! cell. Every name has
 //! the `agdrp_` prefix and a base unit; no label carries a vehicle id (roads are bounded by the
 //! network). The list, with meanings, is in docs/API.md.
 
-use super::cell::{CellEvent, CellHandle, Observer};
-use crate::model::RoadId;
 use crate::store::TripOutcome;
 use prometheus::{
     Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
@@ -343,76 +342,10 @@ impl Metrics {
     }
 
     /// The registry's text exposition.
-    fn encode(&self) -> String {
+    pub fn encode(&self) -> String {
         let mut buf = Vec::new();
         // Encoding our own well-formed families into a Vec cannot fail.
         let _ = TextEncoder::new().encode(&self.registry.gather(), &mut buf);
         String::from_utf8(buf).unwrap_or_default()
-    }
-}
-
-impl Observer for Metrics {
-    fn observe(&self, event: &CellEvent) {
-        match event {
-            CellEvent::TripStarted(_) => self.trips_started.inc(),
-            CellEvent::ReportAccepted { .. } => self.reports_accepted.inc(),
-            CellEvent::ReportRefused { reason, .. } => self
-                .reports_refused
-                .with_label_values(&[reason.label()])
-                .inc(),
-            CellEvent::HopDecided(h) => {
-                self.decisions.with_label_values(&[h.policy.as_str()]).inc();
-                if let Some(why) = h.fallback {
-                    self.policy_fallbacks
-                        .with_label_values(&[why.label()])
-                        .inc();
-                }
-            }
-            CellEvent::TripEnded(t) => self
-                .trips_ended
-                .with_label_values(&[t.outcome.as_str()])
-                .inc(),
-            CellEvent::PolicyLoaded(_) => {}
-            CellEvent::PolicySwapped { .. } => self.policy_swaps.inc(),
-            CellEvent::SlotEnded(s) => {
-                self.grants.inc_by(u64::from(s.grants));
-                self.grants_dropped.inc_by(u64::from(s.dropped));
-                if s.grant_error {
-                    self.grant_errors.inc();
-                }
-            }
-        }
-    }
-}
-
-impl CellHandle {
-    /// Refreshes the state gauges from what the cell knows and renders every metric in the
-    /// Prometheus text format (version 0.0.4).
-    pub fn render_metrics(&self) -> String {
-        let m = self.metrics();
-        m.attached.set(self.attached() as i64);
-        let net = self.network();
-        if let (Ok(g), Ok((_, est)), Ok(road_aoi)) =
-            (self.glance(), self.slot_estimates(), self.road_aoi_slots())
-        {
-            m.mean_aoi.set(g.mean_aoi_slots);
-            m.aoi_bound
-                .set(crate::model::aoi::aoi_bound_slots(g.vehicles, self.rbs()));
-            m.rb_utilisation
-                .set(g.granted as f64 / self.rbs().max(1) as f64);
-            for (r, aoi) in road_aoi.iter().enumerate() {
-                let name = net.road_name(RoadId::from_index(r));
-                m.road_aoi.with_label_values(&[name]).set(*aoi);
-                if let (Some(ef), Some(er)) = (est.get(2 * r), est.get(2 * r + 1)) {
-                    m.road_flow
-                        .with_label_values(&[name])
-                        .set(ef.flow + er.flow);
-                    m.road_travel_time
-                        .with_label_values(&[name])
-                        .set((ef.travel_time_s + er.travel_time_s) / 2.0);
-                }
-            }
-        }
-        m.encode()
     }
 }

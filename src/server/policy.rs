@@ -285,23 +285,6 @@ fn serve(
     tracing::debug!("policy thread stopped");
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_router_name_is_a_router_and_anything_else_a_file() {
-        assert_eq!(
-            PolicySpec::parse("aoi-aware"),
-            PolicySpec::Router("aoi-aware".into())
-        );
-        assert_eq!(
-            PolicySpec::parse("policies/x.safetensors"),
-            PolicySpec::File("policies/x.safetensors".into())
-        );
-    }
-}
-
 /// Loads the policy file at `path` for the server's scenario and starts its thread. Blocking
 /// (file I/O, libtorch): call it off the async runtime.
 pub fn load_worker(
@@ -337,4 +320,21 @@ pub fn load_worker(
     };
     LearnedWorker::spawn(policy, info, cfg.worker)
         .map_err(|e| Config(format!("policy {shown}: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_router_name_is_a_router_and_anything_else_a_file() {
+        assert_eq!(
+            PolicySpec::parse("aoi-aware"),
+            PolicySpec::Router("aoi-aware".into())
+        );
+        assert_eq!(
+            PolicySpec::parse("policies/x.safetensors"),
+            PolicySpec::File("policies/x.safetensors".into())
+        );
+    }
 }

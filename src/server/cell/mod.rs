@@ -6,7 +6,8 @@
 //! and tells what it changed through the cell's one ordered stream of typed events
 //! ([`events`]): persistence, the dashboard's trip statistics and frames, the `Clock` streams
 //! and the metrics all subscribe to it, and nobody re-derives what the cell knows by polling.
-//! Read-only queries for the REST API, the dashboard and `/metrics` are in [`read`].
+//! Read-only queries for the REST API, the dashboard and `/metrics` are in [`read`]; the
+//! metrics' observer and the scrape in [`tally`]; the trip statistics' observer in [`trips`].
 
 pub mod attach;
 pub mod detach;
@@ -16,6 +17,7 @@ pub mod policy_swap;
 pub mod read;
 pub mod report;
 mod state;
+pub mod tally;
 pub mod tick;
 pub mod trips;
 

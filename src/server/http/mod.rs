@@ -3,7 +3,7 @@
 //! event stream ([`super::frames`]) and the dashboard page (`/`).
 //!
 //! `/metrics` renders the cell's private registry in the Prometheus text format
-//! ([`crate::server::CellHandle::render_metrics`]); `/healthz` answers 200 while the process runs; `/readyz`
+//! (`CellHandle::render_metrics`); `/healthz` answers 200 while the process runs; `/readyz`
 //! answers 200 only while the gRPC health is SERVING (the first slot has run and shutdown has
 //! not begun), else 503. It serves on a listener the caller bound and stops with the gRPC
 //! server ([`crate::server::run_cell`]).

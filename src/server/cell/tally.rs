@@ -1,0 +1,74 @@
+//! The cell's tally: its events counted into the Prometheus metrics (an inline observer, so
+//! each event is counted once), and the scrape, which refreshes the state gauges from what the
+//! cell already computes — the slot's estimates and the `BsView`'s AoI.
+
+use super::events::{CellEvent, Observer};
+use super::CellHandle;
+use crate::model::RoadId;
+use crate::server::metrics::Metrics;
+
+impl Observer for Metrics {
+    fn observe(&self, event: &CellEvent) {
+        match event {
+            CellEvent::TripStarted(_) => self.trips_started.inc(),
+            CellEvent::ReportAccepted { .. } => self.reports_accepted.inc(),
+            CellEvent::ReportRefused { reason, .. } => self
+                .reports_refused
+                .with_label_values(&[reason.label()])
+                .inc(),
+            CellEvent::HopDecided(h) => {
+                self.decisions.with_label_values(&[h.policy.as_str()]).inc();
+                if let Some(why) = h.fallback {
+                    self.policy_fallbacks
+                        .with_label_values(&[why.label()])
+                        .inc();
+                }
+            }
+            CellEvent::TripEnded(t) => self
+                .trips_ended
+                .with_label_values(&[t.outcome.as_str()])
+                .inc(),
+            CellEvent::PolicyLoaded(_) => {}
+            CellEvent::PolicySwapped { .. } => self.policy_swaps.inc(),
+            CellEvent::SlotEnded(s) => {
+                self.grants.inc_by(u64::from(s.grants));
+                self.grants_dropped.inc_by(u64::from(s.dropped));
+                if s.grant_error {
+                    self.grant_errors.inc();
+                }
+            }
+        }
+    }
+}
+
+impl CellHandle {
+    /// Refreshes the state gauges from what the cell knows and renders every metric in the
+    /// Prometheus text format (version 0.0.4).
+    pub fn render_metrics(&self) -> String {
+        let m = self.metrics();
+        m.attached.set(self.attached() as i64);
+        let net = self.network();
+        if let (Ok(g), Ok((_, est)), Ok(road_aoi)) =
+            (self.glance(), self.slot_estimates(), self.road_aoi_slots())
+        {
+            m.mean_aoi.set(g.mean_aoi_slots);
+            m.aoi_bound
+                .set(crate::model::aoi::aoi_bound_slots(g.vehicles, self.rbs()));
+            m.rb_utilisation
+                .set(g.granted as f64 / self.rbs().max(1) as f64);
+            for (r, aoi) in road_aoi.iter().enumerate() {
+                let name = net.road_name(RoadId::from_index(r));
+                m.road_aoi.with_label_values(&[name]).set(*aoi);
+                if let (Some(ef), Some(er)) = (est.get(2 * r), est.get(2 * r + 1)) {
+                    m.road_flow
+                        .with_label_values(&[name])
+                        .set(ef.flow + er.flow);
+                    m.road_travel_time
+                        .with_label_values(&[name])
+                        .set((ef.travel_time_s + er.travel_time_s) / 2.0);
+                }
+            }
+        }
+        m.encode()
+    }
+}
