@@ -481,7 +481,7 @@ fn the_route_critic_runs_episode_20_figures_are_reproduced_from_the_committed_fi
 
 /// The episode a committed `docs/results/congested-selection/{run}-selection.json` picks by
 /// `metric`, re-derived with the library's own rule.
-fn selected(run: &str, metric: agdrp::agent::select::SelectMetric) -> u64 {
+fn selected(run: &str, metric: agdrp::agent::spec::SelectMetric) -> u64 {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{SEL}/{run}-selection.json"));
     let text = std::fs::read_to_string(&path).expect("selection file");
     let mut s: agdrp::agent::select::Selection = serde_json::from_str(&text).expect("selection");
@@ -507,7 +507,7 @@ fn test_eval(run: &str, episode: u64) -> String {
 
 #[test]
 fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
-    use agdrp::agent::select::SelectMetric::{Return, TravelTime};
+    use agdrp::agent::spec::SelectMetric::{Return, TravelTime};
     let seeds = [1, 101, 201, 301];
     let arms = [
         ("rc", "sac-agdrp-rc-w3", [24, 24, 24, 24]),
@@ -584,7 +584,7 @@ fn the_checkpoint_selection_table_is_reproduced_from_the_committed_files() {
 
 #[test]
 fn the_runs_trained_with_the_selection_on_are_reproduced_from_the_committed_files() {
-    use agdrp::agent::select::SelectMetric::TravelTime;
+    use agdrp::agent::spec::SelectMetric::TravelTime;
     let d = SEL;
     for (run, pick) in [
         ("sac-agdrp-rc-s401", 24),
@@ -667,7 +667,7 @@ fn wall_through(metrics: &str, episode: u64) -> f64 {
 
 #[test]
 fn the_paper_time_to_quality_figures_are_reproduced_from_the_committed_files() {
-    use agdrp::agent::select::SelectMetric::{Return, TravelTime};
+    use agdrp::agent::spec::SelectMetric::{Return, TravelTime};
     let text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("{Q}/residual-selection.json")),
     )

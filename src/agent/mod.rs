@@ -8,12 +8,15 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod evaluation;
 pub mod learned;
 pub mod noise;
 pub mod policy_file;
 pub mod replay;
 pub mod run_dir;
 pub mod select;
+pub mod session;
+pub mod spec;
 pub mod torch;
 pub mod train;
 

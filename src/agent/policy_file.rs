@@ -9,7 +9,7 @@
 
 use super::checkpoint::{read_arrays, write_arrays, CheckpointError};
 use super::config::Algo;
-use super::train::{EncodingKind, Objective};
+use super::spec::{EncodingKind, Objective};
 use super::NamedArray;
 use crate::model::Network;
 use crate::policy::encoding::RbDecoding;

@@ -12,13 +12,15 @@
 //! DIR/selection.json, best.safetensors  with `--select-seeds`: see [`super::select`]
 //! ```
 //! `--resume DIR` restores the checkpoint and continues exactly as an uninterrupted run would.
+//! Only the directory's reading and writing is here; the loop that trains into it is
+//! [`super::session`].
 
 use super::checkpoint::{read_arrays, write_arrays, write_atomic, CheckpointError};
 use super::noise::NoiseProcess;
 use super::policy_file::{ActorKind, PolicyFile, PolicyMeta, POLICY_FORMAT, POLICY_VERSION};
 use super::replay::ReplayBuffer;
-use super::select::{self, CheckpointEval};
-use super::train::{EpisodeLog, TrainConfig, Trainer};
+use super::spec::{EpisodeLog, TrainConfig};
+use super::train::Trainer;
 use super::Algo;
 use crate::model::rng::Rng;
 use serde::{Deserialize, Serialize};
@@ -261,10 +263,7 @@ pub fn save(dir: &Path, t: &Trainer) -> Result<(), RunDirError> {
     let _ = std::fs::remove_dir_all(&old);
     let pf = policy_file(t);
     pf.save(&dir.join("policy.safetensors"))?;
-    pf.save(
-        &dir.join("policies")
-            .join(format!("ep-{:06}.safetensors", t.episode)),
-    )?;
+    pf.save(&dir.join(policy_rel(t.episode)))?;
     Ok(())
 }
 
@@ -295,6 +294,24 @@ fn truncate_metrics(dir: &Path, keep: u64) -> Result<(), RunDirError> {
     Ok(())
 }
 
+fn read_trainer_state(path: &Path) -> Result<TrainerState, RunDirError> {
+    let text = std::fs::read_to_string(path).map_err(io(path))?;
+    serde_json::from_str(&text).map_err(|e| RunDirError::Invalid {
+        path: path.into(),
+        reason: e.to_string(),
+    })
+}
+
+/// The episode counter of the run's latest checkpoint, `None` when it has none (a
+/// `trainer.json` that does not parse is an error naming the file and the field).
+pub fn checkpoint_episode(dir: &Path) -> Result<Option<u64>, RunDirError> {
+    let path = dir.join("checkpoint").join("trainer.json");
+    if !path.exists() {
+        return Ok(None);
+    }
+    read_trainer_state(&path).map(|s| Some(s.episode))
+}
+
 /// Restores the checkpoint in `dir` into a trainer built from the same config, and drops the
 /// `metrics.csv` rows of episodes after it.
 pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
@@ -320,12 +337,7 @@ pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
         });
     }
     t.replay = replay;
-    let sp = ck.join("trainer.json");
-    let text = std::fs::read_to_string(&sp).map_err(io(&sp))?;
-    let s: TrainerState = serde_json::from_str(&text).map_err(|e| RunDirError::Invalid {
-        path: sp.clone(),
-        reason: e.to_string(),
-    })?;
+    let s = read_trainer_state(&ck.join("trainer.json"))?;
     t.episode = s.episode;
     t.env_steps = s.env_steps;
     t.updates = s.updates;
@@ -334,80 +346,30 @@ pub fn restore(dir: &Path, t: &mut Trainer) -> Result<(), RunDirError> {
     truncate_metrics(dir, t.episode)
 }
 
-/// How a [`train`] call ended.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum TrainOutcome {
-    Finished,
-    /// Stopped by the flag; a checkpoint was saved (the interrupted episode re-runs on resume).
-    Interrupted,
+/// `policies/ep-NNNNNN.safetensors`: the checkpoint file of `episode`.
+pub fn policy_rel(episode: u64) -> String {
+    format!("policies/ep-{episode:06}.safetensors")
 }
 
-/// What [`train`] reports as it goes.
-pub enum TrainEvent<'a> {
-    /// An episode ended.
-    Episode(&'a EpisodeLog),
-    /// A checkpoint was evaluated on the selection seeds (`true`: it is now the best).
-    Selected(&'a CheckpointEval, bool),
-}
-
-/// The checkpoints on `t`'s schedule (every `checkpoint_every` episodes, and the last) among
-/// the files in `DIR/policies/`, up to the trainer's episode: the candidates of the selection.
-fn scheduled_checkpoints(dir: &Path, t: &Trainer) -> Result<Vec<u64>, RunDirError> {
-    let cfg = &t.cfg;
-    Ok(select::checkpoint_episodes(dir)?
-        .into_iter()
-        .filter(|&e| e <= t.episode && (e % cfg.checkpoint_every == 0 || e == cfg.episodes))
-        .collect())
-}
-
-/// Evaluates the scheduled checkpoints not yet evaluated (none without `cfg.select`); false
-/// when `stop` interrupted it.
-fn select_checkpoints(
-    dir: &Path,
-    t: &Trainer,
-    device: tch::Device,
-    stop: &std::sync::atomic::AtomicBool,
-    on_event: &mut impl FnMut(TrainEvent<'_>),
-) -> Result<bool, RunDirError> {
-    let Some(sel) = &t.cfg.select else {
-        return Ok(true);
-    };
-    let episodes = scheduled_checkpoints(dir, t)?;
-    let done = select::update(dir, &t.cfg, sel, &episodes, device, stop, |e, best| {
-        on_event(TrainEvent::Selected(e, best))
+/// The episodes of the checkpoint files in `DIR/policies/`, ascending.
+pub fn checkpoint_episodes(dir: &Path) -> Result<Vec<u64>, RunDirError> {
+    let p = dir.join("policies");
+    let rd = std::fs::read_dir(&p).map_err(|error| RunDirError::Io {
+        path: p.clone(),
+        error,
     })?;
-    Ok(done.is_some())
-}
-
-/// Runs episodes until `t.cfg.episodes`, appending metrics and checkpointing every
-/// `checkpoint_every` episodes and at the end. With `t.cfg.select`, each checkpoint's policy
-/// is then evaluated on the selection seeds on `device` ([`select`]); a resumed run first
-/// evaluates a checkpoint whose evaluation an interruption cut short.
-pub fn train(
-    dir: &Path,
-    t: &mut Trainer,
-    stop: &std::sync::atomic::AtomicBool,
-    device: tch::Device,
-    mut on_event: impl FnMut(TrainEvent<'_>),
-) -> Result<TrainOutcome, RunDirError> {
-    if !select_checkpoints(dir, t, device, stop, &mut on_event)? {
-        return Ok(TrainOutcome::Interrupted);
-    }
-    while t.episode < t.cfg.episodes {
-        let Some(log) = t.run_episode(stop) else {
-            save(dir, t)?;
-            return Ok(TrainOutcome::Interrupted);
-        };
-        append_metrics(dir, &log)?;
-        on_event(TrainEvent::Episode(&log));
-        if t.episode % t.cfg.checkpoint_every == 0 || t.episode == t.cfg.episodes {
-            save(dir, t)?;
-            if !select_checkpoints(dir, t, device, stop, &mut on_event)? {
-                return Ok(TrainOutcome::Interrupted);
-            }
-        }
-    }
-    Ok(TrainOutcome::Finished)
+    let mut out: Vec<u64> = rd
+        .filter_map(|e| e.ok())
+        .filter_map(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.strip_prefix("ep-")?
+                .strip_suffix(".safetensors")?
+                .parse()
+                .ok()
+        })
+        .collect();
+    out.sort_unstable();
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -16,34 +16,18 @@
 //! without.
 
 use super::checkpoint::write_atomic;
+use super::evaluation::{nan_as_null, Evaluation};
 use super::learned::LearnedPolicy;
 use super::policy_file::PolicyFile;
-use super::run_dir::RunDirError;
-use super::train::TrainConfig;
-use crate::sim::runner::mean_ci95;
+use super::run_dir::{policy_rel, RunDirError};
+use super::spec::{SelectConfig, SelectMetric, TrainConfig};
+use crate::policy::Policy;
 use crate::sim::{run_episode, seeds::seeds_spec, Environment};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// What "best" means.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum SelectMetric {
-    /// The highest mean episode return under the run's objective (SB3's choice).
-    Return,
-    /// The lowest mean vehicle travel time.
-    TravelTime,
-}
-
 impl SelectMetric {
-    pub fn name(self) -> &'static str {
-        match self {
-            SelectMetric::Return => "return",
-            SelectMetric::TravelTime => "travel-time",
-        }
-    }
-
     /// The figure of `e` this metric reads (the mean return, or the vehicle travel time in s).
     pub fn value(self, e: &CheckpointEval) -> f64 {
         match self {
@@ -66,65 +50,6 @@ impl SelectMetric {
     }
 }
 
-/// A run's checkpoint selection (`TrainConfig::select`; `--select-seeds`, `--select-metric`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SelectConfig {
-    pub seeds: Vec<u64>,
-    pub metric: SelectMetric,
-}
-
-impl SelectConfig {
-    /// Refuses an empty seed list and seeds the run trains on (seed, or seed + episode with
-    /// `vary_seed`): a selection on training fleets would favour the checkpoint that fits
-    /// them, not the one that generalises.
-    pub fn validate(&self, run: &TrainConfig) -> Result<(), String> {
-        let last = if run.vary_seed {
-            run.agent
-                .seed
-                .saturating_add(run.episodes.saturating_sub(1))
-        } else {
-            run.agent.seed
-        };
-        self.check_held_out(run.agent.seed, last)
-    }
-
-    fn check_held_out(&self, first: u64, last: u64) -> Result<(), String> {
-        if self.seeds.is_empty() {
-            return Err("selection seeds: none given".into());
-        }
-        if let Some(s) = self.seeds.iter().find(|s| (first..=last).contains(*s)) {
-            let trains = if first == last {
-                format!("seed {first}")
-            } else {
-                format!("seeds {first}..{last}")
-            };
-            return Err(format!(
-                "selection seed {s} is a training seed (the run trains on {trains}); choose held-out seeds"
-            ));
-        }
-        Ok(())
-    }
-}
-
-/// Figures that may be NaN (a travel time with no arrival, a CI95 over one seed) are written
-/// as JSON `null` (as is any other non-finite value) and read back as NaN.
-mod nan_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
-        if x.is_finite() {
-            s.serialize_f64(*x)
-        } else {
-            s.serialize_none()
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-    }
-}
-
 /// One checkpoint's evaluation on the selection seeds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -144,6 +69,24 @@ pub struct CheckpointEval {
     #[serde(with = "nan_as_null")]
     pub mean_return_ci95: f64,
     pub wall_s: f64,
+}
+
+impl CheckpointEval {
+    /// The figures of `e`, the evaluation of the checkpoint of `episode` (the return is the
+    /// mean total reward per episode, with its CI over the seeds).
+    pub fn of(episode: u64, e: &Evaluation) -> Self {
+        let ret = e.ci95_of(|r| r.metrics.total_reward);
+        CheckpointEval {
+            episode,
+            arrival_rate: e.arrival_rate,
+            mean_vehicle_travel_time_s: e.mean_vehicle_travel_time_s,
+            mean_vehicle_travel_time_s_ci95: e.mean_vehicle_travel_time_s_ci95,
+            mean_aoi_slots: e.mean_aoi_slots,
+            mean_return: ret.0,
+            mean_return_ci95: ret.1,
+            wall_s: e.wall_s,
+        }
+    }
 }
 
 /// The selected checkpoint.
@@ -186,32 +129,6 @@ impl Selection {
             .iter()
             .min_by(|a, b| key(a).partial_cmp(&key(b)).expect("no NaN in the key"))
     }
-}
-
-/// `policies/ep-NNNNNN.safetensors`: the checkpoint file of `episode`.
-pub fn policy_rel(episode: u64) -> String {
-    format!("policies/ep-{episode:06}.safetensors")
-}
-
-/// The episodes of the checkpoint files in `DIR/policies/`, ascending.
-pub fn checkpoint_episodes(dir: &Path) -> Result<Vec<u64>, RunDirError> {
-    let p = dir.join("policies");
-    let rd = std::fs::read_dir(&p).map_err(|error| RunDirError::Io {
-        path: p.clone(),
-        error,
-    })?;
-    let mut out: Vec<u64> = rd
-        .filter_map(|e| e.ok())
-        .filter_map(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.strip_prefix("ep-")?
-                .strip_suffix(".safetensors")?
-                .parse()
-                .ok()
-        })
-        .collect();
-    out.sort_unstable();
-    Ok(out)
 }
 
 fn invalid(path: PathBuf, reason: String) -> RunDirError {
@@ -263,20 +180,8 @@ pub fn evaluate_file(
         }
         runs.push(run_episode(&mut env, &mut policy, s).map_err(|e| failed(e.to_string()))?);
     }
-    let col =
-        |f: fn(&crate::sim::RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
-    let tt = col(|r| r.metrics.mean_vehicle_travel_time_s);
-    let ret = col(|r| r.metrics.total_reward);
-    Ok(Some(CheckpointEval {
-        episode: file.meta.episodes,
-        arrival_rate: col(|r| r.metrics.arrival_rate).0,
-        mean_vehicle_travel_time_s: tt.0,
-        mean_vehicle_travel_time_s_ci95: tt.1,
-        mean_aoi_slots: col(|r| r.metrics.mean_aoi_slots).0,
-        mean_return: ret.0,
-        mean_return_ci95: ret.1,
-        wall_s: runs.iter().map(|r| r.wall_s).sum(),
-    }))
+    let e = Evaluation::from_runs(&scenario, policy.name(), seeds, None, runs);
+    Ok(Some(CheckpointEval::of(file.meta.episodes, &e)))
 }
 
 /// Brings `DIR/selection.json` and `DIR/best.safetensors` up to date: evaluates each of
@@ -447,19 +352,5 @@ mod tests {
         let e = &back.evaluations[0];
         assert!(e.mean_vehicle_travel_time_s.is_nan());
         assert_eq!((e.episode, e.mean_return), (1, -5.0));
-    }
-
-    #[test]
-    fn selection_seeds_that_are_training_seeds_are_refused() {
-        let sel = |seeds: Vec<u64>| SelectConfig {
-            seeds,
-            metric: SelectMetric::Return,
-        };
-        assert!(sel(vec![]).check_held_out(1, 1).is_err());
-        let e = sel(vec![50, 7]).check_held_out(1, 24).unwrap_err();
-        assert!(e.contains("seed 7") && e.contains("seeds 1..24"), "{e}");
-        let e = sel(vec![3]).check_held_out(3, 3).unwrap_err();
-        assert!(e.contains("trains on seed 3)"), "{e}");
-        assert!(sel(vec![25, 5001]).check_held_out(1, 24).is_ok());
     }
 }

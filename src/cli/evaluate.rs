@@ -1,18 +1,17 @@
 //! `agdrp evaluate`: a policy (file, TorchScript, or analytic `router+scheduler`) over seeds.
 
 use super::load_scenario;
+use crate::agent::evaluation::{AuditFigures, Evaluation, RouteAuditSummary, SeedAudit};
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
 use crate::policy::audit::{AuditCounts, AuditHandle, RouteAudit};
 use crate::policy::route_guard::RouteGuard;
 use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
-use crate::sim::runner::mean_ci95;
-use crate::sim::{run_episode, Environment, RunSummary, Scenario};
+use crate::sim::{run_episode, Environment, Scenario};
 use anyhow::{bail, Context};
 use clap::builder::PossibleValuesParser;
 use clap::Args;
-use serde::Serialize;
 use std::path::Path;
 
 #[derive(Debug, Args)]
@@ -100,42 +99,15 @@ pub fn load_policy(
     Ok((Box::new(p), note))
 }
 
-#[derive(Serialize)]
-struct Evaluation {
-    scenario: String,
-    policy: String,
-    seeds: Vec<u64>,
-    note: Option<String>,
-    vehicles: usize,
-    arrived: f64,
-    arrival_rate: f64,
-    steps: f64,
-    slot_ms: f64,
-    mean_aoi_slots: f64,
-    mean_aoi_slots_ci95: f64,
-    mean_aoi_ms: f64,
-    aoi_bound_slots: f64,
-    mean_road_travel_time_s: f64,
-    mean_road_travel_time_s_ci95: f64,
-    mean_vehicle_travel_time_s: f64,
-    mean_vehicle_travel_time_s_ci95: f64,
-    total_reward: f64,
-    mean_reward: f64,
-    mean_reward_ci95: f64,
-    wall_s: f64,
-    steps_per_s: f64,
-    per_seed: Vec<RunSummary>,
-}
-
 /// Runs `policy` on every seed and averages. With `audit` (the handle of a [`RouteAudit`]
-/// around `policy`), the output gains `route_audit`: its counts over all seeds, and per seed.
+/// around `policy`), the summary gains `route_audit`: its counts over all seeds, and per seed.
 pub fn evaluate(
     env: &mut Environment,
     policy: &mut dyn Policy,
     seeds: &[u64],
     note: Option<String>,
     audit: Option<&AuditHandle>,
-) -> anyhow::Result<serde_json::Value> {
+) -> anyhow::Result<Evaluation> {
     let mut runs = Vec::new();
     let (mut total, mut audits) = (AuditCounts::default(), Vec::new());
     for &s in seeds {
@@ -143,56 +115,21 @@ pub fn evaluate(
         if let Some(h) = audit {
             let c = h.take();
             total.add(&c);
-            let mut r = c.report();
-            r["seed"] = s.into();
-            audits.push(r);
+            audits.push(SeedAudit {
+                seed: s,
+                figures: AuditFigures::of(&c)?,
+            });
         }
     }
-    let col = |f: fn(&RunSummary) -> f64| mean_ci95(&runs.iter().map(f).collect::<Vec<_>>());
-    let sc = env.scenario();
-    let aoi = col(|r| r.metrics.mean_aoi_slots);
-    let road = col(|r| r.metrics.mean_road_travel_time_s);
-    let veh = col(|r| r.metrics.mean_vehicle_travel_time_s);
-    let rew = col(|r| r.metrics.mean_reward);
-    let wall: f64 = runs.iter().map(|r| r.wall_s).sum();
-    let steps: f64 = runs.iter().map(|r| r.metrics.steps as f64).sum();
-    let e = Evaluation {
-        scenario: sc.name.clone(),
-        policy: policy.name(),
-        seeds: seeds.to_vec(),
-        note,
-        vehicles: sc.fleet.vehicles,
-        arrived: col(|r| r.metrics.arrived as f64).0,
-        arrival_rate: col(|r| r.metrics.arrival_rate).0,
-        steps: steps / runs.len() as f64,
-        slot_ms: sc.slot_ms,
-        mean_aoi_slots: aoi.0,
-        mean_aoi_slots_ci95: aoi.1,
-        mean_aoi_ms: aoi.0 * sc.slot_ms,
-        aoi_bound_slots: sc.aoi_bound_slots(),
-        mean_road_travel_time_s: road.0,
-        mean_road_travel_time_s_ci95: road.1,
-        mean_vehicle_travel_time_s: veh.0,
-        mean_vehicle_travel_time_s_ci95: veh.1,
-        total_reward: col(|r| r.metrics.total_reward).0,
-        mean_reward: rew.0,
-        mean_reward_ci95: rew.1,
-        wall_s: wall,
-        steps_per_s: if wall > 0.0 {
-            steps / wall
-        } else {
-            f64::INFINITY
-        },
-        per_seed: runs,
-    };
-    let mut v = serde_json::to_value(e)?;
+    let mut e = Evaluation::from_runs(env.scenario(), policy.name(), seeds, note, runs);
     if let Some(h) = audit {
-        let mut a = total.report();
-        a["reference"] = h.reference.into();
-        a["per_seed"] = audits.into();
-        v["route_audit"] = a;
+        e.route_audit = Some(RouteAuditSummary {
+            reference: h.reference.to_string(),
+            figures: AuditFigures::of(&total)?,
+            per_seed: audits,
+        });
     }
-    Ok(v)
+    Ok(e)
 }
 
 pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
@@ -238,46 +175,40 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
         audit.as_ref(),
     )?;
     if args.json {
-        println!("{v}");
+        println!("{}", v.to_json());
     } else {
-        let f = |k: &str| v[k].as_f64().unwrap_or(f64::NAN);
         println!(
             "policy {}  scenario {}  {} seeds",
-            v["policy"].as_str().unwrap_or(""),
+            v.policy,
             scenario.name,
             args.seeds.0.len()
         );
         println!(
             "  mean AoI            {:>9.3} ± {:.3} slots   (bound {:.3})",
-            f("mean_aoi_slots"),
-            f("mean_aoi_slots_ci95"),
-            f("aoi_bound_slots")
+            v.mean_aoi_slots, v.mean_aoi_slots_ci95, v.aoi_bound_slots
         );
         println!(
             "  road travel time    {:>9.2} ± {:.2} s",
-            f("mean_road_travel_time_s"),
-            f("mean_road_travel_time_s_ci95")
+            v.mean_road_travel_time_s, v.mean_road_travel_time_s_ci95
         );
         println!(
             "  vehicle travel time {:>9.2} ± {:.2} s",
-            f("mean_vehicle_travel_time_s"),
-            f("mean_vehicle_travel_time_s_ci95")
+            v.mean_vehicle_travel_time_s, v.mean_vehicle_travel_time_s_ci95
         );
-        println!("  arrived             {:>9.1}%", 100.0 * f("arrival_rate"));
+        println!("  arrived             {:>9.1}%", 100.0 * v.arrival_rate);
         println!(
             "  reward              {:>9.4} ± {:.4} per step",
-            f("mean_reward"),
-            f("mean_reward_ci95")
+            v.mean_reward, v.mean_reward_ci95
         );
-        if let Some(a) = v.get("route_audit") {
-            let g = |k: &str| a[k].as_f64().unwrap_or(f64::NAN);
+        if let Some(a) = &v.route_audit {
+            let g = &a.figures;
             println!(
                 "  off Dijkstra on T̂   {:>9.1}% of {} hops; of those {:.1}% truly cheaper, {:.1}% dearer, mean true cost {:+.1}%",
-                100.0 * g("deviation_rate"),
-                a["decisions"],
-                100.0 * g("truly_cheaper_share"),
-                100.0 * g("truly_dearer_share"),
-                100.0 * (g("mean_true_log_ratio").exp() - 1.0)
+                100.0 * g.deviation_rate,
+                g.decisions,
+                100.0 * g.truly_cheaper_share,
+                100.0 * g.truly_dearer_share,
+                100.0 * (g.mean_true_log_ratio.exp() - 1.0)
             );
         }
     }

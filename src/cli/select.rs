@@ -2,7 +2,8 @@
 //! `--select-seeds` or to select on other seeds or by another metric (`agent::select`).
 
 use crate::agent::run_dir;
-use crate::agent::select::{self, SelectConfig, SelectMetric};
+use crate::agent::select;
+use crate::agent::spec::{SelectConfig, SelectMetric};
 use crate::agent::torch::parse_device;
 use crate::sim::{parse_seeds, Seeds};
 use anyhow::Context;
@@ -44,7 +45,7 @@ pub fn run(args: SelectArgs) -> anyhow::Result<()> {
     sel.validate(&cfg)
         .map_err(|e| anyhow::anyhow!("--seeds {}: {e}", args.seeds))?;
     let device = parse_device(&args.device)?;
-    let episodes = select::checkpoint_episodes(dir)?;
+    let episodes = run_dir::checkpoint_episodes(dir)?;
     if episodes.is_empty() {
         anyhow::bail!("{}: no checkpoint policies in policies/", dir.display());
     }

@@ -3,10 +3,11 @@
 use super::load_scenario;
 use crate::agent::config::{ActionMask, ActionPrior, RouteCritic};
 use crate::agent::policy_file::scenario_sha256;
-use crate::agent::run_dir::TrainEvent;
-use crate::agent::select::{CheckpointEval, SelectConfig, SelectMetric};
+use crate::agent::select::CheckpointEval;
+use crate::agent::session::{self, TrainEvent, TrainOutcome};
+use crate::agent::spec::{EncodingKind, Objective, SelectConfig, SelectMetric, TrainConfig};
 use crate::agent::torch::{build_agent, parse_device};
-use crate::agent::train::{EncodingKind, Objective, TrainConfig, Trainer};
+use crate::agent::train::Trainer;
 use crate::agent::{run_dir, AgentConfig, Algo};
 use crate::policy::encoding::RbDecoding;
 use crate::policy::potential::ProgressPotential;
@@ -397,7 +398,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         .expect("template"),
     );
     bar.set_position(t.episode);
-    let outcome = run_dir::train(&dir, &mut t, &stop, device, |event| {
+    let outcome = session::train(&dir, &mut t, &stop, device, |event| {
         let log = match event {
             TrainEvent::Episode(log) => log,
             TrainEvent::Selected(e, best) => {
@@ -424,7 +425,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
         bar.set_message(msg);
         bar.set_position(log.episode);
     })?;
-    if outcome == run_dir::TrainOutcome::Interrupted {
+    if outcome == TrainOutcome::Interrupted {
         bar.abandon_with_message("interrupted");
         eprintln!(
             "checkpoint saved in {}; continue with --resume {}",

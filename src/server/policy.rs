@@ -15,7 +15,7 @@
 //! exits once the last clone is gone and its queue is drained. No request is dropped.
 
 use crate::agent::learned::LearnedPolicy;
-use crate::agent::train::EncodingKind;
+use crate::agent::spec::EncodingKind;
 use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::policy::route_decoding::RouteDecoding;
 use crate::policy::route_guard::RouteGuard;

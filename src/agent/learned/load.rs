@@ -1,0 +1,204 @@
+//! Building a [`LearnedPolicy`]: from a policy file (its actor rebuilt for libtorch and, on
+//! CPU, in plain Rust) or from a TorchScript module checked against the per-vehicle contract.
+
+use super::{encoder_for, LearnedPolicy, LoadError, Net};
+use crate::agent::policy_file::{scenario_sha256, ActorKind, PolicyFile};
+use crate::agent::spec::EncodingKind;
+use crate::agent::torch::nets::{DeterministicActor, GaussianActor};
+use crate::model::rng::Rng;
+use crate::model::Network;
+use crate::policy::encoding::{
+    Encoder, PerVehicleDecoding, RbDecoding, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
+};
+use crate::policy::route_decoding::RouteDecoding;
+use crate::sim::Scenario;
+use agdrp_mlp::NativeActor;
+use std::path::Path;
+use tch::{nn, CModule, Device, Kind, Tensor};
+
+impl LearnedPolicy {
+    /// Loads a policy file (`.safetensors`) or TorchScript module (`.pt`) to act in `scenario`.
+    pub fn load(
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
+        if path.extension().is_some_and(|e| e == "pt") {
+            return Self::load_script(path, scenario, net, device);
+        }
+        let file = PolicyFile::load(path)?;
+        let sha = scenario_sha256(scenario);
+        let note = file.fits(path, scenario, &sha, net)?;
+        let mut p = Self::from_file(&file, path, scenario, net, device)?;
+        p.note = note;
+        Ok(p)
+    }
+
+    /// A policy from a policy file already in memory (`path` names it in errors): what a
+    /// training run's checkpoint selection evaluates without a round trip through the disk.
+    /// Checks the actor's shapes, not whether it was trained on `scenario` (`note` is `None`).
+    pub fn from_file(
+        file: &PolicyFile,
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
+        let m = &file.meta;
+        let (od, ad) = match m.encoding {
+            EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
+            EncodingKind::Central => (
+                Encoder::central_obs_dim(scenario.fleet.vehicles, net),
+                Encoder::central_act_dim(scenario.fleet.vehicles, scenario.radio.rbs),
+            ),
+        };
+        let bad = |reason: String| LoadError::Weights {
+            path: path.display().to_string(),
+            reason,
+        };
+        if (m.obs_dim, m.act_dim) != (od, ad) {
+            return Err(bad(format!(
+                "declares obs/act dims {}/{}, the {} encoding needs {od}/{ad}",
+                m.obs_dim,
+                m.act_dim,
+                m.encoding.name()
+            )));
+        }
+        let vs = nn::VarStore::new(device);
+        let mut rng = Rng::new(0, 0);
+        let netw = match m.actor {
+            ActorKind::Deterministic => Net::Det(DeterministicActor::new(
+                &vs.root(),
+                od,
+                &m.hidden,
+                ad,
+                None,
+                &mut rng,
+            )),
+            ActorKind::SquashedGaussian => {
+                Net::Gauss(GaussianActor::new(&vs.root(), od, &m.hidden, ad, &mut rng))
+            }
+        };
+        let vars = vs.variables();
+        if vars.len() != file.arrays.len() {
+            return Err(bad(format!(
+                "has {} actor tensors, a {:?} actor with hidden {:?} has {}",
+                file.arrays.len(),
+                m.actor,
+                m.hidden,
+                vars.len()
+            )));
+        }
+        tch::no_grad(|| -> Result<(), LoadError> {
+            for a in &file.arrays {
+                let name = a.name.strip_prefix("actor.").unwrap_or(&a.name);
+                let mut var = vars
+                    .get(name)
+                    .ok_or_else(|| bad(format!("unexpected tensor {:?}", a.name)))?
+                    .shallow_clone();
+                let want: Vec<usize> = var.size().iter().map(|&d| d as usize).collect();
+                if want != a.shape {
+                    return Err(bad(format!(
+                        "tensor {:?} has shape {:?}, expected {want:?}",
+                        a.name, a.shape
+                    )));
+                }
+                let src = Tensor::from_slice(&a.data)
+                    .view(var.size().as_slice())
+                    .to_device(device);
+                var.copy_(&src);
+            }
+            Ok(())
+        })?;
+        let name = format!("{}-{}-{}", m.algo, m.objective.name(), m.encoding.name());
+        let native = match device {
+            Device::Cpu => Some(native_actor(file).map_err(bad)?),
+            _ => None,
+        };
+        Ok(LearnedPolicy {
+            name,
+            encoding: m.encoding,
+            obs_dim: od,
+            net: netw,
+            native,
+            _vs: Some(vs),
+            device,
+            encoder: encoder_for(scenario, net),
+            decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding)
+                .with_route_guard(m.route_guard),
+            meta: Some(file.meta.clone()),
+            note: None,
+        })
+    }
+
+    fn load_script(
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
+        let p = path.display().to_string();
+        let mut m = CModule::load_on_device(path, device).map_err(|e| LoadError::Script {
+            path: p.clone(),
+            error: e.to_string(),
+        })?;
+        m.set_eval();
+        let probe = Tensor::zeros([2, PER_VEHICLE_OBS_DIM as i64], (Kind::Float, device));
+        let out = tch::no_grad(|| m.forward_ts(&[probe])).map_err(|e| LoadError::Contract {
+            path: p.clone(),
+            reason: e.to_string(),
+        })?;
+        if out.size() != [2, PER_VEHICLE_ACT_DIM as i64] {
+            return Err(LoadError::Contract {
+                path: p,
+                reason: format!("a [2, {PER_VEHICLE_OBS_DIM}] input gave {:?}", out.size()),
+            });
+        }
+        Ok(LearnedPolicy {
+            name: format!(
+                "torchscript:{}",
+                path.file_name()
+                    .map(|f| f.to_string_lossy())
+                    .unwrap_or_default()
+            ),
+            encoding: EncodingKind::PerVehicle,
+            obs_dim: PER_VEHICLE_OBS_DIM,
+            net: Net::Script(m),
+            native: None,
+            _vs: None,
+            device,
+            encoder: encoder_for(scenario, net),
+            decoding: PerVehicleDecoding::new(RbDecoding::Priority, RouteDecoding::Argmax),
+            meta: None,
+            note: None,
+        })
+    }
+}
+
+/// The file's actor as a [`NativeActor`]: its linear layers in forward order (DDPG `l0…lk`;
+/// SAC `trunk.l0…` then `mean`, the log σ head being unused by the deterministic action).
+fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
+    let m = &file.meta;
+    let hidden = m.hidden.len();
+    let names: Vec<String> = match m.actor {
+        ActorKind::Deterministic => (0..=hidden).map(|i| format!("l{i}")).collect(),
+        ActorKind::SquashedGaussian => (0..hidden)
+            .map(|i| format!("trunk.l{i}"))
+            .chain(["mean".to_owned()])
+            .collect(),
+    };
+    let array = |name: String| {
+        file.arrays
+            .iter()
+            .find(|a| a.name.strip_prefix("actor.").unwrap_or(&a.name) == name)
+            .ok_or_else(|| format!("no tensor {name:?}"))
+    };
+    let mut layers = Vec::with_capacity(names.len());
+    for n in names {
+        let w = array(format!("{n}.weight"))?;
+        let b = array(format!("{n}.bias"))?;
+        layers.push((w.shape.as_slice(), w.data.as_slice(), b.data.as_slice()));
+    }
+    NativeActor::new(&layers)
+}
