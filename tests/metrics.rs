@@ -10,59 +10,16 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::report_request::Position;
 use agdrp::server::CellHandle;
+use common::http::get;
 use common::server::{next_grant, now_ms, within, Server};
-use std::net::SocketAddr;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::Duration;
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tonic::Code;
 
 impl Server {
     async fn start() -> Server {
         Server::start_with(common::server::tiny()).await
     }
-
-    /// Waits (bounded) until `/readyz` answers 200.
-    async fn ready(&self) {
-        within(async {
-            loop {
-                if get(self.http, "/readyz").await.0 == 200 {
-                    return;
-                }
-                tokio::time::sleep(Duration::from_millis(5)).await;
-            }
-        })
-        .await
-    }
-}
-
-/// One HTTP/1.1 GET over a fresh connection: (status, content type, body).
-async fn get(addr: SocketAddr, path: &str) -> (u16, String, String) {
-    within(async {
-        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-        let req = format!("GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n");
-        s.write_all(req.as_bytes()).await.unwrap();
-        let mut raw = Vec::new();
-        s.read_to_end(&mut raw).await.unwrap();
-        let text = String::from_utf8(raw).expect("UTF-8 response");
-        let (head, body) = text.split_once("\r\n\r\n").expect("a complete response");
-        let status = head
-            .split(' ')
-            .nth(1)
-            .and_then(|c| c.parse().ok())
-            .expect("a status line");
-        let content_type = head
-            .lines()
-            .find_map(|l| {
-                let (k, v) = l.split_once(':')?;
-                k.eq_ignore_ascii_case("content-type")
-                    .then(|| v.trim().to_owned())
-            })
-            .unwrap_or_default();
-        (status, content_type, body.to_owned())
-    })
-    .await
 }
 
 /// The value of the sample `series` (name plus labels exactly as exposed) in a scrape.
@@ -136,20 +93,21 @@ async fn scrape_after_traffic() -> (Server, String) {
         .await
         .unwrap_err();
     assert_eq!(refused.code(), Code::FailedPrecondition, "{refused:?}");
-    let (status, content_type, body) = get(server.http, "/metrics").await;
-    assert_eq!(status, 200, "{body}");
+    let r = get(server.http, "/metrics").await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    let content_type = r.header("content-type").unwrap_or_default();
     assert!(content_type.starts_with("text/plain"), "{content_type}");
     drop(stream);
-    (server, body)
+    (server, r.body)
 }
 
 #[tokio::test]
 async fn healthz_and_readyz_follow_the_process_and_the_grpc_health() {
     let server = Server::start().await;
-    let (status, _, body) = get(server.http, "/healthz").await;
-    assert_eq!(status, 200, "{body}");
+    let r = get(server.http, "/healthz").await;
+    assert_eq!(r.status, 200, "{}", r.body);
     server.ready().await;
-    assert_eq!(get(server.http, "/nope").await.0, 404);
+    assert_eq!(get(server.http, "/nope").await.status, 404);
     let http = server.http;
     server.shutdown().await;
     assert!(
@@ -163,8 +121,8 @@ async fn healthz_and_readyz_follow_the_process_and_the_grpc_health() {
     let l = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = l.local_addr().unwrap();
     let task = tokio::spawn(async move { axum::serve(l, app).await });
-    assert_eq!(get(addr, "/readyz").await.0, 503);
-    assert_eq!(get(addr, "/healthz").await.0, 200);
+    assert_eq!(get(addr, "/readyz").await.status, 503);
+    assert_eq!(get(addr, "/healthz").await.status, 200);
     task.abort();
 }
 

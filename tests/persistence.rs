@@ -10,6 +10,7 @@ use agdrp::loadgen::LoadgenConfig;
 use agdrp::server::{Listeners, ServerConfig};
 use agdrp::store::{DecisionQuery, Store, TripOutcome, TripQuery};
 use common::db::{on_postgres, on_sqlite};
+use common::http::get_json;
 use common::server::Server;
 use std::time::Duration;
 
@@ -33,18 +34,6 @@ async fn start(cfg: ServerConfig) -> Server {
         tokio::time::sleep(Duration::from_millis(25)).await;
     }
     server
-}
-
-async fn get_json(addr: std::net::SocketAddr, path: &str) -> serde_json::Value {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let req = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await.unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let text = String::from_utf8(buf).unwrap();
-    let body = text.split_once("\r\n\r\n").unwrap().1;
-    serde_json::from_str(body).unwrap_or_else(|e| panic!("{path}: {e}: {text}"))
 }
 
 async fn a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_keeps_them(url: String) {

@@ -2,6 +2,8 @@
 #![allow(dead_code)]
 
 pub mod db;
+pub mod http;
+pub mod rest;
 pub mod server;
 
 /// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of

@@ -71,6 +71,16 @@ impl Server {
         }
     }
 
+    /// Waits (bounded) until `/readyz` answers 200.
+    pub async fn ready(&self) {
+        within(async {
+            while super::http::get(self.http, "/readyz").await.status != 200 {
+                tokio::time::sleep(Duration::from_millis(5)).await;
+            }
+        })
+        .await
+    }
+
     /// `http://` + the gRPC address.
     pub fn url(&self) -> String {
         format!("http://{}", self.grpc)
