@@ -5,6 +5,7 @@ pub mod db;
 pub mod http;
 pub mod rest;
 pub mod server;
+pub mod train;
 
 /// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of
 /// the same episode (the policy's name, wall-clock time): equal records are equal episodes.
