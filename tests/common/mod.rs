@@ -4,6 +4,7 @@
 pub mod db;
 pub mod http;
 pub mod rest;
+pub mod results;
 pub mod server;
 pub mod train;
 
