@@ -13,43 +13,6 @@ use common::server::Server;
 use serde_json::Value;
 use std::time::Duration;
 
-/// The first `event: frame` of `GET /api/v1/events`, as JSON.
-async fn first_frame(addr: std::net::SocketAddr) -> Value {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let req = "GET /api/v1/events HTTP/1.1\r\nHost: x\r\nAccept: text/event-stream\r\n\r\n";
-    s.write_all(req.as_bytes()).await.unwrap();
-    let mut buf = Vec::new();
-    let mut chunk = [0u8; 4096];
-    loop {
-        let n = common::server::within(s.read(&mut chunk)).await.unwrap();
-        assert!(n > 0, "the event stream ended before a frame");
-        buf.extend_from_slice(&chunk[..n]);
-        let text = String::from_utf8_lossy(&buf);
-        // A frame is one `data:` line (chunked transfer may split it; wait for its end).
-        if let Some(at) = text.find("data:") {
-            if let Some(end) = text[at..].find('\n') {
-                let line = &text[at + 5..at + end];
-                return serde_json::from_str(line.trim())
-                    .unwrap_or_else(|e| panic!("a frame is JSON: {e}: {line}"));
-            }
-        }
-    }
-}
-
-/// `GET path` as JSON (until tests/common has the one shared client).
-async fn get_json(addr: std::net::SocketAddr, path: &str) -> Value {
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
-    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
-    let req = format!("GET {path} HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n");
-    s.write_all(req.as_bytes()).await.unwrap();
-    let mut buf = Vec::new();
-    s.read_to_end(&mut buf).await.unwrap();
-    let text = String::from_utf8(buf).unwrap();
-    let body = text.split_once("\r\n\r\n").unwrap().1;
-    serde_json::from_str(body).unwrap_or_else(|e| panic!("{path}: {e}: {text}"))
-}
-
 fn close(a: f64, b: f64) -> bool {
     (a - b).abs() <= 1e-9 * a.abs().max(1.0)
 }
@@ -89,8 +52,9 @@ async fn dashboard_summary_database_and_loadgen_agree_on_every_trip_after_record
         );
         let loadgen_mean = sum_s / arrived as f64;
 
-        let summary = get_json(server.http, "/api/v1/summary").await;
-        let frame = first_frame(server.http).await;
+        let summary = common::http::get_json(server.http, "/api/v1/summary").await;
+        let mut events = common::http::EventStream::open(server.http, "/api/v1/events").await;
+        let frame = events.next("frame").await.expect("a dashboard frame");
         for (what, s) in [("summary", &summary), ("frame", &frame["summary"])] {
             assert_eq!(s["arrived"], arrived, "{what}: {s}");
             assert_eq!(s["trips"]["arrivals"], arrived, "{what}: {s}");

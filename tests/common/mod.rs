@@ -2,7 +2,11 @@
 #![allow(dead_code)]
 
 pub mod db;
+pub mod http;
+pub mod rest;
+pub mod results;
 pub mod server;
+pub mod train;
 
 /// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of
 /// the same episode (the policy's name, wall-clock time): equal records are equal episodes.

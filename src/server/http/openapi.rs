@@ -1,7 +1,7 @@
 //! The OpenAPI 3.1 document of the HTTP listener, generated from the handlers' annotations
 //! (utoipa) and served at `/api/v1/openapi.json`.
 //!
-//! It lists every route of [`super::ROUTES`] and nothing else; `tests/rest.rs` checks
+//! It lists every route of [`super::ROUTES`] and nothing else; `tests/rest_contract.rs` checks
 //! that both ways against the live server.
 
 use axum::http::{header, HeaderValue};
