@@ -10,7 +10,6 @@ use agdrp::loadgen::LoadgenConfig;
 use agdrp::store::{Store, TripOutcome, TripQuery};
 use common::db::on_sqlite;
 use common::server::Server;
-use serde_json::Value;
 use std::time::Duration;
 
 fn close(a: f64, b: f64) -> bool {
