@@ -9,8 +9,8 @@ use agdrp::agent::learned::{encoder_for, LearnedPolicy};
 use agdrp::cli::load_scenario;
 use agdrp::model::bs::Position;
 use agdrp::model::ids::VehicleId;
+use agdrp::policy::decode::SlotDecoder;
 use agdrp::policy::encoding::{active_rows, PER_VEHICLE_OBS_DIM};
-use agdrp::policy::route_decoding::RouteDecoder;
 use agdrp::policy::{analytic, Action, Policy};
 use agdrp::sim::Environment;
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -63,7 +63,8 @@ fn decide(c: &mut Criterion) {
     )
     .expect("the shipped paper policy");
     libtorch.use_libtorch();
-    let mut decoder = RouteDecoder::new(policy.route_decoding());
+    let mut decoder = SlotDecoder::default();
+    let (route, guard) = (policy.route_decoding(), policy.route_guard());
     let mut x = [0f32; PER_VEHICLE_OBS_DIM];
     encoder.per_vehicle(&obs, v, Some(at), &mut x);
     // The server batches concurrent next hops and the simulator all of a slot's CVs: the
@@ -96,7 +97,8 @@ fn decide(c: &mut Criterion) {
             encoder.per_vehicle(&obs, v, Some(at), &mut x);
             let y = policy.forward(&x, 1).expect("forward");
             decoder.begin_slot(net, encoder.estimates(), slot_s);
-            black_box(decoder.next_hop(net, at, veh.destination, &y[..4]))
+            let prepared = decoder.prepare(net, route, at, veh.destination);
+            black_box(prepared.pick(net, &y[..4], guard))
         })
     });
     g.finish();

@@ -8,7 +8,7 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
 use agdrp::api::pb::base_station_client::BaseStationClient;
-use agdrp::policy::route_decoding::RouteDecoding;
+use agdrp::policy::decode::RouteDecoding;
 use agdrp::server::ServerConfig;
 use common::server::{within, Server};
 use std::path::PathBuf;
@@ -338,7 +338,7 @@ async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
     let server = start(|_| {}).await;
     assert_eq!(
         server.cell.policy_info().route_guard,
-        Some(agdrp::policy::route_guard::RouteGuard::None)
+        Some(agdrp::policy::decode::RouteGuard::None)
     );
     let mut a = server.admin().await;
     let info = set_policy(&mut a, file.to_str().unwrap()).await.unwrap();

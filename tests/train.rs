@@ -902,7 +902,7 @@ fn a_route_guard_is_saved_in_the_policy_file_can_be_overridden_and_is_refused_wh
     let file = agdrp::agent::policy_file::PolicyFile::load(&policy).expect("policy file");
     assert_eq!(
         file.meta.route_guard,
-        agdrp::policy::route_guard::RouteGuard::Downhill
+        agdrp::policy::decode::RouteGuard::Downhill
     );
     let eval = |extra: &[&str]| {
         let mut args = vec!["evaluate", "--policy", policy.to_str().unwrap()];

@@ -16,12 +16,10 @@ use super::torch::nets::{DeterministicActor, GaussianActor};
 use super::train::EncodingKind;
 use crate::model::rng::Rng;
 use crate::model::Network;
-use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, PerVehicleDecoding, RbDecoding,
-    PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
+use crate::policy::decode::{
+    decode_central, decode_per_vehicle, PerVehicleDecoding, RbDecoding, RouteDecoding, RouteGuard,
 };
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
+use crate::policy::encoding::{active_rows, Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::policy::{Action, Observation, Policy, PolicyError};
 use crate::sim::Scenario;
 use agdrp_mlp::{Kernel, NativeActor};
@@ -68,17 +66,7 @@ pub struct LearnedPolicy {
 
 /// The encoder a policy acting in `scenario` uses (the scenario's reward normalisers).
 pub fn encoder_for(scenario: &Scenario, net: &Network) -> Encoder {
-    Encoder::new(
-        net,
-        scenario
-            .reward
-            .time_scale_s
-            .unwrap_or_else(|| net.mean_free_flow_s()),
-        scenario
-            .reward
-            .aoi_scale_slots
-            .unwrap_or(scenario.fleet.vehicles as f64 / scenario.radio.rbs as f64),
-    )
+    Encoder::new(net, scenario.reward_scales(net))
 }
 
 impl LearnedPolicy {
@@ -270,12 +258,12 @@ impl LearnedPolicy {
 
     /// How the per-vehicle direction outputs pick a next hop (the server decodes them itself).
     pub fn route_decoding(&self) -> RouteDecoding {
-        self.decoding.route.kind()
+        self.decoding.route
     }
 
     /// The guard its residual decoding applies (from its file, or [`Self::set_route_guard`]).
     pub fn route_guard(&self) -> RouteGuard {
-        self.decoding.route.guard()
+        self.decoding.guard
     }
 
     /// Overrides the file's route guard (`evaluate --route-guard`): a deployment choice that
@@ -292,7 +280,7 @@ impl LearnedPolicy {
                 }
             ));
         }
-        self.decoding.route.set_guard(guard);
+        self.decoding.guard = guard;
         Ok(())
     }
 

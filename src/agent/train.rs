@@ -15,13 +15,11 @@ use super::noise::NoiseProcess;
 use super::replay::ReplayBuffer;
 use super::{Agent, UpdateStats};
 use crate::model::rng::Rng;
-use crate::policy::encoding::{
-    active_rows, decode_central, decode_per_vehicle, Encoder, PerVehicleDecoding, RbDecoding,
-    PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
+use crate::policy::decode::{
+    decode_central, decode_per_vehicle, PerVehicleDecoding, RbDecoding, RouteDecoding, RouteGuard,
 };
+use crate::policy::encoding::{active_rows, Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::policy::potential::{Potential, ProgressPotential};
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
 use crate::policy::Action;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
@@ -231,19 +229,9 @@ impl Trainer {
             (obs_dim, act_dim),
             "agent dimensions"
         );
-        let s = env.scenario();
-        let time_scale_s = s
-            .reward
-            .time_scale_s
-            .unwrap_or_else(|| env.network().mean_free_flow_s());
-        let encoder = Encoder::new(
-            env.network(),
-            time_scale_s,
-            s.reward
-                .aoi_scale_slots
-                .unwrap_or(s.fleet.vehicles as f64 / s.radio.rbs as f64),
-        );
-        let potential = Potential::new(env.network(), cfg.progress_potential, time_scale_s);
+        let scales = env.scenario().reward_scales(env.network());
+        let encoder = Encoder::new(env.network(), scales);
+        let potential = Potential::new(env.network(), cfg.progress_potential, scales.time_s);
         Ok(Trainer {
             decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding)
                 .with_route_guard(cfg.route_guard),

@@ -5,7 +5,7 @@ use crate::agent::learned::LearnedPolicy;
 use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
 use crate::policy::audit::{AuditCounts, AuditHandle, RouteAudit};
-use crate::policy::route_guard::RouteGuard;
+use crate::policy::decode::RouteGuard;
 use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
 use crate::sim::runner::mean_ci95;
 use crate::sim::{run_episode, Environment, RunSummary, Scenario};

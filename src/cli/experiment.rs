@@ -522,7 +522,7 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<()> {
             format!("--rb-decoding {}", args.knobs.rb_decoding.name()),
             format!("--route-decoding {}", args.knobs.route_decoding),
         ]);
-        if args.knobs.route_guard != crate::policy::route_guard::RouteGuard::None {
+        if args.knobs.route_guard != crate::policy::decode::RouteGuard::None {
             cmd.push(format!("--route-guard {}", args.knobs.route_guard));
         }
         if args.knobs.mask_idle_directions {
@@ -917,9 +917,9 @@ mod tests {
                 idle_transitions: 4,
                 aoi_credit: 1.0,
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
-                rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
-                route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
-                route_guard: crate::policy::route_guard::RouteGuard::None,
+                rb_decoding: crate::policy::decode::RbDecoding::AoiWeighted,
+                route_decoding: crate::policy::decode::RouteDecoding::Argmax,
+                route_guard: crate::policy::decode::RouteGuard::None,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,
@@ -964,9 +964,9 @@ mod tests {
                 idle_transitions: 4,
                 aoi_credit: 1.0,
                 progress_potential: crate::policy::potential::ProgressPotential::FreeFlow,
-                rb_decoding: crate::policy::encoding::RbDecoding::AoiWeighted,
-                route_decoding: crate::policy::route_decoding::RouteDecoding::Argmax,
-                route_guard: crate::policy::route_guard::RouteGuard::None,
+                rb_decoding: crate::policy::decode::RbDecoding::AoiWeighted,
+                route_decoding: crate::policy::decode::RouteDecoding::Argmax,
+                route_guard: crate::policy::decode::RouteGuard::None,
                 mask_idle_directions: false,
                 route_prior_weight: 0.0,
                 route_critic: false,

@@ -44,7 +44,7 @@ pub struct SimulateArgs {
     /// With --policy: override a residual policy file's route guard (`none`, `downhill`; as
     /// `agdrp evaluate --route-guard`).
     #[arg(long, requires = "policy")]
-    pub route_guard: Option<crate::policy::route_guard::RouteGuard>,
+    pub route_guard: Option<crate::policy::decode::RouteGuard>,
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {

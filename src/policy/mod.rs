@@ -8,10 +8,9 @@
 
 pub mod ablation;
 pub mod audit;
+pub mod decode;
 pub mod encoding;
 pub mod potential;
-pub mod route_decoding;
-pub mod route_guard;
 pub mod routers;
 pub mod schedulers;
 

@@ -196,7 +196,13 @@ mod tests {
         let mut e = env("name = \"e\"");
         let net = e.network().clone();
         let ts = net.mean_free_flow_s();
-        let mut enc = Encoder::new(&net, ts, 4.0);
+        let mut enc = Encoder::new(
+            &net,
+            crate::sim::RewardScales {
+                time_s: ts,
+                aoi_slots: 4.0,
+            },
+        );
         let mut pot = Potential::new(&net, ProgressPotential::FreeFlow, ts);
         let mut f = [0f32; PER_VEHICLE_OBS_DIM];
         run(&mut e, 300, |e| {
@@ -217,7 +223,13 @@ mod tests {
         let mut e = env("name = \"e\"\n[fleet]\nvehicles = 120\n[radio]\nrbs = 2\n");
         let net = e.network().clone();
         let ts = net.mean_free_flow_s();
-        let mut enc = Encoder::new(&net, ts, 60.0);
+        let mut enc = Encoder::new(
+            &net,
+            crate::sim::RewardScales {
+                time_s: ts,
+                aoi_slots: 60.0,
+            },
+        );
         let mut ff = Potential::new(&net, ProgressPotential::FreeFlow, ts);
         let mut est = Potential::new(&net, ProgressPotential::Estimated, ts);
         let mut longer = 0;
@@ -244,7 +256,13 @@ mod tests {
         let ts = net.mean_free_flow_s();
         let obs = e0.observation();
         let d = obs.decisions[0];
-        let mut enc = Encoder::new(&net, ts, 60.0);
+        let mut enc = Encoder::new(
+            &net,
+            crate::sim::RewardScales {
+                time_s: ts,
+                aoi_slots: 60.0,
+            },
+        );
         let mut est = Potential::new(&net, ProgressPotential::Estimated, ts);
         // Every hop out of the CV's intersection, one (same-seed) environment each: the CV alone is told
         // where to go and nobody reports, so the next slot's estimates are the same for all.

@@ -14,11 +14,10 @@
 use super::config::CellError;
 use super::metrics::RefusalReason;
 use super::policy::Fallback;
-use super::state::{describe, Cell, CellHandle};
+use super::state::{describe, CellHandle};
 use crate::api::convert;
 use crate::model::{IntersectionId, LinkId, Position, VehicleId};
-use crate::policy::encoding::{masked_argmax, PER_VEHICLE_OBS_DIM};
-use crate::policy::route_decoding::residual_pick;
+use crate::policy::encoding::PER_VEHICLE_OBS_DIM;
 use crate::policy::{Decision, Observation};
 use std::sync::atomic::Ordering::Relaxed;
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
@@ -330,24 +329,17 @@ impl CellHandle {
                     estimates: Some(&c.estimates),
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
-                // The residual decoding's base-router cost per direction, this slot's.
-                let kind = w.route_decoding();
-                let dir_cost = kind
-                    .is_residual()
-                    .then(|| c.direction_costs(net, kind, at, destination));
-                (x, dir_cost)
+                // What the pick needs of this slot's estimates (a residual base's costs).
+                let prepared = c.decoder.prepare(net, w.route_decoding(), at, destination);
+                (x, prepared)
             })
         };
         // 2. Off the lock: the learned policy's choice, if there is one.
         let mut fallback = None;
         let mut chosen = None;
-        if let (Some(w), Some((x, dir_cost))) = (&learned, features) {
-            let pick = |y: &[f32]| match &dir_cost {
-                Some(cost) => residual_pick(net, at, cost, y, w.route_guard()),
-                None => masked_argmax(net, at, y),
-            };
+        if let (Some(w), Some((x, prepared))) = (&learned, features) {
             match w.infer(x).await {
-                Ok(y) => match pick(&y[..4]) {
+                Ok(y) => match prepared.pick(net, &y[..4], w.route_guard()) {
                     Some(next) => chosen = Some((next, w.info.name.clone())),
                     None => fallback = Some(Fallback::Error),
                 },
@@ -396,10 +388,7 @@ impl CellHandle {
             CellError::Internal(format!("policy {policy} chose a non-adjacent intersection"))
         })?;
         let est = c.estimates[link.index()];
-        let remaining = {
-            let Cell { dist, costs, .. } = c;
-            dist.to(net, destination, costs)[next.index()]
-        };
+        let remaining = c.decoder.travel_time_to_go(net, next, destination);
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();
         drop(guard);

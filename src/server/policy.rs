@@ -16,9 +16,9 @@
 
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::train::EncodingKind;
+use crate::policy::decode::RouteDecoding;
+use crate::policy::decode::RouteGuard;
 use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -14,8 +14,8 @@
 use super::config::{CellError, ServerConfig};
 use super::policy::LearnedWorker;
 use crate::model::radio::GrantChecker;
-use crate::model::routing::DistCache;
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
+use crate::policy::decode::SlotDecoder;
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Observation, Router, Scheduler};
 use crate::store::{TripEnd, TripOutcome};
@@ -64,15 +64,9 @@ pub(super) struct Cell {
     pub hops: Vec<NextHop>,
     /// The BS link estimates of the current slot (refreshed by every tick).
     pub estimates: Vec<LinkEstimate>,
-    /// `max(T̂, 0)` per link, for the rest-of-route estimate.
-    pub costs: Vec<f64>,
-    /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
-    pub dist: DistCache,
-    /// The learned policy's residual route costs when its base is not T̂ (`aoi-aware` at the
-    /// policy's λ), begun lazily for the slot's `estimates`.
-    pub route: crate::policy::route_decoding::RouteDecoder,
-    /// Whether `route` has begun the current `estimates` (cleared with every refresh).
-    pub route_fresh: bool,
+    /// Next-hop decoding on `estimates` (begun by every refresh): a learned policy's residual
+    /// costs and the T̂ rest-of-route estimate, one Dijkstra per destination and slot.
+    pub decoder: SlotDecoder,
     /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
     pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
@@ -89,40 +83,9 @@ impl Cell {
     /// Takes the BS's link estimates for the slot and resets everything derived from them.
     pub fn refresh_estimates(&mut self, net: &Network) {
         self.bs.estimate_all(net, &mut self.estimates);
-        self.costs.clear();
-        self.costs
-            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
         self.encoder.refresh_from(&self.estimates);
-        self.dist.reset();
-        self.route_fresh = false;
-    }
-
-    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
-    /// bound for `dest`, on this slot's estimates. Plain `residual` routes on `costs` itself
-    /// and shares `dist` with the rest-of-route estimate (one Dijkstra per destination and
-    /// slot); another base is begun in `route` lazily, again when the slot or the kind changed
-    /// (a policy can be swapped while the server runs).
-    pub fn direction_costs(
-        &mut self,
-        net: &Network,
-        kind: crate::policy::route_decoding::RouteDecoding,
-        at: IntersectionId,
-        dest: IntersectionId,
-    ) -> crate::policy::route_decoding::DirectionCosts {
-        if kind == crate::policy::route_decoding::RouteDecoding::Residual {
-            let dist = self.dist.to(net, dest, &self.costs);
-            return crate::policy::route_decoding::direction_costs(net, at, &self.costs, dist);
-        }
-        if self.route.kind() != kind {
-            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
-            self.route_fresh = false;
-        }
-        if !self.route_fresh {
-            let slot_s = self.bs.config().slot_s;
-            self.route.begin_slot(net, &self.estimates, slot_s);
-            self.route_fresh = true;
-        }
-        self.route.direction_costs(net, at, dest)
+        let slot_s = self.bs.config().slot_s;
+        self.decoder.begin_slot(net, &self.estimates, slot_s);
     }
 }
 
@@ -217,10 +180,7 @@ impl CellHandle {
             grants: Vec::new(),
             hops: Vec::new(),
             estimates: Vec::new(),
-            costs: Vec::new(),
-            dist: DistCache::default(),
-            route: Default::default(),
-            route_fresh: false,
+            decoder: SlotDecoder::default(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),

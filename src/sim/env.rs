@@ -85,8 +85,7 @@ pub struct Environment {
     net: Arc<Network>,
     bpr: Bpr,
     slot_s: f64,
-    time_scale_s: f64,
-    aoi_scale_slots: f64,
+    scales: super::scenario::RewardScales,
     link_vff: Vec<f64>,
     seed: u64,
     veh: Vec<TrueVehicle>,
@@ -125,19 +124,10 @@ impl Environment {
     /// Builds the environment on an already-built network.
     pub fn with_network(scenario: Scenario, net: Arc<Network>) -> Self {
         let links = net.num_links();
-        let time_scale_s = scenario
-            .reward
-            .time_scale_s
-            .unwrap_or_else(|| net.mean_free_flow_s());
-        let aoi_scale_slots = scenario
-            .reward
-            .aoi_scale_slots
-            .unwrap_or(scenario.fleet.vehicles as f64 / scenario.radio.rbs as f64);
         let mut env = Environment {
             bpr: scenario.bpr(),
             slot_s: scenario.slot_s(),
-            time_scale_s,
-            aoi_scale_slots,
+            scales: scenario.reward_scales(&net),
             link_vff: net
                 .links()
                 .iter()
@@ -420,8 +410,8 @@ impl Environment {
         let mean_road_aoi =
             (self.on_link * t1 - self.on_link_since_sum) as f64 / self.net.num_roads() as f64;
         let r = &self.scenario.reward;
-        let reward_aoi = -r.w_aoi * mean_road_aoi / self.aoi_scale_slots;
-        let reward = -r.w * mean_tt / self.time_scale_s + reward_aoi;
+        let reward_aoi = -r.w_aoi * mean_road_aoi / self.scales.aoi_slots;
+        let reward = -r.w * mean_tt / self.scales.time_s + reward_aoi;
 
         self.metrics.step(
             aoi_before,

@@ -10,5 +10,5 @@ pub mod seeds;
 pub use env::{ActionError, Environment, StepInfo, StepResult};
 pub use metrics::{EpisodeMetrics, TraceRow};
 pub use runner::{run_episode, RunError, RunSummary};
-pub use scenario::{Scenario, ScenarioError};
+pub use scenario::{RewardScales, Scenario, ScenarioError};
 pub use seeds::{parse_seeds, Seeds};

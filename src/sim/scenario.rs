@@ -116,6 +116,18 @@ pub struct RewardSection {
     pub aoi_scale_slots: Option<f64>,
 }
 
+/// The reward's normalisers, resolved for one network: what the reward divides road travel
+/// time and road AoI by, and what the learned encodings divide their features by, so that one
+/// encoding and one reward serve every scenario. The one place they are derived:
+/// [`Scenario::reward_scales`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RewardScales {
+    /// τ_T: `reward.time_scale_s`, default the network's mean free-flow time (seconds).
+    pub time_s: f64,
+    /// τ_A: `reward.aoi_scale_slots`, default V/N, one round-robin cycle (slots).
+    pub aoi_slots: f64,
+}
+
 /// Parameters of the analytic policies.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -435,6 +447,21 @@ impl Scenario {
             .map_err(ScenarioError::Network)?,
         };
         Ok(net)
+    }
+
+    /// The reward's normalisers on `net` (this scenario's network): the reward, the
+    /// encodings and the progress potential all take them from here.
+    pub fn reward_scales(&self, net: &Network) -> RewardScales {
+        RewardScales {
+            time_s: self
+                .reward
+                .time_scale_s
+                .unwrap_or_else(|| net.mean_free_flow_s()),
+            aoi_slots: self
+                .reward
+                .aoi_scale_slots
+                .unwrap_or(self.fleet.vehicles as f64 / self.radio.rbs as f64),
+        }
     }
 
     /// Seconds per slot.

@@ -1,6 +1,9 @@
 //! Which directions a residual next-hop decoding may pick.
 //!
-//! A residual decoding (`policy::route_decoding`) scales each direction's route cost by
+//! Not in the paper: §III-A only restricts a next hop to the adjacent intersections (§II-A);
+//! this narrows that candidate set further, for the residual decodings only.
+//!
+//! A residual decoding (`decode::residual`) scales each direction's route cost by
 //! `e^{−o}`, so a learned correction can make a direction up to e² ≈ 7.4× dearer than another
 //! look cheaper. Near its destination, where the best direction costs one link and a U-turn
 //! three, that is enough for a deterministic actor to send a CV round the same block for the
@@ -16,7 +19,7 @@
 //!
 //! Pure: no I/O.
 
-use super::route_decoding::DirectionCosts;
+use super::costs::DirectionCosts;
 use crate::model::Direction;
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +36,7 @@ pub enum RouteGuard {
 }
 
 impl RouteGuard {
+    /// The CLI and file name of the guard.
     pub fn name(self) -> &'static str {
         match self {
             RouteGuard::None => "none",
