@@ -22,8 +22,6 @@
 pub mod actions;
 pub mod costs;
 pub mod guard;
-#[cfg(test)]
-mod legacy;
 pub mod rb;
 pub mod residual;
 pub mod route;
