@@ -1,0 +1,238 @@
+//! Scenario files (TOML): every Table I parameter plus the time model, estimator and reward.
+//!
+//! Every section has Table I defaults, so a file may list only what it changes, but the shipped
+//! scenarios spell everything out. Unknown keys are errors (serde names the key and the keys
+//! allowed), and [`Scenario::validate`] names any out-of-range value with its allowed range.
+//! The full reference is `docs/SCENARIOS.md`.
+
+mod sections;
+mod validate;
+
+pub use sections::{
+    EstimatorName, FleetSection, NetworkSection, PolicySection, RadioSection, RewardScales,
+    RewardSection, TrafficSection,
+};
+pub use validate::ScenarioError;
+
+use crate::model::network_json::{parse_network_json, NetworkDefaults};
+use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// A whole scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    /// Default seed of `reset` (fleet origins, destinations, speeds, estimator noise).
+    #[serde(default = "d_seed")]
+    pub seed: u64,
+    /// Duration of one radio slot = one simulator step (ms).
+    #[serde(default = "d_slot_ms")]
+    pub slot_ms: f64,
+    /// Episode cap in steps.
+    #[serde(default = "d_max_steps")]
+    pub max_steps: u64,
+    #[serde(default)]
+    pub network: NetworkSection,
+    #[serde(default)]
+    pub fleet: FleetSection,
+    #[serde(default)]
+    pub radio: RadioSection,
+    #[serde(default)]
+    pub traffic: TrafficSection,
+    #[serde(default)]
+    pub reward: RewardSection,
+    #[serde(default)]
+    pub policy: PolicySection,
+}
+
+fn d_seed() -> u64 {
+    1
+}
+fn d_slot_ms() -> f64 {
+    100.0
+}
+fn d_max_steps() -> u64 {
+    20_000
+}
+
+impl Scenario {
+    /// Parses and validates scenario text. Relative network files resolve against `base_dir`.
+    pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, ScenarioError> {
+        let mut s: Scenario = toml::from_str(text).map_err(ScenarioError::Toml)?;
+        if let Some(f) = &s.network.file {
+            if f.is_relative() {
+                s.network.file = Some(base_dir.join(f));
+            }
+        }
+        s.validate()?;
+        Ok(s)
+    }
+
+    /// Reads, parses and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text = std::fs::read_to_string(path).map_err(|error| ScenarioError::Read {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        Scenario::from_toml(&text, path.parent().unwrap_or(Path::new(".")))
+    }
+
+    /// Builds the road network (grid or file).
+    pub fn build_network(&self) -> Result<Network, ScenarioError> {
+        let n = &self.network;
+        let net = match &n.file {
+            Some(path) => {
+                let text =
+                    std::fs::read_to_string(path).map_err(|error| ScenarioError::NetworkRead {
+                        path: path.clone(),
+                        error,
+                    })?;
+                let d = NetworkDefaults {
+                    free_flow_mps: n.free_flow_mps,
+                    capacity: n.capacity,
+                };
+                parse_network_json(&text, d).map_err(|error| ScenarioError::NetworkFile {
+                    path: path.clone(),
+                    error,
+                })?
+            }
+            None => Network::grid(GridSpec {
+                rows: n.rows,
+                cols: n.cols,
+                block_x_m: n.block_x_m,
+                block_y_m: n.block_y_m,
+                free_flow_mps: n.free_flow_mps,
+                capacity: n.capacity,
+            })
+            .map_err(ScenarioError::Network)?,
+        };
+        Ok(net)
+    }
+
+    /// The reward's normalisers on `net` (this scenario's network): the reward, the
+    /// encodings and the progress potential all take them from here.
+    pub fn reward_scales(&self, net: &Network) -> RewardScales {
+        RewardScales {
+            time_s: self
+                .reward
+                .time_scale_s
+                .unwrap_or_else(|| net.mean_free_flow_s()),
+            aoi_slots: self
+                .reward
+                .aoi_scale_slots
+                .unwrap_or(self.fleet.vehicles as f64 / self.radio.rbs as f64),
+        }
+    }
+
+    /// Seconds per slot.
+    pub fn slot_s(&self) -> f64 {
+        self.slot_ms / 1000.0
+    }
+
+    pub fn bpr(&self) -> Bpr {
+        Bpr {
+            alpha: self.traffic.bpr_alpha,
+            beta: self.traffic.bpr_beta,
+        }
+    }
+
+    pub fn estimator(&self) -> Estimator {
+        let t = &self.traffic;
+        match t.estimator {
+            EstimatorName::Noisy => Estimator::Noisy {
+                kappa: t.kappa,
+                capacity_floor: t.capacity_floor,
+            },
+            EstimatorName::PaperCode => Estimator::PaperCode {
+                delta_m: t.paper_delta_m,
+                aoi_max_slots: t.paper_aoi_max_slots,
+            },
+        }
+    }
+
+    /// The BS estimator configuration for an episode seed.
+    pub fn bs_config(&self, seed: u64) -> BsConfig {
+        BsConfig {
+            estimator: self.estimator(),
+            bpr: self.bpr(),
+            slot_s: self.slot_s(),
+            noise_seed: seed,
+        }
+    }
+
+    /// `(V/N − 1)/2` for this scenario's full fleet.
+    pub fn aoi_bound_slots(&self) -> f64 {
+        crate::model::aoi::aoi_bound_slots(self.fleet.vehicles, self.radio.rbs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Scenario, ScenarioError> {
+        Scenario::from_toml(text, Path::new("."))
+    }
+
+    #[test]
+    fn an_empty_file_with_a_name_is_table_one() {
+        let s = parse("name = \"t\"").unwrap();
+        assert_eq!(
+            (s.fleet.vehicles, s.radio.rbs, s.network.capacity),
+            (40, 10, 4.0)
+        );
+        assert_eq!(s.aoi_bound_slots(), 1.5);
+        assert_eq!(s.build_network().unwrap().num_roads(), 24);
+    }
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e = parse("name = \"t\"\n[fleet]\nvehicels = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("vehicels"), "{e}");
+        let e = parse("name = \"t\"\nsloot_ms = 3\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sloot_ms"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_the_key_and_the_range() {
+        let cases = [
+            ("slot_ms = 0", "slot_ms"),
+            ("[fleet]\nvehicles = 0", "fleet.vehicles"),
+            (
+                "[fleet]\nspeed_min_mps = 10\nspeed_max_mps = 5",
+                "fleet.speed_max_mps",
+            ),
+            ("[radio]\nrbs = 0", "radio.rbs"),
+            ("[traffic]\nkappa = -1", "traffic.kappa"),
+            ("[network]\nrows = 0", "network.rows"),
+            ("[reward]\ntime_scale_s = 0", "reward.time_scale_s"),
+            ("[traffic]\nestimator = \"psychic\"", "psychic"),
+            ("[fleet]\nvehicles = \"forty\"", "vehicles"),
+        ];
+        for (body, key) in cases {
+            let e = parse(&format!("name = \"t\"\n{body}\n"))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{body:?}: {e}");
+        }
+        let e = parse("name = \"t\"\n[radio]\nrbs = 0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("1..=1000000"), "{e}");
+    }
+
+    #[test]
+    fn a_missing_network_file_is_named() {
+        let s = parse("name = \"t\"\n[network]\nfile = \"nope.json\"\n").unwrap();
+        let e = s.build_network().unwrap_err().to_string();
+        assert!(e.contains("nope.json"), "{e}");
+    }
+}
