@@ -7,10 +7,11 @@
 //! instead of on one another.
 
 use super::config::AgentConfig;
-use crate::policy::encoding::{Encoder, RbDecoding, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::decode::RbDecoding;
+use crate::policy::decode::RouteDecoding;
+use crate::policy::decode::RouteGuard;
+use crate::policy::encoding::{Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::policy::potential::ProgressPotential;
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
 

@@ -9,10 +9,10 @@ use crate::agent::spec::{EncodingKind, Objective, SelectConfig, SelectMetric, Tr
 use crate::agent::torch::{build_agent, parse_device};
 use crate::agent::train::Trainer;
 use crate::agent::{run_dir, AgentConfig, Algo};
-use crate::policy::encoding::RbDecoding;
+use crate::policy::decode::RbDecoding;
+use crate::policy::decode::RouteDecoding;
+use crate::policy::decode::RouteGuard;
 use crate::policy::potential::ProgressPotential;
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
 use crate::sim::{parse_seeds, Seeds};
 use anyhow::{bail, Context};
 use clap::Args;

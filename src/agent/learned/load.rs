@@ -7,10 +7,8 @@ use crate::agent::spec::EncodingKind;
 use crate::agent::torch::nets::{DeterministicActor, GaussianActor};
 use crate::model::rng::Rng;
 use crate::model::Network;
-use crate::policy::encoding::{
-    Encoder, PerVehicleDecoding, RbDecoding, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
-};
-use crate::policy::route_decoding::RouteDecoding;
+use crate::policy::decode::{PerVehicleDecoding, RbDecoding, RouteDecoding};
+use crate::policy::encoding::{Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::sim::Scenario;
 use agdrp_mlp::NativeActor;
 use std::path::Path;

@@ -8,7 +8,7 @@ use crate::agent::spec::{Objective, TrainConfig};
 use crate::agent::torch::build_agent;
 use crate::agent::train::Trainer;
 use crate::model::rng::Rng;
-use crate::policy::encoding::RbDecoding;
+use crate::policy::decode::RbDecoding;
 use crate::sim::{run_episode, Environment};
 use std::path::Path;
 

@@ -4,9 +4,10 @@ use super::*;
 use crate::agent::config::AgentConfig;
 use crate::agent::spec::Objective;
 use crate::agent::{AgentError, Batch, NamedArray};
-use crate::policy::encoding::{RbDecoding, PER_VEHICLE_ACT_DIM};
-use crate::policy::route_decoding::RouteDecoding;
-use crate::policy::route_guard::RouteGuard;
+use crate::policy::decode::RbDecoding;
+use crate::policy::decode::RouteDecoding;
+use crate::policy::decode::RouteGuard;
+use crate::policy::encoding::PER_VEHICLE_ACT_DIM;
 use crate::sim::Scenario;
 
 /// A backend-free stand-in agent: constant actions, counts updates.

@@ -10,7 +10,7 @@ use crate::agent::torch::build_agent;
 use crate::agent::train::Trainer;
 use crate::agent::{run_dir, select, AgentConfig, Algo};
 use crate::cli::train::{apply_overrides, selection_line};
-use crate::policy::route_guard::RouteGuard;
+use crate::policy::decode::RouteGuard;
 use crate::sim::seeds::seeds_spec;
 use crate::sim::{Environment, Scenario};
 use anyhow::{bail, Context};

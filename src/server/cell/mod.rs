@@ -32,7 +32,6 @@ use super::config::{CellError, ServerConfig};
 use super::metrics::Metrics;
 use super::policy::LearnedWorker;
 use crate::model::radio::GrantChecker;
-use crate::model::routing::DistCache;
 use crate::model::{BsView, Network, Position};
 use dashmap::DashMap;
 use state::{Cell, VehicleEntry};
@@ -106,10 +105,7 @@ impl CellHandle {
             grants: Vec::new(),
             hops: Vec::new(),
             estimates: Arc::new(Vec::new()),
-            costs: Vec::new(),
-            dist: DistCache::default(),
-            route: Default::default(),
-            route_fresh: false,
+            decoder: Default::default(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),

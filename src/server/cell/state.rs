@@ -8,8 +8,8 @@
 //! outside `server::cell` sees these types.
 
 use crate::model::radio::GrantChecker;
-use crate::model::routing::DistCache;
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, VehicleId};
+use crate::policy::decode::SlotDecoder;
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Router, Scheduler};
 use std::collections::VecDeque;
@@ -58,15 +58,10 @@ pub(super) struct Cell {
     /// The BS link estimates of the current slot (refreshed by every tick; shared with readers
     /// such as the dashboard, so a refresh copies only while one still holds the last slot's).
     pub estimates: Arc<Vec<LinkEstimate>>,
-    /// `max(T̂, 0)` per link, for the rest-of-route estimate.
-    pub costs: Vec<f64>,
-    /// T̂ (`costs`) cost-to-go to each destination asked for in this slot (reset every tick).
-    pub dist: DistCache,
-    /// The learned policy's residual route costs when its base is not T̂ (`aoi-aware` at the
-    /// policy's λ), begun lazily for the slot's `estimates`.
-    pub route: crate::policy::route_decoding::RouteDecoder,
-    /// Whether `route` has begun the current `estimates` (cleared with every refresh).
-    pub route_fresh: bool,
+    /// Next-hop decoding on `estimates` (begun by every refresh): a learned policy's residual
+    /// costs and the T̂ rest-of-route estimate, one Dijkstra per destination and slot — the
+    /// same `policy::decode` path the simulator decodes with.
+    pub decoder: SlotDecoder,
     /// Encodes a decision for a learned policy (refreshed with `estimates` every tick).
     pub encoder: Encoder,
     /// Grants of slots `current − grace ..= current`, oldest first.
@@ -84,12 +79,9 @@ impl Cell {
     pub fn refresh_estimates(&mut self, net: &Network) {
         self.bs
             .estimate_all(net, Arc::make_mut(&mut self.estimates));
-        self.costs.clear();
-        self.costs
-            .extend(self.estimates.iter().map(|e| e.travel_time_s.max(0.0)));
         self.encoder.refresh_from(&self.estimates);
-        self.dist.reset();
-        self.route_fresh = false;
+        let slot_s = self.bs.config().slot_s;
+        self.decoder.begin_slot(net, &self.estimates, slot_s);
     }
 
     /// Estimates now if no slot has run yet (a call before the first tick).
@@ -102,35 +94,6 @@ impl Cell {
     /// T̂ shortest-path cost from `from` to `to` on this slot's estimates (s).
     pub fn cost_to_go(&mut self, net: &Network, from: IntersectionId, to: IntersectionId) -> f64 {
         self.ensure_estimates(net);
-        let Cell { dist, costs, .. } = self;
-        dist.to(net, to, costs)[from.index()]
-    }
-
-    /// The residual decoding `kind`'s route cost through each direction out of `at` for a CV
-    /// bound for `dest`, on this slot's estimates. Plain `residual` routes on `costs` itself
-    /// and shares `dist` with the rest-of-route estimate (one Dijkstra per destination and
-    /// slot); another base is begun in `route` lazily, again when the slot or the kind changed
-    /// (a policy can be swapped while the server runs).
-    pub fn direction_costs(
-        &mut self,
-        net: &Network,
-        kind: crate::policy::route_decoding::RouteDecoding,
-        at: IntersectionId,
-        dest: IntersectionId,
-    ) -> crate::policy::route_decoding::DirectionCosts {
-        if kind == crate::policy::route_decoding::RouteDecoding::Residual {
-            let dist = self.dist.to(net, dest, &self.costs);
-            return crate::policy::route_decoding::direction_costs(net, at, &self.costs, dist);
-        }
-        if self.route.kind() != kind {
-            self.route = crate::policy::route_decoding::RouteDecoder::new(kind);
-            self.route_fresh = false;
-        }
-        if !self.route_fresh {
-            let slot_s = self.bs.config().slot_s;
-            self.route.begin_slot(net, &self.estimates, slot_s);
-            self.route_fresh = true;
-        }
-        self.route.direction_costs(net, at, dest)
+        self.decoder.travel_time_to_go(net, from, to)
     }
 }
