@@ -5,7 +5,7 @@
 //! inline observer of `server::cell::events`, so each event is counted once. The slot clock
 //! times its slots and the gRPC layer counts its calls. The gauges that describe the cell's
 //! state — attached vehicles, mean AoI and its bound, the per-road estimates — are read from
-//! what the cell already computes (the slot's estimates, the `BsView`'s AoI) at scrape time
+//! the `BsView`'s own figures (its AoI sums, its link estimates) at scrape time
 //! (`CellHandle::render_metrics`, in `server::cell::tally`). A leaf: it knows nothing of the
 //! cell. Every name has
 //! the `agdrp_` prefix and a base unit; no label carries a vehicle id (roads are bounded by the

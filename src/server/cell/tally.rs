@@ -1,6 +1,7 @@
 //! The cell's tally: its events counted into the Prometheus metrics (an inline observer, so
-//! each event is counted once), and the scrape, which refreshes the state gauges from what the
-//! cell already computes — the slot's estimates and the `BsView`'s AoI.
+//! each event is counted once), and the scrape, which refreshes the state gauges from the
+//! `BsView`'s own figures — its mean and per-link AoI and its link estimates now (reports of
+//! this slot included, as `/api/v1/roads` shows them) — with no pass of its own.
 
 use super::events::{CellEvent, Observer};
 use super::CellHandle;
@@ -48,9 +49,12 @@ impl CellHandle {
         let m = self.metrics();
         m.attached.set(self.attached() as i64);
         let net = self.network();
-        if let (Ok(g), Ok((_, est)), Ok(road_aoi)) =
-            (self.glance(), self.slot_estimates(), self.road_aoi_slots())
-        {
+        let mut est = Vec::new();
+        if let (Ok(g), Ok(_), Ok(road_aoi)) = (
+            self.glance(),
+            self.estimates_now(&mut est),
+            self.road_aoi_slots(),
+        ) {
             m.mean_aoi.set(g.mean_aoi_slots);
             m.aoi_bound
                 .set(crate::model::aoi::aoi_bound_slots(g.vehicles, self.rbs()));
