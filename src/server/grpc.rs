@@ -8,7 +8,7 @@
 //! is recorded is not decided here: the cell tells its subscribers (persistence among them)
 //! what each call changed.
 
-use super::cell::{CellEvent, CellHandle, Report};
+use super::cell::{CellHandle, Report};
 use super::config::CellError;
 use crate::api::convert;
 use crate::api::pb;
@@ -185,7 +185,7 @@ impl Service {
     async fn clock_call(&self) -> Result<Response<ClockStream>, Status> {
         let mut rx = self
             .cell
-            .subscribe_live()
+            .subscribe_slots()
             .ok_or_else(|| status(CellError::Unavailable))?;
         let slot_ms = self.cell.config().slot_ms;
         let period_us = self.cell.config().slot_period().as_micros() as u64;
@@ -193,15 +193,12 @@ impl Service {
         tokio::spawn(async move {
             use tokio::sync::broadcast::error::RecvError;
             loop {
-                let e = match rx.recv().await {
-                    Ok(e) => e,
+                let t = match rx.recv().await {
+                    Ok(t) => t,
                     // A client that fell behind skips the slots it missed.
                     Err(RecvError::Lagged(_)) => continue,
                     // The cell closed (shutdown): the stream ends.
                     Err(RecvError::Closed) => break,
-                };
-                let CellEvent::SlotEnded(t) = &*e else {
-                    continue;
                 };
                 let tick = pb::SlotTick {
                     slot: t.slot,

@@ -110,16 +110,13 @@ pub async fn run(
 /// signal (or when the cell closes first).
 async fn follow_health(cell: CellHandle, health: Health, mut stop: shutdown::Listener) {
     use tokio::sync::broadcast::error::RecvError;
-    let Some(mut events) = cell.subscribe_live() else {
+    let Some(mut slots) = cell.subscribe_slots() else {
         return;
     };
     let first_slot = async {
-        loop {
-            match events.recv().await {
-                Ok(e) if matches!(*e, cell::CellEvent::SlotEnded(_)) => return true,
-                Ok(_) | Err(RecvError::Lagged(_)) => {}
-                Err(RecvError::Closed) => return false,
-            }
+        match slots.recv().await {
+            Ok(_) | Err(RecvError::Lagged(_)) => true,
+            Err(RecvError::Closed) => false,
         }
     };
     tokio::select! {
@@ -129,7 +126,7 @@ async fn follow_health(cell: CellHandle, health: Health, mut stop: shutdown::Lis
         },
         () = stop.recv() => {}
     }
-    drop(events);
+    drop(slots);
     stop.recv().await;
     set_health(&health, ServingStatus::NotServing).await;
 }

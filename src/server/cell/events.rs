@@ -12,9 +12,11 @@
 //!   may emit one first waits for [`Room`] in that queue, *before* it changes the cell, so a
 //!   change is never made whose record has nowhere to go, and a full queue slows the calls
 //!   (back-pressure) instead of dropping what they did.
-//! - **Live subscribers** (the dashboard's frames, the `Clock` streams) get every event
-//!   through a broadcast channel; one that falls behind skips ahead. Closing the cell drops
-//!   the channel's sender, which ends every live subscription.
+//! - **Live subscribers** get every event through a broadcast channel; one that falls behind
+//!   skips ahead. Those that need only the slots' ends (the dashboard's frames, the `Clock`
+//!   streams, the health) subscribe to that part of the stream alone, so that they are not woken
+//!   by every report. Closing the cell drops both channels' senders, which ends every live
+//!   subscription.
 
 use super::super::metrics::RefusalReason;
 use super::super::policy::Fallback;
@@ -149,12 +151,15 @@ pub struct Room(Option<mpsc::OwnedPermit<CellEvent>>);
 
 /// Events the live channel holds for a subscriber that has not read them.
 pub const LIVE_CAPACITY: usize = 4096;
+/// Slot ends the slots' channel holds for a subscriber that has not read them.
+pub const SLOTS_CAPACITY: usize = 256;
 
 /// Where the cell's events go.
 pub(super) struct Bus {
     observers: Vec<Arc<dyn Observer>>,
     durable: Mutex<Option<mpsc::Sender<CellEvent>>>,
     live: Mutex<Option<broadcast::Sender<Arc<CellEvent>>>>,
+    slots: Mutex<Option<broadcast::Sender<SlotEnded>>>,
 }
 
 impl Bus {
@@ -163,6 +168,7 @@ impl Bus {
             observers,
             durable: Mutex::new(None),
             live: Mutex::new(Some(broadcast::channel(LIVE_CAPACITY).0)),
+            slots: Mutex::new(Some(broadcast::channel(SLOTS_CAPACITY).0)),
         }
     }
 
@@ -204,9 +210,16 @@ impl Bus {
         g.as_ref().map(broadcast::Sender::subscribe)
     }
 
+    /// The slots' ends alone (None once the cell has closed).
+    pub fn subscribe_slots(&self) -> Option<broadcast::Receiver<SlotEnded>> {
+        let g = self.slots.lock().unwrap_or_else(|p| p.into_inner());
+        g.as_ref().map(broadcast::Sender::subscribe)
+    }
+
     /// Ends every live subscription.
     pub fn close_live(&self) {
         self.live.lock().unwrap_or_else(|p| p.into_inner()).take();
+        self.slots.lock().unwrap_or_else(|p| p.into_inner()).take();
     }
 
     /// Waits for room for one durable event (at once without a durable subscriber).
@@ -224,6 +237,12 @@ impl Bus {
     pub fn emit(&self, room: &mut Room, event: CellEvent) {
         for o in &self.observers {
             o.observe(&event);
+        }
+        if let CellEvent::SlotEnded(end) = &event {
+            let g = self.slots.lock().unwrap_or_else(|p| p.into_inner());
+            if let Some(tx) = g.as_ref().filter(|s| s.receiver_count() > 0) {
+                let _ = tx.send(end.clone());
+            }
         }
         let live = {
             let g = self.live.lock().unwrap_or_else(|p| p.into_inner());

@@ -207,6 +207,11 @@ impl CellHandle {
         Some(rx)
     }
 
+    /// The slots' ends alone, for subscribers that need no more (None once closed).
+    pub fn subscribe_slots(&self) -> Option<tokio::sync::broadcast::Receiver<events::SlotEnded>> {
+        self.0.bus.subscribe_slots()
+    }
+
     /// Whether a durable subscriber (the database) hears the cell.
     pub fn is_persisted(&self) -> bool {
         self.0.bus.has_durable()

@@ -49,11 +49,12 @@ fn plausibly_at(veh: &BsVehicle, net: &Network, at: IntersectionId) -> bool {
 }
 
 impl CellHandle {
-    /// The next hop for `id` standing at the intersection named `at` (timed into
-    /// `agdrp_next_hop_duration_seconds`, refusals included).
+    /// The next hop for `id` standing at the intersection named `at` (waits for room to record
+    /// it first, when the server has a database). The decision — not that wait — is timed into
+    /// `agdrp_next_hop_duration_seconds` (refusals included) and the decision's `latency_us`.
     pub async fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
-        let begun = Instant::now();
         let mut room = self.reserve().await;
+        let begun = Instant::now();
         let r = self.next_hop_in(&mut room, id, at, begun).await;
         self.metrics()
             .next_hop_duration

@@ -1,8 +1,8 @@
 //! Live updates for the dashboard: a producer task, a bounded broadcast, and `GET
 //! /api/v1/events` (server-sent events).
 //!
-//! The producer ([`spawn`]) is a live subscriber of the cell's event stream: at the end of a
-//! slot, at most every [`FRAME_PERIOD`] and only while anyone listens, it builds one [`Frame`]
+//! The producer ([`spawn`]) is a live subscriber of the cell's event stream (its slot ends):
+//! at the end of a slot, at most every [`FRAME_PERIOD`] and only while anyone listens, it builds one [`Frame`]
 //! — the summary (with the cell's own trip statistics), the slot's per-link F̂, F̂/Ĉ, T̂ and
 //! AoI, per-intersection vehicle counts, and at most [`MAX_DOTS`] vehicle dots (an even sample
 //! when there are more) — serialises it once and publishes it on a `tokio::sync::broadcast`
@@ -17,7 +17,8 @@
 use super::views::Summary;
 use crate::api::now_ms;
 use crate::model::snap::xy;
-use crate::server::cell::{CellEvent, CellHandle, WeakCell};
+use crate::server::cell::events::SlotEnded;
+use crate::server::cell::{CellHandle, WeakCell};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use serde::Serialize;
 use std::convert::Infallible;
@@ -123,7 +124,7 @@ pub fn spawn(cell: &CellHandle) -> Hub {
         tracing::warn!("no tokio runtime: the dashboard's live events are off");
         return hub;
     };
-    let Some(events) = cell.subscribe_live() else {
+    let Some(events) = cell.subscribe_slots() else {
         return hub;
     };
     let (tx, _) = broadcast::channel(CHANNEL_FRAMES);
@@ -136,7 +137,7 @@ pub fn spawn(cell: &CellHandle) -> Hub {
 
 async fn produce(
     weak: WeakCell,
-    mut events: broadcast::Receiver<Arc<CellEvent>>,
+    mut events: broadcast::Receiver<SlotEnded>,
     tx: broadcast::Sender<Arc<str>>,
     hub: Hub,
 ) {
@@ -145,8 +146,8 @@ async fn produce(
     let mut last_frame: Option<Instant> = None;
     loop {
         match events.recv().await {
-            Ok(e) if matches!(*e, CellEvent::SlotEnded(_)) => {}
-            Ok(_) | Err(RecvError::Lagged(_)) => continue,
+            Ok(_) => {}
+            Err(RecvError::Lagged(_)) => continue,
             Err(RecvError::Closed) => break, // the cell closed: shutting down
         }
         let due = last_frame.is_none_or(|t| t.elapsed() >= FRAME_PERIOD);
