@@ -108,11 +108,12 @@ pub async fn run(
 
 /// Sets SERVING once the cell has ended its first slot, and NOT_SERVING at the shutdown
 /// signal (or when the cell closes first).
-async fn follow_health(cell: CellHandle, health: Health, mut stop: shutdown::Listener) {
+async fn follow_health(
+    mut slots: tokio::sync::broadcast::Receiver<cell::events::SlotEnded>,
+    health: Health,
+    mut stop: shutdown::Listener,
+) {
     use tokio::sync::broadcast::error::RecvError;
-    let Some(mut slots) = cell.subscribe_slots() else {
-        return;
-    };
     let first_slot = async {
         match slots.recv().await {
             Ok(_) | Err(RecvError::Lagged(_)) => true,
@@ -170,11 +171,10 @@ pub async fn run_cell(
         }
         None => None,
     };
-    tokio::spawn(follow_health(
-        cell.clone(),
-        health.clone(),
-        signal.listener(),
-    ));
+    // Subscribed before the clock starts, so that its first slot is heard.
+    if let Some(slots) = cell.subscribe_slots() {
+        tokio::spawn(follow_health(slots, health.clone(), signal.listener()));
+    }
     let clock = {
         let (cell, health, stop) = (cell.clone(), health.clone(), signal.listener());
         tokio::spawn(async move {
