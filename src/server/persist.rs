@@ -103,8 +103,9 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
             fallback: h.fallback.is_some(),
         }),
         CellEvent::PolicyLoaded(v) => Write::PolicyLoaded(v),
-        CellEvent::PolicySwapped { .. } => return None, // two rows: see `keep`
-        CellEvent::ReportAccepted { .. }
+        // A swap is two rows (`keep` writes them); reports and slots are not kept.
+        CellEvent::PolicySwapped { .. }
+        | CellEvent::ReportAccepted { .. }
         | CellEvent::ReportRefused { .. }
         | CellEvent::SlotEnded(_) => return None,
     })

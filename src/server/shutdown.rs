@@ -84,9 +84,4 @@ impl Listener {
         let _ = self.notify.recv().await;
         self.fired = true;
     }
-
-    /// Whether the signal has been heard.
-    pub fn is_fired(&self) -> bool {
-        self.fired
-    }
 }

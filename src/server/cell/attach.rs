@@ -35,8 +35,9 @@ impl CellHandle {
         self.attach_in(&mut room, id, origin, destination)
     }
 
-    /// [`CellHandle::attach`] with the room already reserved.
-    pub fn attach_in(
+    /// [`CellHandle::attach`] with the room already reserved: synchronous, so no
+    /// lock it takes can be held across an `.await`.
+    fn attach_in(
         &self,
         room: &mut Room,
         id: &str,

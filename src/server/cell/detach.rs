@@ -19,8 +19,9 @@ impl CellHandle {
         self.detach_in(&mut room, id)
     }
 
-    /// [`CellHandle::detach`] with the room already reserved.
-    pub fn detach_in(&self, room: &mut Room, id: &str) -> Result<(), CellError> {
+    /// [`CellHandle::detach`] with the room already reserved: synchronous, so no
+    /// lock it takes can be held across an `.await`.
+    fn detach_in(&self, room: &mut Room, id: &str) -> Result<(), CellError> {
         let (_, e) = self
             .0
             .vehicles

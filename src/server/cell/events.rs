@@ -12,17 +12,16 @@
 //!   may emit one first waits for [`Room`] in that queue, *before* it changes the cell, so a
 //!   change is never made whose record has nowhere to go, and a full queue slows the calls
 //!   (back-pressure) instead of dropping what they did.
-//! - **Live subscribers** get every event through a broadcast channel; one that falls behind
-//!   skips ahead. Those that need only the slots' ends (the dashboard's frames, the `Clock`
-//!   streams, the health) subscribe to that part of the stream alone, so that they are not woken
-//!   by every report. Closing the cell drops both channels' senders, which ends every live
-//!   subscription.
+//! - **Live subscribers** (the dashboard's frames, the `Clock` streams, the health) get the
+//!   slots' ends through a broadcast channel — the part of the stream they need, so that they
+//!   are not woken by every report; one that falls behind skips ahead. Closing the cell drops
+//!   the channel's sender, which ends every live subscription.
 
 use super::super::metrics::RefusalReason;
 use super::super::policy::Fallback;
 use crate::model::{IntersectionId, LinkId, VehicleId};
 use crate::store::{PolicyVersion, TripOutcome};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 use tokio::sync::{broadcast, mpsc};
 
 /// One thing that happened in the cell.
@@ -149,16 +148,19 @@ pub trait Observer: Send + Sync {
 #[derive(Default)]
 pub struct Room(Option<mpsc::OwnedPermit<CellEvent>>);
 
-/// Events the live channel holds for a subscriber that has not read them.
-pub const LIVE_CAPACITY: usize = 4096;
-/// Slot ends the slots' channel holds for a subscriber that has not read them.
+/// Slot ends the live channel holds for a subscriber that has not read them.
 pub const SLOTS_CAPACITY: usize = 256;
+
+/// Locks `m`, taking the value over from a holder that panicked (every critical section here
+/// is a single take, clone or send, which leaves nothing half done).
+fn locked<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// Where the cell's events go.
 pub(super) struct Bus {
     observers: Vec<Arc<dyn Observer>>,
     durable: Mutex<Option<mpsc::Sender<CellEvent>>>,
-    live: Mutex<Option<broadcast::Sender<Arc<CellEvent>>>>,
     slots: Mutex<Option<broadcast::Sender<SlotEnded>>>,
 }
 
@@ -167,26 +169,22 @@ impl Bus {
         Bus {
             observers,
             durable: Mutex::new(None),
-            live: Mutex::new(Some(broadcast::channel(LIVE_CAPACITY).0)),
             slots: Mutex::new(Some(broadcast::channel(SLOTS_CAPACITY).0)),
         }
     }
 
     fn durable_sender(&self) -> Option<mpsc::Sender<CellEvent>> {
-        match self.durable.lock() {
-            Ok(g) => g.clone(),
-            Err(p) => p.into_inner().clone(),
-        }
+        locked(&self.durable).clone()
     }
 
     /// Whether the durable queue is open.
     pub fn has_durable(&self) -> bool {
-        self.durable_sender().is_some()
+        locked(&self.durable).is_some()
     }
 
     /// Opens the durable queue (one subscriber at most); None if one is open already.
     pub fn subscribe_durable(&self, capacity: usize) -> Option<mpsc::Receiver<CellEvent>> {
-        let mut g = self.durable.lock().unwrap_or_else(|p| p.into_inner());
+        let mut g = locked(&self.durable);
         if g.is_some() {
             return None;
         }
@@ -198,28 +196,19 @@ impl Bus {
     /// Drops the durable queue's sender: its subscriber ends once the room reserved in it is
     /// used or given back.
     pub fn close_durable(&self) {
-        self.durable
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .take();
+        locked(&self.durable).take();
     }
 
-    /// A live subscription (None once the cell has closed).
-    pub fn subscribe_live(&self) -> Option<broadcast::Receiver<Arc<CellEvent>>> {
-        let g = self.live.lock().unwrap_or_else(|p| p.into_inner());
-        g.as_ref().map(broadcast::Sender::subscribe)
-    }
-
-    /// The slots' ends alone (None once the cell has closed).
+    /// The slots' ends (None once the cell has closed).
     pub fn subscribe_slots(&self) -> Option<broadcast::Receiver<SlotEnded>> {
-        let g = self.slots.lock().unwrap_or_else(|p| p.into_inner());
-        g.as_ref().map(broadcast::Sender::subscribe)
+        locked(&self.slots)
+            .as_ref()
+            .map(broadcast::Sender::subscribe)
     }
 
     /// Ends every live subscription.
     pub fn close_live(&self) {
-        self.live.lock().unwrap_or_else(|p| p.into_inner()).take();
-        self.slots.lock().unwrap_or_else(|p| p.into_inner()).take();
+        locked(&self.slots).take();
     }
 
     /// Waits for room for one durable event (at once without a durable subscriber).
@@ -239,26 +228,13 @@ impl Bus {
             o.observe(&event);
         }
         if let CellEvent::SlotEnded(end) = &event {
-            let g = self.slots.lock().unwrap_or_else(|p| p.into_inner());
-            if let Some(tx) = g.as_ref().filter(|s| s.receiver_count() > 0) {
+            if let Some(tx) = locked(&self.slots).as_ref() {
+                // No subscriber is not an error.
                 let _ = tx.send(end.clone());
             }
         }
-        let live = {
-            let g = self.live.lock().unwrap_or_else(|p| p.into_inner());
-            g.as_ref().filter(|s| s.receiver_count() > 0).cloned()
-        };
-        let durable = event.is_durable();
-        match (durable, live) {
-            (true, Some(live)) => {
-                let _ = live.send(Arc::new(event.clone()));
-                self.keep(room, event);
-            }
-            (true, None) => self.keep(room, event),
-            (false, Some(live)) => {
-                let _ = live.send(Arc::new(event));
-            }
-            (false, None) => {}
+        if event.is_durable() {
+            self.keep(room, event);
         }
     }
 

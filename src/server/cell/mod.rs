@@ -207,7 +207,7 @@ impl CellHandle {
         Some(rx)
     }
 
-    /// The slots' ends alone, for subscribers that need no more (None once closed).
+    /// The slots' ends, for live subscribers (None once closed).
     pub fn subscribe_slots(&self) -> Option<tokio::sync::broadcast::Receiver<events::SlotEnded>> {
         self.0.bus.subscribe_slots()
     }
@@ -215,11 +215,6 @@ impl CellHandle {
     /// Whether a durable subscriber (the database) hears the cell.
     pub fn is_persisted(&self) -> bool {
         self.0.bus.has_durable()
-    }
-
-    /// Every event from now on, for subscribers that may skip (None once closed).
-    pub fn subscribe_live(&self) -> Option<tokio::sync::broadcast::Receiver<Arc<CellEvent>>> {
-        self.0.bus.subscribe_live()
     }
 
     /// Closes the durable queue (after [`CellHandle::end_open_trips`]): persistence writes

@@ -73,7 +73,7 @@ impl CellHandle {
         let _one_at_a_time = self.0.swapping.lock().await;
         let mut room = self.reserve().await;
         let old = self.policy_info().name;
-        if self.cell().map(|c| c.closed).unwrap_or(true) {
+        if self.is_closed() {
             return Err(SwapError::Unavailable);
         }
         let spec = spec.trim();

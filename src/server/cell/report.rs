@@ -96,8 +96,9 @@ impl CellHandle {
         self.report_in(&mut room, id, r)
     }
 
-    /// [`CellHandle::report`] with the room already reserved.
-    pub fn report_in(&self, room: &mut Room, id: &str, r: &Report) -> Result<Accepted, CellError> {
+    /// [`CellHandle::report`] with the room already reserved: synchronous, so no
+    /// lock it takes can be held across an `.await`.
+    fn report_in(&self, room: &mut Room, id: &str, r: &Report) -> Result<Accepted, CellError> {
         convert::non_negative("speed_mps", r.speed_mps)?;
         let cfg = self.config();
         let (index, destination, aoi_slots) = {

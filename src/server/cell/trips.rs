@@ -53,11 +53,6 @@ impl TripStats {
         self.recent.push_back((estimated_s, realised_s));
     }
 
-    /// Arrivals so far.
-    pub fn arrivals(&self) -> u64 {
-        self.arrivals
-    }
-
     /// The view in `/api/v1/summary`.
     pub fn summary(&self) -> TripSummary {
         let n = self.arrivals as f64;
