@@ -75,6 +75,8 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     cfg.time_scale = 5.0;
     cfg.grant_grace_slots = 20;
     cfg.shutdown_grace = Duration::from_secs(1);
+    // One load generator drives a fleet larger than the scenario's from one address.
+    cfg.limits.max_vehicles_per_peer = Some(VEHICLES);
     let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
     let listeners = Listeners::bind_with_http(any, any).await.unwrap();
     let grpc = listeners.grpc_addr().unwrap();

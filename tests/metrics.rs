@@ -42,6 +42,7 @@ fn report(id: &str, g: &pb::Grant, seq: u64, position: Position) -> pb::ReportRe
         slot: g.slot,
         rb: g.rb,
         seq,
+        session_token: String::new(),
     }
 }
 

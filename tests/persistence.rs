@@ -21,6 +21,9 @@ fn config(db: &str, scenario: &str) -> ServerConfig {
     cfg.shutdown_grace = Duration::from_secs(2);
     cfg.database = Some(db.to_owned());
     cfg.snapshot_interval = Duration::from_millis(200);
+    // Some tests drive more vehicles than the scenario's fleet from one load generator.
+    cfg.limits.max_vehicles = Some(1000);
+    cfg.limits.max_vehicles_per_peer = Some(1000);
     cfg
 }
 

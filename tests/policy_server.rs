@@ -7,10 +7,10 @@ mod common;
 
 use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
-use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::policy::decode::RouteDecoding;
 use agdrp::server::ServerConfig;
 use common::server::{within, Server};
+use common::vehicles::Vehicles;
 use std::path::PathBuf;
 use std::time::Duration;
 use tonic::transport::Channel;
@@ -44,7 +44,7 @@ fn authed<T>(msg: T, token: &str) -> Request<T> {
     r
 }
 
-async fn attach(c: &mut BaseStationClient<Channel>, id: &str) {
+async fn attach(c: &mut Vehicles, id: &str) {
     within(c.attach(pb::AttachRequest {
         vehicle_id: id.into(),
         origin: "r0c0".into(),
@@ -54,10 +54,7 @@ async fn attach(c: &mut BaseStationClient<Channel>, id: &str) {
     .unwrap();
 }
 
-async fn hop(
-    c: &mut BaseStationClient<Channel>,
-    id: &str,
-) -> Result<pb::NextHopResponse, tonic::Status> {
+async fn hop(c: &mut Vehicles, id: &str) -> Result<pb::NextHopResponse, tonic::Status> {
     within(c.next_hop(pb::NextHopRequest {
         vehicle_id: id.into(),
         at: "r0c0".into(),
@@ -82,11 +79,7 @@ async fn set_policy(
 
 /// Asks next hops for `id` from `r0c0` on, following each answer, until it arrives; panics
 /// after `max_hops`. Returns where it arrived, the hop count and who answered each hop.
-async fn drive_home(
-    c: &mut BaseStationClient<Channel>,
-    id: &str,
-    max_hops: usize,
-) -> (String, usize, Vec<String>) {
+async fn drive_home(c: &mut Vehicles, id: &str, max_hops: usize) -> (String, usize, Vec<String>) {
     let mut at = "r0c0".to_string();
     let mut answered = Vec::new();
     loop {

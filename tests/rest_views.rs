@@ -200,6 +200,7 @@ async fn an_arrival_counts_as_a_trip_with_estimated_and_realised_travel_times() 
         slot: g.slot,
         rb: g.rb,
         seq: 1,
+        session_token: String::new(),
     }))
     .await
     .unwrap()

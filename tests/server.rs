@@ -11,6 +11,7 @@ use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
 use agdrp::cli::load_scenario;
 use common::server::{grants, next_grant, now_ms, within, Server};
+use common::vehicles::Vehicles;
 use std::net::SocketAddr;
 use std::time::Duration;
 use tonic::transport::Channel;
@@ -25,7 +26,7 @@ impl Server {
     }
 }
 
-async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &str) -> Status {
+async fn attach(c: &mut Vehicles, id: &str, from: &str, to: &str) -> Status {
     match within(c.attach(pb::AttachRequest {
         vehicle_id: id.into(),
         origin: from.into(),
@@ -52,22 +53,16 @@ fn report(id: &str, g: &pb::Grant, seq: u64, position: Option<Position>) -> pb::
         vehicle_time_ms: now_ms(),
         slot: g.slot,
         rb: g.rb,
+        session_token: String::new(),
         seq,
     }
 }
 
-async fn send(
-    c: &mut BaseStationClient<Channel>,
-    r: pb::ReportRequest,
-) -> Result<pb::ReportResponse, Status> {
+async fn send(c: &mut Vehicles, r: pb::ReportRequest) -> Result<pb::ReportResponse, Status> {
     within(c.report(r)).await.map(|r| r.into_inner())
 }
 
-async fn hop(
-    c: &mut BaseStationClient<Channel>,
-    id: &str,
-    at: &str,
-) -> Result<pb::NextHopResponse, Status> {
+async fn hop(c: &mut Vehicles, id: &str, at: &str) -> Result<pb::NextHopResponse, Status> {
     within(c.next_hop(pb::NextHopRequest {
         vehicle_id: id.into(),
         at: at.into(),
@@ -179,9 +174,11 @@ async fn an_oversized_request_is_refused_and_changes_nothing() {
 }
 
 #[tokio::test]
-async fn calls_for_an_unknown_vehicle_are_not_found() {
+async fn calls_with_a_token_for_an_unknown_vehicle_are_not_found() {
     let server = Server::start().await;
     let mut c = server.client().await;
+    // A well-formed credential, but no such vehicle: NOT_FOUND (without one: UNAUTHENTICATED).
+    c.set_token("ghost", "some-token");
     let g = pb::Grant::default();
     let s = send(&mut c, report("ghost", &g, 1, at("r0c0")))
         .await
@@ -305,10 +302,7 @@ async fn a_fleet_reports_on_one_client_stream_and_gets_the_counts_back() {
         bad,
         report("ghost", &g, 1, None),
     ];
-    let r = within(c.report_stream(tokio_stream::iter(msgs)))
-        .await
-        .unwrap()
-        .into_inner();
+    let r = within(c.report_stream(msgs)).await.unwrap().into_inner();
     assert_eq!((r.accepted, r.refused), (1, 2));
     server.shutdown().await;
 }
@@ -408,9 +402,11 @@ fn agdrp_serve_logs_its_bound_address_serves_and_exits_zero_on_sigterm() {
     assert_ne!(addr.port(), 0);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let mut c = within(BaseStationClient::connect(format!("http://{addr}")))
-            .await
-            .unwrap();
+        let mut c = Vehicles::new(
+            within(BaseStationClient::connect(format!("http://{addr}")))
+                .await
+                .unwrap(),
+        );
         assert_eq!(attach(&mut c, "cli", "r0c0", "r1c2").await.code(), Code::Ok);
     });
     let kill = Command::new("kill")

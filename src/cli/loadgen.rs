@@ -40,6 +40,18 @@ pub struct LoadgenArgs {
     /// Print one JSON object instead of the table.
     #[arg(long)]
     pub json: bool,
+    /// PEM CA that signed the server's certificate: speak TLS (the target is `https://`).
+    #[arg(long)]
+    pub tls_ca: Option<std::path::PathBuf>,
+    /// PEM client certificate for mutual TLS (its SANs name the fleet's vehicle ids).
+    #[arg(long, requires = "tls_key", requires = "tls_ca")]
+    pub tls_cert: Option<std::path::PathBuf>,
+    /// PEM key of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<std::path::PathBuf>,
+    /// Server name to verify (default: the target's host).
+    #[arg(long, requires = "tls_ca")]
+    pub tls_domain: Option<String>,
 }
 
 /// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
@@ -74,6 +86,11 @@ pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
     cfg.connections = args.connections;
     cfg.open_loop = args.open_loop;
     cfg.warmup_slots = args.warmup_slots;
+    cfg.tls = args.tls_ca.map(|ca| crate::loadgen::ClientTls {
+        ca,
+        identity: args.tls_cert.zip(args.tls_key),
+        domain: args.tls_domain,
+    });
     if let Some(p) = args.id_prefix {
         crate::api::convert::vehicle_id("--id-prefix", &p)?;
         cfg.id_prefix = p;

@@ -84,6 +84,67 @@ pub struct ServeArgs {
     /// Log JSON lines instead of text.
     #[arg(long, env = "AGDRP_LOG_JSON")]
     pub log_json: bool,
+    #[command(flatten)]
+    pub guard: GuardArgs,
+}
+
+/// Vehicle limits and transport security (docs/SECURITY.md).
+#[derive(Debug, Args)]
+pub struct GuardArgs {
+    /// Vehicles attached to the cell at most (default: 4× the scenario's fleet).
+    #[arg(long, env = "AGDRP_MAX_VEHICLES")]
+    pub max_vehicles: Option<usize>,
+    /// Vehicles attached from one peer address at most (default: the scenario's fleet).
+    #[arg(long, env = "AGDRP_MAX_VEHICLES_PER_PEER")]
+    pub max_vehicles_per_peer: Option<usize>,
+    /// Attaches per second one peer address earns beyond its first --max-vehicles-per-peer.
+    #[arg(long, env = "AGDRP_ATTACH_RATE_PER_PEER", default_value_t = 1.0)]
+    pub attach_rate_per_peer: f64,
+    /// A report's seq may be at most this far above the vehicle's last accepted one.
+    #[arg(long, env = "AGDRP_MAX_SEQ_STEP", default_value_t = 1_000_000)]
+    pub max_seq_step: u64,
+    /// Reported and implied speeds may reach this many times the network's fastest
+    /// free-flow speed.
+    #[arg(long, env = "AGDRP_SPEED_FACTOR", default_value_t = 2.0)]
+    pub speed_factor: f64,
+    /// Metres a reported position may lie beyond what that speed allows (GNSS error).
+    #[arg(long, env = "AGDRP_POSITION_SLACK_M", default_value_t = 30.0)]
+    pub position_slack_m: f64,
+    /// Detach a vehicle that never reported after it left this many grants unused.
+    #[arg(long, env = "AGDRP_UNUSED_GRANTS_TO_EVICT", default_value_t = 3)]
+    pub unused_grants_to_evict: u32,
+    /// PEM certificate chain: the gRPC port speaks TLS (with --tls-key).
+    #[arg(long, env = "AGDRP_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<std::path::PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, env = "AGDRP_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<std::path::PathBuf>,
+    /// PEM CA of client certificates: mutual TLS, each certificate's SAN names the vehicle
+    /// ids it may speak for (needs --tls-cert).
+    #[arg(long, env = "AGDRP_TLS_CLIENT_CA", requires = "tls_cert")]
+    pub tls_client_ca: Option<std::path::PathBuf>,
+}
+
+impl GuardArgs {
+    /// Writes these flags into `cfg` (whose scenario gives the defaults).
+    pub fn apply(&self, cfg: &mut ServerConfig) {
+        let l = &mut cfg.limits;
+        l.max_vehicles = self.max_vehicles;
+        l.max_vehicles_per_peer = self.max_vehicles_per_peer;
+        l.attach_rate_per_peer = self.attach_rate_per_peer;
+        l.max_seq_step = self.max_seq_step;
+        l.speed_factor = self.speed_factor;
+        l.position_slack_m = self.position_slack_m;
+        l.unused_grants_to_evict = self.unused_grants_to_evict;
+        cfg.tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => Some(crate::server::tls::TlsConfig {
+                cert: cert.clone(),
+                key: key.clone(),
+                client_ca: self.tls_client_ca.clone(),
+            }),
+            _ => None,
+        };
+    }
 }
 
 /// The policy shipped with the repository, used by `--policy auto` when present.
@@ -153,6 +214,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     cfg.grant_grace_slots = args.grant_grace_slots;
     cfg.silence_timeout = seconds("silence-timeout-s", args.silence_timeout_s)?;
     cfg.shutdown_grace = seconds("shutdown-grace-s", args.shutdown_grace_s)?;
+    args.guard.apply(&mut cfg);
     cfg.validate()?;
     Ok(cfg)
 }

@@ -17,6 +17,22 @@ use tonic::transport::Channel;
 use tonic::{Code, Status, Streaming};
 
 type Client = BaseStationClient<Channel>;
+/// An attach task's end: the vehicle, the answer, how long it took.
+type AttachDone = (
+    usize,
+    Result<tonic::Response<pb::AttachResponse>, Status>,
+    Duration,
+);
+/// A vehicle's `authorization` metadata value (`Bearer <session token>`).
+type Bearer = tonic::metadata::MetadataValue<tonic::metadata::Ascii>;
+
+/// `msg` as a request carrying the vehicle's session token.
+fn authed<T>(msg: T, bearer: &Bearer) -> tonic::Request<T> {
+    let mut req = tonic::Request::new(msg);
+    req.metadata_mut()
+        .insert(crate::server::identity::AUTHORIZATION, bearer.clone());
+    req
+}
 /// (vehicle index, slot, RB) from a vehicle's grant stream.
 type GrantMsg = (u32, u64, u32);
 
@@ -25,6 +41,9 @@ pub(super) struct Driver {
     env: Environment,
     clients: Vec<Client>,
     ids: Vec<String>,
+    /// Each vehicle's session token, and its `authorization` value.
+    tokens: Vec<String>,
+    bearers: Vec<Bearer>,
     names: HashMap<String, IntersectionId>,
     grants: mpsc::Receiver<GrantMsg>,
     grant_tasks: JoinSet<()>,
@@ -80,11 +99,20 @@ impl Driver {
             .connections
             .unwrap_or(vehicles.div_ceil(100))
             .clamp(1, 256);
-        let endpoint =
+        let mut endpoint =
             Channel::from_shared(cfg.target.clone()).map_err(|e| LoadgenError::Connect {
                 target: cfg.target.clone(),
                 reason: e.to_string(),
             })?;
+        if let Some(tls) = &cfg.tls {
+            endpoint =
+                endpoint
+                    .tls_config(tls.client_config()?)
+                    .map_err(|e| LoadgenError::Connect {
+                        target: cfg.target.clone(),
+                        reason: format!("TLS: {e}"),
+                    })?;
+        }
         let mut clients = Vec::with_capacity(conns);
         for _ in 0..conns {
             let ch = endpoint
@@ -112,6 +140,7 @@ impl Driver {
         // for large fleets.
         let window = if vehicles <= 1000 { 1 } else { 256 };
         let mut attach = Latency::default();
+        let mut tokens = vec![String::new(); vehicles];
         let mut set = JoinSet::new();
         for (i, id) in ids.iter().enumerate() {
             let bv = env.bs().vehicle(VehicleId::from_index(i));
@@ -124,15 +153,23 @@ impl Driver {
             set.spawn(async move {
                 let t = Instant::now();
                 let r = c.attach(req).await;
-                (r, t.elapsed())
+                (i, r, t.elapsed())
             });
             if set.len() >= window {
-                Self::attached(&mut set, &mut attach).await?;
+                Self::attached(&mut set, &mut attach, &mut tokens).await?;
             }
         }
         while !set.is_empty() {
-            Self::attached(&mut set, &mut attach).await?;
+            Self::attached(&mut set, &mut attach, &mut tokens).await?;
         }
+        let bearers = tokens
+            .iter()
+            .map(|t| {
+                format!("Bearer {t}").parse::<Bearer>().map_err(|_| {
+                    LoadgenError::Config("the server's session token is not ASCII".into())
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         lat.insert("attach", attach);
         let clock = clients[0]
             .clone()
@@ -146,10 +183,11 @@ impl Driver {
         let mut per_conn: Vec<Vec<_>> = (0..conns).map(|_| Vec::new()).collect();
         for (i, id) in ids.iter().enumerate() {
             let mut c = clients[i % conns].clone();
+            let req = pb::GrantsRequest {
+                vehicle_id: id.clone(),
+            };
             let stream = c
-                .grants(pb::GrantsRequest {
-                    vehicle_id: id.clone(),
-                })
+                .grants(authed(req, &bearers[i]))
                 .await
                 .map_err(|s| call_err("Grants", &s))?
                 .into_inner();
@@ -199,6 +237,8 @@ impl Driver {
             env,
             clients,
             ids,
+            tokens,
+            bearers,
             names,
             grants,
             grant_tasks,
@@ -213,15 +253,14 @@ impl Driver {
     }
 
     async fn attached(
-        set: &mut JoinSet<(
-            Result<tonic::Response<pb::AttachResponse>, Status>,
-            Duration,
-        )>,
+        set: &mut JoinSet<AttachDone>,
         lat: &mut Latency,
+        tokens: &mut [String],
     ) -> Result<(), LoadgenError> {
         if let Some(r) = set.join_next().await {
-            let (r, took) = r.map_err(|e| LoadgenError::Config(format!("attach task: {e}")))?;
-            r.map_err(|s| call_err("Attach", &s))?;
+            let (i, r, took) = r.map_err(|e| LoadgenError::Config(format!("attach task: {e}")))?;
+            let a = r.map_err(|s| call_err("Attach", &s))?.into_inner();
+            tokens[i] = a.session_token;
             lat.record(took);
         }
         Ok(())
@@ -289,6 +328,7 @@ impl Driver {
                 };
                 let mut c = self.clients[i % self.clients.len()].clone();
                 let v = d.vehicle;
+                let req = authed(req, &self.bearers[i]);
                 set.spawn(async move {
                     let t = Instant::now();
                     let r = c.next_hop(req).await;
@@ -355,6 +395,7 @@ impl Driver {
                         at: net.intersection(bv.destination).name.clone(),
                     };
                     let mut c = self.clients[i % self.clients.len()].clone();
+                    let req = authed(req, &self.bearers[i]);
                     arrivals.spawn(async move { c.next_hop(req).await.map(|r| r.into_inner()) });
                 }
             }
@@ -376,10 +417,17 @@ impl Driver {
                     slot: tick.slot,
                     rb: g.rb.0,
                     seq: self.seq[i],
+                    // A fleet stream names each report's session; unary calls use metadata.
+                    session_token: if self.cfg.open_loop {
+                        String::new()
+                    } else {
+                        self.tokens[i].clone()
+                    },
                 };
                 self.out.reports_sent += 1;
                 if self.cfg.open_loop {
                     let mut c = self.clients[i % self.clients.len()].clone();
+                    let req = authed(req, &self.bearers[i]);
                     let scheduled = Instant::now();
                     self.open_loop_reports.spawn(async move {
                         let r = c.report(req).await.map(|_| ());
@@ -452,8 +500,13 @@ impl Driver {
             for (i, b) in self.env.bs().vehicles().iter().enumerate() {
                 if b.active {
                     let mut c = self.clients[i % self.clients.len()].clone();
-                    let id = self.ids[i].clone();
-                    set.spawn(async move { c.detach(pb::DetachRequest { vehicle_id: id }).await });
+                    let req = authed(
+                        pb::DetachRequest {
+                            vehicle_id: self.ids[i].clone(),
+                        },
+                        &self.bearers[i],
+                    );
+                    set.spawn(async move { c.detach(req).await });
                 }
             }
             while let Some(r) = set.join_next().await {

@@ -46,6 +46,43 @@ pub struct LoadgenConfig {
     /// Latencies of the first this-many slots go to the `warmup` histograms instead (every
     /// vehicle asks its first next hop in slot 0: a synchronised burst no real fleet makes).
     pub warmup_slots: u64,
+    /// TLS to an `https://` target (None: plaintext).
+    pub tls: Option<ClientTls>,
+}
+
+/// How the load generator speaks TLS (and mutual TLS) to the server.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct ClientTls {
+    /// PEM of the CA that signed the server's certificate.
+    pub ca: std::path::PathBuf,
+    /// PEM certificate and key of the fleet (mutual TLS: its SAN names the vehicle ids, so the
+    /// ids must match `--id-prefix`).
+    pub identity: Option<(std::path::PathBuf, std::path::PathBuf)>,
+    /// The server name to verify (default: the target's host).
+    pub domain: Option<String>,
+}
+
+impl ClientTls {
+    /// tonic's client configuration (reads the files; errors name them).
+    pub fn client_config(&self) -> Result<tonic::transport::ClientTlsConfig, LoadgenError> {
+        use tonic::transport::{Certificate, ClientTlsConfig, Identity};
+        let read = |flag: &str, p: &std::path::Path| {
+            std::fs::read(p)
+                .map_err(|e| LoadgenError::Config(format!("{flag} {}: {e}", p.display())))
+        };
+        let mut cfg = ClientTlsConfig::new()
+            .ca_certificate(Certificate::from_pem(read("--tls-ca", &self.ca)?));
+        if let Some((cert, key)) = &self.identity {
+            cfg = cfg.identity(Identity::from_pem(
+                read("--tls-cert", cert)?,
+                read("--tls-key", key)?,
+            ));
+        }
+        if let Some(d) = &self.domain {
+            cfg = cfg.domain_name(d.clone());
+        }
+        Ok(cfg)
+    }
 }
 
 impl LoadgenConfig {
@@ -61,6 +98,7 @@ impl LoadgenConfig {
             id_prefix: format!("lg{}", std::process::id()),
             detach_at_end: true,
             warmup_slots: 0,
+            tls: None,
         }
     }
 }

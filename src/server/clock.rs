@@ -3,7 +3,8 @@
 //! A tokio interval with [`MissedTickBehavior::Burst`]: a late tick is still run — every slot
 //! happens, in order — and a slot whose tick starts more than one period late, or whose work
 //! takes longer than a period, is counted in `agdrp_slot_overruns_total` (and logged at debug).
-//! Silent vehicles are swept about once a second.
+//! Silent vehicles are swept about once a second; vehicles that never used their grants, after
+//! the slot that tells of them.
 
 use super::cell::CellHandle;
 use super::config::CellError;
@@ -35,6 +36,7 @@ pub async fn run(cell: CellHandle, mut stop: Listener) -> Result<(), CellError> 
             tracing::debug!(slot, ?late, ?took, "slot overran its budget");
         }
         n += 1;
+        cell.sweep_unresponsive().await;
         if n % sweep_every == 0 {
             cell.sweep_silent(Instant::now()).await;
         }

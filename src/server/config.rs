@@ -49,6 +49,86 @@ pub struct ServerConfig {
     pub snapshot_interval: Duration,
     /// The store writer's queue, batch size and flush interval.
     pub writer: crate::store::WriterConfig,
+    /// Who may attach and how fast (docs/SECURITY.md).
+    pub limits: VehicleLimits,
+    /// TLS for the gRPC port (None: plaintext, e.g. behind a TLS-terminating proxy).
+    pub tls: Option<super::tls::TlsConfig>,
+}
+
+/// The checks that keep one client from hurting the others (docs/SECURITY.md).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VehicleLimits {
+    /// Vehicles attached to the cell at most (None: 4× the scenario's fleet).
+    pub max_vehicles: Option<usize>,
+    /// Vehicles attached from one peer address at most (None: the scenario's fleet, so one
+    /// load generator can drive it; lower it where each vehicle has its own address).
+    pub max_vehicles_per_peer: Option<usize>,
+    /// Attaches per second one peer earns, beyond its first `max_vehicles_per_peer`.
+    pub attach_rate_per_peer: f64,
+    /// A report's speed, and the speed implied by two consecutive positions, may not exceed
+    /// this many times the network's fastest free-flow speed.
+    pub speed_factor: f64,
+    /// Distance (m) any report may be from where the speed limit allows: GNSS error and map
+    /// matching.
+    pub position_slack_m: f64,
+    /// A report's `seq` may be at most this far above the last accepted one (the first
+    /// report's: above 0), so one report cannot lock a vehicle out.
+    pub max_seq_step: u64,
+    /// A vehicle that has never reported is detached after leaving this many grants unused.
+    pub unused_grants_to_evict: u32,
+}
+
+impl Default for VehicleLimits {
+    fn default() -> Self {
+        VehicleLimits {
+            max_vehicles: None,
+            max_vehicles_per_peer: None,
+            attach_rate_per_peer: 1.0,
+            speed_factor: 2.0,
+            position_slack_m: 30.0,
+            max_seq_step: 1_000_000,
+            unused_grants_to_evict: 3,
+        }
+    }
+}
+
+impl VehicleLimits {
+    /// The cell's cap and the per-peer cap for a scenario fleet of `fleet` vehicles.
+    pub fn caps(&self, fleet: usize) -> (usize, usize) {
+        let fleet = fleet.max(1);
+        (
+            self.max_vehicles.unwrap_or(4 * fleet),
+            self.max_vehicles_per_peer.unwrap_or(fleet),
+        )
+    }
+
+    /// Checks the numbers.
+    pub fn validate(&self) -> Result<(), ServerError> {
+        let bad =
+            |what: &str, v: f64| Err(ServerError::Config(format!("{what} = {v} is out of range")));
+        if self.max_vehicles == Some(0) {
+            return bad("max_vehicles", 0.0);
+        }
+        if self.max_vehicles_per_peer == Some(0) {
+            return bad("max_vehicles_per_peer", 0.0);
+        }
+        if !(self.attach_rate_per_peer.is_finite() && self.attach_rate_per_peer >= 0.0) {
+            return bad("attach_rate_per_peer", self.attach_rate_per_peer);
+        }
+        if !(self.speed_factor.is_finite() && self.speed_factor >= 1.0) {
+            return bad("speed_factor", self.speed_factor);
+        }
+        if !(self.position_slack_m.is_finite() && self.position_slack_m >= 0.0) {
+            return bad("position_slack_m", self.position_slack_m);
+        }
+        if self.max_seq_step == 0 {
+            return bad("max_seq_step", 0.0);
+        }
+        if self.unused_grants_to_evict == 0 {
+            return bad("unused_grants_to_evict", 0.0);
+        }
+        Ok(())
+    }
 }
 
 impl ServerConfig {
@@ -73,6 +153,8 @@ impl ServerConfig {
             snapshot_interval: Duration::from_secs(10),
             snap_tolerance_m: 15.0,
             writer: crate::store::WriterConfig::default(),
+            limits: VehicleLimits::default(),
+            tls: None,
         }
     }
 
@@ -130,7 +212,7 @@ impl ServerConfig {
         if self.grant_buffer == 0 {
             return Err(bad("grant_buffer", 0.0));
         }
-        Ok(())
+        self.limits.validate()
     }
 }
 
@@ -160,6 +242,15 @@ pub enum CellError {
     /// Well-formed but refused in the current state (FAILED_PRECONDITION).
     #[error("{0}")]
     FailedPrecondition(String),
+    /// The call carries no session token (UNAUTHENTICATED).
+    #[error("{0}")]
+    Unauthenticated(String),
+    /// The credential does not speak for this vehicle (PERMISSION_DENIED).
+    #[error("{0}")]
+    PermissionDenied(String),
+    /// A limit was reached (RESOURCE_EXHAUSTED).
+    #[error("{0}")]
+    ResourceExhausted(String),
     /// The server is shutting down (UNAVAILABLE).
     #[error("the server is shutting down")]
     Unavailable,

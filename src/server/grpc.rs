@@ -1,8 +1,11 @@
 //! The `agdrp.v1.BaseStation` gRPC service over the live cell.
 //!
 //! Each call converts its request (`crate::api::convert`, which names the offending field),
-//! runs one cell operation, and maps the outcome onto a status: INVALID_ARGUMENT,
-//! NOT_FOUND, ALREADY_EXISTS, FAILED_PRECONDITION (with the reason), UNAVAILABLE while shutting
+//! takes who is calling ([`Caller`]: the bearer token of its `authorization` metadata, its
+//! peer address, and under mutual TLS the vehicle ids its certificate names), runs one cell
+//! operation, which checks that credential, and maps the outcome onto a status:
+//! INVALID_ARGUMENT, UNAUTHENTICATED, PERMISSION_DENIED, NOT_FOUND, ALREADY_EXISTS,
+//! RESOURCE_EXHAUSTED, FAILED_PRECONDITION (with the reason), UNAVAILABLE while shutting
 //! down. Internal errors are logged and answered with a fixed message, never their detail.
 //! Every call is counted by method and final status code in `agdrp_grpc_requests_total`. What
 //! is recorded is not decided here: the cell tells its subscribers (persistence among them)
@@ -13,6 +16,7 @@ use super::config::CellError;
 use crate::api::convert;
 use crate::api::pb;
 use crate::api::pb::base_station_server::BaseStation;
+use crate::server::identity::{bearer_token, certificate_names, Caller, TokenDigest};
 use std::pin::Pin;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
@@ -41,11 +45,38 @@ pub fn status(e: CellError) -> Status {
         CellError::NotFound(_) => Status::not_found(e.to_string()),
         CellError::AlreadyExists(_) => Status::already_exists(e.to_string()),
         CellError::FailedPrecondition(reason) => Status::failed_precondition(reason),
+        CellError::Unauthenticated(why) => Status::unauthenticated(why),
+        CellError::PermissionDenied(why) => Status::permission_denied(why),
+        CellError::ResourceExhausted(why) => Status::resource_exhausted(why),
         CellError::Unavailable => Status::unavailable(e.to_string()),
         CellError::Internal(detail) => {
             tracing::error!(%detail, "internal error");
             Status::internal("internal error")
         }
+    }
+}
+
+/// Who is calling: the request's bearer token, its peer, and (mutual TLS) its certificate's
+/// names — an empty list when the server asks for certificates and none came, so that such a
+/// call speaks for nobody.
+fn caller<T>(cell: &CellHandle, req: &Request<T>) -> Caller {
+    let token = req
+        .metadata()
+        .get(crate::server::identity::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(bearer_token)
+        .map(TokenDigest::of);
+    let mutual = cell.config().tls.as_ref().is_some_and(|t| t.is_mutual());
+    let names = mutual.then(|| {
+        req.peer_certs()
+            .and_then(|certs| certs.first().map(|c| certificate_names(c.as_ref())))
+            .unwrap_or_default()
+            .into()
+    });
+    Caller {
+        token,
+        peer: req.remote_addr().map(|a| a.ip()),
+        names,
     }
 }
 
@@ -70,10 +101,12 @@ fn report_of(cell: &CellHandle, r: &pb::ReportRequest) -> Result<Report, CellErr
 async fn one_report(
     cell: &CellHandle,
     r: &pb::ReportRequest,
+    caller: &Caller,
 ) -> Result<pb::ReportResponse, CellError> {
     convert::vehicle_id("vehicle_id", &r.vehicle_id)?;
     let report = report_of(cell, r)?;
-    let a = cell.report(&r.vehicle_id, &report).await?;
+    let caller = caller.with_token(&r.session_token);
+    let a = cell.report(&r.vehicle_id, &report, &caller).await?;
     Ok(pb::ReportResponse {
         accepted: true,
         aoi_slots: a.aoi_slots,
@@ -90,13 +123,15 @@ impl Service {
         &self,
         req: Request<pb::AttachRequest>,
     ) -> Result<Response<pb::AttachResponse>, Status> {
+        let who = caller(&self.cell, &req);
         let r = req.into_inner();
         let a = self
             .cell
-            .attach(&r.vehicle_id, &r.origin, &r.destination)
+            .attach(&r.vehicle_id, &r.origin, &r.destination, &who)
             .await
             .map_err(status)?;
         Ok(Response::new(pb::AttachResponse {
+            session_token: a.token.expose().to_owned(),
             session_id: a.session_id,
             vehicle_index: a.vehicle_index,
             slot_ms: self.cell.config().slot_ms,
@@ -108,8 +143,9 @@ impl Service {
         &self,
         req: Request<pb::GrantsRequest>,
     ) -> Result<Response<GrantStream>, Status> {
+        let who = caller(&self.cell, &req);
         let id = req.into_inner().vehicle_id;
-        let rx = self.cell.subscribe(&id).map_err(status)?;
+        let rx = self.cell.subscribe(&id, &who).map_err(status)?;
         let stream = tokio_stream::wrappers::ReceiverStream::new(rx).map(|g| {
             Ok(pb::Grant {
                 slot: g.slot,
@@ -124,7 +160,8 @@ impl Service {
         &self,
         req: Request<pb::ReportRequest>,
     ) -> Result<Response<pb::ReportResponse>, Status> {
-        let resp = one_report(&self.cell, req.get_ref())
+        let who = caller(&self.cell, &req);
+        let resp = one_report(&self.cell, req.get_ref(), &who)
             .await
             .map_err(status)?;
         Ok(Response::new(resp))
@@ -134,11 +171,12 @@ impl Service {
         &self,
         req: Request<Streaming<pb::ReportRequest>>,
     ) -> Result<Response<pb::ReportStreamResponse>, Status> {
+        let who = caller(&self.cell, &req);
         let mut stream = req.into_inner();
         let (mut accepted, mut refused) = (0u64, 0u64);
         while let Some(msg) = stream.next().await {
             let r = msg?;
-            match one_report(&self.cell, &r).await {
+            match one_report(&self.cell, &r, &who).await {
                 Ok(_) => accepted += 1,
                 Err(CellError::Internal(detail)) => {
                     return Err(status(CellError::Internal(detail)));
@@ -159,10 +197,11 @@ impl Service {
         &self,
         req: Request<pb::NextHopRequest>,
     ) -> Result<Response<pb::NextHopResponse>, Status> {
+        let who = caller(&self.cell, &req);
         let r = req.into_inner();
         let hop = self
             .cell
-            .next_hop(&r.vehicle_id, &r.at)
+            .next_hop(&r.vehicle_id, &r.at, &who)
             .await
             .map_err(status)?;
         let net = self.cell.network();
@@ -220,8 +259,9 @@ impl Service {
         &self,
         req: Request<pb::DetachRequest>,
     ) -> Result<Response<pb::DetachResponse>, Status> {
+        let who = caller(&self.cell, &req);
         let id = req.into_inner().vehicle_id;
-        self.cell.detach(&id).await.map_err(status)?;
+        self.cell.detach(&id, &who).await.map_err(status)?;
         Ok(Response::new(pb::DetachResponse {}))
     }
 }

@@ -34,10 +34,14 @@ pub enum RefusalReason {
     NoSuchRb,
     /// The RB was not granted to this vehicle in that slot.
     NoGrant,
+    /// The sequence number jumps too far above the last accepted one.
+    SeqJump,
+    /// The position is farther than the vehicle can have gone since its last accepted one.
+    Implausible,
 }
 
 impl RefusalReason {
-    pub const ALL: [RefusalReason; 7] = [
+    pub const ALL: [RefusalReason; 9] = [
         RefusalReason::StaleSeq,
         RefusalReason::TimestampWindow,
         RefusalReason::SlotNotStarted,
@@ -45,6 +49,8 @@ impl RefusalReason {
         RefusalReason::GrantUsed,
         RefusalReason::NoSuchRb,
         RefusalReason::NoGrant,
+        RefusalReason::SeqJump,
+        RefusalReason::Implausible,
     ];
 
     /// The label value.
@@ -57,6 +63,8 @@ impl RefusalReason {
             RefusalReason::GrantUsed => "grant_used",
             RefusalReason::NoSuchRb => "no_such_rb",
             RefusalReason::NoGrant => "no_grant",
+            RefusalReason::SeqJump => "seq_jump",
+            RefusalReason::Implausible => "implausible_position",
         }
     }
 }
@@ -133,6 +141,7 @@ pub struct Metrics {
     pub mean_aoi: Gauge,
     pub aoi_bound: Gauge,
     pub grpc_requests: IntCounterVec,
+    pub calls_refused: IntCounterVec,
 }
 
 fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
@@ -260,6 +269,11 @@ impl Metrics {
                 "agdrp_grpc_requests_total",
                 "agdrp.v1.BaseStation and agdrp.v1.Admin calls, by method and status code.",
                 &["method", "code"],
+            ),
+            calls_refused: counter_vec(
+                "agdrp_calls_refused_total",
+                "Vehicle calls refused before they changed anything, by method and reason (missing_token, wrong_token, certificate, cell_full, peer_full, peer_attach_rate).",
+                &["method", "reason"],
             ),
             registry: r,
         };

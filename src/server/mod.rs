@@ -21,12 +21,16 @@ pub mod clock;
 pub mod config;
 pub mod grpc;
 pub mod http;
+pub mod identity;
 pub mod metrics;
 pub mod persist;
 pub mod policy;
 pub mod shutdown;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_guard;
+pub mod tls;
 
 pub use cell::CellHandle;
 pub use config::{CellError, ServerConfig, ServerError};
@@ -144,6 +148,14 @@ pub async fn run_cell(
     listeners: Listeners,
     shutdown: impl Future<Output = ()>,
 ) -> Result<(), ServerError> {
+    // Read first: a bad certificate stops the start before anything runs.
+    let tls = match &cell.config().tls {
+        Some(t) => {
+            tracing::info!(mutual = t.is_mutual(), "gRPC speaks TLS");
+            Some(t.server_config()?)
+        }
+        None => None,
+    };
     let (reporter, health_service) = tonic_health::server::health_reporter();
     let health = Health {
         reporter,
@@ -216,7 +228,11 @@ pub async fn run_cell(
         cell.close();
         signal.fire();
     };
-    let serve = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls)?;
+    }
+    let serve = builder
         .add_service(health_service)
         .add_service(reflection)
         .add_service(bs)

@@ -107,6 +107,7 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
         CellEvent::PolicySwapped { .. }
         | CellEvent::ReportAccepted { .. }
         | CellEvent::ReportRefused { .. }
+        | CellEvent::CallRefused { .. }
         | CellEvent::SlotEnded(_) => return None,
     })
 }

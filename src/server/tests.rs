@@ -1,6 +1,8 @@
-//! Unit tests of the live cell without the network: slot ticks, grant bookkeeping, silence.
+//! Unit tests of the live cell without the network: slot ticks, grant bookkeeping, silence,
+//! and the checks of a vehicle's credential and reports.
 
 use super::cell::Report;
+use super::identity::Caller;
 use super::{CellError, CellHandle, ServerConfig};
 use crate::model::Position;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -25,15 +27,20 @@ fn report_on(slot: u64, rb: u32, seq: u64, cell: &CellHandle) -> Report {
     }
 }
 
+/// Attaches `id` and returns the caller that speaks for it (its session token).
+async fn attach(c: &CellHandle, id: &str, from: &str, to: &str) -> Caller {
+    let a = c.attach(id, from, to, &Caller::default()).await.unwrap();
+    Caller::bearer(a.token.expose())
+}
+
 #[tokio::test]
 async fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
     let c = cell(|_| {});
+    let mut rx = Vec::new();
     for i in 0..5 {
-        c.attach(&format!("v{i}"), "r0c0", "r1c2").await.unwrap();
+        let who = attach(&c, &format!("v{i}"), "r0c0", "r1c2").await;
+        rx.push(c.subscribe(&format!("v{i}"), &who).unwrap());
     }
-    let mut rx: Vec<_> = (0..5)
-        .map(|i| c.subscribe(&format!("v{i}")).unwrap())
-        .collect();
     for slot in 0..10 {
         assert_eq!(c.tick().unwrap(), slot);
         let got: Vec<_> = rx.iter_mut().filter_map(|r| r.try_recv().ok()).collect();
@@ -46,21 +53,21 @@ async fn each_slot_grants_every_rb_to_distinct_attached_vehicles() {
 #[tokio::test]
 async fn a_grant_carries_one_report_and_expires_after_the_grace() {
     let c = cell(|cfg| cfg.grant_grace_slots = 2);
-    c.attach("v", "r0c0", "r1c2").await.unwrap();
-    let mut rx = c.subscribe("v").unwrap();
+    let who = attach(&c, "v", "r0c0", "r1c2").await;
+    let mut rx = c.subscribe("v", &who).unwrap();
     c.tick().unwrap();
     let g = rx.try_recv().unwrap();
     let ok = c
-        .report("v", &report_on(g.slot, g.rb, 1, &c))
+        .report("v", &report_on(g.slot, g.rb, 1, &c), &who)
         .await
         .unwrap();
     assert_eq!(ok.aoi_slots, 0);
-    let again = c.report("v", &report_on(g.slot, g.rb, 2, &c)).await;
+    let again = c.report("v", &report_on(g.slot, g.rb, 2, &c), &who).await;
     assert!(matches!(again, Err(CellError::FailedPrecondition(r)) if r.contains("already")));
     for _ in 0..3 {
         c.tick().unwrap();
     }
-    let late = c.report("v", &report_on(g.slot, g.rb, 3, &c)).await;
+    let late = c.report("v", &report_on(g.slot, g.rb, 3, &c), &who).await;
     assert!(matches!(late, Err(CellError::FailedPrecondition(r)) if r.contains("expired")));
     assert_eq!(c.metrics().reports_refused_total(), 2);
 }
@@ -68,16 +75,18 @@ async fn a_grant_carries_one_report_and_expires_after_the_grace() {
 #[tokio::test]
 async fn a_vehicle_silent_past_the_timeout_is_detached() {
     let c = cell(|cfg| cfg.silence_timeout = Duration::from_millis(50));
-    c.attach("quiet", "r0c0", "r1c2").await.unwrap();
-    c.attach("chatty", "r0c0", "r1c2").await.unwrap();
+    let quiet = attach(&c, "quiet", "r0c0", "r1c2").await;
+    let chatty = attach(&c, "chatty", "r0c0", "r1c2").await;
     assert_eq!(c.sweep_silent(Instant::now()).await, 0);
     let later = Instant::now() + Duration::from_millis(100);
-    c.touch("chatty").unwrap();
+    // An authenticated call is hearing from it; a refused one is not.
+    let _stream = c.subscribe("chatty", &chatty).unwrap();
+    assert!(c.subscribe("quiet", &chatty).is_err());
     // Both look silent from `later` unless heard from after it; only a re-check saves one.
     assert_eq!(c.sweep_silent(later).await, 2);
     assert_eq!(c.attached(), 0);
     assert!(matches!(
-        c.detach("quiet").await,
+        c.detach("quiet", &quiet).await,
         Err(CellError::NotFound(_))
     ));
 }
@@ -100,19 +109,24 @@ fn a_router_that_needs_the_truth_or_an_unknown_name_is_a_configuration_error() {
 async fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
     let c = cell(|cfg| cfg.grant_grace_slots = 1);
     c.tick().unwrap();
-    let first = c.attach("a", "r0c0", "r1c2").await.unwrap().vehicle_index;
-    c.detach("a").await.unwrap();
+    let none = Caller::default();
+    let first = c.attach("a", "r0c0", "r1c2", &none).await.unwrap();
+    let a = Caller::bearer(first.token.expose());
+    let first = first.vehicle_index;
+    c.detach("a", &a).await.unwrap();
     // Within the quarantine (grace + 2 slots) a new vehicle gets a new record.
-    let second = c.attach("b", "r0c0", "r1c2").await.unwrap().vehicle_index;
-    assert_ne!(second, first);
+    let second = c.attach("b", "r0c0", "r1c2", &none).await.unwrap();
+    assert_ne!(second.vehicle_index, first);
     for _ in 0..3 {
         c.tick().unwrap();
     }
-    let third = c.attach("c", "r0c1", "r1c2").await.unwrap().vehicle_index;
+    let third = c.attach("c", "r0c1", "r1c2", &none).await.unwrap();
+    let cc = Caller::bearer(third.token.expose());
+    let third = third.vehicle_index;
     assert_eq!(third, first, "the record of `a` is reused");
     assert_eq!(c.attached(), 2);
     // The reused record is a fresh vehicle: at its own origin, no next hop, its own grants.
-    let mut rx = c.subscribe("c").unwrap();
+    let mut rx = c.subscribe("c", &cc).unwrap();
     let mut got = None;
     for _ in 0..4 {
         c.tick().unwrap();
@@ -125,5 +139,5 @@ async fn a_departed_vehicles_record_is_reused_only_after_its_grants_expired() {
     let r = report_on(g.slot, g.rb, 1, &c);
     let mut r = r;
     r.position = Position::At(c.network().intersection_by_name("r0c1").unwrap());
-    assert_eq!(c.report("c", &r).await.unwrap().aoi_slots, 0);
+    assert_eq!(c.report("c", &r, &cc).await.unwrap().aoi_slots, 0);
 }

@@ -7,6 +7,7 @@ pub mod rest;
 pub mod results;
 pub mod server;
 pub mod train;
+pub mod vehicles;
 
 /// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of
 /// the same episode (the policy's name, wall-clock time): equal records are equal episodes.

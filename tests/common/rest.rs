@@ -4,12 +4,11 @@
 
 use super::http;
 use super::server::{grants, now_ms, within, Server};
+use super::vehicles::Vehicles;
 use agdrp::api::pb;
-use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::api::pb::report_request::Position;
 use agdrp::server::ServerConfig;
 use serde_json::Value;
-use tonic::transport::Channel;
 
 /// The admin token of the servers that have one.
 pub const TOKEN: &str = "s3cret-admin-token";
@@ -39,7 +38,7 @@ impl Server {
 }
 
 /// Attaches `id` at `from` bound for `to`; it must succeed.
-pub async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to: &str) {
+pub async fn attach(c: &mut Vehicles, id: &str, from: &str, to: &str) {
     within(c.attach(pb::AttachRequest {
         vehicle_id: id.into(),
         origin: from.into(),
@@ -50,12 +49,7 @@ pub async fn attach(c: &mut BaseStationClient<Channel>, id: &str, from: &str, to
 }
 
 /// Reports `id` at `p` with sequence number `seq` on its next grant; it must be accepted.
-pub async fn report_on_next_grant(
-    c: &mut BaseStationClient<Channel>,
-    id: &str,
-    seq: u64,
-    p: Position,
-) {
+pub async fn report_on_next_grant(c: &mut Vehicles, id: &str, seq: u64, p: Position) {
     let mut s = grants(c, id).await;
     let g = within(s.message()).await.unwrap().expect("a grant");
     within(c.report(pb::ReportRequest {
@@ -65,6 +59,7 @@ pub async fn report_on_next_grant(
         vehicle_time_ms: now_ms(),
         slot: g.slot,
         rb: g.rb,
+        session_token: String::new(),
         seq,
     }))
     .await

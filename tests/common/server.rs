@@ -4,6 +4,7 @@
 //! on a cell built from the given config (the test keeps a handle on it), and
 //! [`Server::shutdown`] stops it gracefully and checks it returned `Ok`. Every wait is bounded.
 
+use super::vehicles::Vehicles;
 use agdrp::api::pb;
 use agdrp::api::pb::base_station_client::BaseStationClient;
 use agdrp::cli::load_scenario;
@@ -26,8 +27,21 @@ pub async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
 }
 
 /// `tiny` with 100 ms slots run 10× fast (10 ms of wall time per slot), a grant usable for 50
-/// slots (0.5 s: these machines are loaded) and a 500 ms shutdown grace.
+/// slots (0.5 s: these machines are loaded) and a 500 ms shutdown grace. Its tests place
+/// vehicles wherever they like, many from one address, and often never report: the admission
+/// caps, the plausibility slack and the eviction of vehicles that never use their grants are
+/// opened wide here, and `tests/abuse.rs` checks them at [`guarded`].
 pub fn tiny() -> ServerConfig {
+    let mut cfg = guarded();
+    cfg.limits.max_vehicles = Some(10_000);
+    cfg.limits.max_vehicles_per_peer = Some(10_000);
+    cfg.limits.position_slack_m = 1e6;
+    cfg.limits.unused_grants_to_evict = u32::MAX;
+    cfg
+}
+
+/// [`tiny`] with the default vehicle limits.
+pub fn guarded() -> ServerConfig {
     let mut cfg = ServerConfig::new(load_scenario("tiny").expect("the built-in tiny scenario"));
     cfg.slot_ms = 100.0;
     cfg.time_scale = 10.0;
@@ -86,8 +100,13 @@ impl Server {
         format!("http://{}", self.grpc)
     }
 
-    /// A connected `agdrp.v1.BaseStation` client.
-    pub async fn client(&self) -> BaseStationClient<Channel> {
+    /// A connected `agdrp.v1.BaseStation` client that presents each vehicle's session token.
+    pub async fn client(&self) -> Vehicles {
+        Vehicles::new(self.raw_client().await)
+    }
+
+    /// A connected `agdrp.v1.BaseStation` client that presents no credential of its own.
+    pub async fn raw_client(&self) -> BaseStationClient<Channel> {
         tokio::time::timeout(STEP, BaseStationClient::connect(self.url()))
             .await
             .expect("connected within 30 s")
@@ -123,7 +142,7 @@ pub fn now_ms() -> i64 {
 }
 
 /// Opens `id`'s grant stream.
-pub async fn grants(c: &mut BaseStationClient<Channel>, id: &str) -> Streaming<pb::Grant> {
+pub async fn grants(c: &mut Vehicles, id: &str) -> Streaming<pb::Grant> {
     within(c.grants(pb::GrantsRequest {
         vehicle_id: id.into(),
     }))

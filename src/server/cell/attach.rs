@@ -4,11 +4,17 @@
 //! then, under the vehicle's map entry and the cell mutex, the BS registers it — in the record
 //! of a departed vehicle once that record's grants can no longer be reported on, so a
 //! long-running cell's tables stay the fleet's size — and the cell tells `TripStarted`.
+//! An attach is refused before it changes anything when the caller's certificate (mutual
+//! TLS) does not name the id, or when the cell, the peer's share or the peer's attach rate is
+//! exhausted ([`super::admission`]). The answer carries the session's token, which every later
+//! call of the vehicle must present ([`crate::server::identity`]).
 
-use super::events::{CellEvent, Room, TripStarted};
+use super::admission::Refusal;
+use super::events::{CellEvent, Denial, Room, TripStarted};
 use super::state::VehicleEntry;
 use super::CellHandle;
 use crate::server::config::CellError;
+use crate::server::identity::{Caller, SessionToken};
 use dashmap::mapref::entry::Entry;
 use std::sync::atomic::Ordering::Relaxed;
 use std::sync::Arc;
@@ -18,6 +24,8 @@ use std::time::Instant;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Attached {
     pub session_id: String,
+    /// The session's credential (only its digest is kept).
+    pub token: SessionToken,
     pub vehicle_index: u32,
     pub current_slot: u64,
 }
@@ -30,9 +38,10 @@ impl CellHandle {
         id: &str,
         origin: &str,
         destination: &str,
+        caller: &Caller,
     ) -> Result<Attached, CellError> {
         let mut room = self.reserve().await;
-        self.attach_in(&mut room, id, origin, destination)
+        self.attach_in(&mut room, id, origin, destination, caller)
     }
 
     /// [`CellHandle::attach`] with the room already reserved: synchronous, so no
@@ -43,6 +52,7 @@ impl CellHandle {
         id: &str,
         origin: &str,
         destination: &str,
+        caller: &Caller,
     ) -> Result<Attached, CellError> {
         use crate::api::convert::{intersection, vehicle_id, FieldError};
         let net = &self.0.network;
@@ -52,13 +62,50 @@ impl CellHandle {
         if origin == destination {
             return Err(FieldError::new("destination", "must differ from origin").into());
         }
+        if !caller.may_speak_for(id) {
+            return Err(self.deny(
+                "Attach",
+                Denial::Certificate,
+                format!("the client certificate does not name vehicle {id:?}"),
+            ));
+        }
+        let token = SessionToken::generate()
+            .map_err(|e| CellError::Internal(format!("no randomness for a session token: {e}")))?;
         let Entry::Vacant(slot) = self.0.vehicles.entry(id.to_owned()) else {
             return Err(CellError::AlreadyExists(id.to_owned()));
         };
-        let mut c = self.cell()?;
-        if c.closed {
-            return Err(CellError::Unavailable);
+        let limits = &self.0.cfg.limits;
+        let (max_vehicles, max_per_peer) = limits.caps(self.0.cfg.scenario.fleet.vehicles);
+        let lim = super::admission::Limits {
+            max_vehicles,
+            max_per_peer,
+            attach_rate_per_s: limits.attach_rate_per_peer,
+        };
+        // (Not `vehicles.len()`: that would wait for the shard this entry holds.)
+        if let Err(why) = self.0.admission.admit(&lim, caller.peer, Instant::now()) {
+            let words = match why {
+                Refusal::CellFull => format!(
+                    "the cell is full: {} vehicles attached (--max-vehicles)",
+                    lim.max_vehicles
+                ),
+                Refusal::PeerFull => format!(
+                    "this address has {} vehicles attached (--max-vehicles-per-peer)",
+                    lim.max_per_peer
+                ),
+                Refusal::PeerRate => format!(
+                    "too many attaches from this address (--attach-rate-per-peer {} per s)",
+                    lim.attach_rate_per_s
+                ),
+            };
+            return Err(self.deny("Attach", Denial::Admission(why), words));
         }
+        let mut c = match self.cell() {
+            Ok(c) if !c.closed => c,
+            other => {
+                self.0.admission.release(caller.peer);
+                return Err(other.err().unwrap_or(CellError::Unavailable));
+            }
+        };
         let a0 = self.0.cfg.scenario.fleet.initial_aoi_slots;
         let now = c.bs.slot();
         // Reuse a departed vehicle's record once its grants can no longer be reported on
@@ -75,9 +122,13 @@ impl CellHandle {
             }
             _ => {
                 c.streams.push(None);
+                c.unused.push(0);
+                c.reported.push(false);
                 c.bs.attach(origin, destination, a0)
             }
         };
+        c.unused[index.index()] = 0;
+        c.reported[index.index()] = false;
         let estimated_s = c.cost_to_go(net, origin, destination);
         let n = self.0.sessions.fetch_add(1, Relaxed);
         let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();
@@ -92,6 +143,9 @@ impl CellHandle {
             hops: 0,
             last_seq: None,
             last_heard: Instant::now(),
+            token: token.digest(),
+            peer: caller.peer,
+            fix: (crate::model::Position::At(origin), now),
         });
         let started = TripStarted {
             session: session.clone(),
@@ -107,6 +161,7 @@ impl CellHandle {
         tracing::debug!(vehicle = %id, index = index.0, "attached");
         Ok(Attached {
             session_id: session.to_string(),
+            token,
             vehicle_index: index.0,
             current_slot: now,
         })

@@ -9,24 +9,37 @@ use super::state::VehicleEntry;
 use super::CellHandle;
 use crate::model::VehicleId;
 use crate::server::config::CellError;
+use crate::server::identity::Caller;
 use crate::store::TripOutcome;
 use std::time::Instant;
 
 impl CellHandle {
     /// Detaches `id` on request (waits for room to record the trip's end first).
-    pub async fn detach(&self, id: &str) -> Result<(), CellError> {
+    pub async fn detach(&self, id: &str, caller: &Caller) -> Result<(), CellError> {
+        self.credentialed("Detach", caller)?;
         let mut room = self.reserve().await;
-        self.detach_in(&mut room, id)
+        self.detach_in(&mut room, id, caller)
     }
 
     /// [`CellHandle::detach`] with the room already reserved: synchronous, so no
     /// lock it takes can be held across an `.await`.
-    fn detach_in(&self, room: &mut Room, id: &str) -> Result<(), CellError> {
-        let (_, e) = self
-            .0
-            .vehicles
-            .remove(id)
-            .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+    fn detach_in(&self, room: &mut Room, id: &str, caller: &Caller) -> Result<(), CellError> {
+        // Checked under the entry, so the session cannot change between check and removal.
+        let mut refused = None;
+        let removed =
+            self.0
+                .vehicles
+                .remove_if(id, |_, e| match self.authorize("Detach", e, caller) {
+                    Ok(()) => true,
+                    Err(err) => {
+                        refused = Some(err);
+                        false
+                    }
+                });
+        if let Some(err) = refused {
+            return Err(err);
+        }
+        let (_, e) = removed.ok_or_else(|| CellError::NotFound(id.to_owned()))?;
         self.leave(room, &e, TripOutcome::Detached)?;
         tracing::debug!(vehicle = %id, "detached");
         Ok(())
@@ -54,6 +67,7 @@ impl CellHandle {
         e: &VehicleEntry,
         outcome: TripOutcome,
     ) -> Result<TripEnded, CellError> {
+        self.0.admission.release(e.peer);
         let mut c = self.cell()?;
         let index = e.index;
         if c.bs.vehicle(index).active {
@@ -109,6 +123,41 @@ impl CellHandle {
             if let Some((_, e)) = removed {
                 if self.leave(&mut room, &e, TripOutcome::Silent).is_ok() {
                     tracing::info!(vehicle = %id, "detached after silence");
+                    ended += 1;
+                }
+            }
+        }
+        ended
+    }
+
+    /// Detaches the vehicles that never reported and left too many grants unused (told by the
+    /// slot that expired their grants; each after room to record its trip's end, as
+    /// `silent`); returns how many.
+    pub async fn sweep_unresponsive(&self) -> usize {
+        let pending = match self.cell() {
+            Ok(mut c) if !c.unresponsive.is_empty() => std::mem::take(&mut c.unresponsive),
+            _ => return 0,
+        };
+        let evict_after = self.0.cfg.limits.unused_grants_to_evict;
+        let mut ended = 0;
+        for v in pending {
+            let id = {
+                let Some(e) = self.0.vehicles.iter().find(|e| e.index == v) else {
+                    continue;
+                };
+                e.key().clone()
+            };
+            let mut room = self.reserve().await;
+            // Still that attachment, still without a report?
+            let still = |e: &VehicleEntry| {
+                e.index == v
+                    && self
+                        .cell()
+                        .is_ok_and(|c| !c.reported[v.index()] && c.unused[v.index()] >= evict_after)
+            };
+            if let Some((_, e)) = self.0.vehicles.remove_if(&id, |_, e| still(e)) {
+                if self.leave(&mut room, &e, TripOutcome::Silent).is_ok() {
+                    tracing::info!(vehicle = %id, "detached: left its grants unused without ever reporting");
                     ended += 1;
                 }
             }

@@ -40,6 +40,11 @@ pub enum CellEvent {
         vehicle: Arc<str>,
         reason: RefusalReason,
     },
+    /// A vehicle call was refused for its credential or a limit (nothing changed).
+    CallRefused {
+        method: &'static str,
+        reason: Denial,
+    },
     /// A next hop was decided.
     HopDecided(HopDecided),
     /// A trip ended (arrival, detach, silence, shutdown).
@@ -55,6 +60,41 @@ pub enum CellEvent {
     },
     /// A slot's work is done: its grants were made and pushed.
     SlotEnded(SlotEnded),
+}
+
+/// Why a vehicle call was refused before it could change anything (the `reason` label of
+/// `agdrp_calls_refused_total`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Denial {
+    /// No session token (UNAUTHENTICATED).
+    MissingToken,
+    /// A token that is not this vehicle's current session's (PERMISSION_DENIED).
+    WrongToken,
+    /// The client certificate does not name the vehicle (PERMISSION_DENIED).
+    Certificate,
+    /// An admission limit (RESOURCE_EXHAUSTED).
+    Admission(super::admission::Refusal),
+}
+
+impl Denial {
+    pub const ALL: [Denial; 6] = [
+        Denial::MissingToken,
+        Denial::WrongToken,
+        Denial::Certificate,
+        Denial::Admission(super::admission::Refusal::CellFull),
+        Denial::Admission(super::admission::Refusal::PeerFull),
+        Denial::Admission(super::admission::Refusal::PeerRate),
+    ];
+
+    /// The label value.
+    pub fn label(self) -> &'static str {
+        match self {
+            Denial::MissingToken => "missing_token",
+            Denial::WrongToken => "wrong_token",
+            Denial::Certificate => "certificate",
+            Denial::Admission(r) => r.label(),
+        }
+    }
 }
 
 /// A trip's start.

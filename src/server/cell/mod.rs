@@ -9,6 +9,7 @@
 //! Read-only queries for the REST API, the dashboard and `/metrics` are in [`read`]; the
 //! metrics' observer and the scrape in [`tally`]; the trip statistics' observer in [`trips`].
 
+pub mod admission;
 pub mod attach;
 pub mod detach;
 pub mod events;
@@ -22,7 +23,7 @@ pub mod tick;
 pub mod trips;
 
 pub use attach::Attached;
-pub use events::{CellEvent, Observer, Room};
+pub use events::{CellEvent, Denial, Observer, Room};
 pub use next_hop::Hop;
 pub use report::{Accepted, Report, SNAP_AT_INTERSECTION_M};
 pub use state::SlotGrant;
@@ -56,6 +57,10 @@ struct Inner {
     router_since_ms: AtomicI64,
     /// Serialises policy swaps.
     swapping: tokio::sync::Mutex<()>,
+    /// The per-peer books of attaches.
+    admission: admission::Admission,
+    /// The network's fastest free-flow speed (m/s), which reports are held to.
+    speed_limit_mps: f64,
 }
 
 /// A cloneable handle on the live cell.
@@ -109,6 +114,9 @@ impl CellHandle {
             encoder: crate::agent::learned::encoder_for(sc, &network),
             recent: VecDeque::new(),
             streams: Vec::new(),
+            unused: Vec::new(),
+            reported: Vec::new(),
+            unresponsive: Vec::new(),
             free: VecDeque::new(),
             started: false,
             closed: false,
@@ -130,7 +138,14 @@ impl CellHandle {
         let epoch = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos());
+        let speed_limit_mps = (0..network.num_links())
+            .map(|l| network.link(crate::model::LinkId::from_index(l)))
+            .filter(|l| l.free_flow_s > 0.0)
+            .map(|l| l.length_m / l.free_flow_s)
+            .fold(0.0, f64::max);
         Ok(CellHandle(Arc::new(Inner {
+            admission: admission::Admission::default(),
+            speed_limit_mps,
             rbs: sc.radio.rbs,
             network,
             cfg,
@@ -193,6 +208,69 @@ impl CellHandle {
 
     fn emit(&self, room: &mut Room, event: CellEvent) {
         self.0.bus.emit(room, event);
+    }
+
+    /// Tells a refused call and returns its error (the status follows the reason).
+    fn deny(&self, method: &'static str, reason: Denial, words: String) -> CellError {
+        self.emit(
+            &mut Room::default(),
+            CellEvent::CallRefused { method, reason },
+        );
+        match reason {
+            Denial::MissingToken => CellError::Unauthenticated(words),
+            Denial::WrongToken | Denial::Certificate => CellError::PermissionDenied(words),
+            Denial::Admission(_) => CellError::ResourceExhausted(words),
+        }
+    }
+
+    /// Refuses a call without a token before anything is looked up (so an unknown vehicle
+    /// answers UNAUTHENTICATED too, and a missing credential is never NOT_FOUND).
+    fn credentialed(
+        &self,
+        method: &'static str,
+        caller: &crate::server::identity::Caller,
+    ) -> Result<(), CellError> {
+        if caller.token.is_some() {
+            return Ok(());
+        }
+        Err(self.deny(
+            method,
+            Denial::MissingToken,
+            "vehicle calls need `authorization: Bearer <session token>` (from Attach)".into(),
+        ))
+    }
+
+    /// Checks that `caller` speaks for the attachment `e` (its certificate names the vehicle
+    /// and it presents the session's token); a refusal is told and changes nothing.
+    fn authorize(
+        &self,
+        method: &'static str,
+        e: &VehicleEntry,
+        caller: &crate::server::identity::Caller,
+    ) -> Result<(), CellError> {
+        if !caller.may_speak_for(&e.id) {
+            return Err(self.deny(
+                method,
+                Denial::Certificate,
+                format!("the client certificate does not name vehicle {:?}", e.id),
+            ));
+        }
+        match &caller.token {
+            None => Err(self.deny(
+                method,
+                Denial::MissingToken,
+                "vehicle calls need `authorization: Bearer <session token>` (from Attach)".into(),
+            )),
+            Some(t) if t.matches(&e.token) => Ok(()),
+            Some(_) => Err(self.deny(
+                method,
+                Denial::WrongToken,
+                format!(
+                    "the session token is not that of vehicle {:?}'s current session",
+                    e.id
+                ),
+            )),
+        }
     }
 
     /// The durable subscriber's queue (persistence); its first event is the policy in use.

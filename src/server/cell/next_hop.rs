@@ -16,6 +16,7 @@ use crate::model::{BsVehicle, IntersectionId, LinkId, Network, Position};
 use crate::policy::encoding::PER_VEHICLE_OBS_DIM;
 use crate::policy::{Decision, Observation};
 use crate::server::config::CellError;
+use crate::server::identity::Caller;
 use crate::server::policy::Fallback;
 use std::time::Instant;
 
@@ -52,10 +53,11 @@ impl CellHandle {
     /// The next hop for `id` standing at the intersection named `at` (waits for room to record
     /// it first, when the server has a database). The decision — not that wait — is timed into
     /// `agdrp_next_hop_duration_seconds` (refusals included) and the decision's `latency_us`.
-    pub async fn next_hop(&self, id: &str, at: &str) -> Result<Hop, CellError> {
+    pub async fn next_hop(&self, id: &str, at: &str, caller: &Caller) -> Result<Hop, CellError> {
+        self.credentialed("NextHop", caller)?;
         let mut room = self.reserve().await;
         let begun = Instant::now();
-        let r = self.next_hop_in(&mut room, id, at, begun).await;
+        let r = self.next_hop_in(&mut room, id, at, caller, begun).await;
         self.metrics()
             .next_hop_duration
             .observe(begun.elapsed().as_secs_f64());
@@ -67,17 +69,18 @@ impl CellHandle {
         room: &mut Room,
         id: &str,
         at: &str,
+        caller: &Caller,
         begun: Instant,
     ) -> Result<Hop, CellError> {
         let net = self.network();
         let at = convert::intersection(net, "at", at)?;
         let (index, destination, session, vehicle) = {
-            let mut e = self
+            let e = self
                 .0
                 .vehicles
-                .get_mut(id)
+                .get(id)
                 .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
-            e.last_heard = Instant::now();
+            self.authorize("NextHop", &e, caller)?;
             (e.index, e.destination, e.session.clone(), e.id.clone())
         };
         let learned = self.learned();
@@ -198,6 +201,8 @@ impl CellHandle {
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();
         entry.hops += 1;
+        // Only its own accepted calls keep a vehicle attached.
+        entry.last_heard = Instant::now();
         let decided = HopDecided {
             session,
             vehicle,

@@ -1,16 +1,20 @@
 //! Reports: a vehicle tells the BS where it is, on an RB granted to it.
 //!
-//! A report is accepted only on an RB granted to that vehicle for a recent slot (each grant
-//! once), with a sequence number above the last accepted one and a vehicle timestamp within the
-//! configured window; only then does `BsView::report` reset its AoI and the cell tell
-//! `ReportAccepted` (a report at the destination also ends the trip). A refusal changes
-//! nothing and is told as `ReportRefused` with its reason.
+//! A report is accepted only from the vehicle's own session (its token), on an RB granted to
+//! that vehicle for a recent slot (each grant once), with a sequence number above the last
+//! accepted one by at most `max_seq_step`, a vehicle timestamp within the configured window
+//! (either side), a speed that is finite, non-negative and within the limit, and a position
+//! the vehicle can have reached from its last accepted one at that limit (straight-line
+//! distance, so a real route is never refused, plus a slack); only then does `BsView::report`
+//! reset its AoI and the cell tell `ReportAccepted` (a report at the destination also ends
+//! the trip). A refusal changes nothing and is told as `ReportRefused` with its reason.
 
 use super::events::{CellEvent, Room};
 use super::CellHandle;
 use crate::api::convert;
 use crate::model::{Position, VehicleId};
 use crate::server::config::CellError;
+use crate::server::identity::Caller;
 use crate::server::metrics::RefusalReason;
 use std::sync::Arc;
 use std::time::Instant;
@@ -91,15 +95,43 @@ impl CellHandle {
 
     /// Checks and applies a report from `id` (waits for room to record the trip's end first,
     /// in case the report places the vehicle at its destination).
-    pub async fn report(&self, id: &str, r: &Report) -> Result<Accepted, CellError> {
+    pub async fn report(
+        &self,
+        id: &str,
+        r: &Report,
+        caller: &Caller,
+    ) -> Result<Accepted, CellError> {
+        self.credentialed("Report", caller)?;
         let mut room = self.reserve().await;
-        self.report_in(&mut room, id, r)
+        self.report_in(&mut room, id, r, caller)
+    }
+
+    /// The fastest a vehicle may report, or be implied to move (m/s).
+    pub fn speed_limit_mps(&self) -> f64 {
+        self.0.speed_limit_mps * self.0.cfg.limits.speed_factor
     }
 
     /// [`CellHandle::report`] with the room already reserved: synchronous, so no
     /// lock it takes can be held across an `.await`.
-    fn report_in(&self, room: &mut Room, id: &str, r: &Report) -> Result<Accepted, CellError> {
+    fn report_in(
+        &self,
+        room: &mut Room,
+        id: &str,
+        r: &Report,
+        caller: &Caller,
+    ) -> Result<Accepted, CellError> {
         convert::non_negative("speed_mps", r.speed_mps)?;
+        let limit = self.speed_limit_mps();
+        if r.speed_mps > limit {
+            return Err(convert::FieldError::new(
+                "speed_mps",
+                format!(
+                    "{} m/s is above the cell's limit of {limit:.1} m/s",
+                    r.speed_mps
+                ),
+            )
+            .into());
+        }
         let cfg = self.config();
         let (index, destination, aoi_slots) = {
             let mut e = self
@@ -107,17 +139,28 @@ impl CellHandle {
                 .vehicles
                 .get_mut(id)
                 .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
-            if let Some(last) = e.last_seq {
-                if r.seq <= last {
-                    return Err(self.refuse(
-                        &e.id,
-                        RefusalReason::StaleSeq,
-                        format!(
-                            "sequence number {} is not above the last accepted one ({last})",
-                            r.seq
-                        ),
-                    ));
-                }
+            self.authorize("Report", &e, caller)?;
+            let last = e.last_seq.unwrap_or(0);
+            if e.last_seq.is_some() && r.seq <= last {
+                return Err(self.refuse(
+                    &e.id,
+                    RefusalReason::StaleSeq,
+                    format!(
+                        "sequence number {} is not above the last accepted one ({last})",
+                        r.seq
+                    ),
+                ));
+            }
+            let step = cfg.limits.max_seq_step;
+            if r.seq.saturating_sub(last) > step {
+                return Err(self.refuse(
+                    &e.id,
+                    RefusalReason::SeqJump,
+                    format!(
+                        "sequence number {} is more than {step} above the last accepted one ({last})",
+                        r.seq
+                    ),
+                ));
             }
             let skew = (r.vehicle_time_ms as i128 - crate::api::now_ms() as i128).unsigned_abs();
             let window = cfg.report_window.as_millis();
@@ -151,6 +194,24 @@ impl CellHandle {
                     format!(
                         "the grants of slot {} have expired (current slot {current}, grace {grace})",
                         r.slot
+                    ),
+                ));
+            }
+            let (from, since) = e.fix;
+            let dt_s = (current.saturating_sub(since) + 1) as f64 * cfg.slot_ms / 1000.0;
+            let reach = limit * dt_s + cfg.limits.position_slack_m;
+            let net = self.network();
+            let (x0, y0) = crate::model::snap::xy(net, from);
+            let (x1, y1) = crate::model::snap::xy(net, r.position);
+            let moved = (x1 - x0).hypot(y1 - y0);
+            if moved > reach {
+                return Err(self.refuse(
+                    &e.id,
+                    RefusalReason::Implausible,
+                    format!(
+                        "position: {} is {moved:.0} m from where the vehicle was last accepted \
+                         {dt_s:.1} s ago; at most {reach:.0} m is reachable",
+                        super::describe(net, r.position)
                     ),
                 ));
             }
@@ -190,6 +251,8 @@ impl CellHandle {
                 }
             }
             c.bs.report(e.index, r.position);
+            c.unused[e.index.index()] = 0;
+            c.reported[e.index.index()] = true;
             let aoi = c.bs.aoi(e.index);
             let accepted = CellEvent::ReportAccepted {
                 vehicle: e.id.clone(),
@@ -200,6 +263,7 @@ impl CellHandle {
             drop(c);
             e.last_seq = Some(r.seq);
             e.last_heard = Instant::now();
+            e.fix = (r.position, current);
             (e.index, e.destination, aoi)
         };
         let arrived = r.position == Position::At(destination);

@@ -8,10 +8,11 @@
 //! outside `server::cell` sees these types.
 
 use crate::model::radio::GrantChecker;
-use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, VehicleId};
+use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
 use crate::policy::decode::SlotDecoder;
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Router, Scheduler};
+use crate::server::identity::TokenDigest;
 use std::collections::VecDeque;
 use std::sync::Arc;
 use std::time::Instant;
@@ -41,7 +42,14 @@ pub(super) struct VehicleEntry {
     /// Next hops answered on this trip.
     pub hops: u32,
     pub last_seq: Option<u64>,
+    /// The last of its own authenticated, accepted calls.
     pub last_heard: Instant,
+    /// The digest of the session's token (the token itself is never kept).
+    pub token: TokenDigest,
+    /// The address it attached from (its share of the per-peer limits).
+    pub peer: Option<std::net::IpAddr>,
+    /// Its last accepted position and the slot it was accepted in (at attach: the origin).
+    pub fix: (Position, u64),
 }
 
 /// A grant slot of the last few slots: who holds each RB and whether it was reported on.
@@ -68,6 +76,12 @@ pub(super) struct Cell {
     pub recent: VecDeque<(u64, GrantRow)>,
     /// Each vehicle index's grant stream, if it has one open.
     pub streams: Vec<Option<mpsc::Sender<SlotGrant>>>,
+    /// Per vehicle index: grants left unused in a row (reset by an accepted report).
+    pub unused: Vec<u32>,
+    /// Per vehicle index: whether this attachment has had a report accepted.
+    pub reported: Vec<bool>,
+    /// Vehicles that never reported and left too many grants unused (detached by the sweep).
+    pub unresponsive: Vec<VehicleId>,
     /// Records of departed vehicles and the slot they left, oldest first (reused by attach).
     pub free: VecDeque<(VehicleId, u64)>,
     pub started: bool,

@@ -17,6 +17,10 @@ impl Observer for Metrics {
                 .reports_refused
                 .with_label_values(&[reason.label()])
                 .inc(),
+            CellEvent::CallRefused { method, reason } => self
+                .calls_refused
+                .with_label_values(&[method, reason.label()])
+                .inc(),
             CellEvent::HopDecided(h) => {
                 self.decisions.with_label_values(&[h.policy.as_str()]).inc();
                 if let Some(why) = h.fallback {

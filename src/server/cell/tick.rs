@@ -4,12 +4,21 @@
 //! the slot's link estimates, the scheduler grants RBs (checked against C1/C2), the grants
 //! are recorded so reports can be checked against them, and pushed to the vehicles' streams
 //! after the lock is released. The cell then tells `SlotEnded`.
+//!
+//! Grants go first to vehicles that use them: an RB the scheduler gave to a vehicle that left
+//! its last `u` grants unused is handed, on all but one slot in `2^min(u, 6)`, to the
+//! responsive vehicle with the largest AoI that has none this slot ([`prefer_responsive`]), so
+//! attached-but-silent clients (a Sybil flood) cannot take the real fleet's RBs. A vehicle that
+//! has never reported and leaves `unused_grants_to_evict` grants unused is detached
+//! ([`CellHandle::sweep_silent`]).
 
 use super::events::{CellEvent, Room, SlotEnded};
-use super::state::SlotGrant;
+use super::state::{Cell, SlotGrant};
 use super::CellHandle;
+use crate::model::VehicleId;
 use crate::policy::Observation;
 use crate::server::config::CellError;
+use crate::server::identity::Caller;
 use tokio::sync::mpsc;
 
 impl CellHandle {
@@ -34,6 +43,7 @@ impl CellHandle {
             estimates: Some(&c.estimates),
         };
         c.scheduler.schedule(&obs, &mut c.grants);
+        prefer_responsive(c, slot);
         let bs = &c.bs;
         let grant_error = match c
             .checker
@@ -48,7 +58,18 @@ impl CellHandle {
             }
         };
         let mut row = if c.recent.len() as u64 > inner.cfg.grant_grace_slots {
-            c.recent.pop_front().map(|(_, r)| r).unwrap_or_default()
+            let expired = c.recent.pop_front().map(|(_, r)| r).unwrap_or_default();
+            let evict_after = inner.cfg.limits.unused_grants_to_evict;
+            for &(holder, used) in &expired {
+                if let (Some(v), false) = (holder, used) {
+                    let u = &mut c.unused[v.index()];
+                    *u = u.saturating_add(1);
+                    if !c.reported[v.index()] && *u >= evict_after {
+                        c.unresponsive.push(v);
+                    }
+                }
+            }
+            expired
         } else {
             Vec::new()
         };
@@ -97,29 +118,70 @@ impl CellHandle {
         Ok(slot)
     }
 
-    /// Opens `id`'s grant stream (replacing an earlier one, which ends).
-    pub fn subscribe(&self, id: &str) -> Result<mpsc::Receiver<SlotGrant>, CellError> {
-        let index = self.touch(id)?;
-        let mut c = self.cell()?;
-        if c.closed {
-            return Err(CellError::Unavailable);
-        }
-        if !c.bs.vehicle(index).active {
-            return Err(CellError::NotFound(id.to_owned()));
-        }
-        let (tx, rx) = mpsc::channel(self.0.cfg.grant_buffer);
-        c.streams[index.index()] = Some(tx);
-        Ok(rx)
-    }
-
-    /// Marks `id` as heard from now; returns its index.
-    pub fn touch(&self, id: &str) -> Result<crate::model::VehicleId, CellError> {
+    /// Opens `id`'s grant stream for `caller` (replacing an earlier one, which ends).
+    pub fn subscribe(
+        &self,
+        id: &str,
+        caller: &Caller,
+    ) -> Result<mpsc::Receiver<SlotGrant>, CellError> {
+        self.credentialed("Grants", caller)?;
         let mut e = self
             .0
             .vehicles
             .get_mut(id)
             .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
+        self.authorize("Grants", &e, caller)?;
+        let mut c = self.cell()?;
+        if c.closed {
+            return Err(CellError::Unavailable);
+        }
+        if !c.bs.vehicle(e.index).active {
+            return Err(CellError::NotFound(id.to_owned()));
+        }
+        let (tx, rx) = mpsc::channel(self.0.cfg.grant_buffer);
+        c.streams[e.index.index()] = Some(tx);
         e.last_heard = std::time::Instant::now();
-        Ok(e.index)
+        Ok(rx)
+    }
+}
+
+/// Whether a vehicle that left its last `unused` grants unused may hold a grant in `slot`
+/// (always, if it used its last one; else one slot in `2^min(unused, 6)`).
+fn eligible(unused: u32, v: usize, slot: u64) -> bool {
+    if unused == 0 {
+        return true;
+    }
+    let period = 1u64 << unused.min(6);
+    slot % period == v as u64 % period
+}
+
+/// Hands the RBs the scheduler gave to vehicles not [`eligible`] this slot to the eligible
+/// active vehicles without a grant, largest AoI first; an RB nobody eligible can take stays
+/// where it was (an idle RB helps nobody).
+fn prefer_responsive(c: &mut Cell, slot: u64) {
+    let unused = &c.unused;
+    let demoted: Vec<usize> = (0..c.grants.len())
+        .filter(|&i| {
+            let v = c.grants[i].vehicle.index();
+            !eligible(unused[v], v, slot)
+        })
+        .collect();
+    if demoted.is_empty() {
+        return;
+    }
+    let mut granted = vec![false; c.bs.vehicles().len()];
+    for g in &c.grants {
+        granted[g.vehicle.index()] = true;
+    }
+    let mut takers: Vec<(u64, usize)> =
+        c.bs.vehicles()
+            .iter()
+            .enumerate()
+            .filter(|&(v, bv)| bv.active && !granted[v] && eligible(unused[v], v, slot))
+            .map(|(v, _)| (c.bs.aoi(VehicleId::from_index(v)), v))
+            .collect();
+    takers.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    for (i, &(_, v)) in demoted.iter().zip(&takers) {
+        c.grants[*i].vehicle = VehicleId::from_index(v);
     }
 }

@@ -170,6 +170,9 @@ impl From<CellError> for Problem {
             }
             other @ (CellError::AlreadyExists(_)
             | CellError::FailedPrecondition(_)
+            | CellError::Unauthenticated(_)
+            | CellError::PermissionDenied(_)
+            | CellError::ResourceExhausted(_)
             | CellError::Internal(_)) => Problem::internal("cell read failed", &other),
         }
     }
