@@ -19,7 +19,7 @@ fn config(db: &str, scenario: &str) -> ServerConfig {
     cfg.scenario = load_scenario(scenario).unwrap();
     cfg.time_scale = 20.0;
     cfg.shutdown_grace = Duration::from_secs(2);
-    cfg.database = Some(db.to_owned());
+    cfg.database = Some(db.into());
     cfg.snapshot_interval = Duration::from_millis(200);
     cfg
 }

@@ -16,16 +16,18 @@ use std::time::Duration;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 
-const TOKEN: &str = "test-admin-token";
+const TOKEN: &str = "test-admin-token-for-the-policy-server";
 
 fn shipped() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(agdrp::cli::serve::SHIPPED_POLICY)
 }
 
-/// `tiny` 10× fast with the shipped policy and an admin token, edited by `edit`.
+/// `tiny` 10× fast with the shipped policy, its directory as the policy directory and an
+/// admin token, edited by `edit`.
 async fn start(edit: impl FnOnce(&mut ServerConfig)) -> Server {
     let mut cfg = common::server::tiny();
     cfg.policy = Some(shipped());
+    cfg.policy_dir = shipped().parent().map(PathBuf::from);
     cfg.admin_token = Some(TOKEN.into());
     edit(&mut cfg);
     Server::start_with(cfg).await
@@ -188,13 +190,15 @@ async fn admin_calls_need_the_configured_bearer_token() {
 
 #[tokio::test]
 async fn a_policy_that_cannot_be_loaded_is_refused_and_changes_nothing() {
-    let server = start(|_| {}).await;
-    let mut a = server.admin().await;
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("broken.safetensors");
     std::fs::write(&bad, b"not a policy").unwrap();
+    let missing = dir.path().join("no-such-policy.safetensors");
+    let server = start(|cfg| cfg.policy_dir = Some(dir.path().into())).await;
+    let mut a = server.admin().await;
     for spec in [
         bad.to_str().unwrap(),
+        missing.to_str().unwrap(),
         "/no/such/policy.safetensors",
         "oracle",
         "  ",
@@ -335,7 +339,7 @@ async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
         "residual",
         &["--route-guard", "downhill"],
     );
-    let server = start(|_| {}).await;
+    let server = start(|cfg| cfg.policy_dir = Some(tmp.path().into())).await;
     assert_eq!(
         server.cell.policy_info().route_guard,
         Some(agdrp::policy::decode::RouteGuard::None)
@@ -360,7 +364,10 @@ async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
 async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_routes_home() {
     let tmp = tempfile::tempdir().unwrap();
     let file = train_tiny_policy(&tmp.path().join("aoi"), "residual-aoi-aware:8");
-    let server = start(|_| {}).await;
+    // Swapped back to at the end: it must be in the policy directory too.
+    let home = tmp.path().join("shipped.safetensors");
+    std::fs::copy(shipped(), &home).unwrap();
+    let server = start(|cfg| cfg.policy_dir = Some(tmp.path().into())).await;
     let mut a = server.admin().await;
     let info = set_policy(&mut a, file.to_str().unwrap()).await.unwrap();
     assert_eq!(
@@ -375,9 +382,7 @@ async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_ro
         answered.iter().all(|p| *p == info.name),
         "the learned policy answered every hop: {answered:?}"
     );
-    let back = set_policy(&mut a, shipped().to_str().unwrap())
-        .await
-        .unwrap();
+    let back = set_policy(&mut a, home.to_str().unwrap()).await.unwrap();
     assert_eq!(back.route_decoding, "residual");
     attach(&mut c, "car-10").await;
     let h = hop(&mut c, "car-10").await.unwrap();

@@ -24,7 +24,7 @@ async fn dashboard_summary_database_and_loadgen_agree_on_every_trip_after_record
         // Records are reused 4 slots after a vehicle leaves: every round after the first
         // attaches into its predecessors' records.
         cfg.grant_grace_slots = 2;
-        cfg.database = Some(url.clone());
+        cfg.database = Some(url.as_str().into());
         cfg.shutdown_grace = Duration::from_secs(2);
         let server = Server::start_with(cfg).await;
         for _ in 0..400 {

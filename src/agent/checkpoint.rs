@@ -97,13 +97,22 @@ pub fn read_arrays(
         path: path.into(),
         error,
     })?;
+    parse_arrays(path, &buf)
+}
+
+/// The arrays and metadata of a file written by [`write_arrays`], already read into `buf`
+/// (`path` names it in errors).
+pub fn parse_arrays(
+    path: &Path,
+    buf: &[u8],
+) -> Result<(Vec<NamedArray>, HashMap<String, String>), CheckpointError> {
     let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
         path: path.into(),
         error: e.to_string(),
     };
-    let (_, header) = SafeTensors::read_metadata(&buf).map_err(corrupt)?;
+    let (_, header) = SafeTensors::read_metadata(buf).map_err(corrupt)?;
     let metadata = header.metadata().clone().unwrap_or_default();
-    let st = SafeTensors::deserialize(&buf).map_err(corrupt)?;
+    let st = SafeTensors::deserialize(buf).map_err(corrupt)?;
     let mut arrays = Vec::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F32 {

@@ -7,7 +7,7 @@
 //! which is tied to one V, N and network — that the target scenario fits. The format is
 //! documented in `docs/POLICY_FORMAT.md`.
 
-use super::checkpoint::{read_arrays, write_arrays, CheckpointError};
+use super::checkpoint::{parse_arrays, read_arrays, write_arrays, CheckpointError};
 use super::config::Algo;
 use super::spec::{EncodingKind, Objective};
 use super::NamedArray;
@@ -117,7 +117,18 @@ impl PolicyFile {
 
     /// Reads and validates a policy file.
     pub fn load(path: &Path) -> Result<Self, PolicyFileError> {
-        let (arrays, meta) = read_arrays(path)?;
+        Self::from_parts(path, read_arrays(path)?)
+    }
+
+    /// Validates a policy file already read into `bytes` (`path` names it in errors).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, PolicyFileError> {
+        Self::from_parts(path, parse_arrays(path, bytes)?)
+    }
+
+    fn from_parts(
+        path: &Path,
+        (arrays, meta): (Vec<NamedArray>, std::collections::HashMap<String, String>),
+    ) -> Result<Self, PolicyFileError> {
         let not = |reason: &str| PolicyFileError::NotAPolicy {
             path: path.into(),
             reason: reason.into(),

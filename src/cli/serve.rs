@@ -12,6 +12,7 @@ use anyhow::Context;
 use clap::builder::PossibleValuesParser;
 use clap::Args;
 use std::net::SocketAddr;
+use std::path::Path;
 use std::time::Duration;
 
 #[derive(Debug, Args)]
@@ -81,6 +82,15 @@ pub struct ServeArgs {
     /// Seconds between two per-link road snapshots in the database.
     #[arg(long, env = "AGDRP_SNAPSHOT_INTERVAL_S", default_value_t = 10.0)]
     pub snapshot_interval_s: f64,
+    /// The only directory `SetPolicy` / `PUT /api/v1/policy` may load a policy file from
+    /// (default: the directory of the policy file the server starts with; without one, file
+    /// swaps are refused and router names still work).
+    #[arg(long, env = "AGDRP_POLICY_DIR")]
+    pub policy_dir: Option<std::path::PathBuf>,
+    /// Largest policy file a swap loads, in bytes.
+    #[arg(long, env = "AGDRP_POLICY_MAX_BYTES",
+          default_value_t = crate::server::config::DEFAULT_POLICY_MAX_BYTES)]
+    pub policy_max_bytes: u64,
     /// Log JSON lines instead of text.
     #[arg(long, env = "AGDRP_LOG_JSON")]
     pub log_json: bool,
@@ -127,7 +137,19 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             }
         },
     }
-    cfg.database = (args.database != "none").then(|| args.database.clone());
+    cfg.policy_dir = match &args.policy_dir {
+        Some(dir) => Some(dir.clone()),
+        // The directory of the policy file it starts with (`.` for a bare file name).
+        None => cfg.policy.as_deref().and_then(Path::parent).map(|d| {
+            if d.as_os_str().is_empty() {
+                Path::new(".").to_path_buf()
+            } else {
+                d.to_path_buf()
+            }
+        }),
+    };
+    cfg.policy_max_bytes = args.policy_max_bytes;
+    cfg.database = (args.database != "none").then(|| args.database.as_str().into());
     cfg.snapshot_interval = seconds("snapshot-interval-s", args.snapshot_interval_s)?;
     cfg.snap_tolerance_m = args.snap_tolerance_m;
     cfg.device = args.device.clone();
@@ -145,9 +167,12 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
                 args.policy_batch_window_ms
             )
         })?;
+    // Surrounding whitespace (a `.env` line, a file read by `$(cat …)`) is not part of it.
     cfg.admin_token = std::env::var("AGDRP_ADMIN_TOKEN")
         .ok()
-        .filter(|t| !t.is_empty());
+        .map(|t| t.trim().to_owned())
+        .filter(|t| !t.is_empty())
+        .map(Into::into);
     cfg.scheduler = args.scheduler.clone();
     cfg.report_window = Duration::from_millis(args.report_window_ms);
     cfg.grant_grace_slots = args.grant_grace_slots;
@@ -232,7 +257,8 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
             policy = %cell.policy_info().name,
             fallback = %cfg.router,
             admin = cfg.admin_token.is_some(),
-            database = %cfg.database.as_deref().map_or("none".into(), crate::store::redact_url),
+            policy_dir = %cfg.policy_dir.as_deref().map_or("none".into(), |d| d.display().to_string()),
+            database = %cfg.database.as_ref().map_or("none".into(), |d| d.redacted()),
             scheduler = %cfg.scheduler,
             "agdrp serve"
         );

@@ -1,71 +1,59 @@
 //! The `agdrp.v1.Admin` gRPC service: read and swap the next-hop policy.
 //!
-//! Every call must carry `authorization: Bearer <token>` matching the server's
-//! `AGDRP_ADMIN_TOKEN` (compared in constant time). A server started without a token refuses
-//! all admin calls with PERMISSION_DENIED — an unprotected swap endpoint is never the default;
-//! a missing or wrong token is UNAUTHENTICATED. A swap that cannot load its policy is
-//! INVALID_ARGUMENT with the reason and changes nothing.
+//! Every call goes through the server's admin gate ([`crate::server::admin_auth`], shared with
+//! the REST swap): it must carry `authorization: Bearer <AGDRP_ADMIN_TOKEN>`. A server started
+//! without a token refuses all admin calls with PERMISSION_DENIED — an unprotected swap
+//! endpoint is never the default; a missing or wrong token is UNAUTHENTICATED; a peer refused
+//! after repeated failures is RESOURCE_EXHAUSTED with `retry-after` metadata (seconds). A swap
+//! that cannot load its policy (a file outside `--policy-dir`, not a regular file, over
+//! `--policy-max-bytes`, or not a policy) is INVALID_ARGUMENT with the reason and changes
+//! nothing.
 
+use super::admin_auth::{retry_after_secs, AdminGate, Api, Refusal};
 use super::cell::policy_swap::SwapError;
 use super::cell::CellHandle;
 use super::policy::PolicyInfo;
 use crate::api::pb;
 use crate::api::pb::admin_server::Admin;
+use std::sync::Arc;
 use tonic::{Request, Response, Status};
 
 /// The admin service; cheap to clone.
 #[derive(Clone)]
 pub struct AdminService {
     cell: CellHandle,
+    gate: Arc<AdminGate>,
 }
 
 impl AdminService {
-    pub fn new(cell: CellHandle) -> Self {
-        AdminService { cell }
+    /// The service of `cell`, admitting calls through `gate`.
+    pub fn new(cell: CellHandle, gate: Arc<AdminGate>) -> Self {
+        AdminService { cell, gate }
+    }
+
+    fn check<T>(&self, method: &str, req: &Request<T>) -> Result<(), Status> {
+        let header = req
+            .metadata()
+            .get("authorization")
+            .and_then(|v| v.to_str().ok());
+        self.gate
+            .admit(Api::Grpc, method, req.remote_addr(), header)
+            .map_err(status)
     }
 }
 
-/// Equal-length byte comparison that does not stop at the first difference.
-fn same(a: &[u8], b: &[u8]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
-}
-
-/// Why an admin request is not authorised, if it is not. `header` is the request's
-/// `authorization` value.
-pub fn authorise(configured: Option<&str>, header: Option<&str>) -> Result<(), AuthError> {
-    let Some(token) = configured else {
-        return Err(AuthError::Disabled);
-    };
-    let given = header
-        .and_then(|h| h.strip_prefix("Bearer "))
-        .ok_or(AuthError::Missing)?;
-    if same(given.trim().as_bytes(), token.as_bytes()) {
-        Ok(())
-    } else {
-        Err(AuthError::Wrong)
+/// The gRPC status of a refused admin call.
+pub fn status(r: Refusal) -> Status {
+    match r {
+        Refusal::Disabled => Status::permission_denied(r.to_string()),
+        Refusal::Missing | Refusal::Wrong => Status::unauthenticated(r.to_string()),
+        Refusal::Throttled { retry_after } => {
+            let mut s = Status::resource_exhausted(r.to_string());
+            s.metadata_mut()
+                .insert("retry-after", retry_after_secs(retry_after).into());
+            s
+        }
     }
-}
-
-/// An admin request that is not authorised.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
-pub enum AuthError {
-    #[error("admin calls are disabled: the server was started without AGDRP_ADMIN_TOKEN")]
-    Disabled,
-    #[error("admin calls need `authorization: Bearer <AGDRP_ADMIN_TOKEN>`")]
-    Missing,
-    #[error("the admin token is wrong")]
-    Wrong,
-}
-
-fn check<T>(cell: &CellHandle, req: &Request<T>) -> Result<(), Status> {
-    let header = req
-        .metadata()
-        .get("authorization")
-        .and_then(|v| v.to_str().ok());
-    authorise(cell.config().admin_token.as_deref(), header).map_err(|e| match e {
-        AuthError::Disabled => Status::permission_denied(e.to_string()),
-        AuthError::Missing | AuthError::Wrong => Status::unauthenticated(e.to_string()),
-    })
 }
 
 /// The wire form of a [`PolicyInfo`].
@@ -92,7 +80,9 @@ impl Admin for AdminService {
         &self,
         req: Request<pb::GetPolicyRequest>,
     ) -> Result<Response<pb::PolicyInfo>, Status> {
-        let r = check(&self.cell, &req).map(|()| Response::new(to_pb(self.cell.policy_info())));
+        let r = self
+            .check("GetPolicy", &req)
+            .map(|()| Response::new(to_pb(self.cell.policy_info())));
         self.cell.metrics().counted("GetPolicy", r)
     }
 
@@ -101,7 +91,7 @@ impl Admin for AdminService {
         req: Request<pb::SetPolicyRequest>,
     ) -> Result<Response<pb::PolicyInfo>, Status> {
         let r = async {
-            check(&self.cell, &req)?;
+            self.check("SetPolicy", &req)?;
             let spec = req.into_inner().policy;
             match self.cell.swap_policy(&spec).await {
                 Ok(info) => Ok(Response::new(to_pb(info))),
@@ -117,25 +107,23 @@ impl Admin for AdminService {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::time::Duration;
 
     #[test]
-    fn admin_calls_are_refused_when_no_token_is_configured() {
+    fn each_refusal_has_its_status_code() {
         assert_eq!(
-            authorise(None, Some("Bearer anything")),
-            Err(AuthError::Disabled)
+            status(Refusal::Disabled).code(),
+            tonic::Code::PermissionDenied
         );
-    }
-
-    #[test]
-    fn only_the_configured_bearer_token_is_accepted() {
-        let t = Some("s3cret-token");
-        assert_eq!(authorise(t, Some("Bearer s3cret-token")), Ok(()));
         assert_eq!(
-            authorise(t, Some("Bearer s3cret-tokeN")),
-            Err(AuthError::Wrong)
+            status(Refusal::Missing).code(),
+            tonic::Code::Unauthenticated
         );
-        assert_eq!(authorise(t, Some("Bearer s3cret")), Err(AuthError::Wrong));
-        assert_eq!(authorise(t, Some("s3cret-token")), Err(AuthError::Missing));
-        assert_eq!(authorise(t, None), Err(AuthError::Missing));
+        assert_eq!(status(Refusal::Wrong).code(), tonic::Code::Unauthenticated);
+        let s = status(Refusal::Throttled {
+            retry_after: Duration::from_millis(2500),
+        });
+        assert_eq!(s.code(), tonic::Code::ResourceExhausted);
+        assert_eq!(s.metadata().get("retry-after").unwrap(), "3");
     }
 }

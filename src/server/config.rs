@@ -5,9 +5,17 @@
 //! the acceptance windows for reports. [`CellError`] is what a cell operation can refuse with;
 //! `crate::server::grpc` maps it onto gRPC status codes.
 
+use super::secret::{DatabaseUrl, Secret};
 use crate::sim::Scenario;
+use std::path::PathBuf;
 use std::time::Duration;
 use thiserror::Error;
+
+/// The shortest admin token the server accepts, in bytes (`openssl rand -hex 32` gives 64).
+pub const MIN_ADMIN_TOKEN_BYTES: usize = 32;
+
+/// The default largest policy file a swap loads: 64 MiB (the shipped policy is well under 1 MiB).
+pub const DEFAULT_POLICY_MAX_BYTES: u64 = 64 * 1024 * 1024;
 
 /// How the server runs.
 #[derive(Clone, Debug)]
@@ -39,10 +47,19 @@ pub struct ServerConfig {
     pub device: String,
     /// Queue, batch size and latency budget of the learned policy's thread.
     pub worker: super::policy::WorkerConfig,
-    /// Bearer token of the admin API (`AGDRP_ADMIN_TOKEN`); None: admin calls are refused.
-    pub admin_token: Option<String>,
-    /// Database URL (`sqlite://PATH`, `postgres://…`); None: nothing is persisted.
-    pub database: Option<String>,
+    /// Bearer token of the admin API (`AGDRP_ADMIN_TOKEN`, at least [`MIN_ADMIN_TOKEN_BYTES`]
+    /// visible ASCII bytes); None: admin calls are refused. Never printed (`[redacted]`).
+    pub admin_token: Option<Secret>,
+    /// When a peer whose admin calls keep failing is refused, and for how long.
+    pub admin_guard: super::admin_guard::GuardConfig,
+    /// The only directory a policy swap may load a file from (`--policy-dir`); None: file
+    /// swaps are refused (router names still work). See `crate::server::policy_dir`.
+    pub policy_dir: Option<PathBuf>,
+    /// Largest policy file a swap loads, in bytes (`--policy-max-bytes`).
+    pub policy_max_bytes: u64,
+    /// Database URL (`sqlite://PATH`, `postgres://…`); None: nothing is persisted. Printed
+    /// with its password redacted.
+    pub database: Option<DatabaseUrl>,
     /// A reported point farther than this from every road is refused (map matching).
     pub snap_tolerance_m: f64,
     /// How often a per-link snapshot is recorded.
@@ -69,6 +86,9 @@ impl ServerConfig {
             device: "cpu".into(),
             worker: super::policy::WorkerConfig::default(),
             admin_token: None,
+            admin_guard: super::admin_guard::GuardConfig::default(),
+            policy_dir: None,
+            policy_max_bytes: DEFAULT_POLICY_MAX_BYTES,
             database: None,
             snapshot_interval: Duration::from_secs(10),
             snap_tolerance_m: 15.0,
@@ -108,15 +128,18 @@ impl ServerConfig {
                 self.worker.budget, self.worker.queue, self.worker.max_batch
             )));
         }
-        if self
-            .admin_token
-            .as_deref()
-            .is_some_and(|t| t.trim().len() < 8)
-        {
-            return Err(ServerError::Config(
-                "AGDRP_ADMIN_TOKEN must be at least 8 characters (or unset to refuse admin calls)"
-                    .into(),
-            ));
+        if let Some(t) = &self.admin_token {
+            check_admin_token(t.expose())?;
+        }
+        if self.policy_max_bytes == 0 {
+            return Err(bad("policy_max_bytes", 0.0));
+        }
+        if let Some(dir) = &self.policy_dir {
+            if !dir.is_dir() {
+                return Err(ServerError::Config(format!(
+                    "the policy directory {dir:?} is not a directory (--policy-dir)"
+                )));
+            }
         }
         if !(self.snap_tolerance_m.is_finite() && self.snap_tolerance_m > 0.0) {
             return Err(bad("snap_tolerance_m", self.snap_tolerance_m));
@@ -132,6 +155,26 @@ impl ServerConfig {
         }
         Ok(())
     }
+}
+
+/// An admin token the server accepts: at least [`MIN_ADMIN_TOKEN_BYTES`] bytes, all visible
+/// ASCII (what an `authorization` header can carry). The message never shows the token.
+fn check_admin_token(t: &str) -> Result<(), ServerError> {
+    if t.len() < MIN_ADMIN_TOKEN_BYTES {
+        return Err(ServerError::Config(format!(
+            "AGDRP_ADMIN_TOKEN is {} bytes; it must be at least {MIN_ADMIN_TOKEN_BYTES} \
+             (e.g. `openssl rand -hex 32`), or unset to refuse admin calls",
+            t.len()
+        )));
+    }
+    if !t.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(ServerError::Config(
+            "AGDRP_ADMIN_TOKEN must be visible ASCII only (no spaces or control characters), \
+             as an `Authorization: Bearer` header carries it"
+                .into(),
+        ));
+    }
+    Ok(())
 }
 
 /// Why the server could not start or stopped with an error.
@@ -166,4 +209,59 @@ pub enum CellError {
     /// A bug or a failing policy; the detail is logged, never sent (INTERNAL).
     #[error("internal error: {0}")]
     Internal(String),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> ServerConfig {
+        ServerConfig::new(crate::cli::load_scenario("tiny").expect("the built-in tiny scenario"))
+    }
+
+    #[test]
+    fn admin_tokens_shorter_than_32_bytes_or_not_visible_ascii_are_refused() {
+        let mut cfg = config();
+        for bad in [
+            "short-token",
+            &"x".repeat(31),
+            &format!("{} x", "y".repeat(40)),
+        ] {
+            cfg.admin_token = Some(bad.into());
+            let e = cfg.validate().unwrap_err().to_string();
+            assert!(e.contains("AGDRP_ADMIN_TOKEN"), "{e}");
+            assert!(!e.contains(bad), "the message shows no token: {e}");
+        }
+        cfg.admin_token = Some("x".repeat(32).into());
+        cfg.validate().unwrap();
+    }
+
+    #[test]
+    fn debug_shows_neither_the_token_nor_the_database_password() {
+        let mut cfg = config();
+        cfg.admin_token = Some("the-admin-token-0123456789abcdef0123".into());
+        cfg.database = Some("postgres://agdrp:hunter2@db:5432/agdrp".into());
+        let shown = format!("{cfg:?}");
+        assert!(!shown.contains("the-admin-token"), "{shown}");
+        assert!(!shown.contains("hunter2"), "{shown}");
+        assert!(
+            shown.contains("[redacted]") && shown.contains("db:5432"),
+            "{shown}"
+        );
+    }
+
+    #[test]
+    fn the_policy_directory_must_be_a_directory_and_the_cap_positive() {
+        let mut cfg = config();
+        cfg.policy_dir = Some("/no/such/dir".into());
+        assert!(cfg
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("--policy-dir"));
+        cfg.policy_dir = Some(std::env::temp_dir());
+        cfg.validate().unwrap();
+        cfg.policy_max_bytes = 0;
+        assert!(cfg.validate().is_err());
+    }
 }

@@ -98,6 +98,13 @@ pub fn grpc_code_name(code: tonic::Code) -> &'static str {
     }
 }
 
+/// The `api` label of `agdrp_admin_auth_failures_total`.
+pub const ADMIN_APIS: [&str; 2] = ["grpc", "rest"];
+
+/// The `reason` label of `agdrp_admin_auth_failures_total`: no bearer token, a wrong one, the
+/// admin API disabled (no token configured), the peer throttled after repeated failures.
+pub const ADMIN_AUTH_REASONS: [&str; 4] = ["missing", "wrong", "disabled", "throttled"];
+
 /// Buckets of the next-hop latency, in seconds: 50 µs … 100 ms.
 pub const NEXT_HOP_BUCKETS: [f64; 12] = [
     50e-6, 100e-6, 200e-6, 350e-6, 500e-6, 750e-6, 1e-3, 2e-3, 5e-3, 10e-3, 25e-3, 100e-3,
@@ -133,6 +140,8 @@ pub struct Metrics {
     pub mean_aoi: Gauge,
     pub aoi_bound: Gauge,
     pub grpc_requests: IntCounterVec,
+    /// Refused admin calls, by API (`grpc`, `rest`) and reason (`ADMIN_AUTH_REASONS`).
+    pub admin_auth_failures: IntCounterVec,
 }
 
 fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
@@ -261,6 +270,11 @@ impl Metrics {
                 "agdrp.v1.BaseStation and agdrp.v1.Admin calls, by method and status code.",
                 &["method", "code"],
             ),
+            admin_auth_failures: counter_vec(
+                "agdrp_admin_auth_failures_total",
+                "Admin calls refused before they ran, by API (grpc, rest) and reason (missing or wrong token, admin API disabled, peer throttled after repeated failures).",
+                &["api", "reason"],
+            ),
             registry: r,
         };
         for reason in RefusalReason::ALL {
@@ -277,6 +291,11 @@ impl Metrics {
         }
         for method in GRPC_METHODS {
             m.grpc_requests.with_label_values(&[method, "OK"]);
+        }
+        for api in ADMIN_APIS {
+            for reason in ADMIN_AUTH_REASONS {
+                m.admin_auth_failures.with_label_values(&[api, reason]);
+            }
         }
         for outcome in TripOutcome::ALL {
             m.trips_ended.with_label_values(&[outcome.as_str()]);

@@ -16,6 +16,8 @@
 //! event stream; [`shutdown`] is the one signal every task of the server ends on.
 
 pub mod admin;
+pub mod admin_auth;
+pub mod admin_guard;
 pub mod cell;
 pub mod clock;
 pub mod config;
@@ -24,6 +26,8 @@ pub mod http;
 pub mod metrics;
 pub mod persist;
 pub mod policy;
+pub mod policy_dir;
+pub mod secret;
 pub mod shutdown;
 #[cfg(test)]
 mod tests;
@@ -160,7 +164,7 @@ pub async fn run_cell(
     let signal = shutdown::Shutdown::new();
     let persist = match cell.config().database.clone() {
         Some(url) => {
-            let p = persist::open(&cell, &url, signal.done()).await?;
+            let p = persist::open(&cell, url.expose(), signal.done()).await?;
             tokio::spawn(persist::snapshots(
                 cell.clone(),
                 p.writer.clone(),
@@ -187,15 +191,19 @@ pub async fn run_cell(
             r
         })
     };
+    // One admin gate for gRPC and REST: a peer throttled on one is throttled on both.
+    let gate = Arc::new(admin_auth::AdminGate::for_cell(&cell));
     let http = match listeners.http {
         Some(l) => {
             let http_addr = l.local_addr()?;
             let store = persist.as_ref().map(|p| p.store.clone());
-            let app = http::router_with_store(cell.clone(), health.serving.clone(), store);
+            let app =
+                http::router_with_gate(cell.clone(), health.serving.clone(), store, gate.clone());
             let mut stop = signal.listener();
             tracing::info!(addr = %http_addr, "HTTP listening");
             Some(tokio::spawn(async move {
-                axum::serve(l, app)
+                // The peer's address reaches the handlers (the admin API logs and throttles by it).
+                axum::serve(l, app.into_make_service_with_connect_info::<SocketAddr>())
                     .with_graceful_shutdown(async move { stop.recv().await })
                     .await
             }))
@@ -204,9 +212,11 @@ pub async fn run_cell(
     };
     let bs = BaseStationServer::new(grpc::Service::new(cell.clone()))
         .max_decoding_message_size(MAX_REQUEST_BYTES);
-    let admin =
-        crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(cell.clone()))
-            .max_decoding_message_size(MAX_REQUEST_BYTES);
+    let admin = crate::api::pb::admin_server::AdminServer::new(admin::AdminService::new(
+        cell.clone(),
+        gate,
+    ))
+    .max_decoding_message_size(MAX_REQUEST_BYTES);
     tracing::info!(%addr, "gRPC listening");
     let mut draining = signal.listener();
     let begin = async {

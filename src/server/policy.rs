@@ -142,12 +142,16 @@ pub struct WorkerStats {
 
 /// SHA-256 of a file, hex.
 pub fn file_sha256(path: &Path) -> std::io::Result<String> {
+    Ok(sha256_hex(&std::fs::read(path)?))
+}
+
+/// SHA-256 of `bytes`, hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
     use sha2::Digest;
-    let bytes = std::fs::read(path)?;
-    Ok(sha2::Sha256::digest(&bytes)
+    sha2::Sha256::digest(bytes)
         .iter()
         .map(|b| format!("{b:02x}"))
-        .collect())
+        .collect()
 }
 
 impl LearnedWorker {
@@ -291,12 +295,25 @@ pub fn load_worker(
     cfg: &super::ServerConfig,
     network: &crate::model::Network,
 ) -> Result<LearnedWorker, super::ServerError> {
+    let bytes = std::fs::read(path)
+        .map_err(|e| super::ServerError::Config(format!("policy {}: {e}", path.display())))?;
+    load_worker_from(path, &bytes, cfg, network)
+}
+
+/// [`load_worker`] from the file's bytes, already read (the policy swap reads them through
+/// `crate::server::policy_dir`'s checks); `path` names the policy.
+pub fn load_worker_from(
+    path: &Path,
+    bytes: &[u8],
+    cfg: &super::ServerConfig,
+    network: &crate::model::Network,
+) -> Result<LearnedWorker, super::ServerError> {
     use super::ServerError::Config;
     let shown = path.display().to_string();
     let device = crate::agent::torch::parse_device(&cfg.device)
         .map_err(|e| Config(format!("policy {shown}: {e}")))?;
-    let sha = file_sha256(path).map_err(|e| Config(format!("policy {shown}: {e}")))?;
-    let policy = LearnedPolicy::load(path, &cfg.scenario, network, device)
+    let sha = sha256_hex(bytes);
+    let policy = LearnedPolicy::load_bytes(path, bytes, &cfg.scenario, network, device)
         .map_err(|e| Config(format!("policy {shown}: {e}")))?;
     if let Some(note) = &policy.note {
         tracing::info!(policy = %shown, %note, "policy trained on another scenario");

@@ -252,23 +252,24 @@ impl Store {
 /// `url` with the password of its user info (and any `password=` parameter) replaced by `***`.
 pub fn redact_url(url: &str) -> String {
     let mut out = match url.split_once("://") {
-        Some((scheme, rest)) => {
-            let end = rest.find(['/', '?']).unwrap_or(rest.len());
-            let (authority, tail) = rest.split_at(end);
-            match authority.rsplit_once('@') {
-                Some((userinfo, host)) => match userinfo.split_once(':') {
-                    Some((user, _)) => format!("{scheme}://{user}:***@{host}{tail}"),
-                    None => url.to_string(),
-                },
+        // Everything before the last `@` is user information, whatever it holds (a
+        // hand-written password may hold `/`, `?` or `#`); over-redacting is the safe failure.
+        Some((scheme, rest)) => match rest.rsplit_once('@') {
+            Some((userinfo, host)) => match userinfo.split_once(':') {
+                Some((user, _)) => format!("{scheme}://{user}:***@{host}"),
                 None => url.to_string(),
-            }
-        }
+            },
+            None => url.to_string(),
+        },
         None => url.to_string(),
     };
-    if let Some(i) = out.find("password=") {
-        let start = i + "password=".len();
+    // `password=` in the query, in any case, every occurrence.
+    let mut from = 0;
+    while let Some(i) = out[from..].to_ascii_lowercase().find("password=") {
+        let start = from + i + "password=".len();
         let end = out[start..].find('&').map_or(out.len(), |j| start + j);
         out.replace_range(start..end, "***");
+        from = start + "***".len();
     }
     out
 }
@@ -292,5 +293,13 @@ mod tests {
             "postgres://agdrp@db/agdrp"
         );
         assert_eq!(redact_url("sqlite://agdrp.db"), "sqlite://agdrp.db");
+        for url in [
+            "postgres://agdrp:hunter/2?x#y@db/agdrp",
+            "postgres://agdrp:hunter@2@db/agdrp",
+            "postgres://db/agdrp?user=a&PASSWORD=hunter/2&password=hunter2",
+        ] {
+            let shown = redact_url(url);
+            assert!(!shown.contains("hunter"), "{url} -> {shown}");
+        }
     }
 }

@@ -12,12 +12,12 @@ use serde_json::Value;
 use tonic::transport::Channel;
 
 /// The admin token of the servers that have one.
-pub const TOKEN: &str = "s3cret-admin-token";
+pub const TOKEN: &str = "s3cret-admin-token-for-the-rest-tests";
 
 /// `tiny` (see [`super::server::tiny`]) with `token` as its admin token.
 pub fn config(token: Option<&str>) -> ServerConfig {
     let mut cfg = super::server::tiny();
-    cfg.admin_token = token.map(str::to_owned);
+    cfg.admin_token = token.map(Into::into);
     cfg
 }
 

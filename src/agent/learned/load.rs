@@ -26,9 +26,38 @@ impl LearnedPolicy {
             return Self::load_script(path, scenario, net, device);
         }
         let file = PolicyFile::load(path)?;
+        Self::from_checked_file(&file, path, scenario, net, device)
+    }
+
+    /// [`LearnedPolicy::load`] from the file's bytes, already read (`path` names it in errors
+    /// and its extension tells a TorchScript `.pt` from a policy file): what the server's
+    /// policy swap loads, so that the bytes it checked are the bytes it runs.
+    pub fn load_bytes(
+        path: &Path,
+        bytes: &[u8],
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
+        if path.extension().is_some_and(|e| e == "pt") {
+            let m = CModule::load_data_on_device(&mut std::io::Cursor::new(bytes), device);
+            return Self::from_script(m, path, scenario, net, device);
+        }
+        let file = PolicyFile::from_bytes(path, bytes)?;
+        Self::from_checked_file(&file, path, scenario, net, device)
+    }
+
+    /// [`LearnedPolicy::from_file`] once the file is checked against `scenario` (`note` set).
+    fn from_checked_file(
+        file: &PolicyFile,
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
         let sha = scenario_sha256(scenario);
         let note = file.fits(path, scenario, &sha, net)?;
-        let mut p = Self::from_file(&file, path, scenario, net, device)?;
+        let mut p = Self::from_file(file, path, scenario, net, device)?;
         p.note = note;
         Ok(p)
     }
@@ -136,8 +165,19 @@ impl LearnedPolicy {
         net: &Network,
         device: Device,
     ) -> Result<Self, LoadError> {
+        let m = CModule::load_on_device(path, device);
+        Self::from_script(m, path, scenario, net, device)
+    }
+
+    fn from_script(
+        m: Result<CModule, tch::TchError>,
+        path: &Path,
+        scenario: &Scenario,
+        net: &Network,
+        device: Device,
+    ) -> Result<Self, LoadError> {
         let p = path.display().to_string();
-        let mut m = CModule::load_on_device(path, device).map_err(|e| LoadError::Script {
+        let mut m = m.map_err(|e| LoadError::Script {
             path: p.clone(),
             error: e.to_string(),
         })?;

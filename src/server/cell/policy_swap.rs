@@ -1,13 +1,15 @@
 //! Policy swap: the next-hop policy changes while the cell runs.
 //!
 //! A swap names a router (which then also becomes the fallback) or a per-vehicle policy file
-//! on the server. The file is loaded off the runtime; only a fully loaded policy replaces the
+//! on the server, read only through `crate::server::policy_dir`'s checks (under the policy
+//! directory, a regular file, within the size cap). The file is loaded off the runtime; only a fully loaded policy replaces the
 //! old one, and requests in flight finish on the old one (they hold their own `Arc` of it).
 //! The cell tells `PolicySwapped` with the version that replaced the old one.
 
 use super::events::CellEvent;
 use super::CellHandle;
-use crate::server::policy::{load_worker, LearnedWorker, PolicyInfo, PolicySpec};
+use crate::server::policy::{load_worker_from, LearnedWorker, PolicyInfo, PolicySpec};
+use crate::server::policy_dir::read_policy;
 use crate::store::PolicyVersion;
 use std::sync::Arc;
 
@@ -103,14 +105,18 @@ impl CellHandle {
             PolicySpec::File(path) => {
                 let (cell, p) = (self.clone(), path.clone());
                 let worker = tokio::task::spawn_blocking(move || {
-                    load_worker(&p, &cell.0.cfg, &cell.0.network)
+                    let cfg = &cell.0.cfg;
+                    let file = read_policy(cfg.policy_dir.as_deref(), &p, cfg.policy_max_bytes)
+                        .map_err(|e| SwapError::Invalid(e.to_string()))?;
+                    load_worker_from(&file.path, &file.bytes, cfg, &cell.0.network).map_err(|e| {
+                        match e {
+                            crate::server::ServerError::Config(m) => SwapError::Invalid(m),
+                            other => SwapError::Invalid(other.to_string()),
+                        }
+                    })
                 })
                 .await
-                .map_err(|e| SwapError::Invalid(format!("loading {}: {e}", path.display())))?
-                .map_err(|e| match e {
-                    crate::server::ServerError::Config(m) => SwapError::Invalid(m),
-                    other => SwapError::Invalid(other.to_string()),
-                })?;
+                .map_err(|e| SwapError::Invalid(format!("loading {}: {e}", path.display())))??;
                 self.set_learned(Some(Arc::new(worker)));
             }
         }

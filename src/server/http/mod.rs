@@ -21,6 +21,7 @@ pub mod rest;
 pub mod state;
 pub mod views;
 
+use crate::server::admin_auth::AdminGate;
 use crate::server::cell::CellHandle;
 use axum::extract::{DefaultBodyLimit, State};
 use axum::http::{header, HeaderValue, Method, StatusCode, Uri};
@@ -87,6 +88,20 @@ pub fn router_with_store(
     serving: Arc<AtomicBool>,
     store: Option<crate::store::Store>,
 ) -> Router {
+    let gate = Arc::new(AdminGate::for_cell(&cell));
+    router_with_gate(cell, serving, store, gate)
+}
+
+/// [`router_with_store`] whose admin route goes through `gate` (the server shares it with the
+/// gRPC admin service). Serve it with `into_make_service_with_connect_info::<SocketAddr>()`
+/// so that refusals name the peer and the backoff tells peers apart; without it every peer is
+/// `unknown`.
+pub fn router_with_gate(
+    cell: CellHandle,
+    serving: Arc<AtomicBool>,
+    store: Option<crate::store::Store>,
+    gate: Arc<AdminGate>,
+) -> Router {
     let hub = frames::spawn(&cell);
     let mut r: Router<AppState> = Router::new();
     for route in ROUTES {
@@ -100,6 +115,7 @@ pub fn router_with_store(
             serving,
             hub,
             store,
+            admin: gate,
         })
 }
 

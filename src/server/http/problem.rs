@@ -43,6 +43,7 @@ pub enum Kind {
     Unauthorized,
     AdminDisabled,
     PayloadTooLarge,
+    TooManyRequests,
     Unavailable,
     Internal,
 }
@@ -85,6 +86,11 @@ impl Kind {
                 "urn:agdrp:problem:payload-too-large",
                 "Payload too large",
                 StatusCode::PAYLOAD_TOO_LARGE,
+            ),
+            TooManyRequests => (
+                "urn:agdrp:problem:too-many-requests",
+                "Too many requests",
+                StatusCode::TOO_MANY_REQUESTS,
             ),
             Unavailable => (
                 "urn:agdrp:problem:unavailable",

@@ -13,12 +13,16 @@ use super::state::AppState;
 use super::views::{
     NetworkView, PolicyView, RoadList, RoadView, Summary, VehiclePage, VehicleView,
 };
+use crate::server::admin_auth::{retry_after_secs, Api, Refusal};
+use crate::server::cell::policy_swap::SwapError;
 use axum::body::Bytes;
 use axum::extract::rejection::{BytesRejection, PathRejection};
-use axum::extract::{Path, RawQuery, State};
-use axum::http::{header, HeaderMap, StatusCode};
-use axum::response::IntoResponse;
+use axum::extract::{ConnectInfo, FromRequestParts, Path, RawQuery, State};
+use axum::http::request::Parts;
+use axum::http::{header, HeaderMap, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
 use serde::Deserialize;
+use std::net::SocketAddr;
 use utoipa::ToSchema;
 
 /// Largest `PUT /api/v1/policy` body.
@@ -242,36 +246,67 @@ pub struct PolicySwap {
     tag = "policy",
     summary = "Swap the next-hop policy",
     description = "Authorised by `Authorization: Bearer <AGDRP_ADMIN_TOKEN>`, like the gRPC \
-        admin call. A policy file is fully loaded before it replaces the old policy; requests in \
-        flight finish on the old one. A refused swap changes nothing.",
+        admin call; a peer whose admin calls keep failing is refused for a while (429, \
+        `Retry-After`). A policy file must be a regular file under the server's policy \
+        directory (`--policy-dir`) of at most `--policy-max-bytes`. It is fully loaded before it \
+        replaces the old policy; requests in flight finish on the old one. A refused swap \
+        changes nothing.",
     request_body(content = PolicySwap, content_type = "application/json"),
     security(("admin_token" = [])),
     responses(
         (status = 200, description = "The policy now in use", body = PolicyView),
-        (status = 400, description = "Bad body, or a policy that cannot be loaded", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Bad body, or a policy that cannot be loaded (no policy directory, outside it, not a regular file, too large, not a policy)", body = Problem, content_type = "application/problem+json"),
         (status = 401, description = "Missing or wrong bearer token", body = Problem, content_type = "application/problem+json"),
         (status = 403, description = "The server was started without AGDRP_ADMIN_TOKEN", body = Problem, content_type = "application/problem+json"),
         (status = 413, description = "Body over 16 KiB", body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "Too many failed admin calls from this address; `Retry-After` says when to try again", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Shutting down", body = Problem, content_type = "application/problem+json"),
     )
 )]
 pub(crate) async fn put_policy(
     State(app): State<AppState>,
+    Peer(peer): Peer,
     headers: HeaderMap,
     RawQuery(q): RawQuery,
     body: Result<Bytes, BytesRejection>,
-) -> ApiResult {
-    use crate::server::admin::{authorise, AuthError};
+) -> Response {
     let auth = headers
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok());
-    authorise(app.cell.config().admin_token.as_deref(), auth).map_err(|e| match e {
-        AuthError::Disabled => Problem::new(Kind::AdminDisabled, e.to_string()),
-        AuthError::Missing | AuthError::Wrong => {
-            Problem::new(Kind::Unauthorized, e.to_string()).with_field("Authorization")
+    if let Err(r) = app.admin.admit(Api::Rest, "PUT /api/v1/policy", peer, auth) {
+        return refused(r);
+    }
+    swap(&app, &headers, q.as_deref(), body)
+        .await
+        .into_response()
+}
+
+/// The answer to a refused admin call.
+fn refused(r: Refusal) -> Response {
+    match r {
+        Refusal::Disabled => Problem::new(Kind::AdminDisabled, r.to_string()).into_response(),
+        Refusal::Missing | Refusal::Wrong => Problem::new(Kind::Unauthorized, r.to_string())
+            .with_field("Authorization")
+            .into_response(),
+        Refusal::Throttled { retry_after } => {
+            let mut resp = Problem::new(Kind::TooManyRequests, r.to_string()).into_response();
+            resp.headers_mut().insert(
+                header::RETRY_AFTER,
+                HeaderValue::from(retry_after_secs(retry_after)),
+            );
+            resp
         }
-    })?;
-    Query::parse(q.as_deref(), &[])?;
+    }
+}
+
+/// An authorised swap: the body checked, then the swap.
+async fn swap(
+    app: &AppState,
+    headers: &HeaderMap,
+    q: Option<&str>,
+    body: Result<Bytes, BytesRejection>,
+) -> ApiResult {
+    Query::parse(q, &[])?;
     let body = body.map_err(|e| {
         if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
             Problem::new(
@@ -300,13 +335,28 @@ pub(crate) async fn put_policy(
     })?;
     match app.cell.swap_policy(&swap.policy).await {
         Ok(_) => Ok(json(&app.cell.policy_view())),
-        Err(crate::server::cell::policy_swap::SwapError::Invalid(m)) => {
-            Err(Problem::invalid("policy", m))
-        }
-        Err(crate::server::cell::policy_swap::SwapError::Unavailable) => Err(Problem::new(
+        Err(SwapError::Invalid(m)) => Err(Problem::invalid("policy", m)),
+        Err(SwapError::Unavailable) => Err(Problem::new(
             Kind::Unavailable,
             "the server is shutting down",
         )),
+    }
+}
+
+/// The peer's address: there when the server is served with
+/// `into_make_service_with_connect_info::<SocketAddr>()`, as `crate::server::run_cell` does.
+pub(crate) struct Peer(Option<SocketAddr>);
+
+impl<S: Send + Sync> FromRequestParts<S> for Peer {
+    type Rejection = std::convert::Infallible;
+
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, Self::Rejection> {
+        Ok(Peer(
+            parts
+                .extensions
+                .get::<ConnectInfo<SocketAddr>>()
+                .map(|c| c.0),
+        ))
     }
 }
 

@@ -1,5 +1,5 @@
-//! What every HTTP handler shares: the cell, the health mirror, the dashboard's frame hub, and
-//! the database trips and decisions are read from. A leaf.
+//! What every HTTP handler shares: the cell, the health mirror, the dashboard's frame hub, the
+//! database trips and decisions are read from, and the admin gate. A leaf.
 
 use super::frames::Hub;
 use crate::server::cell::CellHandle;
@@ -14,4 +14,6 @@ pub struct AppState {
     pub(crate) hub: Hub,
     /// The database trips and decisions are read from, if the server has one.
     pub(crate) store: Option<crate::store::Store>,
+    /// Who may swap the policy (shared with the gRPC admin service).
+    pub(crate) admin: Arc<crate::server::admin_auth::AdminGate>,
 }
