@@ -49,7 +49,10 @@ services:
     <<: *agdrp-image
     environment:
       <<: *database-url
-      AGDRP_ADMIN_TOKEN: ${AGDRP_ADMIN_TOKEN:-agdrp-dev-only-token}
+      # No default: unset or empty, the admin API is off (every admin call is refused). To swap
+      # policies, put a token of at least 32 bytes in deploy/.env or the environment:
+      #   echo "AGDRP_ADMIN_TOKEN=$(openssl rand -hex 32)" >> deploy/.env
+      AGDRP_ADMIN_TOKEN: ${AGDRP_ADMIN_TOKEN:-}
       AGDRP_SCENARIO: ${AGDRP_SCENARIO:-/opt/agdrp/scenarios/paper.toml}
       AGDRP_GRPC: 0.0.0.0:50051
       AGDRP_HTTP: 0.0.0.0:8080

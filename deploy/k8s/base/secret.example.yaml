@@ -16,4 +16,5 @@ metadata:
 type: Opaque
 stringData:
   DATABASE_URL: postgres://agdrp:CHANGE-ME@postgres.example.internal:5432/agdrp?sslmode=require
-  AGDRP_ADMIN_TOKEN: CHANGE-ME-use-openssl-rand-hex-32
+  # A placeholder too short to be accepted: the server refuses to start until it is replaced.
+  AGDRP_ADMIN_TOKEN: CHANGE-ME
