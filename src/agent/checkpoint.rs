@@ -97,13 +97,23 @@ pub fn read_arrays(
         path: path.into(),
         error,
     })?;
+    arrays_from_bytes(&buf, path)
+}
+
+/// [`read_arrays`] on a file's bytes already in memory (`path` names it in errors): the
+/// header, data length and dtype checks without the disk, for untrusted bytes of any origin
+/// (the fuzz target `policy_file` feeds it arbitrary input).
+pub fn arrays_from_bytes(
+    buf: &[u8],
+    path: &Path,
+) -> Result<(Vec<NamedArray>, HashMap<String, String>), CheckpointError> {
     let corrupt = |e: safetensors::SafeTensorError| CheckpointError::Corrupt {
         path: path.into(),
         error: e.to_string(),
     };
-    let (_, header) = SafeTensors::read_metadata(&buf).map_err(corrupt)?;
+    let (_, header) = SafeTensors::read_metadata(buf).map_err(corrupt)?;
     let metadata = header.metadata().clone().unwrap_or_default();
-    let st = SafeTensors::deserialize(&buf).map_err(corrupt)?;
+    let st = SafeTensors::deserialize(buf).map_err(corrupt)?;
     let mut arrays = Vec::new();
     for (name, view) in st.tensors() {
         if view.dtype() != Dtype::F32 {

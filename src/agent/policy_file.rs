@@ -7,7 +7,7 @@
 //! which is tied to one V, N and network — that the target scenario fits. The format is
 //! documented in `docs/POLICY_FORMAT.md`.
 
-use super::checkpoint::{read_arrays, write_arrays, CheckpointError};
+use super::checkpoint::{arrays_from_bytes, read_arrays, write_arrays, CheckpointError};
 use super::config::Algo;
 use super::spec::{EncodingKind, Objective};
 use super::NamedArray;
@@ -17,7 +17,7 @@ use crate::policy::decode::RouteDecoding;
 use crate::policy::decode::RouteGuard;
 use crate::sim::Scenario;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -118,6 +118,22 @@ impl PolicyFile {
     /// Reads and validates a policy file.
     pub fn load(path: &Path) -> Result<Self, PolicyFileError> {
         let (arrays, meta) = read_arrays(path)?;
+        Self::from_parts(arrays, &meta, path)
+    }
+
+    /// [`PolicyFile::load`] on the file's bytes already in memory (`path` names it in
+    /// errors): every check of `load`, for untrusted bytes of any origin.
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self, PolicyFileError> {
+        let (arrays, meta) = arrays_from_bytes(bytes, path)?;
+        Self::from_parts(arrays, &meta, path)
+    }
+
+    /// Validates the metadata and arrays read from the file at `path`.
+    fn from_parts(
+        arrays: Vec<NamedArray>,
+        meta: &HashMap<String, String>,
+        path: &Path,
+    ) -> Result<Self, PolicyFileError> {
         let not = |reason: &str| PolicyFileError::NotAPolicy {
             path: path.into(),
             reason: reason.into(),
@@ -168,6 +184,35 @@ impl PolicyFile {
         {
             return Err(format!("tensor {:?} holds non-finite values", a.name));
         }
+        // The tensors must be exactly the layers the metadata declares, before anything is
+        // built from the metadata: a loader allocates the declared network, so sizes that
+        // the file's own tensors do not back (`hidden: [100000, 100000]` over a few bytes)
+        // would otherwise allocate without bound.
+        let mut want = declared_tensors(m);
+        want.sort_by(|a, b| a.0.cmp(&b.0));
+        if want.len() != self.arrays.len() {
+            return Err(format!(
+                "has {} actor tensors, a {:?} actor with hidden {:?} has {}",
+                self.arrays.len(),
+                m.actor,
+                m.hidden,
+                want.len()
+            ));
+        }
+        for ((name, shape), a) in want.iter().zip(&self.arrays) {
+            if a.name.strip_prefix("actor.") != Some(name.as_str()) {
+                return Err(format!(
+                    "unexpected tensor {:?} (the metadata declares \"actor.{name}\")",
+                    a.name
+                ));
+            }
+            if a.shape != *shape {
+                return Err(format!(
+                    "tensor {:?} has shape {:?}, the metadata declares {shape:?}",
+                    a.name, a.shape
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -200,12 +245,42 @@ impl PolicyFile {
             return Ok(Some(format!(
                 "policy was trained on scenario {:?} (sha256 {}…); evaluating on {:?}",
                 m.scenario,
-                &m.scenario_sha256[..m.scenario_sha256.len().min(12)],
+                m.scenario_sha256.chars().take(12).collect::<String>(),
                 scenario.name
             )));
         }
         Ok(None)
     }
+}
+
+/// The actor tensors a policy's metadata declares, by name without `actor.` with their
+/// `[out, in]` / `[out]` shapes: the layers `LearnedPolicy` builds (`crate::agent::torch::nets`)
+/// and `check_shapes` requires the file to hold exactly.
+fn declared_tensors(m: &PolicyMeta) -> Vec<(String, Vec<usize>)> {
+    let mut out = Vec::new();
+    let mut layer = |name: String, inputs: usize, outputs: usize| {
+        out.push((format!("{name}.weight"), vec![outputs, inputs]));
+        out.push((format!("{name}.bias"), vec![outputs]));
+    };
+    let mut dims = vec![m.obs_dim];
+    dims.extend_from_slice(&m.hidden);
+    match m.actor {
+        ActorKind::Deterministic => {
+            dims.push(m.act_dim);
+            for (i, w) in dims.windows(2).enumerate() {
+                layer(format!("l{i}"), w[0], w[1]);
+            }
+        }
+        ActorKind::SquashedGaussian => {
+            for (i, w) in dims.windows(2).enumerate() {
+                layer(format!("trunk.l{i}"), w[0], w[1]);
+            }
+            let h = dims.last().copied().unwrap_or(m.obs_dim);
+            layer("mean".into(), h, m.act_dim);
+            layer("log_std".into(), h, m.act_dim);
+        }
+    }
+    out
 }
 
 /// SHA-256 (hex) of a scenario's canonical JSON form: identifies a training scenario whatever
@@ -215,4 +290,133 @@ pub fn scenario_sha256(s: &Scenario) -> String {
     let json = serde_json::to_string(s).expect("scenario serialises");
     let d = sha2::Sha256::digest(json.as_bytes());
     d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A per-vehicle DDPG policy of the declared `hidden` sizes backed by tensors of `real`.
+    fn policy(hidden: Vec<usize>, real: &[usize]) -> PolicyFile {
+        let mut dims = vec![30];
+        dims.extend_from_slice(real);
+        dims.push(5);
+        let mut arrays = Vec::new();
+        for (i, w) in dims.windows(2).enumerate() {
+            arrays.push(NamedArray {
+                name: format!("actor.l{i}.weight"),
+                shape: vec![w[1], w[0]],
+                data: vec![0.25; w[0] * w[1]],
+            });
+            arrays.push(NamedArray {
+                name: format!("actor.l{i}.bias"),
+                shape: vec![w[1]],
+                data: vec![-0.5; w[1]],
+            });
+        }
+        arrays.sort_by(|a, b| a.name.cmp(&b.name));
+        PolicyFile {
+            meta: PolicyMeta {
+                format: POLICY_FORMAT.into(),
+                version: POLICY_VERSION,
+                agdrp_version: "0.1.0".into(),
+                algo: Algo::Ddpg,
+                actor: ActorKind::Deterministic,
+                encoding: EncodingKind::PerVehicle,
+                objective: Objective::Agdrp,
+                obs_dim: 30,
+                act_dim: 5,
+                hidden,
+                scenario: "t".into(),
+                scenario_sha256: "0".repeat(64),
+                vehicles: 4,
+                rbs: 2,
+                intersections: 6,
+                links: 14,
+                episodes: 1,
+                rb_decoding: RbDecoding::default(),
+                route_decoding: RouteDecoding::default(),
+                route_guard: RouteGuard::default(),
+            },
+            arrays,
+        }
+    }
+
+    /// The bytes `save` writes for `file`.
+    fn bytes(file: &PolicyFile) -> Vec<u8> {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("p.safetensors");
+        file.save(&p).expect("save");
+        std::fs::read(&p).expect("read back")
+    }
+
+    const PATH: &str = "p.safetensors";
+
+    #[test]
+    fn a_policy_file_round_trips_through_its_bytes() {
+        let f = policy(vec![3, 2], &[3, 2]);
+        let back = PolicyFile::from_bytes(&bytes(&f), Path::new(PATH)).expect("valid");
+        assert_eq!(back, f);
+    }
+
+    #[test]
+    fn declared_sizes_the_tensors_do_not_back_are_refused_before_anything_is_built() {
+        // Before the check, a loader allocated the declared 30×10⁵ + 10⁵×10⁵ + … weights.
+        let f = policy(vec![100_000, 100_000], &[2, 2]);
+        let e = PolicyFile::from_bytes(&bytes(&f), Path::new(PATH)).unwrap_err();
+        assert!(
+            matches!(&e, PolicyFileError::Inconsistent { .. }) && e.to_string().contains(PATH),
+            "{e}"
+        );
+        let f = policy(vec![2], &[2, 2]);
+        let e = PolicyFile::from_bytes(&bytes(&f), Path::new(PATH)).unwrap_err();
+        assert!(e.to_string().contains("actor tensors"), "{e}");
+    }
+
+    #[test]
+    fn a_training_scenario_hash_of_any_text_is_shown_without_a_panic() {
+        // `fits` cut the hash at byte 12, inside the fourth snowman here.
+        let mut f = policy(vec![2], &[2]);
+        f.meta.scenario_sha256 = "a☃☃☃☃☃".into();
+        let f = PolicyFile::from_bytes(&bytes(&f), Path::new(PATH)).expect("valid");
+        let s = Scenario::from_toml("name = \"t\"", Path::new(".")).expect("scenario");
+        let net = s.build_network().expect("network");
+        let note = f.fits(Path::new(PATH), &s, "other", &net).expect("fits");
+        assert!(note.is_some_and(|n| n.contains("a☃☃☃")));
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+        #[test]
+        fn arbitrary_bytes_are_refused_as_a_policy_naming_the_file(
+            data in proptest::collection::vec(any::<u8>(), 0..2048),
+        ) {
+            let e = PolicyFile::from_bytes(&data, Path::new(PATH)).unwrap_err();
+            prop_assert!(e.to_string().contains(PATH), "{e}");
+        }
+
+        #[test]
+        fn a_valid_file_with_any_byte_changed_is_refused_or_still_consistent(
+            at in any::<prop::sample::Index>(), to in any::<u8>(),
+        ) {
+            let mut data = bytes(&policy(vec![2], &[2]));
+            let i = at.index(data.len());
+            data[i] = to;
+            if let Ok(f) = PolicyFile::from_bytes(&data, Path::new(PATH)) {
+                prop_assert!(f.check_shapes().is_ok());
+            }
+        }
+
+        #[test]
+        fn declared_sizes_are_accepted_only_when_the_tensors_have_them(
+            hidden in proptest::collection::vec(1usize..1_000_000_000, 1..4),
+            real in proptest::collection::vec(1usize..4, 1..4),
+        ) {
+            let f = policy(hidden.clone(), &real);
+            let r = PolicyFile::from_bytes(&bytes(&f), Path::new(PATH));
+            prop_assert_eq!(r.is_ok(), hidden == real, "{:?}", r.err().map(|e| e.to_string()));
+        }
+    }
 }
