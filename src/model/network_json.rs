@@ -154,4 +154,100 @@ mod tests {
             assert!(msg.contains(needle), "{msg:?} should mention {needle:?}");
         }
     }
+
+    use proptest::prelude::*;
+    use serde_json::json;
+
+    /// JSON numbers: ordinary, edge and out-of-range ones (JSON has no NaN or infinity).
+    fn number() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(0.0),
+            Just(-0.0),
+            Just(f64::MIN_POSITIVE),
+            Just(f64::MAX),
+            -10.0f64..10.0,
+            1.0f64..2000.0,
+        ]
+    }
+
+    /// Networks of the format's shape with arbitrary ids, references and numbers.
+    fn file_network() -> impl Strategy<Value = serde_json::Value> {
+        let node = ("[A-E]", number(), number())
+            .prop_map(|(id, x, y)| json!({"id": id, "x_m": x, "y_m": y}));
+        let road = (
+            "[a-e]",
+            "[A-F]",
+            "[A-F]",
+            number(),
+            proptest::option::of(number()),
+            proptest::option::of(number()),
+        )
+            .prop_map(|(id, from, to, l, ff, cap)| {
+                let mut r = json!({"id": id, "from": from, "to": to, "length_m": l});
+                if let Some(ff) = ff {
+                    r["free_flow_s"] = json!(ff);
+                }
+                if let Some(cap) = cap {
+                    r["capacity"] = json!(cap);
+                }
+                r
+            });
+        (
+            proptest::collection::vec(node, 0..6),
+            proptest::collection::vec(road, 0..8),
+        )
+            .prop_map(|(n, r)| json!({"intersections": n, "roads": r}))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
+
+        #[test]
+        fn arbitrary_text_is_a_network_or_an_error_never_a_panic(text in any::<String>()) {
+            if let Err(e) = parse_network_json(&text, D) {
+                prop_assert!(!e.to_string().is_empty());
+            }
+        }
+
+        #[test]
+        fn an_accepted_file_network_keeps_every_rule_of_the_format(v in file_network()) {
+            let text = v.to_string();
+            match parse_network_json(&text, D) {
+                Ok(net) => {
+                    prop_assert!(net.num_intersections() > 0);
+                    for (i, m) in net.intersections().iter().enumerate() {
+                        prop_assert_eq!(net.intersection_by_name(&m.name).map(|m| m.index()), Some(i));
+                    }
+                    for l in net.links() {
+                        prop_assert!(l.length_m.is_finite() && l.length_m > 0.0, "{text}");
+                        prop_assert!(l.free_flow_s.is_finite() && l.free_flow_s > 0.0, "{text}");
+                        prop_assert!(l.capacity.is_finite() && l.capacity > 0.0, "{text}");
+                        prop_assert_ne!(l.from, l.to);
+                    }
+                }
+                Err(e) => prop_assert!(!e.to_string().is_empty()),
+            }
+        }
+
+        #[test]
+        fn a_chain_of_roads_along_an_axis_loads_with_every_name_resolving(
+            lengths in proptest::collection::vec(1.0f64..1000.0, 1..10),
+        ) {
+            let mut x = 0.0;
+            let mut nodes = vec![json!({"id": "n0", "x_m": 0.0, "y_m": 0.0})];
+            let mut roads = Vec::new();
+            for (i, l) in lengths.iter().enumerate() {
+                x += l;
+                nodes.push(json!({"id": format!("n{}", i + 1), "x_m": x, "y_m": 0.0}));
+                roads.push(json!({"id": format!("r{i}"), "from": format!("n{i}"), "to": format!("n{}", i + 1), "length_m": l}));
+            }
+            let text = json!({"intersections": nodes, "roads": roads}).to_string();
+            let net = parse_network_json(&text, D).map_err(|e| TestCaseError::fail(e.to_string()))?;
+            prop_assert_eq!(net.num_links(), 2 * lengths.len());
+            for i in 0..=lengths.len() {
+                let name = format!("n{i}");
+                prop_assert!(net.intersection_by_name(&name).is_some(), "{}", name);
+            }
+        }
+    }
 }

@@ -245,6 +245,7 @@ impl Store {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn a_page_token_round_trips_and_a_foreign_one_is_refused() {
@@ -258,6 +259,40 @@ mod tests {
                 e.contains("page_token") && e.contains("not a page token"),
                 "{e}"
             );
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1024, ..Default::default() })]
+
+        #[test]
+        fn every_cursor_of_every_listing_round_trips_through_its_token(
+            listing in "[a-z_]{1,16}", id in 1i64..=i64::MAX,
+        ) {
+            let t = encode_page_token(&listing, id);
+            prop_assert_eq!(decode_page_token(&listing, &t).ok(), Some(id));
+            let other = format!("{listing}x");
+            prop_assert!(decode_page_token(&other, &t).is_err());
+        }
+
+        #[test]
+        fn any_text_is_refused_as_a_page_token_or_decodes_to_a_positive_cursor(
+            t in prop_oneof![
+                "[A-Za-z0-9_-]{0,40}",
+                "(trips|decisions):-?[0-9]{0,20}".prop_map(|s| URL_SAFE_NO_PAD.encode(s)),
+                any::<String>(),
+            ],
+        ) {
+            match decode_page_token("trips", &t) {
+                Ok(id) => {
+                    prop_assert!(id > 0);
+                    prop_assert_eq!(decode_page_token("trips", &encode_page_token("trips", id)).ok(), Some(id));
+                }
+                Err(e) => {
+                    prop_assert!(matches!(e, StoreError::BadPageToken { .. }), "{e}");
+                    prop_assert!(e.to_string().contains("page_token"), "{e}");
+                }
+            }
         }
     }
 

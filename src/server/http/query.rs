@@ -246,3 +246,87 @@ mod tests {
         assert_eq!(h.field.as_deref(), Some("since_ms"));
     }
 }
+
+/// Property tests (issue #23 §3): arbitrary query strings and page tokens parse or are a 400
+/// naming the parameter, never a panic; every vehicle id round-trips through its token.
+/// The fuzz target `rest_query` (fuzz/) sends the same through the router.
+#[cfg(test)]
+mod proptests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Query text: mostly the parser's own alphabet (`&`, `=`, `%XX`, `+`), sometimes anything.
+    fn raw_query() -> impl Strategy<Value = String> {
+        prop_oneof![
+            "((page_size|page_token|vehicle_id|since_ms|until_ms|x)(=[-a-zA-Z0-9%+.]{0,8})?&?){0,5}",
+            "[a-z_=&%+0-9A-F]{0,40}",
+            any::<String>(),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
+
+        #[test]
+        fn any_query_string_parses_or_is_a_400_naming_a_parameter(raw in raw_query()) {
+            match Query::parse(Some(&raw), &HISTORY_PARAMS) {
+                Ok(q) => {
+                    for (k, _) in &q.0 {
+                        prop_assert!(HISTORY_PARAMS.contains(&k.as_str()));
+                        prop_assert_eq!(q.0.iter().filter(|(o, _)| o == k).count(), 1);
+                    }
+                }
+                Err(p) => {
+                    prop_assert_eq!(p.status, 400);
+                    prop_assert!(p.field.is_some(), "{:?}", p);
+                }
+            }
+            match history_query(Some(&raw)) {
+                Ok(h) => {
+                    prop_assert!((1..=MAX_PAGE_SIZE).contains(&h.page_size));
+                    if let (Some(s), Some(u)) = (h.since_ms, h.until_ms) {
+                        prop_assert!(u > s);
+                    }
+                    prop_assert!(h.page_token.as_ref().is_none_or(|t| !t.is_empty() && t.len() <= 512));
+                }
+                // The field is the parameter as sent: `=1` names the empty one.
+                Err(p) => {
+                    prop_assert_eq!(p.status, 400);
+                    prop_assert!(p.field.is_some(), "{:?}", p);
+                }
+            }
+        }
+
+        #[test]
+        fn a_page_size_is_accepted_exactly_from_1_to_the_maximum(n in any::<i64>()) {
+            let q = Query::parse(Some(&format!("page_size={n}")), &["page_size"]).expect("parses");
+            match q.page_size() {
+                Ok(size) => prop_assert_eq!(i64::try_from(size).ok(), Some(n)),
+                Err(p) => {
+                    prop_assert!(!(1..=MAX_PAGE_SIZE as i64).contains(&n));
+                    prop_assert_eq!(p.field.as_deref(), Some("page_size"));
+                }
+            }
+        }
+
+        #[test]
+        fn every_vehicle_id_round_trips_through_its_page_token(
+            id in prop_oneof!["\\PC{1,32}", "[ -~]{1,128}"],
+        ) {
+            prop_assert_eq!(parse_vehicle_token(&vehicle_token(&id)).ok(), Some(id));
+        }
+
+        #[test]
+        fn any_page_token_is_refused_naming_it_or_is_one_this_endpoint_could_give_out(
+            t in prop_oneof!["v1\\.[0-9a-fA-F]{0,300}", "v1\\..{0,20}", any::<String>()],
+        ) {
+            match parse_vehicle_token(&t) {
+                Ok(id) => {
+                    prop_assert!(!id.is_empty() && id.len() <= 128);
+                    prop_assert_eq!(vehicle_token(&id), t.to_ascii_lowercase());
+                }
+                Err(p) => prop_assert_eq!((p.status, p.field.as_deref()), (400, Some("page_token"))),
+            }
+        }
+    }
+}

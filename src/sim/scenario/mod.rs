@@ -235,4 +235,73 @@ mod tests {
         let e = s.build_network().unwrap_err().to_string();
         assert!(e.contains("nope.json"), "{e}");
     }
+
+    use proptest::prelude::*;
+
+    /// Keys with a range of their own, and what a value of theirs looks like in TOML.
+    const RANGED: [(&str, &str); 15] = [
+        ("", "slot_ms"),
+        ("", "max_steps"),
+        ("network", "rows"),
+        ("network", "cols"),
+        ("network", "block_x_m"),
+        ("network", "free_flow_mps"),
+        ("network", "capacity"),
+        ("fleet", "vehicles"),
+        ("fleet", "initial_aoi_slots"),
+        ("radio", "rbs"),
+        ("traffic", "bpr_alpha"),
+        ("traffic", "bpr_beta"),
+        ("traffic", "kappa"),
+        ("reward", "w"),
+        ("policy", "aoi_penalty"),
+    ];
+
+    fn toml_value() -> impl Strategy<Value = String> {
+        prop_oneof![
+            any::<i64>().prop_map(|n| n.to_string()),
+            (-3i64..2000).prop_map(|n| n.to_string()),
+            any::<f64>().prop_map(|x| format!("{x:?}")),
+            (-1.0f64..100.0).prop_map(|x| format!("{x:?}")),
+            Just("nan".to_owned()),
+            Just("inf".to_owned()),
+            Just("-inf".to_owned()),
+            Just("\"ten\"".to_owned()),
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 1024, ..ProptestConfig::default() })]
+
+        #[test]
+        fn arbitrary_text_is_a_scenario_or_an_error_never_a_panic(
+            text in prop_oneof![any::<String>(), "(\\[[a-z]{1,8}\\]\n)?[a-z_]{1,12} = [-0-9.e]{1,8}\n"],
+        ) {
+            if let Err(e) = parse(&text) {
+                prop_assert!(!e.to_string().is_empty());
+            }
+        }
+
+        #[test]
+        fn a_value_for_a_ranged_key_is_accepted_in_range_or_refused_naming_the_key(
+            key in proptest::sample::select(RANGED.to_vec()), value in toml_value(),
+        ) {
+            let (section, leaf) = key;
+            let text = if section.is_empty() {
+                format!("name = \"t\"\n{leaf} = {value}\n")
+            } else {
+                format!("name = \"t\"\n[{section}]\n{leaf} = {value}\n")
+            };
+            match parse(&text) {
+                Ok(s) => {
+                    let back = toml::to_string(&s).map_err(|e| TestCaseError::fail(e.to_string()))?;
+                    prop_assert_eq!(parse(&back).map_err(|e| TestCaseError::fail(e.to_string()))?, s);
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    prop_assert!(e.contains(leaf), "{text:?}: {e}");
+                }
+            }
+        }
+    }
 }
