@@ -11,7 +11,7 @@ SCENARIO ?= scenarios/paper.toml
 # $(call section,Title): a visible header between the steps of a target.
 section = @printf '\n==== %s ====\n' "$(1)"
 
-.PHONY: all bootstrap test-deps build run compare test bench fmt clean deploy-check
+.PHONY: all bootstrap test-deps build run compare test fuzz bench fmt clean deploy-check
 
 all: build
 
@@ -45,9 +45,15 @@ test: bootstrap test-deps
 	AGDRP_TEST_POSTGRES_URL="$${AGDRP_TEST_POSTGRES_URL:-postgres://postgres@127.0.0.1:55432/postgres}" $(CARGO) test --all-targets
 	$(call section,cargo test --doc)
 	$(CARGO) test --doc
+	$(call section,scripts/fuzz (each target $${FUZZ_SECONDS:-20} s))
+	scripts/fuzz
 	$(call section,scripts/deploy-check)
 	scripts/deploy-check
 	$(call section,make test: all checks passed)
+
+# The fuzz targets of fuzz/ for FUZZ_SECONDS each (default 20; docs/SECURITY.md).
+fuzz: bootstrap
+	scripts/fuzz
 
 # Offline validation of deploy/ (Dockerfile, compose, Prometheus, Grafana, Kubernetes); docs/DEPLOY.md.
 deploy-check: bootstrap test-deps
