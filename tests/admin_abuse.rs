@@ -10,124 +10,15 @@ mod common;
 use agdrp::api::pb;
 use agdrp::api::pb::admin_client::AdminClient;
 use common::http::{get, request};
+use common::serve::{sample, spawn, Serve, LIMIT};
 use common::server::within;
-use std::io::{BufRead, BufReader};
-use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{mpsc, Arc, Mutex};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 
 const TOKEN: &str = "4f1c0e9a7b2d48e6a3c5f7091b2d3e4f5a6b7c8d9e0f1a2b3c4d5e6f7a8b9c0d";
-const LIMIT: Duration = Duration::from_secs(20);
-
-/// `agdrp serve --scenario tiny` on free ports, with its stderr kept line by line.
-struct Serve {
-    child: Child,
-    grpc: SocketAddr,
-    http: SocketAddr,
-    log: Arc<Mutex<Vec<String>>>,
-}
-
-/// Starts `agdrp serve` with `args` and `AGDRP_ADMIN_TOKEN=token`; the child and its log.
-fn spawn(
-    token: Option<&str>,
-    args: &[&str],
-) -> (Child, mpsc::Receiver<String>, Arc<Mutex<Vec<String>>>) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_agdrp"));
-    cmd.args([
-        "serve",
-        "--scenario",
-        "tiny",
-        "--grpc",
-        "127.0.0.1:0",
-        "--http",
-        "127.0.0.1:0",
-    ])
-    .args(["--database", "none", "--time-scale", "10"])
-    .args(args)
-    .env("AGDRP_LOG", "info")
-    .env_remove("AGDRP_ADMIN_TOKEN")
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped());
-    if let Some(t) = token {
-        cmd.env("AGDRP_ADMIN_TOKEN", t);
-    }
-    let mut child = cmd.spawn().expect("agdrp serve starts");
-    let stderr = child.stderr.take().expect("a stderr pipe");
-    let (tx, rx) = mpsc::channel();
-    let log = Arc::new(Mutex::new(Vec::new()));
-    let keep = log.clone();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            keep.lock().unwrap().push(line.clone());
-            let _ = tx.send(line);
-        }
-    });
-    (child, rx, log)
-}
-
-/// The address after `key=` in `line`.
-fn addr_after(line: &str, key: &str) -> Option<SocketAddr> {
-    line.split(key)
-        .nth(1)?
-        .split_whitespace()
-        .next()?
-        .parse()
-        .ok()
-}
-
-impl Serve {
-    /// Starts it and waits (bounded) until it serves.
-    fn start(token: Option<&str>, args: &[&str]) -> Serve {
-        let (child, rx, log) = spawn(token, args);
-        let (mut grpc, mut http, mut serving) = (None, None, false);
-        while grpc.is_none() || !serving {
-            let line = rx.recv_timeout(LIMIT).expect("a log line within 20 s");
-            if line.contains("agdrp serve") {
-                grpc = addr_after(&line, "grpc=");
-                http = addr_after(&line, "http=");
-            }
-            serving |= line.contains("serving");
-        }
-        Serve {
-            child,
-            grpc: grpc.expect("the gRPC address"),
-            http: http.expect("the HTTP address"),
-            log,
-        }
-    }
-
-    async fn admin(&self) -> AdminClient<Channel> {
-        within(AdminClient::connect(format!("http://{}", self.grpc)))
-            .await
-            .expect("connected")
-    }
-
-    /// Stops it with SIGTERM; it must exit 0. Returns its whole log.
-    fn stop(mut self) -> Vec<String> {
-        let kill = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(kill.success());
-        let deadline = Instant::now() + LIMIT;
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            assert!(Instant::now() < deadline, "serve did not exit on SIGTERM");
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        assert!(status.success(), "{status:?}");
-        std::thread::sleep(Duration::from_millis(100)); // the reader thread's last lines
-        let log = self.log.lock().unwrap().clone();
-        log
-    }
-}
-
 fn authed<T>(msg: T, token: &str) -> Request<T> {
     let mut r = Request::new(msg);
     r.metadata_mut()
@@ -145,16 +36,6 @@ async fn set_policy(
     within(a.set_policy(authed(msg, TOKEN)))
         .await
         .map(|r| r.into_inner())
-}
-
-/// The value of the sample `name{labels}` in a Prometheus scrape.
-fn sample(scrape: &str, series: &str) -> f64 {
-    scrape
-        .lines()
-        .find(|l| l.starts_with(series) && l[series.len()..].starts_with(' '))
-        .and_then(|l| l.rsplit_once(' '))
-        .and_then(|(_, v)| v.parse().ok())
-        .unwrap_or_else(|| panic!("no sample {series} in the scrape"))
 }
 
 fn failures(scrape: &str, api: &str, reason: &str) -> f64 {

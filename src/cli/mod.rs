@@ -36,7 +36,7 @@ pub enum Command {
     /// Evaluate a training run's checkpoints on held-out seeds and keep the best.
     Select(select::SelectArgs),
     /// Run the base-station server (gRPC) until SIGINT/SIGTERM.
-    Serve(serve::ServeArgs),
+    Serve(Box<serve::ServeArgs>),
     /// Drive a running server with the simulator's fleet as real gRPC clients.
     Loadgen(loadgen::LoadgenArgs),
     /// Apply the database schema migrations (SQLite file or PostgreSQL) and exit.
@@ -88,7 +88,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Evaluate(args) => evaluate::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Select(args) => select::run(args),
-        Command::Serve(args) => serve::run(args),
+        Command::Serve(args) => serve::run(*args),
         Command::Loadgen(args) => loadgen::run(args),
         Command::Migrate(args) => migrate::run(args),
         Command::List => {

@@ -3,8 +3,10 @@
 
 pub mod db;
 pub mod http;
+pub mod pki;
 pub mod rest;
 pub mod results;
+pub mod serve;
 pub mod server;
 pub mod train;
 pub mod vehicles;
