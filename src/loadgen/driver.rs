@@ -64,6 +64,26 @@ fn call_err(call: &'static str, s: &Status) -> LoadgenError {
     }
 }
 
+/// Attaches, honouring the server's admission limits as a well-behaved client does: a
+/// RESOURCE_EXHAUSTED answer (the per-address attach rate) is retried after a growing pause,
+/// for up to 60 s in all; any other answer is final.
+async fn attach_with_backoff(
+    c: &mut Client,
+    req: pb::AttachRequest,
+) -> Result<tonic::Response<pb::AttachResponse>, Status> {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let mut pause = Duration::from_millis(100);
+    loop {
+        match c.attach(req.clone()).await {
+            Err(s) if s.code() == Code::ResourceExhausted && Instant::now() + pause < deadline => {
+                tokio::time::sleep(pause).await;
+                pause = (pause * 2).min(Duration::from_secs(2));
+            }
+            r => return r,
+        }
+    }
+}
+
 fn to_pb(net: &Network, p: Position) -> PbPosition {
     match p {
         Position::At(m) => PbPosition::AtIntersection(pb::AtIntersection {
@@ -152,7 +172,7 @@ impl Driver {
             let mut c = clients[i % conns].clone();
             set.spawn(async move {
                 let t = Instant::now();
-                let r = c.attach(req).await;
+                let r = attach_with_backoff(&mut c, req).await;
                 (i, r, t.elapsed())
             });
             if set.len() >= window {
