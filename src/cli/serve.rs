@@ -120,8 +120,9 @@ pub struct GuardArgs {
     /// Metres a reported position may lie beyond what that speed allows (GNSS error).
     #[arg(long, env = "AGDRP_POSITION_SLACK_M", default_value_t = 30.0)]
     pub position_slack_m: f64,
-    /// Detach a vehicle that never reported after it left this many grants unused.
-    #[arg(long, env = "AGDRP_UNUSED_GRANTS_TO_EVICT", default_value_t = 3)]
+    /// Detach a vehicle that never reported after it left this many grants unused (its
+    /// stream open) and a silence timeout passed since the first; 0 (default): never.
+    #[arg(long, env = "AGDRP_UNUSED_GRANTS_TO_EVICT", default_value_t = 0)]
     pub unused_grants_to_evict: u32,
     /// PEM certificate chain: the gRPC port speaks TLS (with --tls-key).
     #[arg(long, env = "AGDRP_TLS_CERT", requires = "tls_key")]

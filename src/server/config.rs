@@ -91,7 +91,9 @@ pub struct VehicleLimits {
     /// A report's `seq` may be at most this far above the last accepted one (the first
     /// report's: above 0), so one report cannot lock a vehicle out.
     pub max_seq_step: u64,
-    /// A vehicle that has never reported is detached after leaving this many grants unused.
+    /// A vehicle that has never reported is detached after leaving this many grants unused
+    /// while its grant stream was open, once a silence timeout has passed since the first
+    /// (0: never; the default — under overload it would turn late reports into evictions).
     pub unused_grants_to_evict: u32,
 }
 
@@ -104,7 +106,7 @@ impl Default for VehicleLimits {
             speed_factor: 2.0,
             position_slack_m: 30.0,
             max_seq_step: 1_000_000,
-            unused_grants_to_evict: 3,
+            unused_grants_to_evict: 0,
         }
     }
 }
@@ -140,9 +142,6 @@ impl VehicleLimits {
         }
         if self.max_seq_step == 0 {
             return bad("max_seq_step", 0.0);
-        }
-        if self.unused_grants_to_evict == 0 {
-            return bad("unused_grants_to_evict", 0.0);
         }
         Ok(())
     }

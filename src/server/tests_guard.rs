@@ -171,7 +171,12 @@ async fn huge_sequence_jumps_bad_speeds_and_teleports_are_refused_and_change_not
 #[tokio::test]
 async fn grants_go_to_vehicles_that_use_them_and_a_vehicle_that_never_reports_is_evicted() {
     // tiny: 2 RBs. Two real vehicles report on every grant; four silent ones never do.
-    let c = cell(|cfg| cfg.grant_grace_slots = 0);
+    let c = cell(|cfg| {
+        cfg.grant_grace_slots = 0;
+        cfg.limits.unused_grants_to_evict = 3;
+        // At once, not a silence timeout after the first ignored grant.
+        cfg.silence_timeout = std::time::Duration::ZERO;
+    });
     let mut real = Vec::new();
     for id in ["r1", "r2"] {
         let who = attach(&c, id).await;

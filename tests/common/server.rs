@@ -28,15 +28,14 @@ pub async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
 
 /// `tiny` with 100 ms slots run 10× fast (10 ms of wall time per slot), a grant usable for 50
 /// slots (0.5 s: these machines are loaded) and a 500 ms shutdown grace. Its tests place
-/// vehicles wherever they like, many from one address, and often never report: the admission
-/// caps, the plausibility slack and the eviction of vehicles that never use their grants are
-/// opened wide here, and `tests/abuse.rs` checks them at [`guarded`].
+/// vehicles wherever they like, many from one address: the admission caps and the
+/// plausibility slack are opened wide here, and `tests/vehicle_abuse.rs` checks them (against
+/// the binary's defaults).
 pub fn tiny() -> ServerConfig {
     let mut cfg = guarded();
     cfg.limits.max_vehicles = Some(10_000);
     cfg.limits.max_vehicles_per_peer = Some(10_000);
     cfg.limits.position_slack_m = 1e6;
-    cfg.limits.unused_grants_to_evict = u32::MAX;
     cfg
 }
 

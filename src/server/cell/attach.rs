@@ -124,11 +124,15 @@ impl CellHandle {
                 c.streams.push(None);
                 c.unused.push(0);
                 c.reported.push(false);
+                c.ignored.push(0);
+                c.first_ignored.push(None);
                 c.bs.attach(origin, destination, a0)
             }
         };
         c.unused[index.index()] = 0;
         c.reported[index.index()] = false;
+        c.ignored[index.index()] = 0;
+        c.first_ignored[index.index()] = None;
         let estimated_s = c.cost_to_go(net, origin, destination);
         let n = self.0.sessions.fetch_add(1, Relaxed);
         let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();

@@ -139,21 +139,24 @@ impl CellHandle {
             _ => return 0,
         };
         let evict_after = self.0.cfg.limits.unused_grants_to_evict;
+        let pending: std::collections::HashSet<_> = pending.into_iter().collect();
+        // One pass over the map for all of them.
+        let found: Vec<(String, crate::model::VehicleId)> = self
+            .0
+            .vehicles
+            .iter()
+            .filter(|e| pending.contains(&e.index))
+            .map(|e| (e.key().clone(), e.index))
+            .collect();
         let mut ended = 0;
-        for v in pending {
-            let id = {
-                let Some(e) = self.0.vehicles.iter().find(|e| e.index == v) else {
-                    continue;
-                };
-                e.key().clone()
-            };
+        for (id, v) in found {
             let mut room = self.reserve().await;
             // Still that attachment, still without a report?
             let still = |e: &VehicleEntry| {
                 e.index == v
                     && self
                         .cell()
-                        .is_ok_and(|c| !c.reported[v.index()] && c.unused[v.index()] >= evict_after)
+                        .is_ok_and(|c| !c.reported[v.index()] && c.ignored[v.index()] >= evict_after)
             };
             if let Some((_, e)) = self.0.vehicles.remove_if(&id, |_, e| still(e)) {
                 if self.leave(&mut room, &e, TripOutcome::Silent).is_ok() {

@@ -116,6 +116,8 @@ impl CellHandle {
             streams: Vec::new(),
             unused: Vec::new(),
             reported: Vec::new(),
+            ignored: Vec::new(),
+            first_ignored: Vec::new(),
             unresponsive: Vec::new(),
             free: VecDeque::new(),
             started: false,

@@ -80,6 +80,11 @@ pub(super) struct Cell {
     pub unused: Vec<u32>,
     /// Per vehicle index: whether this attachment has had a report accepted.
     pub reported: Vec<bool>,
+    /// Per vehicle index: grants that expired unused while its grant stream was open (it was
+    /// told of them), since it attached.
+    pub ignored: Vec<u32>,
+    /// Per vehicle index: when it first ignored a grant (None: it has not).
+    pub first_ignored: Vec<Option<std::time::Instant>>,
     /// Vehicles that never reported and left too many grants unused (detached by the sweep).
     pub unresponsive: Vec<VehicleId>,
     /// Records of departed vehicles and the slot they left, oldest first (reused by attach).

@@ -9,8 +9,10 @@
 //! its last `u` grants unused is handed, on all but one slot in `2^min(u, 6)`, to the
 //! responsive vehicle with the largest AoI that has none this slot ([`prefer_responsive`]), so
 //! attached-but-silent clients (a Sybil flood) cannot take the real fleet's RBs. A vehicle that
-//! has never reported and leaves `unused_grants_to_evict` grants unused is detached
-//! ([`CellHandle::sweep_silent`]).
+//! has never reported, has left `unused_grants_to_evict` (when > 0; off by default) grants
+//! unused while its grant stream was open (it was told of them) and still has not reported a
+//! silence timeout after the first of them, is detached ([`CellHandle::sweep_unresponsive`]) —
+//! even if it keeps calling. Opening its first stream clears what it could not have heard of.
 
 use super::events::{CellEvent, Room, SlotEnded};
 use super::state::{Cell, SlotGrant};
@@ -60,12 +62,20 @@ impl CellHandle {
         let mut row = if c.recent.len() as u64 > inner.cfg.grant_grace_slots {
             let expired = c.recent.pop_front().map(|(_, r)| r).unwrap_or_default();
             let evict_after = inner.cfg.limits.unused_grants_to_evict;
+            let patience = inner.cfg.silence_timeout;
+            let now = std::time::Instant::now();
             for &(holder, used) in &expired {
                 if let (Some(v), false) = (holder, used) {
-                    let u = &mut c.unused[v.index()];
-                    *u = u.saturating_add(1);
-                    if !c.reported[v.index()] && *u >= evict_after {
-                        c.unresponsive.push(v);
+                    let i = v.index();
+                    c.unused[i] = c.unused[i].saturating_add(1);
+                    // Eviction counts only the grants it was told of (its stream was open).
+                    if c.streams[i].is_some() {
+                        c.ignored[i] = c.ignored[i].saturating_add(1);
+                        let first = *c.first_ignored[i].get_or_insert(now);
+                        let long = now.saturating_duration_since(first) >= patience;
+                        if evict_after > 0 && !c.reported[i] && c.ignored[i] >= evict_after && long {
+                            c.unresponsive.push(v);
+                        }
                     }
                 }
             }
@@ -139,7 +149,13 @@ impl CellHandle {
             return Err(CellError::NotFound(id.to_owned()));
         }
         let (tx, rx) = mpsc::channel(self.0.cfg.grant_buffer);
-        c.streams[e.index.index()] = Some(tx);
+        let i = e.index.index();
+        // Its first stream is a fresh start: the grants it could not hear of do not hold it
+        // back. (Once it has ignored one, re-opening the stream resets nothing.)
+        if !c.reported[i] && c.ignored[i] == 0 {
+            c.unused[i] = 0;
+        }
+        c.streams[i] = Some(tx);
         e.last_heard = std::time::Instant::now();
         Ok(rx)
     }

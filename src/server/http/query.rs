@@ -45,6 +45,12 @@ impl Query {
         for pair in raw.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
             let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
             let k = decode_component(k, "query")?;
+            if k.is_empty() {
+                return Err(Problem::invalid(
+                    "query",
+                    format!("{pair:?} has no parameter name"),
+                ));
+            }
             let v = decode_component(v, &k)?;
             if !allowed.contains(&k.as_str()) {
                 let known = if allowed.is_empty() {
@@ -289,10 +295,10 @@ mod proptests {
                     }
                     prop_assert!(h.page_token.as_ref().is_none_or(|t| !t.is_empty() && t.len() <= 512));
                 }
-                // The field is the parameter as sent: `=1` names the empty one.
+                // The field is the parameter as sent (`=1`, with no name: `query`).
                 Err(p) => {
                     prop_assert_eq!(p.status, 400);
-                    prop_assert!(p.field.is_some(), "{:?}", p);
+                    prop_assert!(p.field.as_deref().is_some_and(|f| !f.is_empty()), "{:?}", p);
                 }
             }
         }
