@@ -118,6 +118,7 @@ impl CellHandle {
             reported: Vec::new(),
             ignored: Vec::new(),
             first_ignored: Vec::new(),
+            granted_at: Vec::new(),
             unresponsive: Vec::new(),
             free: VecDeque::new(),
             started: false,

@@ -83,6 +83,9 @@ pub(super) struct Cell {
     /// Per vehicle index: grants that expired unused while its grant stream was open (it was
     /// told of them), since it attached.
     pub ignored: Vec<u32>,
+    /// Per vehicle index: its last two grants (slot, RB), newest first (a late report on one
+    /// of them is recognised as genuine).
+    pub granted_at: Vec<[(u64, u32); 2]>,
     /// Per vehicle index: when it first ignored a grant (None: it has not).
     pub first_ignored: Vec<Option<std::time::Instant>>,
     /// Vehicles that never reported and left too many grants unused (detached by the sweep).

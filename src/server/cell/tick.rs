@@ -90,6 +90,8 @@ impl CellHandle {
         let mut outbox = Vec::with_capacity(c.grants.len());
         for g in &c.grants {
             row[g.rb.index()] = (Some(g.vehicle), false);
+            let at = &mut c.granted_at[g.vehicle.index()];
+            *at = [(slot, g.rb.0), at[0]];
             if let Some(tx) = &c.streams[g.vehicle.index()] {
                 let msg = SlotGrant {
                     slot,
