@@ -126,7 +126,7 @@ impl CellHandle {
                 c.reported.push(false);
                 c.ignored.push(0);
                 c.first_ignored.push(None);
-                c.granted_at.push([(u64::MAX, 0); 2]);
+                c.granted_at.push(Default::default());
                 c.bs.attach(origin, destination, a0)
             }
         };
@@ -134,7 +134,7 @@ impl CellHandle {
         c.reported[index.index()] = false;
         c.ignored[index.index()] = 0;
         c.first_ignored[index.index()] = None;
-        c.granted_at[index.index()] = [(u64::MAX, 0); 2];
+        c.granted_at[index.index()] = Default::default();
         let estimated_s = c.cost_to_go(net, origin, destination);
         let n = self.0.sessions.fetch_add(1, Relaxed);
         let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();

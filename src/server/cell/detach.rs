@@ -154,9 +154,9 @@ impl CellHandle {
             // Still that attachment, still without a report?
             let still = |e: &VehicleEntry| {
                 e.index == v
-                    && self
-                        .cell()
-                        .is_ok_and(|c| !c.reported[v.index()] && c.ignored[v.index()] >= evict_after)
+                    && self.cell().is_ok_and(|c| {
+                        !c.reported[v.index()] && c.ignored[v.index()] >= evict_after
+                    })
             };
             if let Some((_, e)) = self.0.vehicles.remove_if(&id, |_, e| still(e)) {
                 if self.leave(&mut room, &e, TripOutcome::Silent).is_ok() {

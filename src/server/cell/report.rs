@@ -188,10 +188,11 @@ impl CellHandle {
                 ));
             }
             if current - r.slot > grace {
-                // Late, but on a grant it really held: it is alive and uses its grants, so it
-                // is heard from and not demoted (under overload a late fleet is not starved).
+                // Late, but for a slot it really held a grant in: it is alive and uses its
+                // grants, so it is heard from and not demoted (under overload a late fleet is
+                // not starved).
                 let v = e.index.index();
-                if c.granted_at[v].contains(&(r.slot, r.rb)) {
+                if c.granted_at[v].held(r.slot) {
                     c.unused[v] = 0;
                     e.last_heard = Instant::now();
                 }

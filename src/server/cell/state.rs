@@ -83,9 +83,9 @@ pub(super) struct Cell {
     /// Per vehicle index: grants that expired unused while its grant stream was open (it was
     /// told of them), since it attached.
     pub ignored: Vec<u32>,
-    /// Per vehicle index: its last two grants (slot, RB), newest first (a late report on one
-    /// of them is recognised as genuine).
-    pub granted_at: Vec<[(u64, u32); 2]>,
+    /// Per vehicle index: the slots of its grants in the last 64 (a late report on one of
+    /// them is recognised as genuine).
+    pub granted_at: Vec<GrantHistory>,
     /// Per vehicle index: when it first ignored a grant (None: it has not).
     pub first_ignored: Vec<Option<std::time::Instant>>,
     /// Vehicles that never reported and left too many grants unused (detached by the sweep).
@@ -117,5 +117,51 @@ impl Cell {
     pub fn cost_to_go(&mut self, net: &Network, from: IntersectionId, to: IntersectionId) -> f64 {
         self.ensure_estimates(net);
         self.decoder.travel_time_to_go(net, from, to)
+    }
+}
+
+/// Which of the last 64 slots a vehicle was granted an RB in: bit k is slot `newest − k`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct GrantHistory {
+    bits: u64,
+    newest: u64,
+}
+
+impl GrantHistory {
+    /// Records a grant in `slot` (slots only move forward).
+    pub fn mark(&mut self, slot: u64) {
+        if slot > self.newest || self.bits == 0 {
+            let shift = slot.saturating_sub(self.newest);
+            self.bits = if shift >= 64 { 0 } else { self.bits << shift };
+            self.newest = slot;
+        }
+        if let Some(k) = self.newest.checked_sub(slot).filter(|&k| k < 64) {
+            self.bits |= 1 << k;
+        }
+    }
+
+    /// Whether it was granted an RB in `slot` (within the last 64 recorded).
+    pub fn held(&self, slot: u64) -> bool {
+        self.newest
+            .checked_sub(slot)
+            .filter(|&k| k < 64)
+            .is_some_and(|k| self.bits >> k & 1 == 1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GrantHistory;
+
+    #[test]
+    fn a_grant_history_remembers_the_last_64_slots_and_nothing_older() {
+        let mut h = GrantHistory::default();
+        for s in [3u64, 10, 70] {
+            h.mark(s);
+        }
+        assert!(h.held(70) && h.held(10) && !h.held(3), "3 is 67 slots old");
+        assert!(!h.held(11) && !h.held(71));
+        h.mark(200);
+        assert!(h.held(200) && !h.held(70));
     }
 }

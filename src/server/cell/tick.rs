@@ -73,7 +73,8 @@ impl CellHandle {
                         c.ignored[i] = c.ignored[i].saturating_add(1);
                         let first = *c.first_ignored[i].get_or_insert(now);
                         let long = now.saturating_duration_since(first) >= patience;
-                        if evict_after > 0 && !c.reported[i] && c.ignored[i] >= evict_after && long {
+                        if evict_after > 0 && !c.reported[i] && c.ignored[i] >= evict_after && long
+                        {
                             c.unresponsive.push(v);
                         }
                     }
@@ -90,8 +91,7 @@ impl CellHandle {
         let mut outbox = Vec::with_capacity(c.grants.len());
         for g in &c.grants {
             row[g.rb.index()] = (Some(g.vehicle), false);
-            let at = &mut c.granted_at[g.vehicle.index()];
-            *at = [(slot, g.rb.0), at[0]];
+            c.granted_at[g.vehicle.index()].mark(slot);
             if let Some(tx) = &c.streams[g.vehicle.index()] {
                 let msg = SlotGrant {
                     slot,
