@@ -75,12 +75,14 @@ impl CellHandle {
         let net = self.network();
         let at = convert::intersection(net, "at", at)?;
         let (index, destination, session, vehicle) = {
-            let e = self
+            let mut e = self
                 .0
                 .vehicles
-                .get(id)
+                .get_mut(id)
                 .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
             self.authorize("NextHop", &e, caller)?;
+            // Its own authenticated call: it is alive, whatever the answer.
+            e.last_heard = Instant::now();
             (e.index, e.destination, e.session.clone(), e.id.clone())
         };
         let learned = self.learned();
@@ -201,8 +203,6 @@ impl CellHandle {
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();
         entry.hops += 1;
-        // Only its own accepted calls keep a vehicle attached.
-        entry.last_heard = Instant::now();
         let decided = HopDecided {
             session,
             vehicle,

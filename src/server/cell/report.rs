@@ -140,6 +140,8 @@ impl CellHandle {
                 .get_mut(id)
                 .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
             self.authorize("Report", &e, caller)?;
+            // Its own authenticated call: it is alive, whatever the report's fate.
+            e.last_heard = Instant::now();
             let last = e.last_seq.unwrap_or(0);
             if e.last_seq.is_some() && r.seq <= last {
                 return Err(self.refuse(
@@ -188,13 +190,11 @@ impl CellHandle {
                 ));
             }
             if current - r.slot > grace {
-                // Late, but for a slot it really held a grant in: it is alive and uses its
-                // grants, so it is heard from and not demoted (under overload a late fleet is
-                // not starved).
+                // Late, but for a slot it really held a grant in: it uses its grants, so it is
+                // not demoted (under overload a late fleet is not starved).
                 let v = e.index.index();
                 if c.granted_at[v].held(r.slot) {
                     c.unused[v] = 0;
-                    e.last_heard = Instant::now();
                 }
                 return Err(self.refuse(
                     &e.id,
@@ -270,7 +270,6 @@ impl CellHandle {
             self.emit(room, accepted);
             drop(c);
             e.last_seq = Some(r.seq);
-            e.last_heard = Instant::now();
             e.fix = (r.position, current);
             (e.index, e.destination, aoi)
         };

@@ -42,7 +42,7 @@ pub(super) struct VehicleEntry {
     /// Next hops answered on this trip.
     pub hops: u32,
     pub last_seq: Option<u64>,
-    /// The last of its own authenticated, accepted calls.
+    /// The last call that carried its own credential (whatever the answer).
     pub last_heard: Instant,
     /// The digest of the session's token (the token itself is never kept).
     pub token: TokenDigest,

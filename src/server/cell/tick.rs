@@ -143,6 +143,7 @@ impl CellHandle {
             .get_mut(id)
             .ok_or_else(|| CellError::NotFound(id.to_owned()))?;
         self.authorize("Grants", &e, caller)?;
+        e.last_heard = std::time::Instant::now();
         let mut c = self.cell()?;
         if c.closed {
             return Err(CellError::Unavailable);
@@ -158,7 +159,6 @@ impl CellHandle {
             c.unused[i] = 0;
         }
         c.streams[i] = Some(tx);
-        e.last_heard = std::time::Instant::now();
         Ok(rx)
     }
 }
