@@ -140,6 +140,11 @@ impl GrantHistory {
         }
     }
 
+    /// The slot of its last grant, if any.
+    pub fn last(&self) -> Option<u64> {
+        (self.bits != 0).then_some(self.newest)
+    }
+
     /// Whether it was granted an RB in `slot` (within the last 64 recorded).
     pub fn held(&self, slot: u64) -> bool {
         self.newest

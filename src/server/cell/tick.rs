@@ -6,7 +6,7 @@
 //! after the lock is released. The cell then tells `SlotEnded`.
 //!
 //! Grants go first to vehicles that use them: an RB the scheduler gave to a vehicle that left
-//! its last `u` grants unused is handed, on all but one slot in `2^min(u, 6)`, to the
+//! its last `u` grants unused, within `2^min(u, 6)` slots of its last grant, is handed to the
 //! responsive vehicle with the largest AoI that has none this slot ([`prefer_responsive`]), so
 //! attached-but-silent clients (a Sybil flood) cannot take the real fleet's RBs. A vehicle that
 //! has never reported, has left `unused_grants_to_evict` (when > 0; off by default) grants
@@ -163,14 +163,16 @@ impl CellHandle {
     }
 }
 
-/// Whether a vehicle that left its last `unused` grants unused may hold a grant in `slot`
-/// (always, if it used its last one; else one slot in `2^min(unused, 6)`).
-fn eligible(unused: u32, v: usize, slot: u64) -> bool {
+/// Whether a vehicle that left its last `unused` grants unused, last granted in `last`, may
+/// hold a grant in `slot`: always, if it used its last one; else once `2^min(unused, 6)` slots
+/// have passed since its last grant (measured from its own last grant, so that no scheduler's
+/// rhythm can keep a demoted vehicle from ever being served).
+fn eligible(unused: u32, last: Option<u64>, slot: u64) -> bool {
     if unused == 0 {
         return true;
     }
-    let period = 1u64 << unused.min(6);
-    slot % period == v as u64 % period
+    let wait = 1u64 << unused.min(6);
+    last.is_none_or(|l| slot.saturating_sub(l) >= wait)
 }
 
 /// Hands the RBs the scheduler gave to vehicles not [`eligible`] this slot to the eligible
@@ -178,11 +180,10 @@ fn eligible(unused: u32, v: usize, slot: u64) -> bool {
 /// where it was (an idle RB helps nobody).
 fn prefer_responsive(c: &mut Cell, slot: u64) {
     let unused = &c.unused;
+    let history = &c.granted_at;
+    let ok = |v: usize| eligible(unused[v], history[v].last(), slot);
     let demoted: Vec<usize> = (0..c.grants.len())
-        .filter(|&i| {
-            let v = c.grants[i].vehicle.index();
-            !eligible(unused[v], v, slot)
-        })
+        .filter(|&i| !ok(c.grants[i].vehicle.index()))
         .collect();
     if demoted.is_empty() {
         return;
@@ -195,7 +196,7 @@ fn prefer_responsive(c: &mut Cell, slot: u64) {
         c.bs.vehicles()
             .iter()
             .enumerate()
-            .filter(|&(v, bv)| bv.active && !granted[v] && eligible(unused[v], v, slot))
+            .filter(|&(v, bv)| bv.active && !granted[v] && ok(v))
             .map(|(v, _)| (c.bs.aoi(VehicleId::from_index(v)), v))
             .collect();
     takers.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
