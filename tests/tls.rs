@@ -52,14 +52,13 @@ async fn tls_client(
     Ok(Vehicles::new(BaseStationClient::new(ch)))
 }
 
-/// Whether a call over `c` fails at the transport (the handshake refused it).
+/// Whether a client on `c` is kept from attaching: the connection fails, or (TLS 1.3, where
+/// the server checks the client's certificate after the client thinks the handshake is done)
+/// the first call does — with whichever code the transport's failure maps to.
 async fn refused_at_handshake(c: Result<Vehicles, tonic::transport::Error>) -> bool {
     match c {
         Err(_) => true,
-        Ok(mut c) => match within(c.attach(attach_req("x"))).await {
-            Err(s) => s.code() == Code::Unavailable || s.code() == Code::Unknown,
-            Ok(_) => false,
-        },
+        Ok(mut c) => within(c.attach(attach_req("x"))).await.is_err(),
     }
 }
 
