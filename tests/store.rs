@@ -16,12 +16,13 @@ use std::time::{Duration, Instant};
 
 /// Each case, as a test on each dialect.
 macro_rules! on_both {
-    ($($case:ident),* $(,)?) => {
+    ($($case:ident),* $(,)?) => { on_both!(cases: $($case),*); };
+    ($module:ident: $($case:ident),* $(,)?) => {
         mod sqlite {
             $(
                 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
                 async fn $case() {
-                    crate::on_sqlite(crate::cases::$case).await
+                    crate::on_sqlite(crate::$module::$case).await
                 }
             )*
         }
@@ -29,7 +30,7 @@ macro_rules! on_both {
             $(
                 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
                 async fn $case() {
-                    crate::on_postgres(crate::cases::$case).await
+                    crate::on_postgres(crate::$module::$case).await
                 }
             )*
         }
@@ -51,6 +52,19 @@ on_both!(
     an_unreachable_database_is_retried_then_counted_as_lost,
     a_row_the_database_refuses_is_lost_alone_and_its_batch_is_written,
 );
+
+/// Crash recovery, commits and retention, as `recovery::sqlite::…` and `recovery::postgres::…`.
+mod recovery_cases {
+    on_both!(
+        recovery: a_crash_left_open_trips_and_policies_are_closed_as_interrupted_at_their_last_sign_of_life,
+        migration_2_keeps_every_version_1_row_and_allows_interrupted,
+        a_commit_is_acknowledged_only_once_its_row_can_be_read,
+        an_outage_is_retried_until_the_database_answers_and_nothing_is_lost,
+        a_dead_database_fails_the_waiting_commits_once_the_drain_timeout_passes,
+        rows_the_caller_could_not_queue_are_counted_lost,
+        retention_deletes_old_rows_in_chunks_and_never_an_open_trip,
+    );
+}
 
 // ---- helpers shared by the cases ----
 
@@ -181,6 +195,8 @@ async fn eventually(what: &str, mut cond: impl FnMut() -> bool) {
 
 #[path = "store/cases.rs"]
 mod cases;
+#[path = "store/recovery.rs"]
+mod recovery;
 
 // ---- SQLite paths and URLs (no database server involved) ----
 

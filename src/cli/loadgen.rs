@@ -52,6 +52,11 @@ pub struct LoadgenArgs {
     /// Server name to verify (default: the target's host).
     #[arg(long, requires = "tls_ca")]
     pub tls_domain: Option<String>,
+    /// Append one line per trip start and end the server acknowledged to this file
+    /// (`<ms> attach|arrived|detached <vehicle> <session>`): what the crash campaign checks
+    /// the database against.
+    #[arg(long)]
+    pub journal: Option<std::path::PathBuf>,
 }
 
 /// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
@@ -86,6 +91,7 @@ pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
     cfg.connections = args.connections;
     cfg.open_loop = args.open_loop;
     cfg.warmup_slots = args.warmup_slots;
+    cfg.journal = args.journal;
     cfg.tls = args.tls_ca.map(|ca| crate::loadgen::ClientTls {
         ca,
         identity: args.tls_cert.zip(args.tls_key),

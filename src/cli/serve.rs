@@ -82,6 +82,40 @@ pub struct ServeArgs {
     /// Seconds between two per-link road snapshots in the database.
     #[arg(long, env = "AGDRP_SNAPSHOT_INTERVAL_S", default_value_t = 10.0)]
     pub snapshot_interval_s: f64,
+    /// When a trip's start or end is answered: `queued` (once its record is in the server's
+    /// bounded queue; the database is never on the answer path) or `commit` (once its row has
+    /// committed, by group commit; SQLite then syncs at each commit). docs/PERSISTENCE.md.
+    #[arg(long, env = "AGDRP_DURABILITY", default_value = "queued")]
+    pub durability: crate::server::durability::Durability,
+    /// Records the server's durable queue holds in front of the database writer: what a slow
+    /// or unreachable database can absorb before trip starts and ends are refused
+    /// (UNAVAILABLE) and decisions' rows counted lost.
+    #[arg(long, env = "AGDRP_STORE_QUEUE", default_value_t = 65_536)]
+    pub store_queue: usize,
+    /// Under `--durability commit`, how long a call waits for its row's commit before it is
+    /// answered UNAVAILABLE (an attach is taken back first).
+    #[arg(long, env = "AGDRP_COMMIT_TIMEOUT_MS", default_value_t = 2000)]
+    pub commit_timeout_ms: u64,
+    /// On shutdown, how long the writer goes on retrying an unavailable database before it
+    /// counts what it holds as lost (agdrp_store_lost_total).
+    #[arg(long, env = "AGDRP_STORE_DRAIN_TIMEOUT_S", default_value_t = 10.0)]
+    pub store_drain_timeout_s: f64,
+    /// Route decisions older than this many days are deleted (0: kept for ever).
+    #[arg(long, env = "AGDRP_RETAIN_DECISIONS_DAYS", default_value_t = 30.0)]
+    pub retain_decisions_days: f64,
+    /// Road snapshot rows older than this many days are deleted (0: kept for ever).
+    #[arg(long, env = "AGDRP_RETAIN_SNAPSHOTS_DAYS", default_value_t = 7.0)]
+    pub retain_snapshots_days: f64,
+    /// Ended trips that attached more than this many days ago are deleted (0, the default:
+    /// trips are kept for ever; open trips are never deleted).
+    #[arg(long, env = "AGDRP_RETAIN_TRIPS_DAYS", default_value_t = 0.0)]
+    pub retain_trips_days: f64,
+    /// Unloaded policy versions older than this many days are deleted (0, the default: kept).
+    #[arg(long, env = "AGDRP_RETAIN_POLICY_VERSIONS_DAYS", default_value_t = 0.0)]
+    pub retain_policy_versions_days: f64,
+    /// Seconds between two retention passes (the first runs a minute after the start).
+    #[arg(long, env = "AGDRP_RETENTION_INTERVAL_S", default_value_t = 3600.0)]
+    pub retention_interval_s: f64,
     /// The only directory `SetPolicy` / `PUT /api/v1/policy` may load a policy file from
     /// (default: the directory of the policy file the server starts with; without one, file
     /// swaps are refused and router names still work).
@@ -213,6 +247,29 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     cfg.policy_max_bytes = args.policy_max_bytes;
     cfg.database = (args.database != "none").then(|| args.database.as_str().into());
     cfg.snapshot_interval = seconds("snapshot-interval-s", args.snapshot_interval_s)?;
+    cfg.durability = crate::server::durability::DurabilityConfig {
+        mode: args.durability,
+        queue: args.store_queue,
+        commit_timeout: Duration::from_millis(args.commit_timeout_ms),
+        drain_timeout: seconds("store-drain-timeout-s", args.store_drain_timeout_s)?,
+    };
+    let days = |flag: &str, d: f64| -> anyhow::Result<Option<Duration>> {
+        if !(d.is_finite() && d >= 0.0) {
+            anyhow::bail!("--{flag} = {d} must be a number of days >= 0 (0: keep for ever)");
+        }
+        Ok((d > 0.0).then(|| Duration::from_secs_f64(d * 86_400.0)))
+    };
+    cfg.retention = crate::store::Retention {
+        decisions: days("retain-decisions-days", args.retain_decisions_days)?,
+        snapshots: days("retain-snapshots-days", args.retain_snapshots_days)?,
+        trips: days("retain-trips-days", args.retain_trips_days)?,
+        policy_versions: days(
+            "retain-policy-versions-days",
+            args.retain_policy_versions_days,
+        )?,
+        interval: seconds("retention-interval-s", args.retention_interval_s)?,
+        ..crate::store::Retention::default()
+    };
     cfg.snap_tolerance_m = args.snap_tolerance_m;
     cfg.device = args.device.clone();
     cfg.worker.budget = Duration::try_from_secs_f64(args.policy_budget_ms / 1000.0)

@@ -43,6 +43,9 @@ pub(super) struct Driver {
     ids: Vec<String>,
     /// Each vehicle's session token, and its `authorization` value.
     tokens: Vec<String>,
+    /// Each vehicle's session id.
+    sessions: Vec<String>,
+    journal: Option<super::journal::Journal>,
     bearers: Vec<Bearer>,
     names: HashMap<String, IntersectionId>,
     grants: mpsc::Receiver<GrantMsg>,
@@ -161,6 +164,14 @@ impl Driver {
         let window = if vehicles <= 1000 { 1 } else { 256 };
         let mut attach = Latency::default();
         let mut tokens = vec![String::new(); vehicles];
+        let mut sessions = vec![String::new(); vehicles];
+        let mut journal = match &cfg.journal {
+            Some(p) => Some(
+                super::journal::Journal::open(p)
+                    .map_err(|e| LoadgenError::Config(format!("--journal {}: {e}", p.display())))?,
+            ),
+            None => None,
+        };
         let mut set = JoinSet::new();
         for (i, id) in ids.iter().enumerate() {
             let bv = env.bs().vehicle(VehicleId::from_index(i));
@@ -176,11 +187,23 @@ impl Driver {
                 (i, r, t.elapsed())
             });
             if set.len() >= window {
-                Self::attached(&mut set, &mut attach, &mut tokens).await?;
+                Self::attached(
+                    &mut set,
+                    &mut attach,
+                    (&mut tokens, &mut sessions),
+                    (&ids, &mut journal),
+                )
+                .await?;
             }
         }
         while !set.is_empty() {
-            Self::attached(&mut set, &mut attach, &mut tokens).await?;
+            Self::attached(
+                &mut set,
+                &mut attach,
+                (&mut tokens, &mut sessions),
+                (&ids, &mut journal),
+            )
+            .await?;
         }
         let bearers = tokens
             .iter()
@@ -258,6 +281,8 @@ impl Driver {
             clients,
             ids,
             tokens,
+            sessions,
+            journal,
             bearers,
             names,
             grants,
@@ -275,12 +300,17 @@ impl Driver {
     async fn attached(
         set: &mut JoinSet<AttachDone>,
         lat: &mut Latency,
-        tokens: &mut [String],
+        (tokens, sessions): (&mut [String], &mut [String]),
+        (ids, journal): (&[String], &mut Option<super::journal::Journal>),
     ) -> Result<(), LoadgenError> {
         if let Some(r) = set.join_next().await {
             let (i, r, took) = r.map_err(|e| LoadgenError::Config(format!("attach task: {e}")))?;
             let a = r.map_err(|s| call_err("Attach", &s))?.into_inner();
+            if let Some(j) = journal {
+                j.log(super::journal::Acked::Attach, &ids[i], &a.session_id);
+            }
             tokens[i] = a.session_token;
+            sessions[i] = a.session_id;
             lat.record(took);
         }
         Ok(())
@@ -416,7 +446,8 @@ impl Driver {
                     };
                     let mut c = self.clients[i % self.clients.len()].clone();
                     let req = authed(req, &self.bearers[i]);
-                    arrivals.spawn(async move { c.next_hop(req).await.map(|r| r.into_inner()) });
+                    arrivals
+                        .spawn(async move { (i, c.next_hop(req).await.map(|r| r.into_inner())) });
                 }
             }
             // Reports on this slot's grants, from the new positions.
@@ -462,12 +493,19 @@ impl Driver {
             }
             while let Some(r) = arrivals.join_next().await {
                 match r {
-                    Ok(Ok(h)) if h.arrived => {
+                    Ok((i, Ok(h))) if h.arrived => {
                         self.out.server_arrived += 1;
                         server_trips_s += h.trip_travel_time_s;
+                        if let Some(j) = &mut self.journal {
+                            j.log(
+                                super::journal::Acked::Arrived,
+                                &self.ids[i],
+                                &self.sessions[i],
+                            );
+                        }
                     }
-                    Ok(Ok(_)) | Err(_) => {}
-                    Ok(Err(s)) => self.errors.add("NextHop", s.code()),
+                    Ok((_, Ok(_))) | Err(_) => {}
+                    Ok((_, Err(s))) => self.errors.add("NextHop", s.code()),
                 }
             }
             while let Some(r) = self.open_loop_reports.try_join_next() {
@@ -526,14 +564,24 @@ impl Driver {
                         },
                         &self.bearers[i],
                     );
-                    set.spawn(async move { c.detach(req).await });
+                    set.spawn(async move { (i, c.detach(req).await) });
                 }
             }
             while let Some(r) = set.join_next().await {
-                if let Ok(Err(s)) = r {
-                    if s.code() != Code::NotFound {
-                        self.errors.add("Detach", s.code());
+                match r {
+                    Ok((i, Ok(_))) => {
+                        if let Some(j) = &mut self.journal {
+                            j.log(
+                                super::journal::Acked::Detached,
+                                &self.ids[i],
+                                &self.sessions[i],
+                            );
+                        }
                     }
+                    Ok((_, Err(s))) if s.code() != Code::NotFound => {
+                        self.errors.add("Detach", s.code())
+                    }
+                    _ => {}
                 }
             }
         }

@@ -18,6 +18,7 @@
 
 mod driver;
 pub mod hist;
+pub mod journal;
 
 use crate::sim::Scenario;
 use std::time::Duration;
@@ -48,6 +49,8 @@ pub struct LoadgenConfig {
     pub warmup_slots: u64,
     /// TLS to an `https://` target (None: plaintext).
     pub tls: Option<ClientTls>,
+    /// Append a line per acknowledged trip start and end here ([`journal`]).
+    pub journal: Option<std::path::PathBuf>,
 }
 
 /// How the load generator speaks TLS (and mutual TLS) to the server.
@@ -99,6 +102,7 @@ impl LoadgenConfig {
             detach_at_end: true,
             warmup_slots: 0,
             tls: None,
+            journal: None,
         }
     }
 }

@@ -96,7 +96,9 @@ impl Admin for AdminService {
             match self.cell.swap_policy(&spec).await {
                 Ok(info) => Ok(Response::new(to_pb(info))),
                 Err(e @ SwapError::Invalid(_)) => Err(Status::invalid_argument(e.to_string())),
-                Err(e @ SwapError::Unavailable) => Err(Status::unavailable(e.to_string())),
+                Err(e @ (SwapError::Unavailable | SwapError::StoreBehind)) => {
+                    Err(Status::unavailable(e.to_string()))
+                }
             }
         }
         .await;

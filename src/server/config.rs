@@ -66,6 +66,10 @@ pub struct ServerConfig {
     pub snapshot_interval: Duration,
     /// The store writer's queue, batch size and flush interval.
     pub writer: crate::store::WriterConfig,
+    /// When an answer waits for its record, and the bounds on what the database may hold up.
+    pub durability: super::durability::DurabilityConfig,
+    /// How long each table's rows are kept, and how often old ones are deleted.
+    pub retention: crate::store::Retention,
     /// Who may attach and how fast (docs/SECURITY.md).
     pub limits: VehicleLimits,
     /// TLS for the gRPC port (None: plaintext, e.g. behind a TLS-terminating proxy).
@@ -172,6 +176,8 @@ impl ServerConfig {
             snapshot_interval: Duration::from_secs(10),
             snap_tolerance_m: 15.0,
             writer: crate::store::WriterConfig::default(),
+            durability: Default::default(),
+            retention: Default::default(),
             limits: VehicleLimits::default(),
             tls: None,
         }
@@ -234,6 +240,7 @@ impl ServerConfig {
         if self.grant_buffer == 0 {
             return Err(bad("grant_buffer", 0.0));
         }
+        self.durability.validate()?;
         self.limits.validate()
     }
 }
@@ -296,6 +303,10 @@ pub enum CellError {
     /// The server is shutting down (UNAVAILABLE).
     #[error("the server is shutting down")]
     Unavailable,
+    /// The call's record cannot be kept or was not committed in time; nothing changed, or
+    /// what changed was taken back (UNAVAILABLE: retry).
+    #[error("{0}")]
+    StoreBehind(String),
     /// A bug or a failing policy; the detail is logged, never sent (INTERNAL).
     #[error("internal error: {0}")]
     Internal(String),

@@ -48,7 +48,7 @@ pub fn status(e: CellError) -> Status {
         CellError::Unauthenticated(why) => Status::unauthenticated(why),
         CellError::PermissionDenied(why) => Status::permission_denied(why),
         CellError::ResourceExhausted(why) => Status::resource_exhausted(why),
-        CellError::Unavailable => Status::unavailable(e.to_string()),
+        CellError::Unavailable | CellError::StoreBehind(_) => Status::unavailable(e.to_string()),
         CellError::Internal(detail) => {
             tracing::error!(%detail, "internal error");
             Status::internal("internal error")

@@ -151,6 +151,10 @@ pub struct Metrics {
     pub calls_refused: IntCounterVec,
     /// Refused admin calls, by API (`grpc`, `rest`) and reason (`ADMIN_AUTH_REASONS`).
     pub admin_auth_failures: IntCounterVec,
+    /// Rows a crash left open that the start-up reconciliation closed, by kind.
+    pub reconciled: IntCounterVec,
+    /// Rows retention deleted, by table.
+    pub pruned: IntCounterVec,
 }
 
 fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
@@ -281,7 +285,7 @@ impl Metrics {
             ),
             calls_refused: counter_vec(
                 "agdrp_calls_refused_total",
-                "Vehicle calls refused before they changed anything, by method and reason (missing_token, wrong_token, certificate, cell_full, peer_full, peer_attach_rate).",
+                "Vehicle calls refused before they changed anything, by method and reason (missing_token, wrong_token, certificate, cell_full, peer_full, peer_attach_rate, store_behind).",
                 &["method", "reason"],
             ),
             admin_auth_failures: counter_vec(
@@ -289,12 +293,33 @@ impl Metrics {
                 "Admin calls refused before they ran, by API (grpc, rest) and reason (missing or wrong token, admin API disabled, peer throttled after repeated failures).",
                 &["api", "reason"],
             ),
+            reconciled: counter_vec(
+                "agdrp_store_reconciled_total",
+                "Rows the last run left open (a crash) that the start-up reconciliation closed, by kind (trip: ended as interrupted; policy_version: unloaded).",
+                &["kind"],
+            ),
+            pruned: counter_vec(
+                "agdrp_store_pruned_total",
+                "Rows deleted by retention (older than the table's --retain-*-days), by table.",
+                &["table"],
+            ),
             registry: r,
         };
         for reason in RefusalReason::ALL {
             m.reports_refused.with_label_values(&[reason.label()]);
         }
         m.decisions.with_label_values(&[policy]);
+        for kind in ["trip", "policy_version"] {
+            m.reconciled.with_label_values(&[kind]);
+        }
+        for t in [
+            "route_decisions",
+            "road_snapshots",
+            "trips",
+            "policy_versions",
+        ] {
+            m.pruned.with_label_values(&[t]);
+        }
         for why in super::policy::Fallback::ALL {
             m.policy_fallbacks.with_label_values(&[why.label()]);
         }

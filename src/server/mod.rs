@@ -21,6 +21,7 @@ pub mod admin_guard;
 pub mod cell;
 pub mod clock;
 pub mod config;
+pub mod durability;
 pub mod grpc;
 pub mod http;
 pub mod identity;
@@ -183,6 +184,12 @@ pub async fn run_cell(
                 cell.config().snapshot_interval,
                 signal.listener(),
             ));
+            tokio::spawn(persist::retention(
+                p.store.clone(),
+                cell.clone(),
+                cell.config().retention.clone(),
+                signal.listener(),
+            ));
             Some(p)
         }
         None => None,
@@ -288,7 +295,9 @@ pub async fn run_cell(
         tracing::error!(error = %e, "slot clock panicked");
     }
     // Everything accepted reaches the database before we return.
-    let open = cell.end_open_trips().await;
+    let open = cell
+        .end_open_trips(tokio::time::Instant::now() + grace)
+        .await;
     cell.close_durable();
     let written = match persist {
         Some(p) => p.task.await.ok().flatten(),

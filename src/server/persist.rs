@@ -11,26 +11,29 @@
 //! and every `snapshot_interval` records one row per link (F̂, Ĉ, T̂, AoI) from the slot's
 //! estimates. The gRPC layer decides nothing about what is recorded.
 //!
-//! The durability rule is the writer's (docs/PERSISTENCE.md): trips, decisions and policies
-//! back-pressure — a call waits for room in the cell's durable queue before it changes the
-//! cell, and this task waits for room in the writer's — while snapshots are dropped and
-//! counted. On graceful shutdown the cell ends the trips still open, closes its durable queue,
-//! and this task hands everything to the writer, closes it and waits for it to flush.
+//! The durability rule (docs/PERSISTENCE.md, `crate::server::durability`): a call takes room
+//! in the cell's bounded durable queue without waiting, before it changes the cell; this task
+//! waits for room in the writer's queue (so a slow database fills the cell's queue, where
+//! calls are shed, never held); events that found the cell's queue full are counted lost here;
+//! snapshots are dropped and counted. Under `--durability commit` an event may carry a commit
+//! acknowledgement, handed on to the writer. At open, before anything is written, what a
+//! crash left open is reconciled (`Store::reconcile`). On graceful shutdown the cell ends the
+//! trips still open, closes its durable queue, and this task hands everything to the writer,
+//! closes it and waits for it to flush.
 
-use super::cell::{CellEvent, CellHandle};
+use super::cell::{CellEvent, CellHandle, Durable};
+use super::durability::Durability;
 use super::shutdown::{Done, Listener};
 use super::ServerError;
 use crate::api::convert::link_name;
 use crate::store::{
-    DecisionRow, RoadSnapshotRow, Store, StoreWriter, TripEnd, TripStart, Write, Writer,
-    WriterStats,
+    DecisionRow, RetryPolicy, RoadSnapshotRow, Store, StoreWriter, TripEnd, TripStart, Write,
+    WriteKind, Writer, WriterStats,
 };
+use std::sync::Arc;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
-
-/// Durable events the cell's queue holds before calls wait.
-pub const DURABLE_QUEUE: usize = 1024;
 
 /// The open store, and the task that keeps the cell's events in it.
 pub struct Persist {
@@ -42,18 +45,36 @@ pub struct Persist {
 /// Opens and migrates the database at `url`, starts its writer and subscribes to the cell.
 pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, ServerError> {
     let shown = crate::store::redact_url(url);
-    let store = Store::open(url)
-        .await
-        .map_err(|e| ServerError::Config(format!("database: {e}")))?;
-    let applied = store
-        .migrate()
-        .await
-        .map_err(|e| ServerError::Config(format!("database: {e}")))?;
-    tracing::info!(database = %shown, migrations_applied = applied.len(), "database ready");
-    let cfg = cell.config().writer.clone();
-    let (writer, writer_task) = StoreWriter::spawn(store.clone(), cfg, cell.metrics().registry());
+    let durability = cell.config().durability.clone();
+    let commit = durability.mode == Durability::Commit;
+    let db_err = |e| ServerError::Config(format!("database: {e}"));
+    let store = Store::open_with(url, commit).await.map_err(db_err)?;
+    let applied = store.migrate().await.map_err(db_err)?;
+    reconcile(&store, cell).await?;
+    tracing::info!(database = %shown, migrations_applied = applied.len(), %durability.mode, "database ready");
+    let mut cfg = cell.config().writer.clone();
+    // The cell's durable queue is where records wait (and where calls are admitted or shed);
+    // the writer's own queue is only a hand-off of about one batch.
+    cfg.capacity = cfg.capacity.min(cfg.max_batch.max(1));
+    if commit {
+        // Group commit: a transaction starts as soon as the previous one is done, with every
+        // write that came meanwhile; waiting for more would only delay the answers.
+        cfg.flush_interval = Duration::ZERO;
+    }
+    let retry = RetryPolicy {
+        drain_timeout: durability.drain_timeout,
+        ..RetryPolicy::default()
+    };
+    let (writer, writer_task) =
+        StoreWriter::spawn_with_retry(store.clone(), cfg, retry, cell.metrics().registry());
+    let counter = writer.clone();
+    let lost: super::cell::OnLost = Arc::new(move |e: &CellEvent| {
+        for (kind, rows) in kinds_of(e) {
+            counter.count_lost(kind, rows);
+        }
+    });
     let events = cell
-        .subscribe_durable(DURABLE_QUEUE)
+        .subscribe_durable(durability.queue, lost)
         .ok_or_else(|| ServerError::Config("the cell already has a database".into()))?;
     let task = tokio::spawn(keep(
         cell.clone(),
@@ -67,6 +88,42 @@ pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, S
         writer,
         task,
     })
+}
+
+/// Closes what a crash left open, before anything is written; counted and logged.
+async fn reconcile(store: &Store, cell: &CellHandle) -> Result<(), ServerError> {
+    let r = store
+        .reconcile()
+        .await
+        .map_err(|e| ServerError::Config(format!("database: reconciliation: {e}")))?;
+    let m = &cell.metrics().reconciled;
+    m.with_label_values(&["trip"]).inc_by(r.trips);
+    m.with_label_values(&["policy_version"])
+        .inc_by(r.policy_versions);
+    if r.is_empty() {
+        tracing::info!("database reconciled: nothing was left open");
+    } else {
+        tracing::warn!(
+            trips_interrupted = r.trips,
+            policy_versions_closed = r.policy_versions,
+            "database reconciled: the last run stopped without recording these ends (a crash?)"
+        );
+    }
+    Ok(())
+}
+
+/// The writes (kind, rows) a durable event makes: what is lost when it is not kept.
+fn kinds_of(e: &CellEvent) -> Vec<(WriteKind, u64)> {
+    match e {
+        CellEvent::TripStarted(_) => vec![(WriteKind::TripStarted, 1)],
+        CellEvent::TripEnded(_) => vec![(WriteKind::TripEnded, 1)],
+        CellEvent::HopDecided(_) => vec![(WriteKind::Decision, 1)],
+        CellEvent::PolicyLoaded(_) => vec![(WriteKind::PolicyLoaded, 1)],
+        CellEvent::PolicySwapped { .. } => {
+            vec![(WriteKind::PolicyUnloaded, 1), (WriteKind::PolicyLoaded, 1)]
+        }
+        _ => Vec::new(),
+    }
 }
 
 /// The row `e` makes, if it makes one.
@@ -116,22 +173,22 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
 /// queue; then closes the writer and waits for it to flush what it accepted.
 async fn keep(
     cell: CellHandle,
-    mut events: mpsc::Receiver<CellEvent>,
+    mut events: mpsc::Receiver<Durable>,
     writer: Writer,
     writer_task: JoinHandle<Result<WriterStats, crate::store::StoreError>>,
     _done: Done,
 ) -> Option<WriterStats> {
-    while let Some(e) = events.recv().await {
-        if let CellEvent::PolicySwapped { old, at_ms, new } = e {
+    while let Some(Durable { event, ack }) = events.recv().await {
+        if let CellEvent::PolicySwapped { old, at_ms, new } = event {
             writer
                 .record(Write::PolicyUnloaded {
                     name: old,
                     unloaded_at_ms: at_ms,
                 })
                 .await;
-            writer.record(Write::PolicyLoaded(new)).await;
-        } else if let Some(w) = write_of(&cell, e) {
-            writer.record(w).await;
+            writer.record_acked(Write::PolicyLoaded(new), ack).await;
+        } else if let Some(w) = write_of(&cell, event) {
+            writer.record_acked(w, ack).await;
         }
     }
     // The cell is done: the policy in use stops with it.
@@ -194,6 +251,44 @@ pub async fn snapshots(cell: CellHandle, writer: Writer, every: Duration, mut st
         let rows = snapshot_rows(&cell);
         if !rows.is_empty() {
             writer.record(Write::Snapshot(rows)).await;
+        }
+    }
+}
+
+/// Deletes rows older than their table's retention, a minute after the start (or after one
+/// interval, if shorter) and every interval after, until shutdown; off the hot path (its own
+/// task, chunked deletes). A failed pass is logged and tried again at the next.
+pub async fn retention(
+    store: Store,
+    cell: CellHandle,
+    r: crate::store::Retention,
+    mut stop: Listener,
+) {
+    if r.is_off() {
+        return;
+    }
+    let first = r.interval.min(Duration::from_secs(60));
+    let mut next = tokio::time::Instant::now() + first;
+    loop {
+        tokio::select! {
+            () = tokio::time::sleep_until(next) => {}
+            () = stop.recv() => return,
+        }
+        next = tokio::time::Instant::now() + r.interval;
+        let t = std::time::Instant::now();
+        match store.prune(&r, crate::api::now_ms()).await {
+            Ok(p) => {
+                let m = &cell.metrics().pruned;
+                m.with_label_values(&["route_decisions"])
+                    .inc_by(p.route_decisions);
+                m.with_label_values(&["road_snapshots"])
+                    .inc_by(p.road_snapshots);
+                m.with_label_values(&["trips"]).inc_by(p.trips);
+                m.with_label_values(&["policy_versions"])
+                    .inc_by(p.policy_versions);
+                tracing::info!(pruned = ?p, took = ?t.elapsed(), "retention pass");
+            }
+            Err(e) => tracing::warn!(error = %e, "retention pass failed; trying again at the next"),
         }
     }
 }

@@ -31,16 +31,20 @@ macro_rules! with_pool {
 mod metrics;
 mod open;
 pub mod read;
+mod reconcile;
+mod retention;
 mod task;
 pub mod types;
 pub mod write;
 pub mod writer;
 
 pub use read::{DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE};
+pub use reconcile::Reconciled;
+pub use retention::{Pruned, Retention};
 pub use types::*;
 pub use writer::{
-    KindCounts, Recorded, RetryPolicy, StoreWriter, Write, WriteKind, Writer, WriterConfig,
-    WriterStats,
+    CommitAck, KindCounts, NotCommitted, Recorded, RetryPolicy, StoreWriter, Write, WriteKind,
+    Writer, WriterConfig, WriterStats,
 };
 
 use sqlx::migrate::{Migrate, MigrateError, Migrator};
@@ -143,9 +147,16 @@ impl Store {
     ///
     /// Any other scheme is an error naming it.
     pub async fn open(url: &str) -> Result<Store, StoreError> {
+        Self::open_with(url, false).await
+    }
+
+    /// [`Store::open`]; with `sync_every_commit`, SQLite syncs its log at every commit
+    /// (`synchronous = FULL`: a commit survives a power loss, not only a crash of the process).
+    /// PostgreSQL commits are synced by the server's own settings (`synchronous_commit`).
+    pub async fn open_with(url: &str, sync_every_commit: bool) -> Result<Store, StoreError> {
         let scheme = url.split_once(':').map(|(s, _)| s).unwrap_or("");
         let backend = match scheme {
-            "sqlite" => Backend::Sqlite(open::sqlite(url).await?),
+            "sqlite" => Backend::Sqlite(open::sqlite(url, sync_every_commit).await?),
             "postgres" | "postgresql" => Backend::Postgres(open::postgres(url).await?),
             _ => {
                 return Err(StoreError::UnsupportedScheme {

@@ -112,7 +112,7 @@ fn sqlite_code(e: &sqlx::Error) -> Option<i64> {
 }
 
 /// Opens an SQLite pool for `url`.
-pub(super) async fn sqlite(url: &str) -> Result<SqlitePool, StoreError> {
+pub(super) async fn sqlite(url: &str, sync_full: bool) -> Result<SqlitePool, StoreError> {
     let parsed = parse_sqlite(url)?;
     if let Some(path) = &parsed.path {
         check_sqlite_path(path, parsed.read_only)?;
@@ -126,11 +126,16 @@ pub(super) async fn sqlite(url: &str) -> Result<SqlitePool, StoreError> {
         .foreign_keys(true);
     if !parsed.read_only {
         // NORMAL with WAL: a commit survives a crash of the process; a power loss may lose the
-        // last transactions, never corrupt the file.
+        // last transactions, never corrupt the file. FULL also syncs the WAL at each commit, so
+        // a commit survives a power loss too (`--durability commit`).
         opts = opts
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
-            .synchronous(SqliteSynchronous::Normal);
+            .synchronous(if sync_full {
+                SqliteSynchronous::Full
+            } else {
+                SqliteSynchronous::Normal
+            });
     }
     let mut pool = SqlitePoolOptions::new()
         .max_connections(SQLITE_CONNECTIONS)

@@ -32,14 +32,20 @@ pub enum TripOutcome {
     Silent,
     /// The server shut down while it was attached.
     Shutdown,
+    /// The server stopped without recording the trip's end (a crash, or a shutdown that could
+    /// not record it): closed by the reconciliation at the next start, at the trip's last
+    /// recorded sign of life; or a trip whose start could not be committed in time
+    /// (`--durability commit`), taken back.
+    Interrupted,
 }
 
 impl TripOutcome {
-    pub const ALL: [TripOutcome; 4] = [
+    pub const ALL: [TripOutcome; 5] = [
         TripOutcome::Arrived,
         TripOutcome::Detached,
         TripOutcome::Silent,
         TripOutcome::Shutdown,
+        TripOutcome::Interrupted,
     ];
 
     /// The value stored in `trips.outcome`.
@@ -49,6 +55,7 @@ impl TripOutcome {
             TripOutcome::Detached => "detached",
             TripOutcome::Silent => "silent",
             TripOutcome::Shutdown => "shutdown",
+            TripOutcome::Interrupted => "interrupted",
         }
     }
 }
@@ -68,7 +75,7 @@ impl FromStr for TripOutcome {
             .find(|o| o.as_str() == s)
             .ok_or_else(|| {
                 format!(
-                    "unknown trip outcome {s:?} (expected arrived, detached, silent or shutdown)"
+                    "unknown trip outcome {s:?} (expected arrived, detached, silent, shutdown or interrupted)"
                 )
             })
     }

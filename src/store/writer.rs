@@ -4,20 +4,26 @@
 //! The durability rule (docs/PERSISTENCE.md):
 //!
 //! - **Trips, decisions and policy versions back-pressure.** [`Writer::record`] waits for room
-//!   in the queue; it never drops them.
+//!   in the queue; it never drops them. (The server never lets a vehicle's call wait here: the
+//!   cell's own bounded queue in front of this one is where calls are admitted or shed.)
 //! - **Road snapshots may be dropped.** When the queue is full a snapshot is dropped at once
 //!   and counted in `agdrp_store_dropped_total{kind="snapshot"}` (in rows).
+//! - **A commit can be waited for.** [`Writer::record_acked`] hands a [`CommitAck`] that the
+//!   task answers once the write's transaction has committed (or it was lost): group commit,
+//!   since every write queued while one transaction commits goes into the next.
 //! - **Everything accepted is flushed.** [`Writer::close`] (or dropping every [`Writer`]) makes
 //!   the task write all that is queued and exit; its `JoinHandle` returns the [`WriterStats`].
 //!   After a close, `record` refuses (and counts under `dropped`) anything more.
-//! - **A failed write is retried**, with doubling backoff, [`RetryPolicy::attempts`] times in
-//!   all (11 s of backoff with the defaults, plus up to 5 s per try waiting for a connection).
-//!   If the database still cannot be reached the batch is logged at `error` and counted as
-//!   lost (`agdrp_store_lost_total{kind}`), and until a write succeeds again the next batches
-//!   get one try each, so a dead database cannot stall the server or its shutdown for long.
-//!   A batch the database refuses for its content (a constraint, a bad value) is written row
-//!   by row instead, and only the refused rows are lost. Those two are the only ways accepted
-//!   data is lost; the task then ends with [`StoreError::WritesLost`].
+//! - **A failed write is retried** with doubling backoff (100 ms to 5 s): by default until it
+//!   commits while the writer is open (the queue behind it holds what comes meanwhile), and for
+//!   [`RetryPolicy::drain_timeout`] after the close; what is still unwritten then is logged at
+//!   `error` and counted as lost (`agdrp_store_lost_total{kind}`). With a finite
+//!   [`RetryPolicy::attempts`] a batch is lost after that many tries, and the next batches get
+//!   one try each until a write succeeds again. A batch the database refuses for its content
+//!   (a constraint, a bad value) is written row by row instead, and only the refused rows are
+//!   lost. Those, and rows the caller could not queue and counted with [`Writer::count_lost`],
+//!   are the only ways accepted data is lost; the task then ends with
+//!   [`StoreError::WritesLost`].
 
 use super::metrics::Metrics;
 use super::task::Task;
@@ -168,22 +174,48 @@ impl Default for WriterConfig {
 /// How a failed batch is retried.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RetryPolicy {
-    /// Tries per batch in all (at least 1).
-    pub attempts: u32,
+    /// Tries per batch while the writer is open (at least 1); `None` (the default): until it
+    /// commits — the queue behind it holds what comes meanwhile, and past the queue's bound the
+    /// server sheds or counts, so a database that comes back loses nothing.
+    pub attempts: Option<u32>,
     /// Wait after the first failure; doubled after each one.
     pub initial_backoff: Duration,
     /// The longest wait.
     pub max_backoff: Duration,
+    /// After [`Writer::close`]: how long the writer goes on trying to write what it holds before
+    /// it counts the rest as lost (so a dead database cannot hold a shutdown for long).
+    pub drain_timeout: Duration,
 }
 
 impl Default for RetryPolicy {
     fn default() -> Self {
         RetryPolicy {
-            attempts: 8,
+            attempts: None,
             initial_backoff: Duration::from_millis(100),
             max_backoff: Duration::from_secs(5),
+            drain_timeout: Duration::from_secs(10),
         }
     }
+}
+
+/// Why a write waited for with [`Writer::record_acked`] was not committed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum NotCommitted {
+    /// The database stayed unavailable past the retries, or refused the row (counted lost).
+    #[error("the write was lost (agdrp_store_lost_total)")]
+    Lost,
+    /// The writer was closed before the write was queued.
+    #[error("the store writer is closed")]
+    Closed,
+}
+
+/// Answered once by the writer's task: the write committed, or why not.
+pub type CommitAck = tokio::sync::oneshot::Sender<Result<(), NotCommitted>>;
+
+/// A write in the queue, with whoever waits for its commit.
+pub(super) struct Queued {
+    pub(super) write: Write,
+    pub(super) ack: Option<CommitAck>,
 }
 
 /// What the writer did, in rows by kind (also in the metrics).
@@ -216,6 +248,8 @@ pub enum Recorded {
 pub(super) struct Shared {
     pub(super) metrics: Metrics,
     pub(super) dropped: std::sync::Mutex<KindCounts>,
+    /// Lost before they reached the queue ([`Writer::count_lost`]).
+    pub(super) lost: std::sync::Mutex<KindCounts>,
     pub(super) close: Notify,
     pub(super) closed: AtomicBool,
 }
@@ -232,7 +266,7 @@ impl Shared {
 /// A cheap, cloneable handle that records writes into the store writer's queue.
 #[derive(Clone)]
 pub struct Writer {
-    tx: mpsc::Sender<Write>,
+    tx: mpsc::Sender<Queued>,
     shared: Arc<Shared>,
 }
 
@@ -250,11 +284,22 @@ impl Writer {
     /// snapshot is dropped and counted if the queue is full. After [`Writer::close`] every
     /// write is refused and counted.
     pub async fn record(&self, w: Write) -> Recorded {
+        self.record_acked(w, None).await
+    }
+
+    /// [`Writer::record`], and `ack` is answered once the write has committed or was lost
+    /// (at once with [`NotCommitted::Closed`] if it is refused; dropped with a dropped
+    /// snapshot).
+    pub async fn record_acked(&self, w: Write, ack: Option<CommitAck>) -> Recorded {
         let (kind, rows) = (w.kind(), w.rows());
+        let q = Queued { write: w, ack };
         let r = if self.shared.closed.load(Ordering::Acquire) {
+            if let Some(a) = q.ack {
+                let _ = a.send(Err(NotCommitted::Closed));
+            }
             Recorded::Closed
         } else if kind.droppable() {
-            match self.tx.try_send(w) {
+            match self.tx.try_send(q) {
                 Ok(()) => Recorded::Queued,
                 Err(TrySendError::Full(_)) => {
                     self.shared.drop_rows(kind, rows);
@@ -263,9 +308,14 @@ impl Writer {
                 Err(TrySendError::Closed(_)) => Recorded::Closed,
             }
         } else {
-            match self.tx.send(w).await {
+            match self.tx.send(q).await {
                 Ok(()) => Recorded::Queued,
-                Err(_) => Recorded::Closed,
+                Err(mpsc::error::SendError(q)) => {
+                    if let Some(a) = q.ack {
+                        let _ = a.send(Err(NotCommitted::Closed));
+                    }
+                    Recorded::Closed
+                }
             }
         };
         match r {
@@ -280,6 +330,15 @@ impl Writer {
             }
         }
         r
+    }
+
+    /// Counts `rows` of `kind` that were accepted but could not be queued (the server's own
+    /// queue in front of this one was full) as lost, with those the task loses.
+    pub fn count_lost(&self, kind: WriteKind, rows: u64) {
+        Metrics::count(&self.shared.metrics.lost, kind, rows);
+        if let Ok(mut l) = self.shared.lost.lock() {
+            l.add(kind, rows);
+        }
     }
 
     /// Stops accepting writes (from every clone) and lets the task flush what it accepted and
@@ -326,6 +385,7 @@ impl StoreWriter {
         let shared = Arc::new(Shared {
             metrics: Metrics::new(registry, capacity),
             dropped: Default::default(),
+            lost: Default::default(),
             close: Notify::new(),
             closed: AtomicBool::new(false),
         });
@@ -338,6 +398,7 @@ impl StoreWriter {
             retry,
             stats: WriterStats::default(),
             degraded: false,
+            drain_deadline: None,
         };
         (Writer { tx, shared }, tokio::spawn(task.run()))
     }

@@ -99,3 +99,20 @@ where
     }
     dropped.unwrap();
 }
+
+/// Every trip in `store`, newest first, through the paged listing.
+pub async fn all_trips(store: &agdrp::store::Store) -> Vec<agdrp::store::Trip> {
+    let mut q = agdrp::store::TripQuery {
+        page_size: 1000,
+        ..Default::default()
+    };
+    let mut all = Vec::new();
+    loop {
+        let page = store.trips(&q).await.expect("a page of trips");
+        all.extend(page.items);
+        match page.next_page_token {
+            Some(t) => q.page_token = Some(t),
+            None => return all,
+        }
+    }
+}

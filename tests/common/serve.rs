@@ -32,9 +32,14 @@ pub fn spawn(
     if !args.contains(&"--scenario") {
         cmd.args(["--scenario", "tiny"]);
     }
-    cmd.args(["--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0"])
-        .args(["--database", "none", "--time-scale", "10"])
-        .args(args)
+    cmd.args(["--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
+    // Defaults the caller's own flags replace.
+    for (flag, value) in [("--database", "none"), ("--time-scale", "10")] {
+        if !args.contains(&flag) {
+            cmd.args([flag, value]);
+        }
+    }
+    cmd.args(args)
         .env("AGDRP_LOG", "info")
         .env_remove("AGDRP_ADMIN_TOKEN")
         .stdout(Stdio::null())
@@ -105,6 +110,14 @@ impl Serve {
     /// Its log so far.
     pub fn log(&self) -> Vec<String> {
         self.log.lock().unwrap().clone()
+    }
+
+    /// Kills it with SIGKILL (no shutdown of any kind runs) and reaps it; returns its log.
+    pub fn kill(mut self) -> Vec<String> {
+        self.child.kill().expect("SIGKILL");
+        let _ = self.child.wait();
+        let log = self.log.lock().unwrap().clone();
+        log
     }
 
     /// Stops it with SIGTERM; it must exit 0. Returns its whole log.

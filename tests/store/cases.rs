@@ -10,12 +10,18 @@ pub async fn migrations_apply_and_a_second_run_is_a_no_op(url: String) {
     let applied = store.migrate().await.unwrap();
     assert_eq!(
         applied,
-        vec![AppliedMigration {
-            version: 1,
-            description: "init".into()
-        }]
+        vec![
+            AppliedMigration {
+                version: 1,
+                description: "init".into()
+            },
+            AppliedMigration {
+                version: 2,
+                description: "interrupted".into()
+            }
+        ]
     );
-    assert_eq!(store.schema_version().await.unwrap(), Some(1));
+    assert_eq!(store.schema_version().await.unwrap(), Some(2));
     assert!(store.migrate().await.unwrap().is_empty());
     assert_eq!(store.counts().await.unwrap(), Counts::default());
     // A second store on the same database agrees.
@@ -604,9 +610,10 @@ pub async fn an_unreachable_database_is_retried_then_counted_as_lost(url: String
     let store = migrated(&url).await;
     let registry = Registry::new();
     let retry = RetryPolicy {
-        attempts: 3,
+        attempts: Some(3),
         initial_backoff: Duration::from_millis(1),
         max_backoff: Duration::from_millis(5),
+        ..RetryPolicy::default()
     };
     let (writer, task) =
         StoreWriter::spawn_with_retry(store.clone(), fast_writer(64), retry, &registry);

@@ -31,8 +31,10 @@ pub struct Attached {
 }
 
 impl CellHandle {
-    /// Attaches `id` standing at `origin`, bound for `destination` (waits for room to record
-    /// the trip first, when the server has a database).
+    /// Attaches `id` standing at `origin`, bound for `destination`. With a database, room to
+    /// record the trip is taken first (a full queue refuses the attach, changing nothing);
+    /// under `--durability commit` the answer waits for the trip's row to commit, and an
+    /// attach whose row does not commit in time is taken back and refused.
     pub async fn attach(
         &self,
         id: &str,
@@ -40,8 +42,30 @@ impl CellHandle {
         destination: &str,
         caller: &Caller,
     ) -> Result<Attached, CellError> {
-        let mut room = self.reserve().await;
-        self.attach_in(&mut room, id, origin, destination, caller)
+        let mut room = self.room_for("Attach")?;
+        let ack = self.commit_ack(&mut room);
+        let attached = self.attach_in(&mut room, id, origin, destination, caller)?;
+        if let Err(e) = self.committed(ack).await {
+            self.take_back(id, &attached.session_id).await;
+            return Err(e);
+        }
+        Ok(attached)
+    }
+
+    /// Ends the trip of session `session` as `interrupted` if `id` is still in it: an attach
+    /// whose row did not commit in time, so that a retry finds the vehicle free. The end is
+    /// recorded with room waited for (a bounded wait: the commit timeout), so the row, if it
+    /// commits late, is closed.
+    async fn take_back(&self, id: &str, session: &str) {
+        let within = self.0.cfg.durability.commit_timeout;
+        let mut room = tokio::time::timeout(within, self.reserve())
+            .await
+            .unwrap_or_default();
+        let removed = self.0.vehicles.remove_if(id, |_, e| &*e.session == session);
+        if let Some((_, e)) = removed {
+            let _ = self.leave(&mut room, &e, crate::store::TripOutcome::Interrupted);
+            tracing::warn!(vehicle = %id, "attach taken back: its trip's row did not commit in time");
+        }
     }
 
     /// [`CellHandle::attach`] with the room already reserved: synchronous, so no

@@ -14,11 +14,16 @@ use crate::store::TripOutcome;
 use std::time::Instant;
 
 impl CellHandle {
-    /// Detaches `id` on request (waits for room to record the trip's end first).
+    /// Detaches `id` on request. Room to record the trip's end is taken first (a full queue
+    /// refuses the detach, changing nothing); under `--durability commit` the answer waits for
+    /// the end's row to commit (UNAVAILABLE past the timeout: the vehicle is detached, and its
+    /// end will be written, or closed as `interrupted` by the next start's reconciliation).
     pub async fn detach(&self, id: &str, caller: &Caller) -> Result<(), CellError> {
         self.credentialed("Detach", caller)?;
-        let mut room = self.reserve().await;
-        self.detach_in(&mut room, id, caller)
+        let mut room = self.room_for("Detach")?;
+        let ack = self.commit_ack(&mut room);
+        self.detach_in(&mut room, id, caller)?;
+        self.committed(ack).await
     }
 
     /// [`CellHandle::detach`] with the room already reserved: synchronous, so no
@@ -61,7 +66,7 @@ impl CellHandle {
     }
 
     /// Removes `e`'s vehicle from the model and tells how its trip ended; returns that.
-    fn leave(
+    pub(super) fn leave(
         &self,
         room: &mut Room,
         e: &VehicleEntry,
@@ -106,7 +111,8 @@ impl CellHandle {
     }
 
     /// Detaches every vehicle silent for longer than the configured timeout at `now` (each
-    /// after room to record its trip's end); returns how many.
+    /// with room to record its trip's end: while the durable queue is full the rest wait for
+    /// the next sweep); returns how many.
     pub async fn sweep_silent(&self, now: Instant) -> usize {
         let silent = self.silent(now);
         if silent.is_empty() {
@@ -115,7 +121,9 @@ impl CellHandle {
         let limit = self.0.cfg.silence_timeout;
         let mut ended = 0;
         for (id, index) in &silent {
-            let mut room = self.reserve().await;
+            let Ok(mut room) = self.0.bus.try_reserve() else {
+                break;
+            };
             // Re-check under the entry: it may have been heard from since.
             let removed = self.0.vehicles.remove_if(id, |_, e| {
                 e.index == *index && now.saturating_duration_since(e.last_heard) > limit
@@ -150,7 +158,9 @@ impl CellHandle {
             .collect();
         let mut ended = 0;
         for (id, v) in found {
-            let mut room = self.reserve().await;
+            let Ok(mut room) = self.0.bus.try_reserve() else {
+                break;
+            };
             // Still that attachment, still without a report?
             let still = |e: &VehicleEntry| {
                 e.index == v
@@ -168,12 +178,20 @@ impl CellHandle {
         ended
     }
 
-    /// Ends every trip still open with `Shutdown` (after the listeners have drained).
-    pub async fn end_open_trips(&self) -> usize {
+    /// Ends every trip still open with `Shutdown` (after the listeners have drained), each
+    /// after room to record its end, waited for until `deadline`; the trips left then stay
+    /// open in the database, for the next start's reconciliation to close as `interrupted`.
+    pub async fn end_open_trips(&self, deadline: tokio::time::Instant) -> usize {
         let open: Vec<String> = self.0.vehicles.iter().map(|e| e.key().clone()).collect();
         let mut ended = 0;
         for id in open {
-            let mut room = self.reserve().await;
+            let Ok(mut room) = tokio::time::timeout_at(deadline, self.reserve()).await else {
+                tracing::warn!(
+                    left = self.0.vehicles.len(),
+                    "no room to record the remaining trip ends before the deadline; the next start closes them as interrupted"
+                );
+                break;
+            };
             if let Some((_, e)) = self.0.vehicles.remove(&id) {
                 if self.leave(&mut room, &e, TripOutcome::Shutdown).is_ok() {
                     ended += 1;

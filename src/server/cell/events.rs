@@ -9,9 +9,11 @@
 //!   statistics.
 //! - **The durable subscriber** (persistence, when the server has a database) gets the
 //!   events it keeps ([`CellEvent::is_durable`]) through a bounded queue. An operation that
-//!   may emit one first waits for [`Room`] in that queue, *before* it changes the cell, so a
-//!   change is never made whose record has nowhere to go, and a full queue slows the calls
-//!   (back-pressure) instead of dropping what they did.
+//!   may emit one first takes [`Room`] in that queue, *before* it changes the cell and without
+//!   waiting: a vehicle's call is never held up by the database. When there is none, a call
+//!   that would start or end a trip is refused and changes nothing; a decision is answered
+//!   and its record counted lost ([`Bus::try_reserve`], `crate::server::durability`). Room
+//!   may carry a [`CommitAck`], answered once the event's row has committed.
 //! - **Live subscribers** (the dashboard's frames, the `Clock` streams, the health) get the
 //!   slots' ends through a broadcast channel — the part of the stream they need, so that they
 //!   are not woken by every report; one that falls behind skips ahead. Closing the cell drops
@@ -20,9 +22,10 @@
 use super::super::metrics::RefusalReason;
 use super::super::policy::Fallback;
 use crate::model::{IntersectionId, LinkId, VehicleId};
-use crate::store::{PolicyVersion, TripOutcome};
+use crate::store::{CommitAck, NotCommitted, PolicyVersion, TripOutcome};
 use std::sync::{Arc, Mutex, MutexGuard};
-use tokio::sync::{broadcast, mpsc};
+use tokio::sync::mpsc::error::TrySendError;
+use tokio::sync::{broadcast, mpsc, oneshot};
 
 /// One thing that happened in the cell.
 #[derive(Clone, Debug, PartialEq)]
@@ -74,16 +77,19 @@ pub enum Denial {
     Certificate,
     /// An admission limit (RESOURCE_EXHAUSTED).
     Admission(super::admission::Refusal),
+    /// The durable queue is full: the call's record would have nowhere to go (UNAVAILABLE).
+    StoreBehind,
 }
 
 impl Denial {
-    pub const ALL: [Denial; 6] = [
+    pub const ALL: [Denial; 7] = [
         Denial::MissingToken,
         Denial::WrongToken,
         Denial::Certificate,
         Denial::Admission(super::admission::Refusal::CellFull),
         Denial::Admission(super::admission::Refusal::PeerFull),
         Denial::Admission(super::admission::Refusal::PeerRate),
+        Denial::StoreBehind,
     ];
 
     /// The label value.
@@ -93,6 +99,7 @@ impl Denial {
             Denial::WrongToken => "wrong_token",
             Denial::Certificate => "certificate",
             Denial::Admission(r) => r.label(),
+            Denial::StoreBehind => "store_behind",
         }
     }
 }
@@ -181,12 +188,51 @@ pub trait Observer: Send + Sync {
     fn observe(&self, event: &CellEvent);
 }
 
+/// A durable event on its way to persistence, with whoever waits for its row's commit.
+#[derive(Debug)]
+pub struct Durable {
+    pub event: CellEvent,
+    pub ack: Option<CommitAck>,
+}
+
+/// Told of a durable event that found the queue full and was not kept (persistence counts it
+/// in `agdrp_store_lost_total`).
+pub type OnLost = Arc<dyn Fn(&CellEvent) + Send + Sync>;
+
 /// Room for one durable event, reserved in the durable subscriber's queue (empty without
 /// one). Unused room is given back when this is dropped. Every operation emits at most one
 /// durable event, so nobody ever holds room while waiting for more (which could deadlock a
 /// full queue).
 #[derive(Default)]
-pub struct Room(Option<mpsc::OwnedPermit<CellEvent>>);
+pub struct Room {
+    permit: Option<mpsc::OwnedPermit<Durable>>,
+    ack: Option<CommitAck>,
+}
+
+impl Room {
+    /// Whether this holds room in a durable queue (false without a database).
+    pub fn is_reserved(&self) -> bool {
+        self.permit.is_some()
+    }
+
+    /// Asks to be told when the event this room carries has committed: the answer comes on
+    /// the receiver (None without a database: there is nothing to wait for).
+    pub fn ack(&mut self) -> Option<oneshot::Receiver<Result<(), NotCommitted>>> {
+        self.permit.as_ref()?;
+        let (tx, rx) = oneshot::channel();
+        self.ack = Some(tx);
+        Some(rx)
+    }
+}
+
+/// The durable queue is full: the event a call would make has nowhere to go.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct QueueFull;
+
+struct DurableTx {
+    tx: mpsc::Sender<Durable>,
+    lost: OnLost,
+}
 
 /// Slot ends the live channel holds for a subscriber that has not read them.
 pub const SLOTS_CAPACITY: usize = 256;
@@ -200,7 +246,7 @@ fn locked<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// Where the cell's events go.
 pub(super) struct Bus {
     observers: Vec<Arc<dyn Observer>>,
-    durable: Mutex<Option<mpsc::Sender<CellEvent>>>,
+    durable: Mutex<Option<DurableTx>>,
     slots: Mutex<Option<broadcast::Sender<SlotEnded>>>,
 }
 
@@ -213,8 +259,8 @@ impl Bus {
         }
     }
 
-    fn durable_sender(&self) -> Option<mpsc::Sender<CellEvent>> {
-        locked(&self.durable).clone()
+    fn durable_sender(&self) -> Option<mpsc::Sender<Durable>> {
+        locked(&self.durable).as_ref().map(|d| d.tx.clone())
     }
 
     /// Whether the durable queue is open.
@@ -222,14 +268,19 @@ impl Bus {
         locked(&self.durable).is_some()
     }
 
-    /// Opens the durable queue (one subscriber at most); None if one is open already.
-    pub fn subscribe_durable(&self, capacity: usize) -> Option<mpsc::Receiver<CellEvent>> {
+    /// Opens the durable queue (one subscriber at most), telling `lost` of every durable
+    /// event that finds it full; None if one is open already.
+    pub fn subscribe_durable(
+        &self,
+        capacity: usize,
+        lost: OnLost,
+    ) -> Option<mpsc::Receiver<Durable>> {
         let mut g = locked(&self.durable);
         if g.is_some() {
             return None;
         }
         let (tx, rx) = mpsc::channel(capacity.max(2));
-        *g = Some(tx);
+        *g = Some(DurableTx { tx, lost });
         Some(rx)
     }
 
@@ -251,18 +302,38 @@ impl Bus {
         locked(&self.slots).take();
     }
 
-    /// Waits for room for one durable event (at once without a durable subscriber).
+    /// Waits for room for one durable event (at once without a durable subscriber): for the
+    /// server's own work (shutdown), never for a vehicle's call.
     pub async fn reserve(&self) -> Room {
         let Some(tx) = self.durable_sender() else {
             return Room::default();
         };
         // An error: the subscriber is gone, there is nothing to keep room in.
-        Room(tx.reserve_owned().await.ok())
+        Room {
+            permit: tx.reserve_owned().await.ok(),
+            ack: None,
+        }
+    }
+
+    /// Room for one durable event if the queue has it now (empty room without a durable
+    /// subscriber, or once it is gone).
+    pub fn try_reserve(&self) -> Result<Room, QueueFull> {
+        let Some(tx) = self.durable_sender() else {
+            return Ok(Room::default());
+        };
+        match tx.try_reserve_owned() {
+            Ok(p) => Ok(Room {
+                permit: Some(p),
+                ack: None,
+            }),
+            Err(TrySendError::Full(_)) => Err(QueueFull),
+            Err(TrySendError::Closed(_)) => Ok(Room::default()),
+        }
     }
 
     /// Tells every subscriber. A durable event goes into `room`; without room reserved it is
-    /// offered to the queue, and if the queue is full it is logged and not kept (a path that
-    /// can emit durable events must reserve, so this is a bug, not an overload).
+    /// offered to the queue, and if the queue is full it is not kept and told to the
+    /// subscriber's `lost` (a decision that found no room: counted, never silent).
     pub fn emit(&self, room: &mut Room, event: CellEvent) {
         for o in &self.observers {
             o.observe(&event);
@@ -279,15 +350,18 @@ impl Bus {
     }
 
     fn keep(&self, room: &mut Room, event: CellEvent) {
-        if let Some(permit) = room.0.take() {
-            permit.send(event);
+        let ack = room.ack.take();
+        if let Some(permit) = room.permit.take() {
+            permit.send(Durable { event, ack });
             return;
         }
-        let Some(tx) = self.durable_sender() else {
-            return;
+        let (tx, lost) = match locked(&self.durable).as_ref() {
+            Some(d) => (d.tx.clone(), d.lost.clone()),
+            None => return,
         };
-        if let Err(e) = tx.try_send(event) {
-            tracing::error!(error = %e, "a durable cell event had no room reserved and was not kept");
+        if let Err(e) = tx.try_send(Durable { event, ack }) {
+            let (TrySendError::Full(d) | TrySendError::Closed(d)) = e;
+            lost(&d.event);
         }
     }
 }

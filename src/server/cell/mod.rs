@@ -23,7 +23,7 @@ pub mod tick;
 pub mod trips;
 
 pub use attach::Attached;
-pub use events::{CellEvent, Denial, Observer, Room};
+pub use events::{CellEvent, Denial, Durable, Observer, OnLost, Room};
 pub use next_hop::Hop;
 pub use report::{Accepted, Report, SNAP_AT_INTERSECTION_M};
 pub use state::SlotGrant;
@@ -205,8 +205,58 @@ impl CellHandle {
     }
 
     /// Waits for room for one durable event (see [`events`]); at once without a database.
+    /// Only for the server's own work: a vehicle's call takes room with [`Self::room_for`].
     pub async fn reserve(&self) -> Room {
         self.0.bus.reserve().await
+    }
+
+    /// Room for the record of a call by `method` that may start or end a trip, taken without
+    /// waiting; a full queue refuses the call before it changes anything (UNAVAILABLE,
+    /// counted as `store_behind`).
+    pub(super) fn room_for(&self, method: &'static str) -> Result<Room, CellError> {
+        self.0.bus.try_reserve().map_err(|events::QueueFull| {
+            self.deny(
+                method,
+                Denial::StoreBehind,
+                "the database is behind: the call's record has no room yet; retry shortly".into(),
+            )
+        })
+    }
+
+    /// Room if there is some now, else none (the event will be counted lost if emitted).
+    pub(super) fn room_if_any(&self) -> Room {
+        self.0.bus.try_reserve().unwrap_or_default()
+    }
+
+    /// Under `--durability commit`, asks `room` to tell when its event commits.
+    pub(super) fn commit_ack(
+        &self,
+        room: &mut Room,
+    ) -> Option<tokio::sync::oneshot::Receiver<Result<(), crate::store::NotCommitted>>> {
+        (self.0.cfg.durability.mode == crate::server::durability::Durability::Commit)
+            .then(|| room.ack())
+            .flatten()
+    }
+
+    /// Waits for `ack` (if any) within the commit timeout.
+    pub(super) async fn committed(
+        &self,
+        ack: Option<tokio::sync::oneshot::Receiver<Result<(), crate::store::NotCommitted>>>,
+    ) -> Result<(), CellError> {
+        let Some(ack) = ack else { return Ok(()) };
+        let within = self.0.cfg.durability.commit_timeout;
+        match tokio::time::timeout(within, ack).await {
+            Ok(Ok(Ok(()))) => Ok(()),
+            Ok(Ok(Err(e))) => Err(CellError::StoreBehind(format!(
+                "the call's record was not committed: {e}; retry"
+            ))),
+            Ok(Err(_)) => Err(CellError::StoreBehind(
+                "the call's record was not committed (the database writer stopped); retry".into(),
+            )),
+            Err(_) => Err(CellError::StoreBehind(format!(
+                "the call's record was not committed within {within:?}; retry"
+            ))),
+        }
     }
 
     fn emit(&self, room: &mut Room, event: CellEvent) {
@@ -223,6 +273,7 @@ impl CellHandle {
             Denial::MissingToken => CellError::Unauthenticated(words),
             Denial::WrongToken | Denial::Certificate => CellError::PermissionDenied(words),
             Denial::Admission(_) => CellError::ResourceExhausted(words),
+            Denial::StoreBehind => CellError::StoreBehind(words),
         }
     }
 
@@ -276,13 +327,14 @@ impl CellHandle {
         }
     }
 
-    /// The durable subscriber's queue (persistence); its first event is the policy in use.
-    /// None if it is taken already.
+    /// The durable subscriber's queue (persistence), `lost` told of each event that found it
+    /// full; its first event is the policy in use. None if it is taken already.
     pub fn subscribe_durable(
         &self,
         capacity: usize,
-    ) -> Option<tokio::sync::mpsc::Receiver<CellEvent>> {
-        let rx = self.0.bus.subscribe_durable(capacity)?;
+        lost: events::OnLost,
+    ) -> Option<tokio::sync::mpsc::Receiver<events::Durable>> {
+        let rx = self.0.bus.subscribe_durable(capacity, lost)?;
         let loaded = CellEvent::PolicyLoaded(self.policy_version());
         self.emit(&mut Room::default(), loaded);
         Some(rx)

@@ -50,18 +50,26 @@ fn plausibly_at(veh: &BsVehicle, net: &Network, at: IntersectionId) -> bool {
 }
 
 impl CellHandle {
-    /// The next hop for `id` standing at the intersection named `at` (waits for room to record
-    /// it first, when the server has a database). The decision — not that wait — is timed into
-    /// `agdrp_next_hop_duration_seconds` (refusals included) and the decision's `latency_us`.
+    /// The next hop for `id` standing at the intersection named `at`. Room to record it is
+    /// taken if there is some, never waited for: a decision without room is answered and its
+    /// row counted lost; an arrival without room is refused (UNAVAILABLE, nothing changed).
+    /// Under `--durability commit` an arrival is answered once its row has committed. The
+    /// decision is timed into `agdrp_next_hop_duration_seconds` (refusals included) and the
+    /// decision's `latency_us`.
     pub async fn next_hop(&self, id: &str, at: &str, caller: &Caller) -> Result<Hop, CellError> {
         self.credentialed("NextHop", caller)?;
-        let mut room = self.reserve().await;
+        let mut room = self.room_if_any();
+        let ack = self.commit_ack(&mut room);
         let begun = Instant::now();
         let r = self.next_hop_in(&mut room, id, at, caller, begun).await;
         self.metrics()
             .next_hop_duration
             .observe(begun.elapsed().as_secs_f64());
-        r
+        let hop = r?;
+        if hop.arrived {
+            self.committed(ack).await?;
+        }
+        Ok(hop)
     }
 
     async fn next_hop_in(
@@ -107,6 +115,14 @@ impl CellHandle {
                     .map_or_else(|| c.router.name().to_owned(), |w| w.info.name.clone());
                 let slot = c.bs.slot();
                 drop(guard);
+                if !room.is_reserved() && self.is_persisted() {
+                    return Err(self.deny(
+                        "NextHop",
+                        super::events::Denial::StoreBehind,
+                        "the database is behind: the arrival's record has no room yet; retry shortly"
+                            .into(),
+                    ));
+                }
                 let trip_travel_time_s = self.arrive(room, id, index)?;
                 return Ok(Hop {
                     arrived: true,

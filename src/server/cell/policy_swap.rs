@@ -22,6 +22,9 @@ pub enum SwapError {
     /// The server is shutting down.
     #[error("the server is shutting down")]
     Unavailable,
+    /// The database is behind: the swap's record had no room within 5 s.
+    #[error("the database is behind: the swap's record has no room; retry shortly")]
+    StoreBehind,
 }
 
 impl CellHandle {
@@ -73,7 +76,12 @@ impl CellHandle {
     /// on the old one. Returns the new policy.
     pub async fn swap_policy(&self, spec: &str) -> Result<PolicyInfo, SwapError> {
         let _one_at_a_time = self.0.swapping.lock().await;
-        let mut room = self.reserve().await;
+        // Not a vehicle's call: it may wait for room, but not for ever (a database down).
+        let Ok(mut room) =
+            tokio::time::timeout(std::time::Duration::from_secs(5), self.reserve()).await
+        else {
+            return Err(SwapError::StoreBehind);
+        };
         let old = self.policy_info().name;
         if self.is_closed() {
             return Err(SwapError::Unavailable);

@@ -93,8 +93,10 @@ impl CellHandle {
         }
     }
 
-    /// Checks and applies a report from `id` (waits for room to record the trip's end first,
-    /// in case the report places the vehicle at its destination).
+    /// Checks and applies a report from `id`. Room to record the trip's end is taken first
+    /// if there is some, in case the report places the vehicle at its destination; without it
+    /// the report is applied and the trip left open (the vehicle's `NextHop` there ends it).
+    /// Under `--durability commit` an arrival is answered once its row has committed.
     pub async fn report(
         &self,
         id: &str,
@@ -102,8 +104,13 @@ impl CellHandle {
         caller: &Caller,
     ) -> Result<Accepted, CellError> {
         self.credentialed("Report", caller)?;
-        let mut room = self.reserve().await;
-        self.report_in(&mut room, id, r, caller)
+        let mut room = self.room_if_any();
+        let ack = self.commit_ack(&mut room);
+        let a = self.report_in(&mut room, id, r, caller)?;
+        if a.arrived {
+            self.committed(ack).await?;
+        }
+        Ok(a)
     }
 
     /// The fastest a vehicle may report, or be implied to move (m/s).
@@ -273,7 +280,10 @@ impl CellHandle {
             e.fix = (r.position, current);
             (e.index, e.destination, aoi)
         };
-        let arrived = r.position == Position::At(destination);
+        // Without room for the trip's end the trip stays open: `NextHop` at the destination
+        // ends it once there is room.
+        let arrived =
+            r.position == Position::At(destination) && (room.is_reserved() || !self.is_persisted());
         let trip_travel_time_s = if arrived {
             self.arrive(room, id, index)?
         } else {

@@ -174,6 +174,7 @@ impl From<CellError> for Problem {
             CellError::Unavailable => {
                 Problem::new(Kind::Unavailable, "the server is shutting down")
             }
+            CellError::StoreBehind(m) => Problem::new(Kind::Unavailable, m),
             other @ (CellError::AlreadyExists(_)
             | CellError::FailedPrecondition(_)
             | CellError::Unauthenticated(_)

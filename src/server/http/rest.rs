@@ -336,10 +336,9 @@ async fn swap(
     match app.cell.swap_policy(&swap.policy).await {
         Ok(_) => Ok(json(&app.cell.policy_view())),
         Err(SwapError::Invalid(m)) => Err(Problem::invalid("policy", m)),
-        Err(SwapError::Unavailable) => Err(Problem::new(
-            Kind::Unavailable,
-            "the server is shutting down",
-        )),
+        Err(e @ (SwapError::Unavailable | SwapError::StoreBehind)) => {
+            Err(Problem::new(Kind::Unavailable, e.to_string()))
+        }
     }
 }
 

@@ -1,0 +1,76 @@
+//! Start-up reconciliation: what a crash left open is closed, once, before the server serves.
+//!
+//! A trip's row is written at its start and completed at its end; a policy version's at its
+//! load and its unload. A server killed between the two (SIGKILL, OOM, power) leaves rows
+//! that would stay open forever: the next start closes them (docs/PERSISTENCE.md, "the
+//! durability rule"):
+//!
+//! - an open trip ends as `interrupted`, at its last recorded sign of life — its newest
+//!   recorded decision, or its attach when it has none (the crash's own moment is unknown;
+//!   this is when the database last knew the trip alive, never later than the truth);
+//! - an open policy version is unloaded at the newest time anything was recorded.
+//!
+//! It runs in one transaction, so a crash during it leaves nothing half done, and a second run
+//! finds nothing (it is idempotent).
+
+use super::{Store, StoreError};
+use serde::Serialize;
+
+/// What a reconciliation closed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Reconciled {
+    /// Trips closed as `interrupted`.
+    pub trips: u64,
+    /// Policy versions given an unload time.
+    pub policy_versions: u64,
+}
+
+impl Reconciled {
+    pub fn is_empty(&self) -> bool {
+        self.trips == 0 && self.policy_versions == 0
+    }
+}
+
+const CLOSE_TRIPS: &str = "UPDATE trips SET outcome = 'interrupted', \
+     ended_at_ms = COALESCE((SELECT MAX(d.decided_at_ms) FROM route_decisions d \
+                             WHERE d.session_id = trips.session_id), attached_at_ms) \
+     WHERE ended_at_ms IS NULL";
+
+/// The newest time anything was recorded (NULL in an empty database).
+const LAST_SIGN_OF_LIFE: &str = "SELECT MAX(t) FROM ( \
+     SELECT MAX(decided_at_ms) AS t FROM route_decisions \
+     UNION ALL SELECT MAX(attached_at_ms) FROM trips \
+     UNION ALL SELECT MAX(ended_at_ms) FROM trips \
+     UNION ALL SELECT MAX(taken_at_ms) FROM road_snapshots \
+     UNION ALL SELECT MAX(loaded_at_ms) FROM policy_versions) AS times";
+
+const CLOSE_POLICIES: &str = "UPDATE policy_versions SET unloaded_at_ms = \
+     CASE WHEN loaded_at_ms > $1 THEN loaded_at_ms ELSE $1 END \
+     WHERE unloaded_at_ms IS NULL";
+
+impl Store {
+    /// Closes the trips and policy versions a crash left open (see the module docs); call it
+    /// after [`Store::migrate`] and before anything is written.
+    pub async fn reconcile(&self) -> Result<Reconciled, StoreError> {
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| self.err(e))?;
+            let (last,): (Option<i64>,) = sqlx::query_as(LAST_SIGN_OF_LIFE)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(|e| self.err(e))?;
+            let trips = sqlx::query(CLOSE_TRIPS)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| self.err(e))?
+                .rows_affected();
+            let policy_versions = sqlx::query(CLOSE_POLICIES)
+                .bind(last.unwrap_or(0))
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| self.err(e))?
+                .rows_affected();
+            tx.commit().await.map_err(|e| self.err(e))?;
+            Ok(Reconciled { trips, policy_versions })
+        })
+    }
+}
