@@ -6,6 +6,7 @@ pub mod loadgen;
 pub mod migrate;
 pub mod select;
 pub mod serve;
+pub mod serve_limits;
 mod simulate;
 pub mod train;
 

@@ -96,6 +96,8 @@ pub struct ServeArgs {
     pub log_json: bool,
     #[command(flatten)]
     pub guard: GuardArgs,
+    #[command(flatten)]
+    pub transport: super::serve_limits::TransportArgs,
 }
 
 /// Vehicle limits and transport security (docs/SECURITY.md).
@@ -241,6 +243,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     cfg.silence_timeout = seconds("silence-timeout-s", args.silence_timeout_s)?;
     cfg.shutdown_grace = seconds("shutdown-grace-s", args.shutdown_grace_s)?;
     args.guard.apply(&mut cfg);
+    cfg.transport = args.transport.limits()?;
     cfg.validate()?;
     Ok(cfg)
 }

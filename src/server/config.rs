@@ -70,6 +70,8 @@ pub struct ServerConfig {
     pub limits: VehicleLimits,
     /// TLS for the gRPC port (None: plaintext, e.g. behind a TLS-terminating proxy).
     pub tls: Option<super::tls::TlsConfig>,
+    /// How much the two listeners take on before they shed (docs/OVERLOAD.md).
+    pub transport: super::limits::TransportLimits,
 }
 
 /// The checks that keep one client from hurting the others (docs/SECURITY.md).
@@ -174,7 +176,18 @@ impl ServerConfig {
             writer: crate::store::WriterConfig::default(),
             limits: VehicleLimits::default(),
             tls: None,
+            transport: super::limits::TransportLimits::default(),
         }
+    }
+
+    /// The most vehicles the cell admits (`VehicleLimits::caps` of the scenario's fleet).
+    pub fn max_vehicles(&self) -> usize {
+        self.limits.caps(self.scenario.fleet.vehicles).0
+    }
+
+    /// The gRPC caps, their vehicle-derived defaults filled in.
+    pub fn grpc_caps(&self) -> super::limits::GrpcCaps {
+        self.transport.grpc_caps(self.max_vehicles())
     }
 
     /// The wall-clock period of one slot.
@@ -234,6 +247,7 @@ impl ServerConfig {
         if self.grant_buffer == 0 {
             return Err(bad("grant_buffer", 0.0));
         }
+        self.transport.validate()?;
         self.limits.validate()
     }
 }

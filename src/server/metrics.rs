@@ -13,8 +13,8 @@
 
 use crate::store::TripOutcome;
 use prometheus::{
-    Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge, Opts,
-    Registry, TextEncoder,
+    Encoder, Gauge, GaugeVec, Histogram, HistogramOpts, IntCounter, IntCounterVec, IntGauge,
+    IntGaugeVec, Opts, Registry, TextEncoder,
 };
 
 /// Why a report was refused (the `reason` label of `agdrp_reports_refused_total`).
@@ -113,6 +113,30 @@ pub const ADMIN_APIS: [&str; 2] = ["grpc", "rest"];
 /// admin API disabled (no token configured), the peer throttled after repeated failures.
 pub const ADMIN_AUTH_REASONS: [&str; 4] = ["missing", "wrong", "disabled", "throttled"];
 
+/// The `reason` label of `agdrp_grpc_shed_total` (docs/OVERLOAD.md): the connection's or the
+/// server's running calls at their cap, the `Clock` or `ReportStream` streams at theirs, a
+/// unary call cut at the server's request timeout.
+pub const GRPC_SHED_REASONS: [&str; 5] = [
+    "connection_in_flight",
+    "server_in_flight",
+    "clock_streams",
+    "report_streams",
+    "timeout",
+];
+
+/// The `reason` label of `agdrp_http_shed_total` (docs/OVERLOAD.md): running requests at their
+/// cap, a request cut at the request timeout, a connection over the connection cap, a
+/// connection closed for not sending its header in time, the event streams at their total or
+/// per-address cap.
+pub const HTTP_SHED_REASONS: [&str; 6] = [
+    "in_flight",
+    "timeout",
+    "connections",
+    "header_timeout",
+    "events_total",
+    "events_per_ip",
+];
+
 /// Buckets of the next-hop latency, in seconds: 50 µs … 100 ms.
 pub const NEXT_HOP_BUCKETS: [f64; 12] = [
     50e-6, 100e-6, 200e-6, 350e-6, 500e-6, 750e-6, 1e-3, 2e-3, 5e-3, 10e-3, 25e-3, 100e-3,
@@ -151,6 +175,15 @@ pub struct Metrics {
     pub calls_refused: IntCounterVec,
     /// Refused admin calls, by API (`grpc`, `rest`) and reason (`ADMIN_AUTH_REASONS`).
     pub admin_auth_failures: IntCounterVec,
+    /// gRPC calls answered early by a transport limit, by reason (`GRPC_SHED_REASONS`).
+    pub grpc_shed: IntCounterVec,
+    /// `Clock` and `ReportStream` streams open now, by method.
+    pub grpc_streams_open: IntGaugeVec,
+    /// HTTP requests and connections answered early by a transport limit, by reason
+    /// (`HTTP_SHED_REASONS`).
+    pub http_shed: IntCounterVec,
+    /// HTTP connections open now.
+    pub http_connections: IntGauge,
 }
 
 fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
@@ -289,8 +322,43 @@ impl Metrics {
                 "Admin calls refused before they ran, by API (grpc, rest) and reason (missing or wrong token, admin API disabled, peer throttled after repeated failures).",
                 &["api", "reason"],
             ),
+            grpc_shed: counter_vec(
+                "agdrp_grpc_shed_total",
+                "gRPC calls answered early by a transport limit instead of queued, by reason (connection_in_flight, server_in_flight, clock_streams, report_streams, timeout).",
+                &["reason"],
+            ),
+            grpc_streams_open: reg(
+                &r,
+                IntGaugeVec::new(
+                    Opts::new(
+                        "agdrp_grpc_streams_open",
+                        "Clock and ReportStream streams open now, by method.",
+                    ),
+                    &["method"],
+                )
+                .expect("valid metric"),
+            ),
+            http_shed: counter_vec(
+                "agdrp_http_shed_total",
+                "HTTP requests and connections answered early by a transport limit, by reason (in_flight, timeout, connections, header_timeout, events_total, events_per_ip).",
+                &["reason"],
+            ),
+            http_connections: reg(
+                &r,
+                IntGauge::new("agdrp_http_connections_open", "HTTP connections open now.")
+                    .expect("valid metric"),
+            ),
             registry: r,
         };
+        for reason in GRPC_SHED_REASONS {
+            m.grpc_shed.with_label_values(&[reason]);
+        }
+        for method in ["Clock", "ReportStream"] {
+            m.grpc_streams_open.with_label_values(&[method]);
+        }
+        for reason in HTTP_SHED_REASONS {
+            m.http_shed.with_label_values(&[reason]);
+        }
         for reason in RefusalReason::ALL {
             m.reports_refused.with_label_values(&[reason.label()]);
         }

@@ -1,6 +1,7 @@
 //! The base-station server: the live cell behind a gRPC API, driven by a slot clock.
 //!
-//! [`run`] serves `agdrp.v1.BaseStation` ([`grpc`]), `grpc.health.v1` and server reflection on
+//! [`run`] serves `agdrp.v1.BaseStation` ([`grpc`]), `grpc.health.v1` and server reflection
+//! (`grpc.reflection.v1` and `v1alpha`) behind the load-shedding layer ([`shed`], [`limits`]) on
 //! a listener the caller bound (so port 0 works and the caller knows the address), and runs the
 //! slot clock ([`clock`]) that ticks the cell ([`state`], [`ops`]). Health is NOT_SERVING until
 //! the clock has run its first slot, SERVING while it runs, and NOT_SERVING again as soon as
@@ -24,11 +25,13 @@ pub mod config;
 pub mod grpc;
 pub mod http;
 pub mod identity;
+pub mod limits;
 pub mod metrics;
 pub mod persist;
 pub mod policy;
 pub mod policy_dir;
 pub mod secret;
+pub mod shed;
 pub mod shutdown;
 #[cfg(test)]
 mod tests;
@@ -166,11 +169,23 @@ pub async fn run_cell(
         serving: Arc::new(AtomicBool::new(false)),
     };
     set_health(&health, ServingStatus::NotServing).await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(crate::api::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    let health_service = health_service.max_decoding_message_size(MAX_REQUEST_BYTES);
+    // Both reflection versions: grpcurl and most tools speak v1, older clients only v1alpha.
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(crate::api::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let refl_err =
+        |e: tonic_reflection::server::Error| ServerError::Config(format!("reflection: {e}"));
+    let reflection_v1 = reflection()
         .build_v1()
-        .map_err(|e| ServerError::Config(format!("reflection: {e}")))?;
+        .map_err(refl_err)?
+        .max_decoding_message_size(MAX_REQUEST_BYTES);
+    let reflection_v1alpha = reflection()
+        .build_v1alpha()
+        .map_err(refl_err)?
+        .max_decoding_message_size(MAX_REQUEST_BYTES);
     let addr = listeners.grpc_addr()?;
     let grace = cell.config().shutdown_grace;
     let signal = shutdown::Shutdown::new();
@@ -213,11 +228,9 @@ pub async fn run_cell(
                 http::router_with_gate(cell.clone(), health.serving.clone(), store, gate.clone());
             let mut stop = signal.listener();
             tracing::info!(addr = %http_addr, "HTTP listening");
+            let serve = http::serve::Serve::new(&cell.config().transport, cell.metrics());
             Some(tokio::spawn(async move {
-                // The peer's address reaches the handlers (the admin API logs and throttles by it).
-                axum::serve(l, app.into_make_service_with_connect_info::<SocketAddr>())
-                    .with_graceful_shutdown(async move { stop.recv().await })
-                    .await
+                serve.run(l, app, async move { stop.recv().await }).await
             }))
         }
         None => None,
@@ -238,13 +251,27 @@ pub async fn run_cell(
         cell.close();
         signal.fire();
     };
-    let mut builder = tonic::transport::Server::builder();
+    let t = &cell.config().transport;
+    let mut builder = tonic::transport::Server::builder()
+        .max_concurrent_streams(t.grpc_max_concurrent_streams)
+        .http2_keepalive_interval(limits::TransportLimits::nonzero(t.grpc_keepalive_interval))
+        .http2_keepalive_timeout(limits::TransportLimits::nonzero(t.grpc_keepalive_timeout))
+        .tcp_keepalive(limits::TransportLimits::nonzero(t.tcp_keepalive));
     if let Some(tls) = tls {
         builder = builder.tls_config(tls)?;
     }
+    // Not tonic's `timeout` (it would cut `ReportStream`, whose handler runs for the whole
+    // stream) nor its per-connection limit (it queues, or sheds uncounted): `shed` does both.
+    let shed = shed::ShedLayer::new(
+        cell.config().grpc_caps(),
+        limits::TransportLimits::nonzero(t.grpc_request_timeout),
+        shed::ShedMetrics::of(cell.metrics()),
+    );
     let serve = builder
+        .layer(shed)
         .add_service(health_service)
-        .add_service(reflection)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
         .add_service(bs)
         .add_service(admin)
         .serve_with_incoming_shutdown(

@@ -10,6 +10,10 @@
 //! oldest frames (`Lagged`) and continues with the newest, so a slow client never stalls the
 //! server or other clients.
 //!
+//! A client may hold `TransportLimits::max_event_streams_per_ip` streams and all clients
+//! together `max_event_streams` (docs/OVERLOAD.md); one more is refused (429 and 503) and
+//! counted in `agdrp_http_shed_total{reason="events_per_ip"|"events_total"}`.
+//!
 //! The producer holds the cell weakly and ends when the cell closes (shutdown ends its event
 //! stream) or is dropped; its sender goes with it, so every event stream ends and the HTTP
 //! server can drain.
@@ -20,8 +24,11 @@ use crate::model::snap::xy;
 use crate::server::cell::events::SlotEnded;
 use crate::server::cell::{CellHandle, WeakCell};
 use axum::response::sse::{Event, KeepAlive, Sse};
+use dashmap::DashMap;
+use prometheus::IntCounter;
 use serde::Serialize;
 use std::convert::Infallible;
+use std::net::IpAddr;
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
@@ -35,8 +42,6 @@ pub const FRAME_PERIOD: Duration = Duration::from_millis(250);
 pub const MAX_DOTS: usize = 2000;
 /// Frames the broadcast holds for slow clients before they skip ahead.
 pub const CHANNEL_FRAMES: usize = 8;
-/// Most event streams open at once (more are refused with 503).
-pub const MAX_CLIENTS: usize = 256;
 
 /// One frame of `GET /api/v1/events` (`event: frame`, the JSON in `data:`).
 #[derive(Clone, Debug, Serialize, ToSchema)]
@@ -84,18 +89,42 @@ type Stamped = (Instant, Arc<str>);
 pub struct Hub {
     sender: Arc<RwLock<Option<broadcast::WeakSender<Arc<str>>>>>,
     latest: Arc<RwLock<Option<Stamped>>>,
-    clients: Arc<AtomicUsize>,
+    clients: Arc<Clients>,
     skipped: Arc<AtomicU64>,
 }
 
+/// The open streams, in all and by client address, and their caps.
+struct Clients {
+    total: AtomicUsize,
+    by_ip: DashMap<IpAddr, usize>,
+    max_total: usize,
+    max_per_ip: usize,
+    shed_total: IntCounter,
+    shed_per_ip: IntCounter,
+}
+
 impl Hub {
-    fn new() -> Self {
+    fn new(cell: &CellHandle) -> Self {
+        let t = &cell.config().transport;
+        let shed = &cell.metrics().http_shed;
         Hub {
             sender: Arc::new(RwLock::new(None)),
             latest: Arc::new(RwLock::new(None)),
-            clients: Arc::new(AtomicUsize::new(0)),
+            clients: Arc::new(Clients {
+                total: AtomicUsize::new(0),
+                by_ip: DashMap::new(),
+                max_total: t.max_event_streams,
+                max_per_ip: t.max_event_streams_per_ip,
+                shed_total: shed.with_label_values(&["events_total"]),
+                shed_per_ip: shed.with_label_values(&["events_per_ip"]),
+            }),
             skipped: Arc::new(AtomicU64::new(0)),
         }
+    }
+
+    /// The caps: streams in all, streams from one address.
+    pub fn caps(&self) -> (usize, usize) {
+        (self.clients.max_total, self.clients.max_per_ip)
     }
 
     /// Frames event streams have skipped because their client was slow.
@@ -119,7 +148,7 @@ impl Hub {
 /// Starts the producer for `cell` (on the current tokio runtime; without one, or once the
 /// cell has closed, frames are unavailable) and returns its hub.
 pub fn spawn(cell: &CellHandle) -> Hub {
-    let hub = Hub::new();
+    let hub = Hub::new(cell);
     let Ok(rt) = tokio::runtime::Handle::try_current() else {
         tracing::warn!("no tokio runtime: the dashboard's live events are off");
         return hub;
@@ -234,28 +263,69 @@ fn frame(cell: &CellHandle, seq: u64) -> Result<Frame, crate::server::CellError>
 pub enum Refused {
     /// The producer is not running (no runtime, or the server is shutting down).
     Unavailable,
-    /// [`MAX_CLIENTS`] streams are open.
-    TooMany,
+    /// `max_event_streams` streams are open (503).
+    TooMany(usize),
+    /// `max_event_streams_per_ip` streams are open from this address (429).
+    TooManyFromIp(usize),
 }
 
-/// Releases a client slot when its stream ends.
-struct Slot(Arc<AtomicUsize>);
+/// A client's place among the open streams, given back when its stream ends.
+struct Slot {
+    clients: Arc<Clients>,
+    ip: Option<IpAddr>,
+}
+
+impl Slot {
+    /// A place for a client at `ip` (None: unknown, only the total cap applies).
+    fn take(clients: &Arc<Clients>, ip: Option<IpAddr>) -> Result<Slot, Refused> {
+        let c = clients;
+        let taken = c.total.fetch_add(1, Ordering::AcqRel);
+        let mut slot = Slot {
+            clients: c.clone(),
+            ip: None,
+        };
+        if taken >= c.max_total {
+            c.shed_total.inc();
+            return Err(Refused::TooMany(c.max_total));
+        }
+        if let Some(ip) = ip {
+            let mut n = c.by_ip.entry(ip).or_insert(0);
+            if *n >= c.max_per_ip {
+                drop(n);
+                c.shed_per_ip.inc();
+                c.by_ip.remove_if(&ip, |_, n| *n == 0);
+                return Err(Refused::TooManyFromIp(c.max_per_ip));
+            }
+            *n += 1;
+            slot.ip = Some(ip);
+        }
+        Ok(slot)
+    }
+}
+
 impl Drop for Slot {
     fn drop(&mut self) {
-        self.0.fetch_sub(1, Ordering::AcqRel);
+        let c = &self.clients;
+        c.total.fetch_sub(1, Ordering::AcqRel);
+        if let Some(ip) = self.ip {
+            if let dashmap::Entry::Occupied(mut e) = c.by_ip.entry(ip) {
+                *e.get_mut() -= 1;
+                if *e.get() == 0 {
+                    e.remove();
+                }
+            }
+        }
     }
 }
 
-/// A new event stream: the latest frame at once, then every frame as published.
+/// A new event stream for a client at `peer`: the latest frame at once, then every frame as
+/// published.
 pub fn stream(
     hub: &Hub,
+    peer: Option<IpAddr>,
 ) -> Result<Sse<impl tokio_stream::Stream<Item = Result<Event, Infallible>>>, Refused> {
     let mut rx = hub.subscribe().ok_or(Refused::Unavailable)?;
-    let taken = hub.clients.fetch_add(1, Ordering::AcqRel);
-    let slot = Slot(hub.clients.clone());
-    if taken >= MAX_CLIENTS {
-        return Err(Refused::TooMany);
-    }
+    let slot = Slot::take(&hub.clients, peer)?;
     let (out, out_rx) = mpsc::channel::<Result<Event, Infallible>>(2);
     let first = hub.latest();
     let skipped = hub.skipped.clone();

@@ -8,16 +8,22 @@
 //! not begun), else 503. It serves on a listener the caller bound and stops with the gRPC
 //! server ([`crate::server::run_cell`]).
 //!
+//! Every request passes the limits of [`guard`] (running requests, a request timeout), and
+//! [`serve`] serves the router connection by connection (a header-read timeout, a connection
+//! cap); see docs/OVERLOAD.md.
+//!
 //! Every route is in one table ([`ROUTES`]); the router is built from it, and the OpenAPI
 //! document lists exactly the same (method, path) pairs (a test checks both ways). Unknown
 //! paths and methods are RFC 9457 problems.
 
 pub mod frames;
+pub mod guard;
 pub mod history;
 pub mod openapi;
 pub mod problem;
 pub mod query;
 pub mod rest;
+pub mod serve;
 pub mod state;
 pub mod views;
 
@@ -93,9 +99,10 @@ pub fn router_with_store(
 }
 
 /// [`router_with_store`] whose admin route goes through `gate` (the server shares it with the
-/// gRPC admin service). Serve it with `into_make_service_with_connect_info::<SocketAddr>()`
-/// so that refusals name the peer and the backoff tells peers apart; without it every peer is
-/// `unknown`.
+/// gRPC admin service). Serve it with [`serve::Serve`] (or
+/// `into_make_service_with_connect_info::<SocketAddr>()`) so that refusals name the peer, the
+/// backoff tells peers apart and event streams are capped per address; without it every peer
+/// is `unknown`.
 pub fn router_with_gate(
     cell: CellHandle,
     serving: Arc<AtomicBool>,
@@ -103,6 +110,7 @@ pub fn router_with_gate(
     gate: Arc<AdminGate>,
 ) -> Router {
     let hub = frames::spawn(&cell);
+    let guard = guard::Guard::new(&cell.config().transport, cell.metrics());
     let mut r: Router<AppState> = Router::new();
     for route in ROUTES {
         r = r.route(route.path, (route.handler)());
@@ -110,6 +118,7 @@ pub fn router_with_gate(
     r.method_not_allowed_fallback(method_not_allowed)
         .fallback(no_such_route)
         .layer(DefaultBodyLimit::max(rest::MAX_POLICY_BODY))
+        .layer(axum::middleware::from_fn_with_state(guard, guard::limit))
         .with_state(AppState {
             cell,
             serving,

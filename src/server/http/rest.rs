@@ -370,23 +370,36 @@ impl<S: Send + Sync> FromRequestParts<S> for Peer {
         `seq`) rather than slowing the server. The stream ends when the server shuts down.",
     responses(
         (status = 200, description = "The event stream; each `data:` is a Frame", body = super::frames::Frame, content_type = "text/event-stream"),
+        (status = 429, description = "Too many streams open from this address", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "Too many streams open, or shutting down", body = Problem, content_type = "application/problem+json"),
     )
 )]
-pub(crate) async fn events(State(app): State<AppState>, RawQuery(q): RawQuery) -> ApiResult {
+pub(crate) async fn events(
+    State(app): State<AppState>,
+    Peer(peer): Peer,
+    RawQuery(q): RawQuery,
+) -> ApiResult {
+    use super::frames::Refused;
     Query::parse(q.as_deref(), &[])?;
-    match super::frames::stream(&app.hub) {
+    match super::frames::stream(&app.hub, peer.map(|p| p.ip())) {
         Ok(sse) => Ok(sse.into_response()),
-        Err(super::frames::Refused::Unavailable) => Err(Problem::new(
+        Err(Refused::Unavailable) => Err(Problem::new(
             Kind::Unavailable,
             "live events are not available (the server is shutting down)",
         )),
-        Err(super::frames::Refused::TooMany) => Err(Problem::new(
+        Err(Refused::TooMany(n)) => Err(Problem::new(
             Kind::Unavailable,
-            format!(
-                "{} event streams are open; try again later",
-                super::frames::MAX_CLIENTS
-            ),
+            format!("{n} event streams are open; try again later"),
         )),
+        Err(Refused::TooManyFromIp(n)) => {
+            let mut r = Problem::new(
+                Kind::TooManyRequests,
+                format!("{n} event streams are open from your address; close one first"),
+            )
+            .into_response();
+            r.headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("5"));
+            Ok(r)
+        }
     }
 }
