@@ -305,11 +305,22 @@ async fn a_connection_past_the_http_connection_cap_is_closed_at_once_and_counted
     drop(held);
     // With the two gone (their tasks end at the EOF) the listener answers again, and the
     // refusal was counted.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    within(async {
+        loop {
+            let mut s = TcpStream::connect(server.http).await.unwrap();
+            let _ = s
+                .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n")
+                .await;
+            let mut buf = Vec::new();
+            let _ = s.read_to_end(&mut buf).await;
+            if buf.starts_with(b"HTTP/1.1 200") {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
     let m = scrape(&server).await;
-    assert_eq!(
-        sample(&m, r#"agdrp_http_shed_total{reason="connections"}"#),
-        1.0
-    );
+    assert!(sample(&m, r#"agdrp_http_shed_total{reason="connections"}"#) >= 1.0);
     server.shutdown().await;
 }
