@@ -343,8 +343,8 @@ async fn swap(
     }
 }
 
-/// The peer's address: there when the server is served with
-/// `into_make_service_with_connect_info::<SocketAddr>()`, as `crate::server::run_cell` does.
+/// The peer's address: there when the server is served with `super::serve::Serve` (as
+/// `crate::server::run_cell` does) or `into_make_service_with_connect_info::<SocketAddr>()`.
 pub(crate) struct Peer(Option<SocketAddr>);
 
 impl<S: Send + Sync> FromRequestParts<S> for Peer {
