@@ -4,8 +4,9 @@
 //!
 //! Each kill alternates the mode: `--durability queued` (every acknowledgement older than the
 //! bound, [`QUEUED_BOUND_MS`], must be in the database) and `--durability commit` (every
-//! acknowledgement must be). After each restart nothing may be left open (the reconciliation
-//! closes a crash's trips as `interrupted`; the graceful stop its own). `AGDRP_CRASH_KILLS`
+//! acknowledgement must be). After each restart nothing may stay open past the resume window
+//! (the restart suspends a crash's trips for their vehicles to resume; unresumed, they end as
+//! `interrupted`). `AGDRP_CRASH_KILLS`
 //! (default 10) kills per database; `scripts/crash-campaign` runs the long form (200 each).
 //! `AGDRP_CRASH_SEED` repeats a campaign's kill moments.
 
@@ -68,13 +69,10 @@ fn serve_args<'a>(url: &'a str, mode: &'a str) -> Vec<&'a str> {
         mode,
         "--time-scale",
         "25",
-        "--max-vehicles",
-        "1000",
-        "--max-vehicles-per-peer",
-        "1000",
-        "--attach-rate-per-peer",
-        "1000",
     ]
+    .into_iter()
+    .chain(common::serve::OPEN_LIMITS)
+    .collect()
 }
 
 async fn campaign(url: String) {
@@ -113,8 +111,14 @@ async fn campaign(url: String) {
             std::thread::sleep(Duration::from_millis(20));
         }
         let _ = load.wait();
-        // The restart reconciles before it serves; stopping it closes whatever it opened.
-        let log = Serve::start(None, &serve_args(&url, mode)).stop();
+        // The restart reconciles before it serves and suspends the trips left open for their
+        // vehicles to resume; nobody resumes them here, and past the window (1 s) they end as
+        // `interrupted`. Stopping it then leaves nothing open.
+        let mut again = serve_args(&url, mode);
+        again.extend(["--resume-window-s", "1"]);
+        let restarted = Serve::start(None, &again);
+        std::thread::sleep(Duration::from_millis(2_300));
+        let log = restarted.stop();
         assert!(
             log.iter().any(|l| l.contains("database reconciled")),
             "the restart reconciles: {log:?}"

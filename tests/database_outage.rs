@@ -22,14 +22,6 @@ const BEFORE: Duration = Duration::from_secs(8);
 const AFTER: Duration = Duration::from_secs(8);
 const DEADLINE: Duration = Duration::from_secs(1);
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 fn script(name: &str, port: u16, dir: &Path) -> String {
     let out = Command::new(format!("{}/scripts/{name}", env!("CARGO_MANIFEST_DIR")))
         .env("AGDRP_PG_PORT", port.to_string())
@@ -57,28 +49,21 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
     if common::db::postgres_admin_url().is_none() {
         return; // skipped with a warning (fails under CI=true)
     }
-    let port = free_port();
+    let port = common::serve::free_port();
     let dir = std::path::PathBuf::from(format!("/tmp/agdrp-pg-outage-{port}"));
     let url = script("start-postgres", port, &dir);
-    let serve = Serve::start(
-        None,
-        &[
-            "--database",
-            &url,
-            "--store-queue",
-            "64",
-            "--time-scale",
-            "10",
-            "--max-vehicles",
-            "1000",
-            "--max-vehicles-per-peer",
-            "1000",
-            "--attach-rate-per-peer",
-            "1000",
-            "--snapshot-interval-s",
-            "1",
-        ],
-    );
+    let mut flags = vec![
+        "--database",
+        &url,
+        "--store-queue",
+        "64",
+        "--time-scale",
+        "10",
+        "--snapshot-interval-s",
+        "1",
+    ];
+    flags.extend(common::serve::OPEN_LIMITS);
+    let serve = Serve::start(None, &flags);
     let mut load = Command::new(env!("CARGO_BIN_EXE_agdrp"))
         .args(["loadgen", "--target", &format!("http://{}", serve.grpc)])
         .args([

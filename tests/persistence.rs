@@ -125,7 +125,21 @@ async fn on_postgres_a_loadgen_run_writes_its_trips_and_decisions_and_a_restart_
 }
 
 async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
-    let server = start(config(&url, "paper")).await;
+    shutdown_under_load(url, true).await;
+}
+
+async fn a_shutdown_under_load_without_resume_ends_every_trip(url: String) {
+    shutdown_under_load(url, false).await;
+}
+
+/// With resume (the default) the live trips stay open, resumable, for the next run; without,
+/// the shutdown ends them.
+async fn shutdown_under_load(url: String, resume: bool) {
+    let mut cfg = config(&url, "paper");
+    if !resume {
+        cfg.durability.resume_window = Duration::ZERO;
+    }
+    let server = start(cfg).await;
     let target = server.url();
     let fleet = tokio::spawn(async move {
         let mut lg = LoadgenConfig::new(target, load_scenario("paper").unwrap());
@@ -153,11 +167,28 @@ async fn a_shutdown_under_load_loses_nothing_accepted(url: String) {
         "every decision made is stored: {counts:?}"
     );
     assert_eq!(counts.trips, 200, "{counts:?}");
-    assert_eq!(
-        counts.open_trips, 0,
-        "every open trip was ended at shutdown"
-    );
+    if resume {
+        let live = cell.attached() as u64;
+        assert!(live > 0, "vehicles were driving at the shutdown");
+        assert_eq!(
+            counts.open_trips, live,
+            "the live trips stay open: {counts:?}"
+        );
+        let resumable = store.open_trips().await.unwrap();
+        assert_eq!(resumable.len() as u64, live, "each kept its token's digest");
+        assert!(resumable.iter().all(|t| t.token_sha256.len() == 64));
+    } else {
+        assert_eq!(
+            counts.open_trips, 0,
+            "every open trip was ended at shutdown"
+        );
+    }
     store.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_sqlite_a_shutdown_under_load_without_resume_ends_every_trip() {
+    on_sqlite(a_shutdown_under_load_without_resume_ends_every_trip).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -55,6 +55,7 @@ async fn trips_and_decisions_page_and_filter_from_the_database() {
             origin: "r0c0".into(),
             destination: "r1c2".into(),
             attached_at_ms: 1000 * (i + 1),
+            token_sha256: None,
         }));
         if i % 2 == 0 {
             writes.push(Write::TripEnded(TripEnd {

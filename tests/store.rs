@@ -83,6 +83,7 @@ fn trip_start(i: usize, vehicle: &str) -> TripStart {
         origin: "I0".into(),
         destination: "I8".into(),
         attached_at_ms: T0 + i as i64 * 1000,
+        token_sha256: None,
     }
 }
 

@@ -57,6 +57,10 @@ pub struct LoadgenArgs {
     /// the database against.
     #[arg(long)]
     pub journal: Option<std::path::PathBuf>,
+    /// Ride out a server restart as vehicles would: wait for it (up to 60 s) and `Resume`
+    /// every vehicle's trip from where it stands.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 /// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
@@ -92,6 +96,7 @@ pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
     cfg.open_loop = args.open_loop;
     cfg.warmup_slots = args.warmup_slots;
     cfg.journal = args.journal;
+    cfg.resume = args.resume;
     cfg.tls = args.tls_ca.map(|ca| crate::loadgen::ClientTls {
         ca,
         identity: args.tls_cert.zip(args.tls_key),

@@ -100,6 +100,11 @@ pub struct ServeArgs {
     /// counts what it holds as lost (agdrp_store_lost_total).
     #[arg(long, env = "AGDRP_STORE_DRAIN_TIMEOUT_S", default_value_t = 10.0)]
     pub store_drain_timeout_s: f64,
+    /// After a restart, seconds a vehicle may `Resume` the trip the last run left open, from
+    /// where it stands (0: no resume: open trips are closed as interrupted at the start and a
+    /// shutdown ends the live ones). Needs a database.
+    #[arg(long, env = "AGDRP_RESUME_WINDOW_S", default_value_t = 60.0)]
+    pub resume_window_s: f64,
     /// Route decisions older than this many days are deleted (0: kept for ever).
     #[arg(long, env = "AGDRP_RETAIN_DECISIONS_DAYS", default_value_t = 30.0)]
     pub retain_decisions_days: f64,
@@ -254,6 +259,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         queue: args.store_queue,
         commit_timeout: Duration::from_millis(args.commit_timeout_ms),
         drain_timeout: seconds("store-drain-timeout-s", args.store_drain_timeout_s)?,
+        resume_window: seconds("resume-window-s", args.resume_window_s)?,
     };
     let days = |flag: &str, d: f64| -> anyhow::Result<Option<Duration>> {
         if !(d.is_finite() && d >= 0.0) {

@@ -8,13 +8,15 @@ use crate::api::pb::report_request::Position as PbPosition;
 use crate::model::{IntersectionId, Network, Position, VehicleId};
 use crate::policy::{Action, NextHop};
 use crate::sim::Environment;
-use futures_util::StreamExt as _;
 use std::collections::{BTreeMap, HashMap};
 use std::time::{Duration, Instant};
 use tokio::sync::mpsc;
 use tokio::task::JoinSet;
 use tonic::transport::Channel;
 use tonic::{Code, Status, Streaming};
+
+#[path = "reconnect.rs"]
+mod reconnect;
 
 type Client = BaseStationClient<Channel>;
 /// An attach task's end: the vehicle, the answer, how long it took.
@@ -34,7 +36,7 @@ fn authed<T>(msg: T, bearer: &Bearer) -> tonic::Request<T> {
     req
 }
 /// (vehicle index, slot, RB) from a vehicle's grant stream.
-type GrantMsg = (u32, u64, u32);
+pub(super) type GrantMsg = (u32, u64, u32);
 
 pub(super) struct Driver {
     cfg: LoadgenConfig,
@@ -49,7 +51,12 @@ pub(super) struct Driver {
     bearers: Vec<Bearer>,
     names: HashMap<String, IntersectionId>,
     grants: mpsc::Receiver<GrantMsg>,
+    grants_tx: mpsc::Sender<GrantMsg>,
     grant_tasks: JoinSet<()>,
+    /// Arrivals whose last NextHop the server's restart cut off (`--resume`).
+    arrivals_cut: Vec<usize>,
+    /// The server's travel times of the arrivals so far (s).
+    server_trips_s: f64,
     clock: Streaming<pb::SlotTick>,
     reports: Vec<mpsc::Sender<pb::ReportRequest>>,
     report_streams: JoinSet<Result<pb::ReportStreamResponse, Status>>,
@@ -85,6 +92,11 @@ async fn attach_with_backoff(
             r => return r,
         }
     }
+}
+
+/// Whether a call failed because the server was not there (restarting), not on its merits.
+fn lost_server(code: Code) -> bool {
+    matches!(code, Code::Unavailable | Code::Unknown | Code::Cancelled)
 }
 
 fn to_pb(net: &Network, p: Position) -> PbPosition {
@@ -221,37 +233,6 @@ impl Driver {
             .map_err(|s| call_err("Clock", &s))?
             .into_inner();
         let (gtx, grants) = mpsc::channel(65_536);
-        // One task per connection reads all of its vehicles' grant streams, merged (a task per
-        // vehicle costs a wake-up per grant: at 10,000 vehicles that was loadgen's main cost).
-        let mut per_conn: Vec<Vec<_>> = (0..conns).map(|_| Vec::new()).collect();
-        for (i, id) in ids.iter().enumerate() {
-            let mut c = clients[i % conns].clone();
-            let req = pb::GrantsRequest {
-                vehicle_id: id.clone(),
-            };
-            let stream = c
-                .grants(authed(req, &bearers[i]))
-                .await
-                .map_err(|s| call_err("Grants", &s))?
-                .into_inner();
-            let v = i as u32;
-            per_conn[i % conns].push(stream.map(move |g| g.map(|g| (v, g.slot, g.rb))).boxed());
-        }
-        let mut grant_tasks = JoinSet::new();
-        for streams in per_conn {
-            let tx = gtx.clone();
-            grant_tasks.spawn(async move {
-                let mut merged = futures_util::stream::select_all(streams);
-                // A stream that ends or fails (its vehicle detached) just leaves the merge.
-                while let Some(item) = merged.next().await {
-                    if let Ok(g) = item {
-                        if tx.send(g).await.is_err() {
-                            break;
-                        }
-                    }
-                }
-            });
-        }
         let mut reports = Vec::new();
         let mut report_streams = JoinSet::new();
         if !cfg.open_loop {
@@ -274,7 +255,7 @@ impl Driver {
             open_loop: cfg.open_loop,
             ..LoadgenReport::default()
         };
-        Ok(Driver {
+        let mut d = Driver {
             seq: vec![0; vehicles],
             cfg,
             env,
@@ -286,7 +267,10 @@ impl Driver {
             bearers,
             names,
             grants,
-            grant_tasks,
+            grants_tx: gtx,
+            grant_tasks: JoinSet::new(),
+            arrivals_cut: Vec::new(),
+            server_trips_s: 0.0,
             clock,
             reports,
             report_streams,
@@ -294,7 +278,23 @@ impl Driver {
             lat,
             errors: Errors::default(),
             out,
-        })
+        };
+        let all: Vec<usize> = (0..vehicles).collect();
+        d.grant_tasks = reconnect::open_grants(&d, &all, &d.grants_tx.clone()).await?;
+        Ok(d)
+    }
+
+    /// Counts an arrival the server confirmed, with its travel time.
+    fn arrived(&mut self, i: usize, trip_travel_time_s: f64) {
+        self.out.server_arrived += 1;
+        self.server_trips_s += trip_travel_time_s;
+        if let Some(j) = &mut self.journal {
+            j.log(
+                super::journal::Acked::Arrived,
+                &self.ids[i],
+                &self.sessions[i],
+            );
+        }
     }
 
     async fn attached(
@@ -347,13 +347,23 @@ impl Driver {
         let mut hops = Latency::default();
         let mut decided: BTreeMap<String, u64> = BTreeMap::new();
         let mut action = Action::default();
-        let mut server_trips_s = 0.0;
         while !self.env.is_done() {
             if self.cfg.duration.is_some_and(|d| begun.elapsed() >= d) {
                 break;
             }
             let tick = match self.clock.message().await {
                 Ok(Some(t)) => t,
+                Ok(None) if self.cfg.resume => {
+                    self.reconnect("the clock stream ended".into()).await?;
+                    (last, stash) = (None, HashMap::new());
+                    continue;
+                }
+                Err(s) if self.cfg.resume => {
+                    self.reconnect(format!("{:?}: {}", s.code(), s.message()))
+                        .await?;
+                    (last, stash) = (None, HashMap::new());
+                    continue;
+                }
                 Ok(None) => return Err(LoadgenError::ClockEnded),
                 Err(s) => return Err(call_err("Clock", &s)),
             };
@@ -493,18 +503,13 @@ impl Driver {
             }
             while let Some(r) = arrivals.join_next().await {
                 match r {
-                    Ok((i, Ok(h))) if h.arrived => {
-                        self.out.server_arrived += 1;
-                        server_trips_s += h.trip_travel_time_s;
-                        if let Some(j) = &mut self.journal {
-                            j.log(
-                                super::journal::Acked::Arrived,
-                                &self.ids[i],
-                                &self.sessions[i],
-                            );
-                        }
-                    }
+                    Ok((i, Ok(h))) if h.arrived => self.arrived(i, h.trip_travel_time_s),
                     Ok((_, Ok(_))) | Err(_) => {}
+                    // The server went away before the arrival was told: ask again on resume.
+                    Ok((i, Err(s))) if self.cfg.resume && lost_server(s.code()) => {
+                        self.arrivals_cut.push(i);
+                        self.errors.add("NextHop", s.code());
+                    }
                     Ok((_, Err(s))) => self.errors.add("NextHop", s.code()),
                 }
             }
@@ -514,7 +519,7 @@ impl Driver {
         }
         if self.out.server_arrived > 0 {
             self.out.server_mean_travel_time_s =
-                Some(server_trips_s / self.out.server_arrived as f64);
+                Some(self.server_trips_s / self.out.server_arrived as f64);
         }
         self.finish(begun, hops, decided).await
     }

@@ -51,6 +51,8 @@ pub struct LoadgenConfig {
     pub tls: Option<ClientTls>,
     /// Append a line per acknowledged trip start and end here ([`journal`]).
     pub journal: Option<std::path::PathBuf>,
+    /// Ride out a server restart: wait for it and `Resume` the fleet (`driver::reconnect`).
+    pub resume: bool,
 }
 
 /// How the load generator speaks TLS (and mutual TLS) to the server.
@@ -103,6 +105,7 @@ impl LoadgenConfig {
             warmup_slots: 0,
             tls: None,
             journal: None,
+            resume: false,
         }
     }
 }
@@ -161,6 +164,11 @@ pub struct LoadgenReport {
     /// `/api/v1/summary` and database). It counts from the attach, which comes before the
     /// fleet's first step, so it is the larger of the two.
     pub server_arrived: usize,
+    /// Times the server was lost and came back (`--resume`).
+    pub reconnects: u64,
+    /// Vehicles resumed after a restart, and those the server refused to resume.
+    pub resumed: u64,
+    pub resume_refused: u64,
     pub server_mean_travel_time_s: Option<f64>,
     /// Policies that answered the next hops, by name.
     pub decided_by: std::collections::BTreeMap<String, u64>,

@@ -39,6 +39,7 @@ pub async fn run(cell: CellHandle, mut stop: Listener) -> Result<(), CellError> 
         cell.sweep_unresponsive().await;
         if n % sweep_every == 0 {
             cell.sweep_silent(Instant::now()).await;
+            cell.sweep_suspended(Instant::now());
         }
     }
 }

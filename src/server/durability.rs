@@ -67,6 +67,10 @@ pub struct DurabilityConfig {
     /// After shutdown begins, how long the writer goes on trying an unavailable database
     /// before it counts what it holds as lost.
     pub drain_timeout: Duration,
+    /// After a restart, how long a vehicle may `Resume` the trip the last run left open
+    /// (zero: no resume; open trips are closed at the start and a shutdown ends the live ones
+    /// as `shutdown`). Needs a database.
+    pub resume_window: Duration,
 }
 
 impl Default for DurabilityConfig {
@@ -76,6 +80,7 @@ impl Default for DurabilityConfig {
             queue: 65_536,
             commit_timeout: Duration::from_secs(2),
             drain_timeout: Duration::from_secs(10),
+            resume_window: Duration::from_secs(60),
         }
     }
 }

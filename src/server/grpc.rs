@@ -139,6 +139,34 @@ impl Service {
         }))
     }
 
+    async fn resume_call(
+        &self,
+        req: Request<pb::ResumeRequest>,
+    ) -> Result<Response<pb::ResumeResponse>, Status> {
+        use pb::report_request::Position as P;
+        use pb::resume_request::Position as R;
+        let who = caller(&self.cell, &req);
+        let r = req.into_inner();
+        convert::vehicle_id("vehicle_id", &r.vehicle_id).map_err(|e| status(e.into()))?;
+        let p = r.position.map(|p| match p {
+            R::OnLink(o) => P::OnLink(o),
+            R::AtIntersection(a) => P::AtIntersection(a),
+        });
+        let at =
+            convert::position(self.cell.network(), p.as_ref()).map_err(|e| status(e.into()))?;
+        let a = self
+            .cell
+            .resume(&r.vehicle_id, &r.session_id, at, &who)
+            .map_err(status)?;
+        Ok(Response::new(pb::ResumeResponse {
+            session_id: a.session_id,
+            vehicle_index: a.vehicle_index,
+            slot_ms: self.cell.config().slot_ms,
+            current_slot: a.current_slot,
+            hops: a.hops,
+        }))
+    }
+
     async fn grants_call(
         &self,
         req: Request<pb::GrantsRequest>,
@@ -274,6 +302,14 @@ impl BaseStation for Service {
     ) -> Result<Response<pb::AttachResponse>, Status> {
         let r = self.attach_call(req).await;
         self.counted("Attach", r)
+    }
+
+    async fn resume(
+        &self,
+        req: Request<pb::ResumeRequest>,
+    ) -> Result<Response<pb::ResumeResponse>, Status> {
+        let r = self.resume_call(req).await;
+        self.counted("Resume", r)
     }
 
     type GrantsStream = GrantStream;

@@ -62,6 +62,23 @@ impl TokenDigest {
         TokenDigest(Sha256::digest(token.as_bytes()).into())
     }
 
+    /// Lower-case hex, as the database keeps it (for a restarted server to check a `Resume`).
+    pub fn to_hex(&self) -> String {
+        self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The digest kept as hex by [`TokenDigest::to_hex`] (None if it is not 64 hex digits).
+    pub fn from_hex(hex: &str) -> Option<Self> {
+        if hex.len() != 64 || !hex.is_ascii() {
+            return None;
+        }
+        let mut d = [0u8; 32];
+        for (i, b) in d.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).ok()?;
+        }
+        Some(TokenDigest(d))
+    }
+
     /// Equality that takes the same time wherever the digests differ.
     pub fn matches(&self, other: &TokenDigest) -> bool {
         self.0

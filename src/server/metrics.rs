@@ -70,8 +70,9 @@ impl RefusalReason {
 }
 
 /// The gRPC methods of `agdrp.v1.BaseStation` and `agdrp.v1.Admin` (the `method` label).
-pub const GRPC_METHODS: [&str; 9] = [
+pub const GRPC_METHODS: [&str; 10] = [
     "Attach",
+    "Resume",
     "Grants",
     "Report",
     "ReportStream",
@@ -168,6 +169,8 @@ pub struct Metrics {
     pub grants_dropped: IntCounter,
     pub grant_errors: IntCounter,
     pub trips_started: IntCounter,
+    /// Trips resumed after a restart (`Resume`).
+    pub trips_resumed: IntCounter,
     pub trips_ended: IntCounterVec,
     pub mean_aoi: Gauge,
     pub aoi_bound: Gauge,
@@ -297,6 +300,10 @@ impl Metrics {
             trips_started: counter(
                 "agdrp_trips_started_total",
                 "Trips begun (attaches).",
+            ),
+            trips_resumed: counter(
+                "agdrp_trips_resumed_total",
+                "Trips the last run left open that their vehicles resumed after a restart (Resume).",
             ),
             trips_ended: counter_vec(
                 "agdrp_trips_ended_total",

@@ -322,9 +322,21 @@ pub async fn run_cell(
         tracing::error!(error = %e, "slot clock panicked");
     }
     // Everything accepted reaches the database before we return.
-    let open = cell
-        .end_open_trips(tokio::time::Instant::now() + grace)
-        .await;
+    // With resume, the live trips stay open for the next run to suspend (a rolling restart
+    // strands nobody); without, they end as `shutdown`.
+    let open = if cell.resumes() {
+        let n = cell.attached();
+        if n > 0 {
+            tracing::info!(
+                trips = n,
+                "trips left open for their vehicles to resume after the restart"
+            );
+        }
+        0
+    } else {
+        cell.end_open_trips(tokio::time::Instant::now() + grace)
+            .await
+    };
     cell.close_durable();
     let written = match persist {
         Some(p) => p.task.await.ok().flatten(),

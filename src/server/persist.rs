@@ -50,7 +50,13 @@ pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, S
     let db_err = |e| ServerError::Config(format!("database: {e}"));
     let store = Store::open_with(url, commit).await.map_err(db_err)?;
     let applied = store.migrate().await.map_err(db_err)?;
-    reconcile(&store, cell).await?;
+    let resumable = !durability.resume_window.is_zero();
+    reconcile(&store, cell, resumable).await?;
+    let open = if resumable {
+        store.open_trips().await.map_err(db_err)?
+    } else {
+        Vec::new()
+    };
     tracing::info!(database = %shown, migrations_applied = applied.len(), %durability.mode, "database ready");
     let mut cfg = cell.config().writer.clone();
     // The cell's durable queue is where records wait (and where calls are admitted or shed);
@@ -76,6 +82,14 @@ pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, S
     let events = cell
         .subscribe_durable(durability.queue, lost)
         .ok_or_else(|| ServerError::Config("the cell already has a database".into()))?;
+    if !open.is_empty() {
+        let n = cell.suspend(open);
+        tracing::info!(
+            suspended = n,
+            window = ?durability.resume_window,
+            "trips the last run left open may be resumed by their vehicles"
+        );
+    }
     let task = tokio::spawn(keep(
         cell.clone(),
         events,
@@ -90,10 +104,11 @@ pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, S
     })
 }
 
-/// Closes what a crash left open, before anything is written; counted and logged.
-async fn reconcile(store: &Store, cell: &CellHandle) -> Result<(), ServerError> {
+/// Closes what a crash left open, before anything is written (sparing the trips their
+/// vehicles may resume); counted and logged.
+async fn reconcile(store: &Store, cell: &CellHandle, resumable: bool) -> Result<(), ServerError> {
     let r = store
-        .reconcile()
+        .reconcile_sparing(resumable)
         .await
         .map_err(|e| ServerError::Config(format!("database: reconciliation: {e}")))?;
     let m = &cell.metrics().reconciled;
@@ -137,6 +152,7 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
             origin: name(t.origin),
             destination: name(t.destination),
             attached_at_ms: t.at_ms,
+            token_sha256: Some(t.token.to_hex()),
         }),
         CellEvent::TripEnded(t) => Write::TripEnded(TripEnd {
             session_id: t.session.to_string(),
@@ -162,6 +178,7 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
         CellEvent::PolicyLoaded(v) => Write::PolicyLoaded(v),
         // A swap is two rows (`keep` writes them); reports and slots are not kept.
         CellEvent::PolicySwapped { .. }
+        | CellEvent::TripResumed { .. }
         | CellEvent::ReportAccepted { .. }
         | CellEvent::ReportRefused { .. }
         | CellEvent::CallRefused { .. }

@@ -11,9 +11,11 @@
 //! - an open policy version is unloaded at the newest time anything was recorded.
 //!
 //! It runs in one transaction, so a crash during it leaves nothing half done, and a second run
-//! finds nothing (it is idempotent).
+//! finds nothing (it is idempotent). A server that lets vehicles resume their sessions after a
+//! restart spares the open trips that kept their token's digest ([`Store::open_trips`] lists
+//! them); the cell closes those it is not asked to resume in time.
 
-use super::{Store, StoreError};
+use super::{OpenTrip, Store, StoreError};
 use serde::Serialize;
 
 /// What a reconciliation closed.
@@ -36,6 +38,19 @@ const CLOSE_TRIPS: &str = "UPDATE trips SET outcome = 'interrupted', \
                              WHERE d.session_id = trips.session_id), attached_at_ms) \
      WHERE ended_at_ms IS NULL";
 
+/// [`CLOSE_TRIPS`] for the trips that cannot be resumed (no token digest kept).
+const CLOSE_UNRESUMABLE: &str = "UPDATE trips SET outcome = 'interrupted', \
+     ended_at_ms = COALESCE((SELECT MAX(d.decided_at_ms) FROM route_decisions d \
+                             WHERE d.session_id = trips.session_id), attached_at_ms) \
+     WHERE ended_at_ms IS NULL AND token_sha256 IS NULL";
+
+/// An open trip's hops so far are its recorded decisions (the row's `hops` is written at the
+/// trip's end).
+const OPEN_TRIPS: &str = "SELECT session_id, vehicle_id, origin, destination, attached_at_ms, \
+     (SELECT COUNT(*) FROM route_decisions d WHERE d.session_id = trips.session_id), \
+     token_sha256 FROM trips WHERE ended_at_ms IS NULL AND token_sha256 IS NOT NULL \
+     ORDER BY id";
+
 /// The newest time anything was recorded (NULL in an empty database).
 const LAST_SIGN_OF_LIFE: &str = "SELECT MAX(t) FROM ( \
      SELECT MAX(decided_at_ms) AS t FROM route_decisions \
@@ -52,13 +67,24 @@ impl Store {
     /// Closes the trips and policy versions a crash left open (see the module docs); call it
     /// after [`Store::migrate`] and before anything is written.
     pub async fn reconcile(&self) -> Result<Reconciled, StoreError> {
+        self.reconcile_sparing(false).await
+    }
+
+    /// [`Store::reconcile`]; with `resumable`, the open trips that kept their token's digest are
+    /// left open, for their vehicles to resume.
+    pub async fn reconcile_sparing(&self, resumable: bool) -> Result<Reconciled, StoreError> {
+        let close_trips = if resumable {
+            CLOSE_UNRESUMABLE
+        } else {
+            CLOSE_TRIPS
+        };
         with_pool!(self, pool => {
             let mut tx = pool.begin().await.map_err(|e| self.err(e))?;
             let (last,): (Option<i64>,) = sqlx::query_as(LAST_SIGN_OF_LIFE)
                 .fetch_one(&mut *tx)
                 .await
                 .map_err(|e| self.err(e))?;
-            let trips = sqlx::query(CLOSE_TRIPS)
+            let trips = sqlx::query(close_trips)
                 .execute(&mut *tx)
                 .await
                 .map_err(|e| self.err(e))?
@@ -72,5 +98,26 @@ impl Store {
             tx.commit().await.map_err(|e| self.err(e))?;
             Ok(Reconciled { trips, policy_versions })
         })
+    }
+
+    /// The open trips whose vehicles may resume them (their token's digest was kept), oldest
+    /// first.
+    pub async fn open_trips(&self) -> Result<Vec<OpenTrip>, StoreError> {
+        type Row = (String, String, String, String, i64, i64, String);
+        let rows: Vec<Row> =
+            with_pool!(self, pool => sqlx::query_as(OPEN_TRIPS).fetch_all(pool).await)
+                .map_err(|e| self.err(e))?;
+        Ok(rows
+            .into_iter()
+            .map(|r| OpenTrip {
+                session_id: r.0,
+                vehicle_id: r.1,
+                origin: r.2,
+                destination: r.3,
+                attached_at_ms: r.4,
+                hops: u32::try_from(r.5).unwrap_or(0),
+                token_sha256: r.6,
+            })
+            .collect())
     }
 }

@@ -18,6 +18,21 @@ pub struct TripStart {
     pub origin: String,
     pub destination: String,
     pub attached_at_ms: i64,
+    /// SHA-256 (hex) of the session's token, so that its vehicle can resume the trip after a
+    /// restart (never the token; never served by the REST API).
+    pub token_sha256: Option<String>,
+}
+
+/// A trip still open in the database: what a restarted server may let its vehicle resume.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OpenTrip {
+    pub session_id: String,
+    pub vehicle_id: String,
+    pub origin: String,
+    pub destination: String,
+    pub attached_at_ms: i64,
+    pub hops: u32,
+    pub token_sha256: String,
 }
 
 /// How a trip ended.

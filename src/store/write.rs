@@ -83,14 +83,15 @@ impl Store {
             for chunk in plan.starts.chunks(TRIP_CHUNK) {
                 let mut b = sqlx::QueryBuilder::new(
                     "INSERT INTO trips (session_id, vehicle_id, origin, destination, \
-                     attached_at_ms) ",
+                     attached_at_ms, token_sha256) ",
                 );
                 b.push_values(chunk, |mut row, t| {
                     row.push_bind(t.session_id.as_str())
                         .push_bind(t.vehicle_id.as_str())
                         .push_bind(t.origin.as_str())
                         .push_bind(t.destination.as_str())
-                        .push_bind(t.attached_at_ms);
+                        .push_bind(t.attached_at_ms)
+                        .push_bind(t.token_sha256.as_deref());
                 });
                 b.push(" ON CONFLICT (session_id) DO NOTHING");
                 b.build().execute(&mut *tx).await?;

@@ -32,9 +32,13 @@ pub fn spawn(
     if !args.contains(&"--scenario") {
         cmd.args(["--scenario", "tiny"]);
     }
-    cmd.args(["--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0"]);
     // Defaults the caller's own flags replace.
-    for (flag, value) in [("--database", "none"), ("--time-scale", "10")] {
+    for (flag, value) in [
+        ("--grpc", "127.0.0.1:0"),
+        ("--http", "127.0.0.1:0"),
+        ("--database", "none"),
+        ("--time-scale", "10"),
+    ] {
         if !args.contains(&flag) {
             cmd.args([flag, value]);
         }
@@ -151,3 +155,22 @@ pub fn sample(scrape: &str, series: &str) -> f64 {
         .and_then(|(_, v)| v.parse().ok())
         .unwrap_or_else(|| panic!("no sample {series} in the scrape"))
 }
+
+/// A TCP port free now (for a server that must come back on the same address).
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .expect("a free port")
+        .local_addr()
+        .expect("its address")
+        .port()
+}
+
+/// `agdrp serve` flags that lift the admission limits, for a load generator's fleet.
+pub const OPEN_LIMITS: [&str; 6] = [
+    "--max-vehicles",
+    "1000",
+    "--max-vehicles-per-peer",
+    "1000",
+    "--attach-rate-per-peer",
+    "1000",
+];

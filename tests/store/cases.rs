@@ -17,7 +17,7 @@ pub async fn migrations_apply_and_a_second_run_is_a_no_op(url: String) {
             },
             AppliedMigration {
                 version: 2,
-                description: "interrupted".into()
+                description: "recovery".into()
             }
         ]
     );

@@ -127,7 +127,7 @@ pub async fn migration_2_keeps_every_version_1_row_and_allows_interrupted(url: S
         applied,
         vec![AppliedMigration {
             version: 2,
-            description: "interrupted".into()
+            description: "recovery".into()
         }]
     );
     let old = store.trip("old-1").await.unwrap().unwrap();

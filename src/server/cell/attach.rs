@@ -11,13 +11,14 @@
 
 use super::admission::Refusal;
 use super::events::{CellEvent, Denial, Room, TripStarted};
-use super::state::VehicleEntry;
+use super::state::{Cell, VehicleEntry};
 use super::CellHandle;
+use crate::model::{IntersectionId, Position, VehicleId};
 use crate::server::config::CellError;
-use crate::server::identity::{Caller, SessionToken};
+use crate::server::identity::{Caller, SessionToken, TokenDigest};
 use dashmap::mapref::entry::Entry;
 use std::sync::atomic::Ordering::Relaxed;
-use std::sync::Arc;
+use std::sync::{Arc, MutexGuard};
 use std::time::Instant;
 
 /// The answer to an attach.
@@ -95,8 +96,72 @@ impl CellHandle {
         }
         let token = SessionToken::generate()
             .map_err(|e| CellError::Internal(format!("no randomness for a session token: {e}")))?;
-        let Entry::Vacant(slot) = self.0.vehicles.entry(id.to_owned()) else {
-            return Err(CellError::AlreadyExists(id.to_owned()));
+        let n = self.0.sessions.fetch_add(1, Relaxed);
+        let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();
+        // A session this vehicle left suspended by a restart ends first: it attached anew.
+        self.end_suspended(id)?;
+        let (index, now, vehicle, c) = self.enter(Entering {
+            method: "Attach",
+            id,
+            origin,
+            destination,
+            session: session.clone(),
+            token: token.digest(),
+            at: crate::model::Position::At(origin),
+            credit_slots: 0,
+            hops: 0,
+            caller,
+        })?;
+        let started = TripStarted {
+            session: session.clone(),
+            vehicle,
+            index,
+            origin,
+            destination,
+            slot: now,
+            token: token.digest(),
+            at_ms: crate::api::now_ms(),
+        };
+        self.emit(room, CellEvent::TripStarted(started));
+        drop(c);
+        tracing::debug!(vehicle = %id, index = index.0, "attached");
+        Ok(Attached {
+            session_id: session.to_string(),
+            token,
+            vehicle_index: index.0,
+            current_slot: now,
+        })
+    }
+}
+
+/// What [`CellHandle::enter`] registers: a new attachment, or a resumed one.
+pub(super) struct Entering<'a> {
+    pub method: &'static str,
+    pub id: &'a str,
+    pub origin: IntersectionId,
+    pub destination: IntersectionId,
+    pub session: Arc<str>,
+    pub token: TokenDigest,
+    /// Where it stands (an attach: its origin).
+    pub at: Position,
+    /// Slots of the trip already driven before this attachment (a resumed trip).
+    pub credit_slots: u64,
+    /// Next hops already answered on the trip.
+    pub hops: u32,
+    pub caller: &'a Caller,
+}
+
+impl CellHandle {
+    /// Admits and registers a vehicle in the model and the map: the part attach and resume
+    /// share. Returns its index, the slot, its id and the cell still locked (the caller tells
+    /// the event under it). Refused (nothing changed) when the id is taken or a limit is hit.
+    pub(super) fn enter(
+        &self,
+        e: Entering<'_>,
+    ) -> Result<(VehicleId, u64, Arc<str>, MutexGuard<'_, Cell>), CellError> {
+        let net = &self.0.network;
+        let Entry::Vacant(slot) = self.0.vehicles.entry(e.id.to_owned()) else {
+            return Err(CellError::AlreadyExists(e.id.to_owned()));
         };
         let limits = &self.0.cfg.limits;
         let (max_vehicles, max_per_peer) = limits.caps(self.0.cfg.scenario.fleet.vehicles);
@@ -105,8 +170,9 @@ impl CellHandle {
             max_per_peer,
             attach_rate_per_s: limits.attach_rate_per_peer,
         };
+        let peer = e.caller.peer;
         // (Not `vehicles.len()`: that would wait for the shard this entry holds.)
-        if let Err(why) = self.0.admission.admit(&lim, caller.peer, Instant::now()) {
+        if let Err(why) = self.0.admission.admit(&lim, peer, Instant::now()) {
             let words = match why {
                 Refusal::CellFull => format!(
                     "the cell is full: {} vehicles attached (--max-vehicles)",
@@ -121,15 +187,16 @@ impl CellHandle {
                     lim.attach_rate_per_s
                 ),
             };
-            return Err(self.deny("Attach", Denial::Admission(why), words));
+            return Err(self.deny(e.method, Denial::Admission(why), words));
         }
         let mut c = match self.cell() {
             Ok(c) if !c.closed => c,
             other => {
-                self.0.admission.release(caller.peer);
+                self.0.admission.release(peer);
                 return Err(other.err().unwrap_or(CellError::Unavailable));
             }
         };
+        let (origin, destination) = (e.origin, e.destination);
         let a0 = self.0.cfg.scenario.fleet.initial_aoi_slots;
         let now = c.bs.slot();
         // Reuse a departed vehicle's record once its grants can no longer be reported on
@@ -159,41 +226,31 @@ impl CellHandle {
         c.ignored[index.index()] = 0;
         c.first_ignored[index.index()] = None;
         c.granted_at[index.index()] = Default::default();
-        let estimated_s = c.cost_to_go(net, origin, destination);
-        let n = self.0.sessions.fetch_add(1, Relaxed);
-        let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();
-        let vehicle: Arc<str> = id.into();
+        if e.at != Position::At(origin) {
+            // A resumed vehicle stands where it says: as fresh as a report.
+            c.bs.report(index, e.at);
+        }
+        let start = match e.at {
+            Position::At(m) => m,
+            Position::On { link, .. } => net.link(link).to,
+        };
+        let estimated_s = c.cost_to_go(net, start, destination);
+        let vehicle: Arc<str> = e.id.into();
         slot.insert(VehicleEntry {
             id: vehicle.clone(),
             index,
             destination,
-            session: session.clone(),
+            session: e.session,
             attached_slot: now,
+            credit_slots: e.credit_slots,
             estimated_s,
-            hops: 0,
+            hops: e.hops,
             last_seq: None,
             last_heard: Instant::now(),
-            token: token.digest(),
-            peer: caller.peer,
-            fix: (crate::model::Position::At(origin), now),
+            token: e.token,
+            peer,
+            fix: (e.at, now),
         });
-        let started = TripStarted {
-            session: session.clone(),
-            vehicle,
-            index,
-            origin,
-            destination,
-            slot: now,
-            at_ms: crate::api::now_ms(),
-        };
-        self.emit(room, CellEvent::TripStarted(started));
-        drop(c);
-        tracing::debug!(vehicle = %id, index = index.0, "attached");
-        Ok(Attached {
-            session_id: session.to_string(),
-            token,
-            vehicle_index: index.0,
-            current_slot: now,
-        })
+        Ok((index, now, vehicle, c))
     }
 }

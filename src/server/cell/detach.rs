@@ -90,7 +90,7 @@ impl CellHandle {
             attached_slot: e.attached_slot,
             slot,
             travel_time_s: (outcome == TripOutcome::Arrived)
-                .then(|| slot.saturating_sub(e.attached_slot) as f64 * slot_s),
+                .then(|| (slot.saturating_sub(e.attached_slot) + e.credit_slots) as f64 * slot_s),
             estimated_s: e.estimated_s,
             hops: e.hops,
             at_ms: crate::api::now_ms(),

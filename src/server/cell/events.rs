@@ -32,6 +32,13 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 pub enum CellEvent {
     /// A vehicle attached: its trip began.
     TripStarted(TripStarted),
+    /// A vehicle resumed, after a restart, the trip the last run left open.
+    TripResumed {
+        session: Arc<str>,
+        vehicle: Arc<str>,
+        index: VehicleId,
+        slot: u64,
+    },
     /// A report was accepted (the vehicle's AoI was reset).
     ReportAccepted {
         vehicle: Arc<str>,
@@ -114,6 +121,8 @@ pub struct TripStarted {
     pub destination: IntersectionId,
     /// The slot it attached in (its travel time counts from here).
     pub slot: u64,
+    /// The digest of the session's token (kept so that the trip can be resumed).
+    pub token: crate::server::identity::TokenDigest,
     pub at_ms: i64,
 }
 

@@ -17,6 +17,7 @@ pub mod next_hop;
 pub mod policy_swap;
 pub mod read;
 pub mod report;
+pub mod resume;
 mod state;
 pub mod tally;
 pub mod tick;
@@ -61,6 +62,10 @@ struct Inner {
     admission: admission::Admission,
     /// The network's fastest free-flow speed (m/s), which reports are held to.
     speed_limit_mps: f64,
+    /// Trips the last run left open, by vehicle id, until resumed or expired (`resume`).
+    suspended: DashMap<String, state::Suspended>,
+    /// Suspended trips that can no longer be resumed, for the next sweep to end.
+    expired: Mutex<Vec<(String, state::Suspended)>>,
 }
 
 /// A cloneable handle on the live cell.
@@ -153,6 +158,8 @@ impl CellHandle {
             network,
             cfg,
             vehicles: DashMap::new(),
+            suspended: DashMap::new(),
+            expired: Mutex::new(Vec::new()),
             cell: Mutex::new(cell),
             sessions: AtomicU64::new(0),
             epoch,

@@ -37,6 +37,8 @@ pub(super) struct VehicleEntry {
     pub session: Arc<str>,
     /// The slot it attached in (its trip's travel time counts from here).
     pub attached_slot: u64,
+    /// Slots of the trip driven before this attachment (a trip resumed after a restart).
+    pub credit_slots: u64,
     /// T̂ shortest-path cost from origin to destination when it attached (s).
     pub estimated_s: f64,
     /// Next hops answered on this trip.
@@ -50,6 +52,18 @@ pub(super) struct VehicleEntry {
     pub peer: Option<std::net::IpAddr>,
     /// Its last accepted position and the slot it was accepted in (at attach: the origin).
     pub fix: (Position, u64),
+}
+
+/// A trip left open by the last run, which its vehicle may resume (`Resume`) until `until`.
+#[derive(Clone, Debug)]
+pub(super) struct Suspended {
+    pub session: Arc<str>,
+    pub origin: IntersectionId,
+    pub destination: IntersectionId,
+    pub token: TokenDigest,
+    pub attached_at_ms: i64,
+    pub hops: u32,
+    pub until: Instant,
 }
 
 /// A grant slot of the last few slots: who holds each RB and whether it was reported on.

@@ -12,6 +12,7 @@ impl Observer for Metrics {
     fn observe(&self, event: &CellEvent) {
         match event {
             CellEvent::TripStarted(_) => self.trips_started.inc(),
+            CellEvent::TripResumed { .. } => self.trips_resumed.inc(),
             CellEvent::ReportAccepted { .. } => self.reports_accepted.inc(),
             CellEvent::ReportRefused { reason, .. } => self
                 .reports_refused

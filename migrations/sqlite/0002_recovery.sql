@@ -1,5 +1,8 @@
--- agdrp schema, version 2 (SQLite dialect; migrations/postgres/0002_interrupted.sql is the same).
--- A trip left open by a crash is closed at the next start with the outcome 'interrupted'.
+-- agdrp schema, version 2 (SQLite dialect; migrations/postgres/0002_recovery.sql is the same).
+-- Crash recovery: a trip left open by a crash is closed at the next start with the outcome
+-- 'interrupted', unless its vehicle resumes it (`Resume`), for which the trip keeps the SHA-256
+-- of its session token (the token itself is never stored; it is 256 random bits, so the digest
+-- cannot be turned back into it).
 -- SQLite cannot change a CHECK constraint in place: the table is rebuilt, rows and ids kept.
 
 CREATE TABLE trips_v2 (
@@ -12,7 +15,8 @@ CREATE TABLE trips_v2 (
     ended_at_ms    INTEGER,
     outcome        TEXT CHECK (outcome IN ('arrived', 'detached', 'silent', 'shutdown', 'interrupted')),
     travel_time_s  REAL,
-    hops           INTEGER NOT NULL DEFAULT 0
+    hops           INTEGER NOT NULL DEFAULT 0,
+    token_sha256   TEXT
 );
 INSERT INTO trips_v2 (id, session_id, vehicle_id, origin, destination, attached_at_ms,
                       ended_at_ms, outcome, travel_time_s, hops)
