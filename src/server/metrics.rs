@@ -307,7 +307,7 @@ impl Metrics {
             ),
             trips_ended: counter_vec(
                 "agdrp_trips_ended_total",
-                "Trips ended, by outcome (arrived, detached, silent, shutdown).",
+                "Trips ended, by outcome (arrived, detached, silent, shutdown, interrupted).",
                 &["outcome"],
             ),
             mean_aoi: gauge(
