@@ -88,7 +88,7 @@ async fn campaign(url: String) {
         let mode = if k % 2 == 0 { "queued" } else { "commit" };
         let serve = Serve::start(None, &serve_args(&url, mode));
         let journal_path = dir.path().join(format!("journal-{k}"));
-        let mut load = Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        let mut load = Command::new(common::serve::agdrp_bin())
             .args(["loadgen", "--target", &format!("http://{}", serve.grpc)])
             .args(["--scenario", "tiny", "--vehicles", "30", "--duration", "3s"])
             .args(["--id-prefix", &format!("c{k}")])

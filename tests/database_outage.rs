@@ -33,6 +33,25 @@ fn script(name: &str, port: u16, dir: &Path) -> String {
     String::from_utf8(out.stdout).unwrap().trim().to_owned()
 }
 
+/// The test's own cluster, stopped and removed however the test ends.
+struct Cluster {
+    port: u16,
+    dir: std::path::PathBuf,
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = Command::new(format!(
+            "{}/scripts/stop-postgres",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .env("AGDRP_PG_PORT", self.port.to_string())
+        .env("AGDRP_PG_DIR", &self.dir)
+        .status();
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
 /// The p-quantile of `v` (sorted in place), in ms.
 fn quantile(v: &mut [Duration], p: f64) -> f64 {
     v.sort();
@@ -52,6 +71,10 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
     let port = common::serve::free_port();
     let dir = std::path::PathBuf::from(format!("/tmp/agdrp-pg-outage-{port}"));
     let url = script("start-postgres", port, &dir);
+    let _cluster = Cluster {
+        port,
+        dir: dir.clone(),
+    };
     let mut flags = vec![
         "--database",
         &url,
@@ -203,8 +226,6 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
         lost("trip_ended"),
     );
     serve.stop();
-    script("stop-postgres", port, &dir);
-    let _ = std::fs::remove_dir_all(&dir);
 
     assert!(
         failures.is_empty(),

@@ -14,6 +14,14 @@ use tonic::transport::Channel;
 
 pub const LIMIT: Duration = Duration::from_secs(20);
 
+/// The `agdrp` binary under test: this build's, or `AGDRP_TEST_BIN` (a long campaign runs a
+/// copy, so that a rebuild meanwhile does not swap the binary under it).
+pub fn agdrp_bin() -> std::path::PathBuf {
+    std::env::var_os("AGDRP_TEST_BIN")
+        .map(Into::into)
+        .unwrap_or_else(|| env!("CARGO_BIN_EXE_agdrp").into())
+}
+
 /// `agdrp serve --scenario tiny` on free ports, with its stderr kept line by line.
 pub struct Serve {
     child: Child,
@@ -27,7 +35,7 @@ pub fn spawn(
     token: Option<&str>,
     args: &[&str],
 ) -> (Child, mpsc::Receiver<String>, Arc<Mutex<Vec<String>>>) {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_agdrp"));
+    let mut cmd = Command::new(agdrp_bin());
     cmd.arg("serve");
     if !args.contains(&"--scenario") {
         cmd.args(["--scenario", "tiny"]);
@@ -73,6 +81,16 @@ fn addr_after(line: &str, key: &str) -> Option<SocketAddr> {
         .next()?
         .parse()
         .ok()
+}
+
+impl Drop for Serve {
+    /// A test that fails (or forgets to stop it) leaves no server behind.
+    fn drop(&mut self) {
+        if let Ok(None) = self.child.try_wait() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
 }
 
 impl Serve {
