@@ -234,7 +234,10 @@ impl CellHandle {
             Position::At(m) => m,
             Position::On { link, .. } => net.link(link).to,
         };
-        let estimated_s = c.cost_to_go(net, start, destination);
+        // A resumed trip's estimate is the time already driven plus the cost to go from here,
+        // comparable with its realised travel time, which counts the same credit.
+        let estimated_s = c.cost_to_go(net, start, destination)
+            + e.credit_slots as f64 * self.0.cfg.slot_ms / 1000.0;
         let vehicle: Arc<str> = e.id.into();
         slot.insert(VehicleEntry {
             id: vehicle.clone(),
