@@ -49,7 +49,20 @@ async fn across_a_restart(kill: bool) {
         .stderr(Stdio::piped())
         .spawn()
         .expect("agdrp loadgen starts");
-    std::thread::sleep(Duration::from_millis(1500));
+    // Mid-trip: the fleet attached (the attach burst is not what is tested) and driving.
+    let attached = Instant::now();
+    loop {
+        let m = common::http::get(serve.http, "/metrics").await.body;
+        if common::serve::sample(&m, "agdrp_attached_vehicles") >= FLEET as f64 {
+            break;
+        }
+        assert!(
+            attached.elapsed() < Duration::from_secs(30),
+            "the fleet never attached"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    std::thread::sleep(Duration::from_millis(700));
     if kill {
         serve.kill();
     } else {
