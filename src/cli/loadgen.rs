@@ -57,6 +57,32 @@ pub struct LoadgenArgs {
     /// the database against.
     #[arg(long)]
     pub journal: Option<std::path::PathBuf>,
+    /// Probe instead of a fleet: one vehicle (id: --id-prefix, default probe<pid>) on a
+    /// connection of its own asks NextHop where it stands every --probe-interval and reports
+    /// on each grant; prints each call's latency (default --duration 30s).
+    #[arg(long, conflicts_with_all = ["rate", "churn", "open_loop", "journal"])]
+    pub probe: bool,
+    /// --probe: time between two NextHop calls.
+    #[arg(long, value_parser = parse_duration, default_value = "50ms")]
+    pub probe_interval: Duration,
+    /// Open-loop overload instead of a fleet: NextHop requests fired at R per second over
+    /// --connections (default 8), whatever the answers, round a pool of --pool vehicles;
+    /// counts accepted, shed (by code) and timed out (default --duration 30s).
+    #[arg(long, value_name = "R", conflicts_with_all = ["churn", "open_loop", "journal"])]
+    pub rate: Option<f64>,
+    /// --rate: each request's deadline (grpc-timeout, and the client's own bound).
+    #[arg(long, value_parser = parse_duration, default_value = "1s")]
+    pub deadline: Duration,
+    /// --rate: vehicles attached for the requests to go round.
+    #[arg(long, default_value_t = 1000)]
+    pub pool: usize,
+    /// Trip churn instead of a fleet: --vehicles (default 2000) attach, then detach, --window
+    /// calls in flight over --connections (default 4); each phase's rate and latency.
+    #[arg(long, conflicts_with_all = ["open_loop", "journal"])]
+    pub churn: bool,
+    /// --churn: calls in flight at once.
+    #[arg(long, default_value_t = 64)]
+    pub window: usize,
 }
 
 /// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
@@ -82,7 +108,72 @@ pub fn parse_duration(s: &str) -> Result<Duration, String> {
         .ok_or_else(|| format!("{s:?} must be a positive duration"))
 }
 
+/// The standalone modes (`--probe`, `--rate`, `--churn`): their report, printed.
+fn run_mode(args: LoadgenArgs, rt: &tokio::runtime::Runtime) -> anyhow::Result<()> {
+    use crate::loadgen::{churn, probe, rate};
+    let scenario = load_scenario(&args.scenario)?;
+    let tls = args.tls_ca.map(|ca| crate::loadgen::ClientTls {
+        ca,
+        identity: args.tls_cert.zip(args.tls_key),
+        domain: args.tls_domain,
+    });
+    if let Some(p) = &args.id_prefix {
+        crate::api::convert::vehicle_id("--id-prefix", p)?;
+    }
+    let duration = args.duration.unwrap_or(Duration::from_secs(30));
+    let print = |json: String, text: String| {
+        if args.json {
+            println!("{json}");
+        } else {
+            print!("{text}");
+        }
+    };
+    if args.probe {
+        let mut cfg = probe::ProbeConfig::new(args.target, scenario);
+        cfg.tls = tls;
+        cfg.interval = args.probe_interval;
+        cfg.duration = duration;
+        if let Some(p) = args.id_prefix {
+            cfg.id = p;
+        }
+        let r = rt.block_on(probe::run(cfg))?;
+        print(serde_json::to_string_pretty(&r)?, r.render());
+    } else if let Some(rate) = args.rate {
+        let mut cfg = rate::RateConfig::new(args.target, scenario, rate);
+        cfg.tls = tls;
+        cfg.duration = duration;
+        cfg.deadline = args.deadline;
+        cfg.pool = args.pool;
+        cfg.connections = args.connections.unwrap_or(8).clamp(1, 256);
+        if let Some(p) = args.id_prefix {
+            cfg.id_prefix = p;
+        }
+        let r = rt.block_on(rate::run(cfg))?;
+        print(serde_json::to_string_pretty(&r)?, r.render());
+    } else {
+        let mut cfg = churn::ChurnConfig::new(args.target, scenario);
+        cfg.tls = tls;
+        cfg.vehicles = args.vehicles.unwrap_or(2000);
+        cfg.window = args.window;
+        cfg.connections = args.connections.unwrap_or(4).clamp(1, 256);
+        if let Some(p) = args.id_prefix {
+            cfg.id_prefix = p;
+        }
+        let r = rt.block_on(churn::run(cfg))?;
+        print(serde_json::to_string_pretty(&r)?, r.render());
+    }
+    Ok(())
+}
+
 pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
+    if args.probe || args.rate.is_some() || args.churn {
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .thread_name("agdrp-loadgen")
+            .build()
+            .context("starting the tokio runtime")?;
+        return run_mode(args, &rt);
+    }
     let scenario = load_scenario(&args.scenario)?;
     let mut cfg = LoadgenConfig::new(args.target.clone(), scenario);
     cfg.vehicles = args.vehicles;

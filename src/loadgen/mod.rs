@@ -15,10 +15,18 @@
 //! awaited before the fleet moves, so a slow server slows the fleet. `--open-loop`: reports are
 //! fired as unary calls at their scheduled instants without waiting for answers, and latency
 //! counts from the scheduled instant, so slow answers cannot hide the tail.
+//!
+//! Standalone modes, in files of their own: [`probe`] (one low-rate vehicle timing the
+//! server apart from the load), [`rate`] (NextHop fired open loop at a fixed rate, for
+//! overload) and [`churn`] (trip starts and ends as fast as they are answered).
 
+pub mod churn;
+mod conn;
 mod driver;
 pub mod hist;
 pub mod journal;
+pub mod probe;
+pub mod rate;
 
 use crate::sim::Scenario;
 use std::time::Duration;
