@@ -27,6 +27,11 @@ pub struct TransportArgs {
     /// vehicle cap, at least 1024).
     #[arg(long, env = "AGDRP_GRPC_MAX_IN_FLIGHT")]
     pub grpc_max_in_flight: Option<usize>,
+    /// Streams a gRPC client may reset before the server accepted them, per connection, before
+    /// the connection is closed (ENHANCE_YOUR_CALM: HTTP/2 rapid reset). A client cancelling
+    /// queued calls at their deadline resets such streams when the server is behind.
+    #[arg(long, env = "AGDRP_GRPC_MAX_PENDING_RESETS", default_value_t = 512)]
+    pub grpc_max_pending_resets: usize,
     /// Seconds a unary gRPC call may run before it is DEADLINE_EXCEEDED (streams are not
     /// cut; 0: no server timeout).
     #[arg(long, env = "AGDRP_GRPC_REQUEST_TIMEOUT_S", default_value_t = 30.0)]
@@ -81,6 +86,7 @@ impl TransportArgs {
             grpc_max_concurrent_streams: self.grpc_max_concurrent_streams,
             grpc_max_in_flight_per_connection: self.grpc_max_in_flight_per_connection,
             grpc_max_in_flight: self.grpc_max_in_flight,
+            grpc_max_pending_resets: self.grpc_max_pending_resets,
             grpc_request_timeout: seconds("grpc-request-timeout-s", self.grpc_request_timeout_s)?,
             grpc_keepalive_interval: seconds(
                 "grpc-keepalive-interval-s",

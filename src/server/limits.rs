@@ -24,6 +24,12 @@ pub struct TransportLimits {
     /// gRPC calls running at once on the whole server (streams excepted); more are
     /// UNAVAILABLE at once. None: twice the vehicle cap, at least 1024.
     pub grpc_max_in_flight: Option<usize>,
+    /// Streams a client may reset before the server accepted them, per connection, before the
+    /// connection is closed with ENHANCE_YOUR_CALM (h2's guard against HTTP/2 rapid reset,
+    /// CVE-2023-44487). h2's default of 20 closed the connections of a client that cancels its
+    /// queued calls at their deadline while the server is behind (benches/overload rate): every
+    /// call on them failed at once. The per-connection in-flight cap bounds it instead.
+    pub grpc_max_pending_resets: usize,
     /// A unary gRPC call still running after this is answered DEADLINE_EXCEEDED (a client's
     /// shorter `grpc-timeout` wins). Streams (`Grants`, `Clock`, `ReportStream`, health
     /// `Watch`, reflection) are not cut. Zero: no server timeout.
@@ -65,6 +71,7 @@ impl Default for TransportLimits {
             grpc_max_concurrent_streams: 1024,
             grpc_max_in_flight_per_connection: 512,
             grpc_max_in_flight: None,
+            grpc_max_pending_resets: 512,
             grpc_request_timeout: Duration::from_secs(30),
             grpc_keepalive_interval: Duration::from_secs(60),
             grpc_keepalive_timeout: Duration::from_secs(20),
@@ -120,6 +127,7 @@ impl TransportLimits {
                 self.grpc_max_in_flight_per_connection,
             ),
             ("grpc_max_in_flight", self.grpc_max_in_flight.unwrap_or(1)),
+            ("grpc_max_pending_resets", self.grpc_max_pending_resets),
             ("max_clock_streams", self.max_clock_streams.unwrap_or(1)),
             ("max_report_streams", self.max_report_streams.unwrap_or(1)),
             ("http_max_in_flight", self.http_max_in_flight),

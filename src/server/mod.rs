@@ -261,6 +261,7 @@ pub async fn run_cell(
     let t = &cell.config().transport;
     let mut builder = tonic::transport::Server::builder()
         .max_concurrent_streams(t.grpc_max_concurrent_streams)
+        .http2_max_pending_accept_reset_streams(Some(t.grpc_max_pending_resets))
         .http2_keepalive_interval(limits::TransportLimits::nonzero(t.grpc_keepalive_interval))
         .http2_keepalive_timeout(limits::TransportLimits::nonzero(t.grpc_keepalive_timeout))
         .tcp_keepalive(limits::TransportLimits::nonzero(t.tcp_keepalive));
