@@ -6,8 +6,9 @@
 //! hop where that vehicle stands, with a deadline (`grpc-timeout`, and the same bound on the
 //! client side). Its latency counts from the instant it was due, so a server (or a generator)
 //! that falls behind cannot hide it. Each answer is counted as accepted, shed
-//! (RESOURCE_EXHAUSTED or UNAVAILABLE: the transport's limits), timed out (DEADLINE_EXCEEDED
-//! or no answer by the deadline) or another error.
+//! (RESOURCE_EXHAUSTED or UNAVAILABLE: the transport's limits), timed out (DEADLINE_EXCEEDED,
+//! or CANCELLED "Timeout expired", tonic's answer when the deadline passes in the server, or
+//! no answer by the deadline) or another error.
 
 use super::conn::{self, authed};
 use super::hist::{Errors, Latency, LatencySummary};
@@ -227,6 +228,8 @@ fn count(
                     }
                     lat.entry("shed").or_default().record(from_due);
                 }
+                // tonic answers a call whose grpc-timeout expired in the server CANCELLED
+                // ("Timeout expired").
                 Code::DeadlineExceeded | Code::Cancelled => out.timed_out += 1,
                 _ => {}
             }
