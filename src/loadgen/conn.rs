@@ -57,7 +57,8 @@ pub(crate) async fn connect(
     Ok(clients)
 }
 
-/// Attaches, retrying RESOURCE_EXHAUSTED (the per-address attach rate) after a growing pause
+/// Attaches, retrying RESOURCE_EXHAUSTED (the per-address attach rate, a connection's running
+/// calls) and UNAVAILABLE (the server's running calls: docs/OVERLOAD.md) after a growing pause
 /// for up to 60 s; any other answer is final.
 pub(crate) async fn attach_with_backoff(
     c: &mut Client,
@@ -67,7 +68,10 @@ pub(crate) async fn attach_with_backoff(
     let mut pause = Duration::from_millis(100);
     loop {
         match c.attach(req.clone()).await {
-            Err(s) if s.code() == Code::ResourceExhausted && Instant::now() + pause < deadline => {
+            Err(s)
+                if matches!(s.code(), Code::ResourceExhausted | Code::Unavailable)
+                    && Instant::now() + pause < deadline =>
+            {
                 tokio::time::sleep(pause).await;
                 pause = (pause * 2).min(Duration::from_secs(2));
             }
