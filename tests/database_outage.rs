@@ -121,6 +121,7 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
     let mut failures = Vec::new();
     let mut stopped = false;
     let mut restarted = false;
+    let mut full_at_end = 0.0;
     while begun.elapsed() < BEFORE + OUTAGE + AFTER {
         let t = begun.elapsed();
         if !stopped && t >= BEFORE {
@@ -128,6 +129,7 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
             stopped = true;
         }
         if !restarted && t >= BEFORE + OUTAGE {
+            full_at_end = sample(&scrape(serve.http).await, "agdrp_durable_queue_depth");
             script("start-postgres", port, &dir);
             restarted = true;
         }
@@ -168,7 +170,9 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
         let m = scrape(serve.http).await;
         // Snapshots go on (one a second); the cell's records must have stopped moving.
         let now = (c.trips, c.open_trips, c.decisions);
-        if last == Some(now) && sample(&m, "agdrp_store_queue_depth") == 0.0 {
+        let queued =
+            sample(&m, "agdrp_store_queue_depth") + sample(&m, "agdrp_durable_queue_depth");
+        if last == Some(now) && queued == 0.0 {
             break (c, m);
         }
         assert!(
@@ -240,6 +244,10 @@ async fn postgres_stopped_for_30_s_under_load_delays_no_answer_and_every_lost_ro
         "next-hop p99 during the outage {d99:.2} ms against {b99:.2} ms before"
     );
     assert!(lost("decision") > 0.0, "the outage overflowed the queue");
+    assert_eq!(
+        full_at_end, 64.0,
+        "the durable queue was full at the end of the outage"
+    );
     assert_eq!(made_decisions - counts.decisions as f64, lost("decision"));
     assert_eq!(made_starts - counts.trips as f64, lost("trip_started"));
     assert_eq!(made_ends - ended as f64, lost("trip_ended"));

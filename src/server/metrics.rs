@@ -153,6 +153,8 @@ pub const SLOT_BUCKETS: [f64; 14] = [
 pub struct Metrics {
     registry: Registry,
     pub attached: IntGauge,
+    /// Records in the cell's durable queue (in front of the database writer), at the scrape.
+    pub durable_queue_depth: IntGauge,
     pub reports_accepted: IntCounter,
     pub reports_refused: IntCounterVec,
     pub next_hop_duration: Histogram,
@@ -231,6 +233,14 @@ impl Metrics {
                 &r,
                 IntGauge::new("agdrp_attached_vehicles", "Vehicles attached to the cell now.")
                     .expect("valid metric"),
+            ),
+            durable_queue_depth: reg(
+                &r,
+                IntGauge::new(
+                    "agdrp_durable_queue_depth",
+                    "Records waiting in the cell's durable queue for the database writer (bounded by --store-queue; full: trip calls are shed).",
+                )
+                .expect("valid metric"),
             ),
             reports_accepted: counter(
                 "agdrp_reports_accepted_total",

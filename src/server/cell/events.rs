@@ -272,6 +272,13 @@ impl Bus {
         locked(&self.durable).as_ref().map(|d| d.tx.clone())
     }
 
+    /// Durable events in the queue now, or reserved for (0 without a database).
+    pub fn durable_depth(&self) -> usize {
+        locked(&self.durable)
+            .as_ref()
+            .map_or(0, |d| d.tx.max_capacity() - d.tx.capacity())
+    }
+
     /// Whether the durable queue is open.
     pub fn has_durable(&self) -> bool {
         locked(&self.durable).is_some()

@@ -53,6 +53,7 @@ impl CellHandle {
     pub fn render_metrics(&self) -> String {
         let m = self.metrics();
         m.attached.set(self.attached() as i64);
+        m.durable_queue_depth.set(self.0.bus.durable_depth() as i64);
         let net = self.network();
         let mut est = Vec::new();
         if let (Ok(g), Ok(_), Ok(road_aoi)) = (
