@@ -1,11 +1,13 @@
 //! The `agdrp` command line (clap). `main.rs` only calls [`main`].
 
+pub mod cells;
 pub mod evaluate;
 pub mod experiment;
 pub mod loadgen;
 pub mod migrate;
 pub mod select;
 pub mod serve;
+pub mod serve_cluster;
 pub mod serve_limits;
 mod simulate;
 pub mod train;

@@ -137,6 +137,8 @@ pub struct ServeArgs {
     pub guard: GuardArgs,
     #[command(flatten)]
     pub transport: super::serve_limits::TransportArgs,
+    #[command(flatten)]
+    pub cluster: super::serve_cluster::ClusterArgs,
 }
 
 /// Vehicle limits and transport security (docs/SECURITY.md).
@@ -356,7 +358,13 @@ async fn shutdown_signal() {
 
 pub fn run(args: ServeArgs) -> anyhow::Result<()> {
     init_tracing(args.log_json);
-    let cfg = config(&args)?;
+    let mut cfg = config(&args)?;
+    let network = cfg.scenario.build_network()?;
+    let plan = args.cluster.plan(&network, cfg.scenario.radio.rbs)?;
+    if let Some((id, plan)) = &plan {
+        // One cell of a city schedules its own share of the RBs.
+        cfg.scenario.radio.rbs = plan.cell(*id).map_or(cfg.scenario.radio.rbs, |c| c.rbs);
+    }
     // Build the cell first: a bad router, scheduler or network fails before anything is bound.
     let cell = crate::server::CellHandle::new(cfg.clone())?;
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -377,6 +385,14 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         };
         let addr = listeners.grpc_addr()?;
         let http_addr = listeners.http_addr()?.unwrap_or(args.http);
+        if let Some((id, plan)) = plan {
+            let cells = plan.len();
+            if let Some(c) = args.cluster.config(id, plan, addr, Some(http_addr)) {
+                let (cluster, feed) = crate::server::cluster::Cluster::new(c, &cell)?;
+                cell.join_cluster(cluster, feed)?;
+                tracing::info!(cell = id, cells, "one cell of a city (NATS)");
+            }
+        }
         tracing::info!(
             grpc = %addr,
             http = %http_addr,

@@ -7,6 +7,7 @@
 
 pub mod aoi;
 pub mod bs;
+pub mod cells;
 pub mod ids;
 pub mod network;
 pub mod network_json;

@@ -21,6 +21,7 @@ pub mod admin_auth;
 pub mod admin_guard;
 pub mod cell;
 pub mod clock;
+pub mod cluster;
 pub mod config;
 pub mod durability;
 pub mod grpc;
@@ -209,6 +210,15 @@ pub async fn run_cell(
         }
         None => None,
     };
+    // One cell of a city: estimates and liveness over NATS, until the signal; it deletes its
+    // heartbeat on the way out, and the server waits for that.
+    if let Some(cluster) = cell.cluster().cloned() {
+        let (cell, stop, done) = (cell.clone(), signal.listener(), signal.done());
+        tokio::spawn(async move {
+            cluster.run(cell, stop).await;
+            drop(done);
+        });
+    }
     // Subscribed before the clock starts, so that its first slot is heard.
     if let Some(slots) = cell.subscribe_slots() {
         tokio::spawn(follow_health(slots, health.clone(), signal.listener()));

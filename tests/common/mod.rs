@@ -3,6 +3,7 @@
 
 pub mod db;
 pub mod http;
+pub mod nats;
 pub mod pki;
 pub mod rest;
 pub mod results;

@@ -44,9 +44,9 @@ impl CellHandle {
         caller: &Caller,
     ) -> Result<Attached, CellError> {
         let mut room = self.room_for("Attach")?;
-        let ack = self.commit_ack(&mut room);
+        self.commit_ack(&mut room);
         let attached = self.attach_in(&mut room, id, origin, destination, caller)?;
-        if let Err(e) = self.committed(ack).await {
+        if let Err(e) = self.committed(&mut room).await {
             self.take_back(id, &attached.session_id).await;
             return Err(e);
         }

@@ -21,9 +21,9 @@ impl CellHandle {
     pub async fn detach(&self, id: &str, caller: &Caller) -> Result<(), CellError> {
         self.credentialed("Detach", caller)?;
         let mut room = self.room_for("Detach")?;
-        let ack = self.commit_ack(&mut room);
+        self.commit_ack(&mut room);
         self.detach_in(&mut room, id, caller)?;
-        self.committed(ack).await
+        self.committed(&mut room).await
     }
 
     /// [`CellHandle::detach`] with the room already reserved: synchronous, so no

@@ -176,6 +176,8 @@ pub struct SlotEnded {
     pub dropped: u32,
     /// The scheduler broke C1/C2, and this slot granted nothing.
     pub grant_error: bool,
+    /// The link estimates the slot was scheduled and routed on (shared, not copied).
+    pub estimates: Arc<Vec<crate::model::LinkEstimate>>,
 }
 
 impl CellEvent {
@@ -216,6 +218,8 @@ pub type OnLost = Arc<dyn Fn(&CellEvent) + Send + Sync>;
 pub struct Room {
     permit: Option<mpsc::OwnedPermit<Durable>>,
     ack: Option<CommitAck>,
+    /// Where the commit of the event this room carries will be told (see [`Room::want_ack`]).
+    committed: Option<oneshot::Receiver<Result<(), NotCommitted>>>,
 }
 
 impl Room {
@@ -224,13 +228,24 @@ impl Room {
         self.permit.is_some()
     }
 
-    /// Asks to be told when the event this room carries has committed: the answer comes on
-    /// the receiver (None without a database: there is nothing to wait for).
-    pub fn ack(&mut self) -> Option<oneshot::Receiver<Result<(), NotCommitted>>> {
-        self.permit.as_ref()?;
-        let (tx, rx) = oneshot::channel();
-        self.ack = Some(tx);
-        Some(rx)
+    /// Asks to be told when the event this room carries has committed (nothing without a
+    /// database: there is nothing to wait for); [`Room::take_committed`] gives the answer's
+    /// receiver. Asked only by the operation that emits the event it waits for.
+    pub fn want_ack(&mut self) {
+        if self.permit.is_some() {
+            let (tx, rx) = oneshot::channel();
+            self.ack = Some(tx);
+            self.committed = Some(rx);
+        }
+    }
+
+    /// The receiver of the commit [`Room::want_ack`] asked for, if it was and the event went
+    /// out (an acknowledgement still here was never sent: nothing to wait for).
+    pub fn take_committed(&mut self) -> Option<oneshot::Receiver<Result<(), NotCommitted>>> {
+        if self.ack.take().is_some() {
+            self.committed = None;
+        }
+        self.committed.take()
     }
 }
 
@@ -327,7 +342,7 @@ impl Bus {
         // An error: the subscriber is gone, there is nothing to keep room in.
         Room {
             permit: tx.reserve_owned().await.ok(),
-            ack: None,
+            ..Room::default()
         }
     }
 
@@ -340,7 +355,7 @@ impl Bus {
         match tx.try_reserve_owned() {
             Ok(p) => Ok(Room {
                 permit: Some(p),
-                ack: None,
+                ..Room::default()
             }),
             Err(TrySendError::Full(_)) => Err(QueueFull),
             Err(TrySendError::Closed(_)) => Ok(Room::default()),

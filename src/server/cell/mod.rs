@@ -66,6 +66,8 @@ struct Inner {
     suspended: DashMap<String, state::Suspended>,
     /// Suspended trips that can no longer be resumed, for the next sweep to end.
     expired: Mutex<Vec<(String, state::Suspended)>>,
+    /// The city this cell is one of, if any (`server::cluster`).
+    cluster: std::sync::OnceLock<crate::server::cluster::Cluster>,
 }
 
 /// A cloneable handle on the live cell.
@@ -128,6 +130,7 @@ impl CellHandle {
             free: VecDeque::new(),
             started: false,
             closed: false,
+            remote: None,
         };
         let roads: Vec<String> = (0..network.num_roads())
             .map(|r| {
@@ -160,6 +163,7 @@ impl CellHandle {
             vehicles: DashMap::new(),
             suspended: DashMap::new(),
             expired: Mutex::new(Vec::new()),
+            cluster: std::sync::OnceLock::new(),
             cell: Mutex::new(cell),
             sessions: AtomicU64::new(0),
             epoch,
@@ -170,6 +174,27 @@ impl CellHandle {
             router_since_ms: AtomicI64::new(crate::api::now_ms()),
             swapping: tokio::sync::Mutex::new(()),
         })))
+    }
+
+    /// Makes this cell one of a city: it plans with the other cells' estimates from `feed`
+    /// from its next slot on. Once only (a second call changes nothing and says so).
+    pub fn join_cluster(
+        &self,
+        cluster: crate::server::cluster::Cluster,
+        feed: crate::server::cluster::remote::RemoteFeed,
+    ) -> Result<(), CellError> {
+        if self.0.cluster.set(cluster).is_err() {
+            return Err(CellError::FailedPrecondition(
+                "the cell has joined a city already".into(),
+            ));
+        }
+        self.cell()?.remote = Some(feed);
+        Ok(())
+    }
+
+    /// The city this cell is one of, if any.
+    pub fn cluster(&self) -> Option<&crate::server::cluster::Cluster> {
+        self.0.cluster.get()
     }
 
     pub fn network(&self) -> &Network {
@@ -235,22 +260,20 @@ impl CellHandle {
         self.0.bus.try_reserve().unwrap_or_default()
     }
 
-    /// Under `--durability commit`, asks `room` to tell when its event commits.
-    pub(super) fn commit_ack(
-        &self,
-        room: &mut Room,
-    ) -> Option<tokio::sync::oneshot::Receiver<Result<(), crate::store::NotCommitted>>> {
-        (self.0.cfg.durability.mode == crate::server::durability::Durability::Commit)
-            .then(|| room.ack())
-            .flatten()
+    /// Under `--durability commit`, asks `room` to tell when the trip start or end it is about
+    /// to carry commits (called by the path that emits it, so no other event is acknowledged).
+    pub(super) fn commit_ack(&self, room: &mut Room) {
+        if self.0.cfg.durability.mode == crate::server::durability::Durability::Commit {
+            room.want_ack();
+        }
     }
 
-    /// Waits for `ack` (if any) within the commit timeout.
-    pub(super) async fn committed(
-        &self,
-        ack: Option<tokio::sync::oneshot::Receiver<Result<(), crate::store::NotCommitted>>>,
-    ) -> Result<(), CellError> {
-        let Some(ack) = ack else { return Ok(()) };
+    /// Waits, within the commit timeout, for the commit `room` was asked to tell (at once when
+    /// it was not).
+    pub(super) async fn committed(&self, room: &mut Room) -> Result<(), CellError> {
+        let Some(ack) = room.take_committed() else {
+            return Ok(());
+        };
         let within = self.0.cfg.durability.commit_timeout;
         match tokio::time::timeout(within, ack).await {
             Ok(Ok(Ok(()))) => Ok(()),

@@ -59,16 +59,14 @@ impl CellHandle {
     pub async fn next_hop(&self, id: &str, at: &str, caller: &Caller) -> Result<Hop, CellError> {
         self.credentialed("NextHop", caller)?;
         let mut room = self.room_if_any();
-        let ack = self.commit_ack(&mut room);
         let begun = Instant::now();
         let r = self.next_hop_in(&mut room, id, at, caller, begun).await;
         self.metrics()
             .next_hop_duration
             .observe(begun.elapsed().as_secs_f64());
         let hop = r?;
-        if hop.arrived {
-            self.committed(ack).await?;
-        }
+        // Only an arrival asked for an acknowledgement (a decision's row is never waited for).
+        self.committed(&mut room).await?;
         Ok(hop)
     }
 
@@ -123,6 +121,7 @@ impl CellHandle {
                             .into(),
                     ));
                 }
+                self.commit_ack(room);
                 let trip_travel_time_s = self.arrive(room, id, index)?;
                 return Ok(Hop {
                     arrived: true,

@@ -82,13 +82,22 @@ impl CellHandle {
     /// The BS's estimate of every link now, reports of this slot included; returns the slot.
     pub fn estimates_now(&self, out: &mut Vec<LinkEstimate>) -> Result<u64, CellError> {
         let c = self.cell()?;
-        c.bs.estimate_all(self.network(), out);
+        c.estimate_all(self.network(), out);
         Ok(c.bs.slot())
     }
 
     /// The BS's estimate of one link now.
     pub fn estimate_now(&self, l: LinkId) -> Result<LinkEstimate, CellError> {
-        Ok(self.cell()?.bs.estimate(self.network(), l))
+        let c = self.cell()?;
+        if c.remote.is_some() {
+            let mut all = Vec::new();
+            c.estimate_all(self.network(), &mut all);
+            return all
+                .get(l.index())
+                .copied()
+                .ok_or_else(|| CellError::Internal(format!("link {l} outside the network")));
+        }
+        Ok(c.bs.estimate(self.network(), l))
     }
 
     /// The BS's road AoI: Σ AoI of the vehicles it places on each road (both directions).

@@ -105,11 +105,9 @@ impl CellHandle {
     ) -> Result<Accepted, CellError> {
         self.credentialed("Report", caller)?;
         let mut room = self.room_if_any();
-        let ack = self.commit_ack(&mut room);
         let a = self.report_in(&mut room, id, r, caller)?;
-        if a.arrived {
-            self.committed(ack).await?;
-        }
+        // Only an arrival asked for an acknowledgement.
+        self.committed(&mut room).await?;
         Ok(a)
     }
 
@@ -285,6 +283,7 @@ impl CellHandle {
         let arrived =
             r.position == Position::At(destination) && (room.is_reserved() || !self.is_persisted());
         let trip_travel_time_s = if arrived {
+            self.commit_ack(room);
             self.arrive(room, id, index)?
         } else {
             None

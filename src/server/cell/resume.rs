@@ -45,65 +45,55 @@ impl CellHandle {
     }
 
     /// Suspends the trips the last run left open, for their vehicles to resume within the
-    /// window; returns how many (a row naming an intersection the network lacks, or a vehicle
-    /// twice, is left to expire at once).
+    /// window; returns how many (a row naming an intersection the network lacks or holding a
+    /// malformed digest, or the older of a vehicle's two, is left to expire at once).
     pub fn suspend(&self, open: Vec<OpenTrip>) -> usize {
         let net = &self.0.network;
         let until = Instant::now() + self.0.cfg.durability.resume_window;
         let mut n = 0;
         for t in open {
-            let ids = (
+            let parsed = (
                 net.intersection_by_name(&t.origin),
                 net.intersection_by_name(&t.destination),
+                TokenDigest::from_hex(&t.token_sha256),
             );
-            let token = TokenDigest::from_hex(&t.token_sha256);
-            let (Some(origin), Some(destination)) = ids else {
-                tracing::warn!(session = %t.session_id, "an open trip names an unknown intersection; it ends at the first sweep");
-                self.park(&t);
+            let (Some(origin), Some(destination), Some(token)) = parsed else {
+                tracing::warn!(session = %t.session_id, "an open trip cannot be resumed (unknown intersection or bad digest); it ends at the first sweep");
+                let s = Suspended {
+                    session: t.session_id.as_str().into(),
+                    origin: crate::model::IntersectionId::from_index(0),
+                    destination: crate::model::IntersectionId::from_index(0),
+                    token: TokenDigest::of(""),
+                    attached_at_ms: t.attached_at_ms,
+                    hops: t.hops,
+                    until: Instant::now(),
+                };
+                self.expire(t.vehicle_id, s);
                 continue;
             };
             let s = Suspended {
                 session: t.session_id.as_str().into(),
                 origin,
                 destination,
-                token: token.unwrap_or_else(|| TokenDigest::of("")),
+                token,
                 attached_at_ms: t.attached_at_ms,
                 hops: t.hops,
-                until: if token.is_some() {
-                    until
-                } else {
-                    Instant::now()
-                },
+                until,
             };
             if let Some(old) = self.0.suspended.insert(t.vehicle_id.clone(), s) {
                 // Two open trips of one vehicle: only the newest can be resumed.
-                self.0
-                    .expired
-                    .lock()
-                    .map(|mut e| e.push((t.vehicle_id.clone(), old)))
-                    .ok();
+                self.expire(t.vehicle_id, old);
             }
             n += 1;
         }
         n
     }
 
-    /// Keeps an open trip that cannot be resumed for the next sweep to end.
-    fn park(&self, t: &OpenTrip) {
-        let s = Suspended {
-            session: t.session_id.as_str().into(),
-            origin: crate::model::IntersectionId::from_index(0),
-            destination: crate::model::IntersectionId::from_index(0),
-            token: TokenDigest::of(""),
-            attached_at_ms: t.attached_at_ms,
-            hops: t.hops,
-            until: Instant::now(),
-        };
-        self.0
-            .expired
-            .lock()
-            .map(|mut e| e.push((t.vehicle_id.clone(), s)))
-            .ok();
+    /// Keeps a suspended trip that can no longer be resumed for the next sweep to end.
+    fn expire(&self, vehicle: String, s: Suspended) {
+        if let Ok(mut e) = self.0.expired.lock() {
+            e.push((vehicle, s));
+        }
     }
 
     /// Trips suspended now.
@@ -171,8 +161,8 @@ impl CellHandle {
             self.end_session(&mut room, &vehicle, &s);
             ended += 1;
         }
-        if !due.is_empty() {
-            self.0.expired.lock().map(|mut e| e.extend(due)).ok();
+        for (vehicle, s) in due {
+            self.expire(vehicle, s);
         }
         ended
     }

@@ -108,16 +108,29 @@ pub(super) struct Cell {
     pub free: VecDeque<(VehicleId, u64)>,
     pub started: bool,
     pub closed: bool,
+    /// The other cells' estimates, when this cell is one of a city (`server::cluster`).
+    pub remote: Option<crate::server::cluster::remote::RemoteFeed>,
 }
 
 impl Cell {
     /// Takes the BS's link estimates for the slot and resets everything derived from them.
     pub fn refresh_estimates(&mut self, net: &Network) {
-        self.bs
-            .estimate_all(net, Arc::make_mut(&mut self.estimates));
+        let mut est = std::mem::take(Arc::make_mut(&mut self.estimates));
+        self.estimate_all(net, &mut est);
+        *Arc::make_mut(&mut self.estimates) = est;
         self.encoder.refresh_from(&self.estimates);
         let slot_s = self.bs.config().slot_s;
         self.decoder.begin_slot(net, &self.estimates, slot_s);
+    }
+
+    /// Every link's estimate now: the BS's own, with the other cells' newest over their roads
+    /// when this cell is one of a city.
+    pub fn estimate_all(&self, net: &Network, out: &mut Vec<LinkEstimate>) {
+        self.bs.estimate_all(net, out);
+        if let Some(feed) = &self.remote {
+            let now = crate::server::cluster::remote::unix_ms();
+            feed.overlay(out, self.bs.config().slot_s, now);
+        }
     }
 
     /// Estimates now if no slot has run yet (a call before the first tick).

@@ -103,6 +103,7 @@ impl CellHandle {
         }
         c.recent.push_back((slot, row));
         let granted = c.grants.len() as u32;
+        let estimates = c.estimates.clone();
         drop(guard);
         let mut closed = Vec::new();
         let mut dropped = 0u32;
@@ -125,6 +126,7 @@ impl CellHandle {
             grants: granted,
             dropped,
             grant_error,
+            estimates,
         };
         self.emit(&mut Room::default(), CellEvent::SlotEnded(ended));
         Ok(slot)

@@ -16,6 +16,7 @@
 //! document lists exactly the same (method, path) pairs (a test checks both ways). Unknown
 //! paths and methods are RFC 9457 problems.
 
+pub mod cells;
 pub mod frames;
 pub mod guard;
 pub mod history;
@@ -69,6 +70,7 @@ pub static ROUTES: &[Route] = &[
     route!(GET, get, "/healthz", healthz),
     route!(GET, get, "/readyz", readyz),
     route!(GET, get, "/api/v1/summary", rest::summary),
+    route!(GET, get, "/api/v1/cells", cells::cells),
     route!(GET, get, "/api/v1/network", rest::network),
     route!(GET, get, "/api/v1/roads", rest::roads),
     route!(GET, get, "/api/v1/roads/{id}", rest::road),

@@ -45,6 +45,7 @@ impl Modify for AdminToken {
         super::healthz,
         super::readyz,
         super::rest::summary,
+        super::cells::cells,
         super::rest::network,
         super::rest::roads,
         super::rest::road,

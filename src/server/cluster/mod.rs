@@ -1,0 +1,202 @@
+//! One cell of a city: road estimates and liveness shared with the other cells over NATS
+//! JetStream.
+//!
+//! `agdrp serve --cell ID --nats URL --cells PLAN` runs one cell of a [`CellPlan`]. Its live
+//! cell schedules its own RBs and keeps its own vehicles, as a single-cell server does; this
+//! module connects it to the others through two JetStream key-value buckets — no home-made
+//! membership or replication:
+//!
+//! - `{name}_estimates`: each slot, one batch of the cell's own links' estimates and AoI under
+//!   key `cell-{id}` ([`codec`]). Every cell watches the bucket and plans next hops over the
+//!   whole city with the others' newest batches, aged by how long they took ([`remote`]).
+//! - `{name}_cells`: a [`peers::Heartbeat`] under `cell-{id}` every heartbeat interval; the
+//!   bucket's TTL removes what is not renewed, and a cell whose heartbeat is older than the
+//!   TTL is dead to the others ([`peers`]).
+//!
+//! The tasks ([`tasks`]) hear the cell's slots from its event stream and never hold it up: a
+//! put that fails or is slow is counted and superseded by the next. NATS going away leaves
+//! the cell routing on what it has (the remote roads' ages grow); async-nats reconnects and
+//! the tasks re-open the buckets. The design, the wire format and the arithmetic for a
+//! 1,000-cell city are in docs/CLUSTER.md.
+
+pub mod codec;
+pub mod metrics;
+pub mod peers;
+pub mod remote;
+mod tasks;
+
+use crate::model::cells::CellPlan;
+use crate::server::CellHandle;
+use peers::Peers;
+use remote::{RemoteFeed, RemoteRoads};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use thiserror::Error;
+use tokio::sync::watch;
+
+/// How one cell joins its city.
+#[derive(Clone, Debug)]
+pub struct ClusterConfig {
+    /// The NATS server(s), e.g. `nats://127.0.0.1:4222`.
+    pub url: String,
+    /// The bucket prefix (one NATS can carry several cities).
+    pub name: String,
+    /// This cell's id in the plan.
+    pub cell: u32,
+    pub plan: Arc<CellPlan>,
+    /// A cell is dead to the others once its heartbeat is this old (the bucket's TTL).
+    pub ttl: Duration,
+    /// How often the cell renews its heartbeat (below `ttl`).
+    pub heartbeat: Duration,
+    /// The gRPC address its vehicles reach it at, as told to the others.
+    pub advertise_grpc: String,
+    pub advertise_http: Option<String>,
+}
+
+/// Why the multi-cell mode could not start.
+#[derive(Debug, Error)]
+pub enum ClusterError {
+    #[error("cell {cell} is not in the plan's {cells} cells")]
+    NoSuchCell { cell: u32, cells: usize },
+    #[error("--cluster-name {0:?}: use 1-32 of A-Z a-z 0-9 _ -")]
+    BadName(String),
+    #[error("heartbeat {heartbeat:?} must be shorter than the TTL {ttl:?}")]
+    Heartbeat { heartbeat: Duration, ttl: Duration },
+    #[error("cluster metrics")]
+    Metrics(#[from] prometheus::Error),
+}
+
+/// One cell as `/api/v1/cells` shows it.
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
+pub struct CellView {
+    pub id: u32,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub rbs: usize,
+    pub roads: usize,
+    /// This server is this cell.
+    pub this: bool,
+    /// Its heartbeat is fresh (always true for this cell).
+    pub alive: bool,
+    /// Seconds since its last heartbeat (null: never heard).
+    pub heard_s_ago: Option<f64>,
+    pub grpc: Option<String>,
+    pub vehicles: Option<usize>,
+    /// Published → received of its newest estimate batch (null: none yet, or this cell).
+    pub estimate_lag_s: Option<f64>,
+}
+
+struct Inner {
+    cfg: ClusterConfig,
+    peers: Peers,
+    remote: watch::Sender<Arc<RemoteRoads>>,
+    metrics: metrics::ClusterMetrics,
+    started_unix_ms: i64,
+}
+
+/// A handle on the cell's cluster tasks and what they know.
+#[derive(Clone)]
+pub struct Cluster(Arc<Inner>);
+
+impl Cluster {
+    /// Checks `cfg` and registers the metrics in the cell's registry; returns the handle and
+    /// the feed the cell plans with.
+    pub fn new(cfg: ClusterConfig, cell: &CellHandle) -> Result<(Self, RemoteFeed), ClusterError> {
+        let n = cfg.plan.len();
+        if cfg.plan.cell(cfg.cell).is_none() {
+            return Err(ClusterError::NoSuchCell {
+                cell: cfg.cell,
+                cells: n,
+            });
+        }
+        let ok = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+        if cfg.name.is_empty() || cfg.name.len() > 32 || !cfg.name.chars().all(ok) {
+            return Err(ClusterError::BadName(cfg.name));
+        }
+        if cfg.heartbeat >= cfg.ttl || cfg.heartbeat.is_zero() {
+            return Err(ClusterError::Heartbeat {
+                heartbeat: cfg.heartbeat,
+                ttl: cfg.ttl,
+            });
+        }
+        let metrics = metrics::ClusterMetrics::register(cell.metrics().registry())?;
+        let (tx, rx) = watch::channel(Arc::new(RemoteRoads {
+            by_cell: vec![None; n],
+        }));
+        let feed = RemoteFeed::new(cfg.cell, rx);
+        let inner = Inner {
+            peers: Peers::new(n, cfg.ttl),
+            cfg,
+            remote: tx,
+            metrics,
+            started_unix_ms: remote::unix_ms(),
+        };
+        Ok((Cluster(Arc::new(inner)), feed))
+    }
+
+    pub fn config(&self) -> &ClusterConfig {
+        &self.0.cfg
+    }
+
+    /// Every cell of the plan, with what this one knows of it.
+    pub fn view(&self, vehicles_here: usize) -> Vec<CellView> {
+        let now = Instant::now();
+        let counts = self.0.cfg.plan.road_counts();
+        let roads = self.0.remote.borrow().clone();
+        let own = self.0.cfg.cell;
+        self.0
+            .cfg
+            .plan
+            .cells()
+            .iter()
+            .map(|c| {
+                let this = c.id == own;
+                let p = self.0.peers.get(c.id);
+                let lag = roads
+                    .by_cell
+                    .get(c.id as usize)
+                    .cloned()
+                    .flatten()
+                    .filter(|_| !this)
+                    .and_then(|_| {
+                        self.0
+                            .metrics
+                            .estimate_lag
+                            .get_metric_with_label_values(&[&c.id.to_string()])
+                            .ok()
+                            .map(|g| g.get())
+                    });
+                CellView {
+                    id: c.id,
+                    x_m: c.x_m,
+                    y_m: c.y_m,
+                    rbs: c.rbs,
+                    roads: counts[c.id as usize],
+                    this,
+                    alive: this || self.0.peers.alive(c.id, now),
+                    heard_s_ago: p
+                        .as_ref()
+                        .map(|p| now.saturating_duration_since(p.heard).as_secs_f64()),
+                    grpc: if this {
+                        Some(self.0.cfg.advertise_grpc.clone())
+                    } else {
+                        p.as_ref().map(|p| p.beat.grpc.clone())
+                    },
+                    vehicles: if this {
+                        Some(vehicles_here)
+                    } else {
+                        p.as_ref().map(|p| p.beat.vehicles)
+                    },
+                    estimate_lag_s: lag,
+                }
+            })
+            .collect()
+    }
+
+    /// Runs the cluster tasks until `stop`: connects (retrying), opens the buckets, publishes
+    /// and watches; on the way out deletes this cell's heartbeat so the others know at once.
+    pub async fn run(self, cell: CellHandle, stop: crate::server::shutdown::Listener) {
+        tasks::run(self, cell, stop).await
+    }
+}
