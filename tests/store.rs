@@ -58,6 +58,7 @@ mod recovery_cases {
     on_both!(
         recovery: a_crash_left_open_trips_and_policies_are_closed_as_interrupted_at_their_last_sign_of_life,
         migration_2_keeps_every_version_1_row_and_allows_interrupted,
+        cells_sharing_a_database_reconcile_only_their_own_open_rows,
         a_commit_is_acknowledged_only_once_its_row_can_be_read,
         an_outage_is_retried_until_the_database_answers_and_nothing_is_lost,
         a_dead_database_fails_the_waiting_commits_once_the_drain_timeout_passes,

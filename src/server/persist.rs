@@ -48,7 +48,12 @@ pub async fn open(cell: &CellHandle, url: &str, done: Done) -> Result<Persist, S
     let durability = cell.config().durability.clone();
     let commit = durability.mode == Durability::Commit;
     let db_err = |e| ServerError::Config(format!("database: {e}"));
-    let store = Store::open_with(url, commit).await.map_err(db_err)?;
+    // One cell of a city writes and reconciles its own rows of a database the city may share.
+    let own = cell.cluster().map_or(0, |c| c.config().cell);
+    let store = Store::open_with(url, commit)
+        .await
+        .map_err(db_err)?
+        .for_cell(own);
     let applied = store.migrate().await.map_err(db_err)?;
     let resumable = !durability.resume_window.is_zero();
     reconcile(&store, cell, resumable).await?;
@@ -234,15 +239,22 @@ async fn keep(
     }
 }
 
-/// One snapshot row per link from the slot's estimates.
+/// One snapshot row per link from the slot's estimates (one cell of a city: per link it
+/// serves; the others' are their owners' to record).
 fn snapshot_rows(cell: &CellHandle) -> Vec<RoadSnapshotRow> {
     let net = cell.network();
     let Ok((slot, est)) = cell.slot_estimates() else {
         return Vec::new();
     };
     let taken_at_ms = crate::api::now_ms();
+    let mine = |i: usize| {
+        cell.cluster().is_none_or(|c| {
+            c.config().plan.owner(crate::model::LinkId::from_index(i)) == c.config().cell
+        })
+    };
     est.iter()
         .enumerate()
+        .filter(|(i, _)| mine(*i))
         .map(|(i, e)| RoadSnapshotRow {
             taken_at_ms,
             slot,

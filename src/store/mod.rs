@@ -133,6 +133,8 @@ pub struct Store {
     pub(crate) backend: Backend,
     /// The URL, password redacted, for messages.
     url: Arc<str>,
+    /// The cell whose rows this handle writes and reconciles (0: a single cell).
+    cell: i64,
 }
 
 impl Store {
@@ -168,7 +170,20 @@ impl Store {
         Ok(Store {
             backend,
             url: redact_url(url).into(),
+            cell: 0,
         })
+    }
+
+    /// This handle as cell `cell` of a city sharing the database: its trips, policy versions
+    /// and snapshots carry the id, and its reconciliation closes only its own open rows.
+    pub fn for_cell(mut self, cell: u32) -> Store {
+        self.cell = i64::from(cell);
+        self
+    }
+
+    /// The cell this handle writes as.
+    pub fn cell(&self) -> u32 {
+        u32::try_from(self.cell).unwrap_or(0)
     }
 
     /// The dialect of this store.

@@ -36,32 +36,33 @@ impl Reconciled {
 const CLOSE_TRIPS: &str = "UPDATE trips SET outcome = 'interrupted', \
      ended_at_ms = COALESCE((SELECT MAX(d.decided_at_ms) FROM route_decisions d \
                              WHERE d.session_id = trips.session_id), attached_at_ms) \
-     WHERE ended_at_ms IS NULL";
+     WHERE ended_at_ms IS NULL AND cell = $1";
 
 /// [`CLOSE_TRIPS`] for the trips that cannot be resumed (no token digest kept).
 const CLOSE_UNRESUMABLE: &str = "UPDATE trips SET outcome = 'interrupted', \
      ended_at_ms = COALESCE((SELECT MAX(d.decided_at_ms) FROM route_decisions d \
                              WHERE d.session_id = trips.session_id), attached_at_ms) \
-     WHERE ended_at_ms IS NULL AND token_sha256 IS NULL";
+     WHERE ended_at_ms IS NULL AND token_sha256 IS NULL AND cell = $1";
 
 /// An open trip's hops so far are its recorded decisions (the row's `hops` is written at the
 /// trip's end).
 const OPEN_TRIPS: &str = "SELECT session_id, vehicle_id, origin, destination, attached_at_ms, \
      (SELECT COUNT(*) FROM route_decisions d WHERE d.session_id = trips.session_id), \
      token_sha256 FROM trips WHERE ended_at_ms IS NULL AND token_sha256 IS NOT NULL \
-     ORDER BY id";
+     AND cell = $1 ORDER BY id";
 
-/// The newest time anything was recorded (NULL in an empty database).
+/// The newest time the cell recorded anything (NULL in an empty database).
 const LAST_SIGN_OF_LIFE: &str = "SELECT MAX(t) FROM ( \
-     SELECT MAX(decided_at_ms) AS t FROM route_decisions \
-     UNION ALL SELECT MAX(attached_at_ms) FROM trips \
-     UNION ALL SELECT MAX(ended_at_ms) FROM trips \
-     UNION ALL SELECT MAX(taken_at_ms) FROM road_snapshots \
-     UNION ALL SELECT MAX(loaded_at_ms) FROM policy_versions) AS times";
+     SELECT MAX(d.decided_at_ms) AS t FROM route_decisions d \
+         JOIN trips s ON s.session_id = d.session_id WHERE s.cell = $1 \
+     UNION ALL SELECT MAX(attached_at_ms) FROM trips WHERE cell = $1 \
+     UNION ALL SELECT MAX(ended_at_ms) FROM trips WHERE cell = $1 \
+     UNION ALL SELECT MAX(taken_at_ms) FROM road_snapshots WHERE cell = $1 \
+     UNION ALL SELECT MAX(loaded_at_ms) FROM policy_versions WHERE cell = $1) AS times";
 
 const CLOSE_POLICIES: &str = "UPDATE policy_versions SET unloaded_at_ms = \
      CASE WHEN loaded_at_ms > $1 THEN loaded_at_ms ELSE $1 END \
-     WHERE unloaded_at_ms IS NULL";
+     WHERE unloaded_at_ms IS NULL AND cell = $2";
 
 impl Store {
     /// Closes the trips and policy versions a crash left open (see the module docs); call it
@@ -81,16 +82,19 @@ impl Store {
         with_pool!(self, pool => {
             let mut tx = pool.begin().await.map_err(|e| self.err(e))?;
             let (last,): (Option<i64>,) = sqlx::query_as(LAST_SIGN_OF_LIFE)
+                .bind(self.cell)
                 .fetch_one(&mut *tx)
                 .await
                 .map_err(|e| self.err(e))?;
             let trips = sqlx::query(close_trips)
+                .bind(self.cell)
                 .execute(&mut *tx)
                 .await
                 .map_err(|e| self.err(e))?
                 .rows_affected();
             let policy_versions = sqlx::query(CLOSE_POLICIES)
                 .bind(last.unwrap_or(0))
+                .bind(self.cell)
                 .execute(&mut *tx)
                 .await
                 .map_err(|e| self.err(e))?
@@ -105,7 +109,7 @@ impl Store {
     pub async fn open_trips(&self) -> Result<Vec<OpenTrip>, StoreError> {
         type Row = (String, String, String, String, i64, i64, String);
         let rows: Vec<Row> =
-            with_pool!(self, pool => sqlx::query_as(OPEN_TRIPS).fetch_all(pool).await)
+            with_pool!(self, pool => sqlx::query_as(OPEN_TRIPS).bind(self.cell).fetch_all(pool).await)
                 .map_err(|e| self.err(e))?;
         Ok(rows
             .into_iter()

@@ -65,9 +65,10 @@ impl<'a> Plan<'a> {
 const END_TRIP: &str = "UPDATE trips SET ended_at_ms = $2, outcome = $3, travel_time_s = $4, \
      hops = $5 WHERE session_id = $1 AND ended_at_ms IS NULL";
 const LOAD_POLICY: &str = "INSERT INTO policy_versions (name, algorithm, file_sha256, \
-     loaded_at_ms) VALUES ($1, $2, $3, $4)";
+     loaded_at_ms, cell) VALUES ($1, $2, $3, $4, $5)";
 const UNLOAD_POLICY: &str = "UPDATE policy_versions SET unloaded_at_ms = $2 WHERE id = \
-     (SELECT MAX(id) FROM policy_versions WHERE name = $1 AND unloaded_at_ms IS NULL)";
+     (SELECT MAX(id) FROM policy_versions WHERE name = $1 AND cell = $3 \
+      AND unloaded_at_ms IS NULL)";
 
 impl Store {
     /// Writes `batch` in one transaction, all or nothing; returns the rows written, by kind.
@@ -78,12 +79,13 @@ impl Store {
         for w in batch {
             counts.add(w.kind(), w.rows());
         }
+        let cell = self.cell;
         let unmatched: u64 = with_pool!(self, pool => async {
             let mut tx = pool.begin().await?;
             for chunk in plan.starts.chunks(TRIP_CHUNK) {
                 let mut b = sqlx::QueryBuilder::new(
                     "INSERT INTO trips (session_id, vehicle_id, origin, destination, \
-                     attached_at_ms, token_sha256) ",
+                     attached_at_ms, token_sha256, cell) ",
                 );
                 b.push_values(chunk, |mut row, t| {
                     row.push_bind(t.session_id.as_str())
@@ -91,7 +93,8 @@ impl Store {
                         .push_bind(t.origin.as_str())
                         .push_bind(t.destination.as_str())
                         .push_bind(t.attached_at_ms)
-                        .push_bind(t.token_sha256.as_deref());
+                        .push_bind(t.token_sha256.as_deref())
+                        .push_bind(cell);
                 });
                 b.push(" ON CONFLICT (session_id) DO NOTHING");
                 b.build().execute(&mut *tx).await?;
@@ -121,7 +124,7 @@ impl Store {
             for chunk in plan.snapshots.chunks(SNAPSHOT_CHUNK) {
                 let mut b = sqlx::QueryBuilder::new(
                     "INSERT INTO road_snapshots (taken_at_ms, slot, link, flow, capacity, \
-                     travel_time_s, aoi_slots) ",
+                     travel_time_s, aoi_slots, cell) ",
                 );
                 b.push_values(chunk, |mut row, s| {
                     row.push_bind(s.taken_at_ms)
@@ -130,7 +133,8 @@ impl Store {
                         .push_bind(s.flow)
                         .push_bind(s.capacity)
                         .push_bind(finite(s.travel_time_s))
-                        .push_bind(s.aoi_slots);
+                        .push_bind(s.aoi_slots)
+                        .push_bind(cell);
                 });
                 b.build().execute(&mut *tx).await?;
             }
@@ -142,6 +146,7 @@ impl Store {
                             .bind(v.algorithm.as_str())
                             .bind(v.file_sha256.as_deref())
                             .bind(v.loaded_at_ms)
+                            .bind(cell)
                             .execute(&mut *tx)
                             .await?;
                     }
@@ -149,6 +154,7 @@ impl Store {
                         sqlx::query(UNLOAD_POLICY)
                             .bind(*name)
                             .bind(*at)
+                            .bind(cell)
                             .execute(&mut *tx)
                             .await?;
                     }

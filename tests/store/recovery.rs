@@ -125,10 +125,16 @@ pub async fn migration_2_keeps_every_version_1_row_and_allows_interrupted(url: S
     let applied = store.migrate().await.unwrap();
     assert_eq!(
         applied,
-        vec![AppliedMigration {
-            version: 2,
-            description: "recovery".into()
-        }]
+        vec![
+            AppliedMigration {
+                version: 2,
+                description: "recovery".into()
+            },
+            AppliedMigration {
+                version: 3,
+                description: "cells".into()
+            }
+        ]
     );
     let old = store.trip("old-1").await.unwrap().unwrap();
     assert_eq!(
@@ -333,4 +339,58 @@ pub async fn retention_deletes_old_rows_in_chunks_and_never_an_open_trip(url: St
         0,
         "nothing left to do"
     );
+}
+
+pub async fn cells_sharing_a_database_reconcile_only_their_own_open_rows(url: String) {
+    let zero = migrated(&url).await;
+    let one = Store::open(&url).await.unwrap().for_cell(1);
+    let mut resumable = trip_start(2, "v2");
+    resumable.token_sha256 = Some("ab".repeat(32));
+    zero.apply(&[
+        Write::PolicyLoaded(policy("aoi-aware", T0)),
+        Write::TripStarted(trip_start(1, "v1")),
+    ])
+    .await
+    .unwrap();
+    one.apply(&[
+        Write::PolicyLoaded(policy("aoi-aware", T0)),
+        Write::TripStarted(resumable),
+        Write::TripStarted(trip_start(3, "v3")),
+    ])
+    .await
+    .unwrap();
+    // Cell 1 restarts: only its own rows are looked at.
+    assert_eq!(
+        one.open_trips().await.unwrap().len(),
+        1,
+        "its resumable trip"
+    );
+    assert!(
+        zero.open_trips().await.unwrap().is_empty(),
+        "cell 0 kept no digest"
+    );
+    let r = one.reconcile().await.unwrap();
+    assert_eq!(
+        r,
+        Reconciled {
+            trips: 2,
+            policy_versions: 1
+        }
+    );
+    let s1 = zero.trip("s1").await.unwrap().unwrap();
+    assert_eq!(s1.ended_at_ms, None, "cell 0's live trip is untouched");
+    assert_eq!(
+        one.trip("s3").await.unwrap().unwrap().outcome,
+        Some(TripOutcome::Interrupted)
+    );
+    // Cell 0's policy is still loaded: its own reconciliation closes it and its trip.
+    let r = zero.reconcile().await.unwrap();
+    assert_eq!(
+        r,
+        Reconciled {
+            trips: 1,
+            policy_versions: 1
+        }
+    );
+    assert_eq!(one.reconcile().await.unwrap(), Reconciled::default());
 }

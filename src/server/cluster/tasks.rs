@@ -26,8 +26,21 @@ const ESTIMATES_MAX_AGE: Duration = Duration::from_secs(600);
 
 pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) {
     let cfg = cluster.config().clone();
+    // The connection gauge follows the client's events (its state watch is not updated on
+    // every reconnect path).
+    let connected = cluster.0.metrics.connected.clone();
     let client = match async_nats::ConnectOptions::new()
         .name(format!("agdrp-cell-{}", cfg.cell))
+        .event_callback(move |event| {
+            let connected = connected.clone();
+            async move {
+                match event {
+                    async_nats::Event::Connected => connected.set(1),
+                    async_nats::Event::Disconnected | async_nats::Event::Closed => connected.set(0),
+                    _ => {}
+                }
+            }
+        })
         .retry_on_initial_connect()
         .connection_timeout(Duration::from_secs(2))
         .request_timeout(Some(PUT_TIMEOUT))
@@ -44,7 +57,7 @@ pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) 
     let mut js = async_nats::jetstream::new(client.clone());
     js.set_timeout(PUT_TIMEOUT);
     let key = format!("cell-{}", cfg.cell);
-    let mirror = tokio::spawn(mirror(cluster.clone(), client.clone()));
+    let mirror = tokio::spawn(mirror(cluster.clone()));
     let mut liveness: Option<Store> = None;
     loop {
         let opened = tokio::select! {
@@ -84,16 +97,13 @@ pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) 
     cluster.0.metrics.connected.set(0);
 }
 
-/// Mirrors the NATS connection state and the peers' liveness into the gauges, whatever the
-/// buckets are doing.
-async fn mirror(cluster: Cluster, client: async_nats::Client) {
+/// Mirrors the peers' liveness into the gauges, whatever the buckets are doing.
+async fn mirror(cluster: Cluster) {
     let cfg = &cluster.0.cfg;
     let m = &cluster.0.metrics;
     let mut every = tokio::time::interval(cfg.heartbeat.min(Duration::from_millis(250)));
     loop {
         every.tick().await;
-        let up = client.connection_state() == async_nats::connection::State::Connected;
-        m.connected.set(i64::from(up));
         let now = Instant::now();
         for c in cfg.plan.cells() {
             let alive = c.id == cfg.cell || cluster.0.peers.alive(c.id, now);
