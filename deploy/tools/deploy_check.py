@@ -37,7 +37,7 @@ CRD_SCHEMAS = {
 }
 # Env vars other work adds; their absence from `serve --help` is a WARN, not a FAIL.
 PENDING_ENV = {"DATABASE_URL", "AGDRP_ADMIN_TOKEN"}
-OVERLAYS = ["deploy/k8s/base", "deploy/k8s/overlays/production"]
+OVERLAYS = ["deploy/k8s/base", "deploy/k8s/overlays/production", "deploy/k8s/overlays/city"]
 
 failures = []
 warnings = []
@@ -223,7 +223,9 @@ def check_workloads(where, objs, cli, dockerfile_uid, secret_example):
     by_kind = {}
     for o in objs:
         by_kind.setdefault(o["kind"], []).append(o)
-    sts = by_kind.get("StatefulSet", []) + by_kind.get("Deployment", [])
+    # The cell workload is the one running the agdrp container (a city also runs NATS).
+    sts = [o for o in by_kind.get("StatefulSet", []) + by_kind.get("Deployment", [])
+           if any(c["name"] == "agdrp" for c in pod_template(o).get("spec", {}).get("containers", []))]
     if not check(len(sts) == 1, f"{where}: one cell workload ({sts[0]['kind'] if sts else '-'})",
                  f"{where}: expected one StatefulSet/Deployment for the cell, found {len(sts)}"):
         return
@@ -284,7 +286,10 @@ def check_workloads(where, objs, cli, dockerfile_uid, secret_example):
         check(hs is not None and hs["spec"].get("clusterIP") == "None",
               f"{where}: serviceName {w['spec'].get('serviceName')} is a headless Service",
               f"{where}: StatefulSet serviceName {w['spec'].get('serviceName')} must name a headless Service")
-    for s in by_kind.get("Service", []):
+    cell_services = [s for s in by_kind.get("Service", [])
+                     if s["spec"]["selector"].get("app.kubernetes.io/name") == "agdrp"]
+    check_city(where, objs, w, env, ports)
+    for s in cell_services:
         sname = s["metadata"]["name"]
         check(all(s["spec"]["selector"].get(k) == labels.get(k) for k in s["spec"]["selector"]),
               f"{where}: Service/{sname} selects the cell pod",
@@ -329,6 +334,39 @@ def check_workloads(where, objs, cli, dockerfile_uid, secret_example):
         check(mount is not None and scen.startswith("/etc/agdrp/scenario/") and key in cms[0]["data"],
               f"{where}: AGDRP_SCENARIO={scen} is a key of the mounted scenario ConfigMap",
               f"{where}: AGDRP_SCENARIO={scen} must be /etc/agdrp/scenario/<key of the scenario ConfigMap>")
+
+
+def check_city(where, objs, cells, env, ports):
+    """A city overlay (AGDRP_NATS set): the cell id is the pod ordinal, the NATS URL names a
+    Service in front of a JetStream NATS, the plan has as many cells as there are replicas."""
+    nats = env.get("AGDRP_NATS", {}).get("value")
+    if not nats:
+        return
+    cell = env.get("AGDRP_CELL", {}).get("valueFrom", {}).get("fieldRef", {}).get("fieldPath")
+    check(cell == "metadata.labels['apps.kubernetes.io/pod-index']",
+          f"{where}: AGDRP_CELL is the pod ordinal (pod-index label)",
+          f"{where}: AGDRP_CELL must come from the pod-index label, got {cell}")
+    plan = env.get("AGDRP_CELLS", {}).get("value", "")
+    m = re.fullmatch(r"(\d+)[xX](\d+)", plan)
+    n = int(m.group(1)) * int(m.group(2)) if m else None
+    replicas = cells["spec"].get("replicas", 1)
+    check(n is None or n == replicas, f"{where}: {replicas} cell pods for the {plan} plan",
+          f"{where}: AGDRP_CELLS={plan} has {n} cells but the StatefulSet runs {replicas} pods")
+    host = re.sub(r"^nats://", "", nats).split(":")[0]
+    svcs = {s["metadata"]["name"]: s for s in objs if s["kind"] == "Service"}
+    svc = svcs.get(host)
+    nats_sts = [o for o in objs if o["kind"] == "StatefulSet"
+                and svc is not None
+                and all(pod_template(o).get("metadata", {}).get("labels", {}).get(k) == v
+                        for k, v in svc["spec"]["selector"].items())]
+    args = [a for o in nats_sts for c in pod_template(o)["spec"]["containers"] for a in c.get("args", [])]
+    check(svc is not None and nats_sts and "-js" in args,
+          f"{where}: AGDRP_NATS={nats} is Service/{host} in front of a JetStream NATS StatefulSet",
+          f"{where}: AGDRP_NATS={nats} must name a Service selecting a NATS StatefulSet run with -js")
+    adv = env.get("AGDRP_ADVERTISE", {}).get("value", "")
+    check(adv.endswith(f".{cells['spec'].get('serviceName')}:{ports.get('grpc')}"),
+          f"{where}: each cell advertises its stable name in the headless Service ({adv})",
+          f"{where}: AGDRP_ADVERTISE={adv} must be $(POD_NAME).{cells['spec'].get('serviceName')}:{ports.get('grpc')}")
 
 
 def check_kubernetes(cli, dockerfile_uid):
@@ -787,6 +825,47 @@ def check_compose(cli, prom, grafana_paths):
         ok("docker compose plugin absent: compose checked structurally only (operator: docker compose config -q)")
 
 
+def check_city_compose(cli):
+    """deploy/compose.city.yaml: NATS with JetStream, cells 0..n-1 of one plan on one NATS and
+    one database, each advertising its own service name."""
+    section("compose (deploy/compose.city.yaml)")
+    with open(os.path.join(DEPLOY, "compose.city.yaml"), encoding="utf-8") as f:
+        comp = yaml.safe_load(f)
+    services = comp.get("services", {})
+    for name, s in services.items():
+        for dep in (s.get("depends_on") or {}):
+            check(dep in services, f"{name} depends on {dep}", f"{name} depends on unknown service {dep}")
+        if s.get("entrypoint"):
+            check_subcommand(f"city service {name}", list(s["entrypoint"]), cli)
+    nats = services.get("nats", {})
+    check("-js" in [str(a) for a in nats.get("command", [])] and nats.get("volumes"),
+          "nats runs JetStream on a volume", "compose.city nats must run with -js and a data volume")
+    cells = {n: s for n, s in services.items() if n.startswith("cell-")}
+    ids, plans, urls, dbs = [], set(), set(), set()
+    for name, s in sorted(cells.items()):
+        env = s.get("environment") or {}
+        check_env_names(f"city service {name}", set(env), cli)
+        ids.append(int(env.get("AGDRP_CELL", -1)))
+        plans.add(env.get("AGDRP_CELLS"))
+        urls.add(env.get("AGDRP_NATS"))
+        dbs.add(env.get("DATABASE_URL"))
+        check(env.get("AGDRP_ADVERTISE") == f"{name}:{env.get('AGDRP_GRPC', '').rsplit(':', 1)[-1]}"
+              and env.get("AGDRP_GRPC", "").startswith("0.0.0.0:"),
+              f"{name} listens on 0.0.0.0 and advertises {env.get('AGDRP_ADVERTISE')}",
+              f"{name} must listen on 0.0.0.0 and advertise its own service name and gRPC port")
+        check("migrate" in (s.get("depends_on") or {}) and "nats" in (s.get("depends_on") or {}),
+              f"{name} waits for migrate and nats", f"{name} must depend on migrate and nats")
+    plan = next(iter(plans)) if len(plans) == 1 else None
+    m = re.fullmatch(r"(\d+)[xX](\d+)", plan or "")
+    n = int(m.group(1)) * int(m.group(2)) if m else None
+    check(sorted(ids) == list(range(len(ids))) and (n is None or n == len(ids)),
+          f"cells {sorted(ids)} are the plan {plan}'s cells, each once",
+          f"cell ids {sorted(ids)} must be 0..n-1 of one plan ({plans})")
+    check(len(urls) == 1 and next(iter(urls), "").startswith("nats://nats:") and len(dbs) == 1,
+          "every cell joins the one NATS and shares the one database",
+          f"cells must share one AGDRP_NATS (nats://nats:…) and one DATABASE_URL: {urls}, {len(dbs)} URLs")
+
+
 # --------------------------------------------------------------------------------------------
 # docs
 
@@ -819,6 +898,7 @@ def main():
     prom = check_prometheus(scrape)
     grafana_paths = check_grafana(scrape)
     check_compose(cli, prom, grafana_paths)
+    check_city_compose(cli)
     check_docs(cli)
     print()
     if warnings:
