@@ -99,6 +99,19 @@ async fn a_cell_plans_with_the_roads_another_cell_published_and_sees_it_alive() 
     let zero = &cells["cells"][0];
     assert_eq!(zero["alive"], true, "{cells}");
     assert_eq!(zero["grpc"], c0.grpc.to_string(), "{cells}");
+    let owners: Vec<u64> = cells["link_cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c.as_u64().unwrap())
+        .collect();
+    assert_eq!(owners.len(), 48, "one owner per link of the paper grid");
+    assert!(owners.contains(&0) && owners.contains(&1) && owners.iter().all(|&c| c < 2));
+    let net = get_json(c1.http, "/api/v1/network").await;
+    assert_eq!(
+        net["base_station"]["x_m"], cells["cells"][1]["x_m"],
+        "the BS drawn at its site"
+    );
     let lag = zero["estimate_lag_s"].as_f64().expect("a lag");
     assert!(lag < 1.0, "estimates took {lag} s on loopback");
     let m0 = metrics(&c0).await;

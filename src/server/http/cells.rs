@@ -22,6 +22,8 @@ pub struct CellList {
     /// How old a heartbeat may be before its cell counts as dead (s; null: single cell).
     pub ttl_s: Option<f64>,
     pub cells: Vec<CellView>,
+    /// The cell that serves each link, by link id (as in `/api/v1/network`).
+    pub link_cells: Vec<u32>,
 }
 
 #[utoipa::path(
@@ -46,6 +48,9 @@ pub(crate) async fn cells(State(app): State<AppState>, RawQuery(q): RawQuery) ->
             city: Some(c.config().name.clone()),
             ttl_s: Some(c.config().ttl.as_secs_f64()),
             cells: c.view(here),
+            link_cells: (0..app.cell.network().num_links())
+                .map(|l| c.config().plan.owner(crate::model::LinkId::from_index(l)))
+                .collect(),
         },
         None => {
             let net = app.cell.network();
@@ -67,6 +72,7 @@ pub(crate) async fn cells(State(app): State<AppState>, RawQuery(q): RawQuery) ->
                     vehicles: Some(here),
                     estimate_lag_s: None,
                 }],
+                link_cells: vec![0; net.num_links()],
             }
         }
     };

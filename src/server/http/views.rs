@@ -127,8 +127,8 @@ pub struct NetworkLink {
 /// Where the dashboard draws the base station.
 #[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
 pub struct BaseStationView {
-    /// The model has one cell covering the whole network and no BS coordinates: the BS is
-    /// placed at the centre of the network's bounding box.
+    /// A single cell covers the whole network and has no BS coordinates: the BS is placed at
+    /// the centre of the network's bounding box. One cell of a city is at its plan's site.
     pub x_m: f64,
     pub y_m: f64,
 }
@@ -343,9 +343,19 @@ impl CellHandle {
                 })
                 .collect(),
             bounds: [x0, y0, x1, y1],
-            base_station: BaseStationView {
-                x_m: (x0 + x1) / 2.0,
-                y_m: (y0 + y1) / 2.0,
+            base_station: match self
+                .cluster()
+                .and_then(|c| c.config().plan.cell(c.config().cell))
+            {
+                // One cell of a city: its own site.
+                Some(site) => BaseStationView {
+                    x_m: site.x_m,
+                    y_m: site.y_m,
+                },
+                None => BaseStationView {
+                    x_m: (x0 + x1) / 2.0,
+                    y_m: (y0 + y1) / 2.0,
+                },
             },
         }
     }

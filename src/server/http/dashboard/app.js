@@ -142,6 +142,54 @@
     resizeCanvas();
   }
 
+  // One cell of a city: the other cells' sites, the borders (intersections where roads of
+  // two cells meet) and a table of the cells, refreshed every 2 s from /api/v1/cells.
+  async function city() {
+    let c;
+    try {
+      c = await getJSON("/api/v1/cells");
+    } catch (e) {
+      return;
+    }
+    if (!c || c.cells.length < 2) return;
+    const p = state.proj, net = state.net, bs = $("bs");
+    if (!state.cityDrawn) {
+      state.cityDrawn = true;
+      const owners = net.intersections.map(() => new Set());
+      net.links.forEach((l) => {
+        owners[l.from].add(c.link_cells[l.id]);
+        owners[l.to].add(c.link_cells[l.id]);
+      });
+      const r = (state.unit || p.ext * 0.05) * 0.3;
+      net.intersections.forEach((i, k) => {
+        if (owners[k].size > 1) {
+          el("circle", { cx: p.x(i.x_m), cy: p.y(i.y_m), r: r, class: "cell-border" }, bs);
+        }
+      });
+      c.cells.forEach((cell) => {
+        if (cell.this) return;
+        const t = el("text", { x: p.x(cell.x_m), y: p.y(cell.y_m), class: "bs-label cell-site" }, bs);
+        t.setAttribute("font-size", Math.max(p.ext * 0.025, 8));
+        t.textContent = "BS " + cell.id;
+      });
+      $("city").hidden = false;
+    }
+    const body = document.querySelector("#city-cells tbody");
+    body.replaceChildren();
+    c.cells.forEach((cell) => {
+      const tr = document.createElement("tr");
+      const lag = cell.estimate_lag_s == null ? "–" : (cell.estimate_lag_s * 1000).toFixed(1) + " ms";
+      [cell.id + (cell.this ? " (this)" : ""), cell.alive ? "yes" : "no",
+        cell.vehicles == null ? "–" : cell.vehicles, cell.roads, lag].forEach((v) => {
+        const td = document.createElement("td");
+        td.textContent = v;
+        tr.appendChild(td);
+      });
+      body.appendChild(tr);
+    });
+    setTimeout(city, 2000);
+  }
+
   function showTip(ev, id) {
     const tip = $("tip");
     const l = state.net.links[id];
@@ -458,6 +506,7 @@
       state.roads = roads.roads;
       drawMap();
       showSummary(summary);
+      city();
       document.body.dataset.ready = "true";
     } catch (e) {
       console.error("dashboard: could not load the network", e);
