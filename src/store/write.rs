@@ -81,7 +81,9 @@ impl Store {
         }
         let cell = self.cell;
         let unmatched: u64 = with_pool!(self, pool => async {
-            let mut tx = pool.begin().await?;
+            let mut conn = pool.acquire().await?;
+            let written = async {
+            let mut tx = sqlx::Connection::begin(&mut *conn).await?;
             for chunk in plan.starts.chunks(TRIP_CHUNK) {
                 let mut b = sqlx::QueryBuilder::new(
                     "INSERT INTO trips (session_id, vehicle_id, origin, destination, \
@@ -180,6 +182,16 @@ impl Store {
             }
             tx.commit().await?;
             Ok::<u64, sqlx::Error>(unmatched)
+            }
+            .await;
+            if written.is_err() {
+                // A transaction that failed (SQLITE_FULL on a full disk, a commit cut off) can
+                // leave its connection inside it, holding the write lock, until the rollback
+                // sqlx queues runs on the connection's next use: every other connection then
+                // waits out the busy timeout. Close it instead of giving it back.
+                let _ = conn.close().await;
+            }
+            written
         }
         .await)
         .map_err(|e| self.err(e))?;
