@@ -340,3 +340,85 @@ fn the_test_database_url_keeps_the_admin_host() {
         "postgres://u@h/x?sslmode=disable"
     );
 }
+
+/// Unmounts the tmpfs of the full-disk test, whatever happens.
+struct Unmount(std::path::PathBuf);
+impl Drop for Unmount {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+/// SQLite on a disk that fills up (a 4 MiB tmpfs; mounting it needs root, which this
+/// project's test machines and CI have; elsewhere it says it is skipped): the writes that hit
+/// SQLITE_FULL fail, and once space is back the next batch commits at once and for real. It
+/// does not reproduce the lock `benches/sqlite-full-disk` found under load (a failed
+/// transaction's connection kept the write lock; src/store/write.rs now closes it): that one
+/// needs the writer's concurrent load, and the bench is its check.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_write_that_hit_a_full_disk_leaves_no_lock_once_space_is_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=4m", "tmpfs"])
+        .arg(dir.path())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        eprintln!("skipped: mounting a tmpfs needs root");
+        return;
+    }
+    let _unmount = Unmount(dir.path().to_path_buf());
+    let url = format!("sqlite://{}/agdrp.db", dir.path().display());
+    let store = migrated(&url).await;
+    // Several pooled connections, so a later batch need not get the failed one back.
+    let (a, b, c) = tokio::join!(store.counts(), store.counts(), store.counts());
+    a.and(b).and(c).unwrap();
+    let filler = dir.path().join("filler");
+    {
+        use std::io::Write as _;
+        let mut f = std::fs::File::create(&filler).unwrap();
+        while f.write_all(&[0u8; 64 * 1024]).is_ok() {}
+        let _ = f.sync_all();
+    }
+    // Small batches, as the writer's are under load: they fit SQLite's page cache, so it is
+    // the commit that finds the disk full (a failed COMMIT leaves the transaction open).
+    let big: Vec<Write> = (0..20)
+        .map(|i| Write::Decision(decision(i, &format!("v{i}"))))
+        .collect();
+    let mut failed = false;
+    for _ in 0..2_000 {
+        if store.apply(&big).await.is_err() {
+            failed = true;
+            break;
+        }
+    }
+    assert!(failed, "a full disk fails the writes");
+    std::fs::remove_file(&filler).unwrap();
+    let t = Instant::now();
+    store
+        .apply(&[Write::TripStarted(trip_start(2, "v2"))])
+        .await
+        .expect("once space is back, the next batch commits");
+    assert!(
+        t.elapsed() < Duration::from_secs(4),
+        "waited {:?}: a connection held the lock",
+        t.elapsed()
+    );
+    for _ in 0..3 {
+        store
+            .apply(&big[..10])
+            .await
+            .expect("and the ones after it");
+    }
+    let other = Store::open(&url).await.unwrap();
+    assert!(
+        other.trip("s2").await.unwrap().is_some(),
+        "committed, seen by another handle"
+    );
+    other.close().await;
+    store.close().await;
+}
