@@ -150,11 +150,6 @@ impl CellPlan {
         CellPlan::new(network, cells)
     }
 
-    /// A single cell serving everything: today's one-BS deployment.
-    pub fn single(network: &Network, rbs: usize) -> Result<Self, CellsError> {
-        CellPlan::grid(network, 1, 1, rbs)
-    }
-
     pub fn cells(&self) -> &[CellSpec] {
         &self.cells
     }

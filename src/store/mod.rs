@@ -181,11 +181,6 @@ impl Store {
         self
     }
 
-    /// The cell this handle writes as.
-    pub fn cell(&self) -> u32 {
-        u32::try_from(self.cell).unwrap_or(0)
-    }
-
     /// The dialect of this store.
     pub fn dialect(&self) -> Dialect {
         match self.backend {

@@ -115,9 +115,12 @@ pub(super) struct Cell {
 impl Cell {
     /// Takes the BS's link estimates for the slot and resets everything derived from them.
     pub fn refresh_estimates(&mut self, net: &Network) {
-        let mut est = std::mem::take(Arc::make_mut(&mut self.estimates));
-        self.estimate_all(net, &mut est);
-        *Arc::make_mut(&mut self.estimates) = est;
+        estimate_all(
+            &self.bs,
+            self.remote.as_ref(),
+            net,
+            Arc::make_mut(&mut self.estimates),
+        );
         self.encoder.refresh_from(&self.estimates);
         let slot_s = self.bs.config().slot_s;
         self.decoder.begin_slot(net, &self.estimates, slot_s);
@@ -126,11 +129,7 @@ impl Cell {
     /// Every link's estimate now: the BS's own, with the other cells' newest over their roads
     /// when this cell is one of a city.
     pub fn estimate_all(&self, net: &Network, out: &mut Vec<LinkEstimate>) {
-        self.bs.estimate_all(net, out);
-        if let Some(feed) = &self.remote {
-            let now = crate::server::cluster::remote::unix_ms();
-            feed.overlay(out, self.bs.config().slot_s, now);
-        }
+        estimate_all(&self.bs, self.remote.as_ref(), net, out);
     }
 
     /// Estimates now if no slot has run yet (a call before the first tick).
@@ -144,6 +143,20 @@ impl Cell {
     pub fn cost_to_go(&mut self, net: &Network, from: IntersectionId, to: IntersectionId) -> f64 {
         self.ensure_estimates(net);
         self.decoder.travel_time_to_go(net, from, to)
+    }
+}
+
+/// [`Cell::estimate_all`] on the cell's parts (so a refresh can write into its own estimates).
+fn estimate_all(
+    bs: &BsView,
+    remote: Option<&crate::server::cluster::remote::RemoteFeed>,
+    net: &Network,
+    out: &mut Vec<LinkEstimate>,
+) {
+    bs.estimate_all(net, out);
+    if let Some(feed) = remote {
+        let now = crate::server::cluster::remote::unix_ms();
+        feed.overlay(out, bs.config().slot_s, now);
     }
 }
 

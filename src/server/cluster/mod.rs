@@ -123,6 +123,7 @@ impl Cluster {
         let metrics = metrics::ClusterMetrics::register(cell.metrics().registry())?;
         let (tx, rx) = watch::channel(Arc::new(RemoteRoads {
             by_cell: vec![None; n],
+            lag_s: vec![None; n],
         }));
         let feed = RemoteFeed::new(cfg.cell, rx);
         let inner = Inner {
@@ -153,20 +154,7 @@ impl Cluster {
             .map(|c| {
                 let this = c.id == own;
                 let p = self.0.peers.get(c.id);
-                let lag = roads
-                    .by_cell
-                    .get(c.id as usize)
-                    .cloned()
-                    .flatten()
-                    .filter(|_| !this)
-                    .and_then(|_| {
-                        self.0
-                            .metrics
-                            .estimate_lag
-                            .get_metric_with_label_values(&[&c.id.to_string()])
-                            .ok()
-                            .map(|g| g.get())
-                    });
+                let lag = roads.lag_s.get(c.id as usize).copied().flatten();
                 CellView {
                     id: c.id,
                     x_m: c.x_m,

@@ -83,19 +83,6 @@ impl Peers {
     pub fn get(&self, id: u32) -> Option<PeerState> {
         self.cells.lock().ok()?.get(id as usize).cloned().flatten()
     }
-
-    /// How many cells are alive at `now`.
-    pub fn alive_count(&self, now: Instant) -> usize {
-        let Ok(c) = self.cells.lock() else { return 0 };
-        c.iter()
-            .flatten()
-            .filter(|p| is_alive(p, self.ttl, now))
-            .count()
-    }
-
-    pub fn ttl(&self) -> Duration {
-        self.ttl
-    }
 }
 
 fn is_alive(p: &PeerState, ttl: Duration, now: Instant) -> bool {
@@ -126,7 +113,7 @@ mod tests {
         assert!(p.alive(1, t0 + Duration::from_secs(2)));
         assert!(!p.alive(1, t0 + Duration::from_secs(3)));
         p.heard(beat(2), t0);
-        assert_eq!(p.alive_count(t0), 2);
+        assert!(p.alive(1, t0) && p.alive(2, t0), "two cells alive");
         p.left(2);
         assert!(!p.alive(2, t0));
         assert!(!p.heard(beat(7), t0), "not a cell of this plan");

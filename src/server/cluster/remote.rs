@@ -18,10 +18,12 @@ use crate::model::LinkEstimate;
 use std::sync::Arc;
 use tokio::sync::watch;
 
-/// The newest batch of every cell, by cell id (`None`: nothing heard yet).
+/// The newest batch of every cell, by cell id (`None`: nothing heard yet), and how late it
+/// arrived (published → received, s).
 #[derive(Clone, Debug, Default)]
 pub struct RemoteRoads {
     pub by_cell: Vec<Option<Arc<EstimateBatch>>>,
+    pub lag_s: Vec<Option<f64>>,
 }
 
 /// The cell's end of the estimates watcher.
@@ -126,6 +128,7 @@ mod tests {
                 Some(batch(0, 0, vec![(LinkId(0), est(9.0, 9.0))])),
                 Some(batch(1, 0, vec![(LinkId(1), est(2.0, 2.0))])),
             ],
+            lag_s: vec![None, None],
         };
         let (_tx, rx) = watch::channel(Arc::new(roads));
         let feed = RemoteFeed::new(0, rx);

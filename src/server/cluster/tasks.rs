@@ -273,8 +273,12 @@ async fn watch_estimates(cluster: &Cluster, cell: &CellHandle, store: Store) {
         m.estimate_delay.observe(lag);
         cluster.0.remote.send_modify(|roads| {
             let mut next = RemoteRoads::clone(roads);
-            if let Some(slot) = next.by_cell.get_mut(id as usize) {
+            if let (Some(slot), Some(l)) = (
+                next.by_cell.get_mut(id as usize),
+                next.lag_s.get_mut(id as usize),
+            ) {
                 *slot = Some(Arc::new(batch));
+                *l = Some(lag);
             }
             *roads = Arc::new(next);
         });
