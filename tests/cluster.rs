@@ -14,10 +14,13 @@ use common::nats::Nats;
 use common::serve::{sample, Serve, OPEN_LIMITS};
 use std::time::{Duration, Instant};
 
-/// `agdrp serve --scenario paper` as cell `id` of a 1x2 city on `nats`.
+/// `agdrp serve --scenario paper` as cell `id` of a 1x2 city on `nats`, handovers off (these
+/// tests watch what crosses between cells without vehicles crossing; `handover.rs` has them on).
 fn cell(nats: &Nats, id: u32) -> Serve {
     let (id, url) = (id.to_string(), nats.url());
     let mut args = vec![
+        "--handover-timeout-ms",
+        "0",
         "--scenario",
         "paper",
         "--cell",

@@ -152,6 +152,7 @@ async fn a_resume_of_an_unknown_session_or_with_a_wrong_token_is_refused_and_cha
                 name: "r0c0".into(),
             },
         )),
+        handover_token: String::new(),
     };
     let call = |v: &mut common::vehicles::Vehicles, r, token: &str| {
         let req = common::vehicles::with_token(r, token);

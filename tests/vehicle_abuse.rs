@@ -56,6 +56,7 @@ async fn all_calls_as(
         slot: 0,
         rb: 0,
         aoi_slots: 0,
+        redirect: None,
     };
     let wrap = |m| match token {
         Some(t) => with_token(m, t),

@@ -278,7 +278,7 @@ proptest! {
             }
             let current = c.slot().expect("slot");
             let last = match grants.last() {
-                Some(l) if l.slot == current => *l,
+                Some(l) if l.slot == current => l.clone(),
                 _ => return Err(TestCaseError::fail(format!("v got no grant this slot: {grants:?}"))),
             };
             let valid = |slot: u64, rb: u32, seq: u64| Report {
@@ -290,7 +290,7 @@ proptest! {
                 seq,
             };
             // An earlier grant of this slot used (the `UsedGrant` spoil), LAST_SEQ accepted.
-            let prev = grants.iter().rev().find(|g| g.slot + 1 == current).copied();
+            let prev = grants.iter().rev().find(|g| g.slot + 1 == current).cloned();
             let Some(prev) = prev else {
                 return Err(TestCaseError::fail(format!("v got no grant last slot: {grants:?}")));
             };

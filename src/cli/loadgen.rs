@@ -87,6 +87,16 @@ pub struct LoadgenArgs {
     /// --churn: calls in flight at once.
     #[arg(long, default_value_t = 64)]
     pub window: usize,
+    /// A city of cells instead of one server: the gRPC address of every cell, by cell id,
+    /// comma-separated (`http://h:50051,http://h:50052,…`; --target is then unused). Each
+    /// vehicle attaches to the cell nearest its origin and follows the redirects of its
+    /// handovers (docs/CLUSTER.md); needs --cells-plan.
+    #[arg(long, value_delimiter = ',', requires = "cells_plan",
+          conflicts_with_all = ["probe", "rate", "churn", "resume"])]
+    pub cells: Vec<String>,
+    /// --cells: the city's plan, as given to every cell's `serve --cells`.
+    #[arg(long, requires = "cells")]
+    pub cells_plan: Option<String>,
 }
 
 /// `90`, `90s`, `1500ms`, `10m`, `1h` → a duration.
@@ -179,7 +189,26 @@ pub fn run(args: LoadgenArgs) -> anyhow::Result<()> {
         return run_mode(args, &rt);
     }
     let scenario = load_scenario(&args.scenario)?;
+    let city = match &args.cells_plan {
+        Some(spec) => {
+            let net = scenario.build_network()?;
+            let plan = super::cells::load_cells(spec, &net, scenario.radio.rbs)?;
+            if args.cells.len() != plan.len() {
+                anyhow::bail!(
+                    "--cells names {} addresses, but the plan {spec:?} has {} cells",
+                    args.cells.len(),
+                    plan.len()
+                );
+            }
+            Some(crate::loadgen::city::City {
+                targets: args.cells.clone(),
+                plan: std::sync::Arc::new(plan),
+            })
+        }
+        None => None,
+    };
     let mut cfg = LoadgenConfig::new(args.target.clone(), scenario);
+    cfg.city = city;
     cfg.vehicles = args.vehicles;
     cfg.duration = args.duration;
     cfg.seed = args.seed;

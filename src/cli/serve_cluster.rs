@@ -34,6 +34,10 @@ pub struct ClusterArgs {
     /// gRPC address).
     #[arg(long, env = "AGDRP_ADVERTISE")]
     pub advertise: Option<String>,
+    /// How long a handover waits for the target cell to take the vehicle, in ms; past it the
+    /// vehicle stays with this cell (docs/CLUSTER.md "Handover"). 0: no handovers.
+    #[arg(long, env = "AGDRP_HANDOVER_TIMEOUT_MS", default_value_t = 2000)]
+    pub handover_timeout_ms: u64,
 }
 
 impl ClusterArgs {
@@ -76,6 +80,7 @@ impl ClusterArgs {
             heartbeat: Duration::from_millis(self.cell_heartbeat_ms),
             advertise_grpc: self.advertise.clone().unwrap_or_else(|| grpc.to_string()),
             advertise_http: http.map(|a| a.to_string()),
+            handover_timeout: Duration::from_millis(self.handover_timeout_ms),
         })
     }
 }

@@ -15,6 +15,8 @@ use tokio::task::JoinSet;
 use tonic::transport::Channel;
 use tonic::{Code, Status, Streaming};
 
+#[path = "follow.rs"]
+mod follow;
 #[path = "reconnect.rs"]
 mod reconnect;
 
@@ -35,13 +37,35 @@ fn authed<T>(msg: T, bearer: &Bearer) -> tonic::Request<T> {
         .insert(crate::server::identity::AUTHORIZATION, bearer.clone());
     req
 }
-/// (vehicle index, slot, RB) from a vehicle's grant stream.
-pub(super) type GrantMsg = (u32, u64, u32);
+/// What a vehicle's grant stream told: a grant of cell `cell` (an index into the driver's
+/// cells) in that cell's slot numbering, or its handover to another cell.
+pub(super) enum GrantMsg {
+    Grant {
+        v: u32,
+        cell: usize,
+        slot: u64,
+        rb: u32,
+    },
+    Redirect {
+        v: u32,
+        redirect: pb::Redirect,
+    },
+}
+
+/// A grant as the fleet takes it: vehicle, cell, slot, RB.
+type Granted = (u32, usize, u64, u32);
 
 pub(super) struct Driver {
     cfg: LoadgenConfig,
     env: Environment,
-    clients: Vec<Client>,
+    /// The connections to each cell (one cell unless `--cells`), by cell index.
+    clients: Vec<Vec<Client>>,
+    /// Each cell's address as dialled (redirects name cells by address).
+    addresses: Vec<String>,
+    /// The cell serving each vehicle.
+    home: Vec<usize>,
+    /// Redirects heard and not yet followed: vehicle, where to, when heard.
+    redirects: Vec<(usize, pb::Redirect, Instant)>,
     ids: Vec<String>,
     /// Each vehicle's session token, and its `authorization` value.
     tokens: Vec<String>,
@@ -58,7 +82,8 @@ pub(super) struct Driver {
     /// The server's travel times of the arrivals so far (s).
     server_trips_s: f64,
     clock: Streaming<pb::SlotTick>,
-    reports: Vec<mpsc::Sender<pb::ReportRequest>>,
+    /// Each cell's report streams, one per connection.
+    reports: Vec<Vec<mpsc::Sender<pb::ReportRequest>>>,
     report_streams: JoinSet<Result<pb::ReportStreamResponse, Status>>,
     open_loop_reports: JoinSet<(Result<(), Status>, Duration)>,
     seq: Vec<u64>,
@@ -111,7 +136,33 @@ fn to_pb(net: &Network, p: Position) -> PbPosition {
     }
 }
 
+/// One `ReportStream` per connection of a cell, the streams' ends joined in `set`.
+fn open_report_streams(
+    clients: &[Client],
+    set: &mut JoinSet<Result<pb::ReportStreamResponse, Status>>,
+) -> Vec<mpsc::Sender<pb::ReportRequest>> {
+    clients
+        .iter()
+        .map(|c| {
+            let (tx, rx) = mpsc::channel(4096);
+            let mut c = c.clone();
+            set.spawn(async move {
+                c.report_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
+                    .await
+                    .map(|r| r.into_inner())
+            });
+            tx
+        })
+        .collect()
+}
+
 impl Driver {
+    /// A connection to the cell serving vehicle `i`.
+    fn client(&self, i: usize) -> Client {
+        let cell = &self.clients[self.home[i]];
+        cell[i % cell.len()].clone()
+    }
+
     /// Connects, builds the fleet, attaches every vehicle and opens its grant stream.
     pub(super) async fn start(cfg: LoadgenConfig) -> Result<Self, LoadgenError> {
         let mut sc = cfg.scenario.clone();
@@ -134,32 +185,23 @@ impl Driver {
             .connections
             .unwrap_or(vehicles.div_ceil(100))
             .clamp(1, 256);
-        let mut endpoint =
-            Channel::from_shared(cfg.target.clone()).map_err(|e| LoadgenError::Connect {
-                target: cfg.target.clone(),
-                reason: e.to_string(),
-            })?;
-        if let Some(tls) = &cfg.tls {
-            endpoint =
-                endpoint
-                    .tls_config(tls.client_config()?)
-                    .map_err(|e| LoadgenError::Connect {
-                        target: cfg.target.clone(),
-                        reason: format!("TLS: {e}"),
-                    })?;
+        let targets = match &cfg.city {
+            Some(city) if city.targets.is_empty() => {
+                return Err(LoadgenError::Config("--cells names no cell".into()))
+            }
+            Some(city) => city.targets.clone(),
+            None => vec![cfg.target.clone()],
+        };
+        if cfg.city.is_some() && cfg.resume {
+            return Err(LoadgenError::Config(
+                "--resume drives one server; a city's cells hand vehicles over instead".into(),
+            ));
         }
-        let mut clients = Vec::with_capacity(conns);
-        for _ in 0..conns {
-            let ch = endpoint
-                .clone()
-                .connect()
-                .await
-                .map_err(|e| LoadgenError::Connect {
-                    target: cfg.target.clone(),
-                    reason: format!("{e} ({:?})", std::error::Error::source(&e)),
-                })?;
-            clients.push(BaseStationClient::new(ch));
+        let mut clients = Vec::with_capacity(targets.len());
+        for t in &targets {
+            clients.push(super::conn::connect(t, cfg.tls.as_ref(), conns).await?);
         }
+        let addresses: Vec<String> = targets.iter().map(|t| super::city::dialable(t)).collect();
         let net = env.network().clone();
         let names = (0..net.num_intersections())
             .map(|i| {
@@ -185,6 +227,12 @@ impl Driver {
             None => None,
         };
         let mut set = JoinSet::new();
+        let home: Vec<usize> = (0..vehicles)
+            .map(|i| {
+                let origin = env.bs().vehicle(VehicleId::from_index(i)).origin;
+                cfg.city.as_ref().map_or(0, |c| c.home_of(&net, origin))
+            })
+            .collect();
         for (i, id) in ids.iter().enumerate() {
             let bv = env.bs().vehicle(VehicleId::from_index(i));
             let req = pb::AttachRequest {
@@ -192,7 +240,7 @@ impl Driver {
                 origin: net.intersection(bv.origin).name.clone(),
                 destination: net.intersection(bv.destination).name.clone(),
             };
-            let mut c = clients[i % conns].clone();
+            let mut c = clients[home[i]][i % conns].clone();
             set.spawn(async move {
                 let t = Instant::now();
                 let r = attach_with_backoff(&mut c, req).await;
@@ -226,29 +274,24 @@ impl Driver {
             })
             .collect::<Result<Vec<_>, _>>()?;
         lat.insert("attach", attach);
-        let clock = clients[0]
+        let clock = clients[0][0]
             .clone()
             .clock(pb::ClockRequest {})
             .await
             .map_err(|s| call_err("Clock", &s))?
             .into_inner();
         let (gtx, grants) = mpsc::channel(65_536);
-        let mut reports = Vec::new();
         let mut report_streams = JoinSet::new();
-        if !cfg.open_loop {
-            for c in &clients {
-                let (tx, rx) = mpsc::channel(4096);
-                let mut c = c.clone();
-                report_streams.spawn(async move {
-                    c.report_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
-                        .await
-                        .map(|r| r.into_inner())
-                });
-                reports.push(tx);
-            }
-        }
+        let reports = if cfg.open_loop {
+            vec![Vec::new(); clients.len()]
+        } else {
+            clients
+                .iter()
+                .map(|cell| open_report_streams(cell, &mut report_streams))
+                .collect()
+        };
         let out = LoadgenReport {
-            target: cfg.target.clone(),
+            target: targets.join(","),
             scenario: sc.name.clone(),
             vehicles,
             connections: conns,
@@ -260,6 +303,9 @@ impl Driver {
             cfg,
             env,
             clients,
+            addresses,
+            home,
+            redirects: Vec::new(),
             ids,
             tokens,
             sessions,
@@ -316,22 +362,53 @@ impl Driver {
         Ok(())
     }
 
-    /// The grants of `slot`: `expected` of them, waiting at most `wait` for stragglers.
+    /// The grants of `slot` of cell 0's clock: `expected` of them, waiting at most `wait` for
+    /// stragglers, with every other cell's grant heard meanwhile (and redirects kept for
+    /// [`Driver::follow_redirects`]).
     async fn grants_of(
         &mut self,
         slot: u64,
         expected: usize,
         wait: Duration,
-        stash: &mut HashMap<u64, Vec<(u32, u32)>>,
-    ) -> Vec<(u32, u32)> {
+        stash: &mut HashMap<u64, Vec<Granted>>,
+    ) -> Vec<Granted> {
         let mut got = stash.remove(&slot).unwrap_or_default();
+        let mut clocked = got.len();
         let deadline = tokio::time::Instant::now() + wait;
-        while got.len() < expected {
-            match tokio::time::timeout_at(deadline, self.grants.recv()).await {
-                Ok(Some((v, s, rb))) if s == slot => got.push((v, rb)),
-                Ok(Some((v, s, rb))) if s > slot => stash.entry(s).or_default().push((v, rb)),
-                Ok(Some(_)) => self.out.grants_late += 1,
-                Ok(None) | Err(_) => break,
+        loop {
+            let msg = if clocked < expected {
+                match tokio::time::timeout_at(deadline, self.grants.recv()).await {
+                    Ok(Some(m)) => m,
+                    Ok(None) | Err(_) => break,
+                }
+            } else {
+                // The clock cell's are in: take what the others have sent, without waiting.
+                match self.grants.try_recv() {
+                    Ok(m) => m,
+                    Err(_) => break,
+                }
+            };
+            match msg {
+                GrantMsg::Grant {
+                    v,
+                    cell: 0,
+                    slot: s,
+                    rb,
+                } if s == slot => {
+                    got.push((v, 0, s, rb));
+                    clocked += 1;
+                }
+                GrantMsg::Grant {
+                    v,
+                    cell: 0,
+                    slot: s,
+                    rb,
+                } if s > slot => stash.entry(s).or_default().push((v, 0, s, rb)),
+                GrantMsg::Grant { cell: 0, .. } => self.out.grants_late += 1,
+                GrantMsg::Grant { v, cell, slot, rb } => got.push((v, cell, slot, rb)),
+                GrantMsg::Redirect { v, redirect } => {
+                    self.redirects.push((v as usize, redirect, Instant::now()))
+                }
             }
         }
         stash.retain(|s, _| *s > slot);
@@ -376,6 +453,7 @@ impl Driver {
             let grants = self
                 .grants_of(tick.slot, tick.grants as usize, wait, &mut stash)
                 .await;
+            self.follow_redirects(&net).await;
 
             // Next hops for the waiting vehicles, concurrently.
             action.clear();
@@ -386,7 +464,7 @@ impl Driver {
                     vehicle_id: self.ids[i].clone(),
                     at: net.intersection(d.at).name.clone(),
                 };
-                let mut c = self.clients[i % self.clients.len()].clone();
+                let mut c = self.client(i);
                 let v = d.vehicle;
                 let req = authed(req, &self.bearers[i]);
                 set.spawn(async move {
@@ -415,8 +493,25 @@ impl Driver {
                     Err(s) => self.errors.add("NextHop", s.code()),
                 }
             }
-            let mut used = vec![false; self.env.scenario().radio.rbs];
-            for (v, rb) in grants {
+            let rbs = self.env.scenario().radio.rbs;
+            let mut used = vec![false; rbs];
+            // The real (cell, slot, RB) of each of the action's grants, which a city run
+            // numbers 0.. in the fleet's own model (cells reuse RB numbers).
+            let mut granted: Vec<(usize, u64, u32)> = Vec::new();
+            // (More than one cell once a redirect was followed, even without --cells.)
+            let city = self.clients.len() > 1;
+            // One grant per vehicle and move (C1): another cell's clock may have put two of
+            // its slots in one of ours; the newest is reported on.
+            // A grant of a cell the vehicle has left since is not reported on.
+            let mut grants: Vec<Granted> = grants
+                .into_iter()
+                .filter(|&(v, cell, _, _)| self.home.get(v as usize) == Some(&cell))
+                .collect();
+            if city {
+                grants.sort_by_key(|&(v, _, slot, _)| (v, std::cmp::Reverse(slot)));
+                grants.dedup_by_key(|g| g.0);
+            }
+            for (v, cell, slot, rb) in grants {
                 let vid = VehicleId::from_index(v as usize);
                 let live = self
                     .env
@@ -424,14 +519,13 @@ impl Driver {
                     .vehicles()
                     .get(v as usize)
                     .is_some_and(|b| b.active);
-                if live
-                    && (rb as usize) < used.len()
-                    && !std::mem::replace(&mut used[rb as usize], true)
-                {
+                let model_rb = if city { granted.len() } else { rb as usize };
+                if live && model_rb < used.len() && !std::mem::replace(&mut used[model_rb], true) {
                     action.grants.push(crate::model::Grant {
                         vehicle: vid,
-                        rb: crate::model::RbId(rb),
+                        rb: crate::model::RbId(model_rb as u32),
                     });
+                    granted.push((cell, slot, rb));
                 }
             }
             let active_before: Vec<bool> =
@@ -454,7 +548,7 @@ impl Driver {
                         vehicle_id: self.ids[i].clone(),
                         at: net.intersection(bv.destination).name.clone(),
                     };
-                    let mut c = self.clients[i % self.clients.len()].clone();
+                    let mut c = self.client(i);
                     let req = authed(req, &self.bearers[i]);
                     arrivals
                         .spawn(async move { (i, c.next_hop(req).await.map(|r| r.into_inner())) });
@@ -463,7 +557,7 @@ impl Driver {
             // Reports on this slot's grants, from the new positions.
             let positions: Vec<(Position, bool)> =
                 self.env.true_positions().map(|(_, p, a)| (p, a)).collect();
-            for g in &action.grants {
+            for (g, &(cell, slot, rb)) in action.grants.iter().zip(&granted) {
                 let i = g.vehicle.index();
                 let (pos, active) = positions[i];
                 if !active {
@@ -475,8 +569,8 @@ impl Driver {
                     position: Some(to_pb(&net, pos)),
                     speed_mps: self.env.scenario().fleet.speed_max_mps,
                     vehicle_time_ms: crate::api::now_ms(),
-                    slot: tick.slot,
-                    rb: g.rb.0,
+                    slot,
+                    rb,
                     seq: self.seq[i],
                     // A fleet stream names each report's session; unary calls use metadata.
                     session_token: if self.cfg.open_loop {
@@ -487,7 +581,7 @@ impl Driver {
                 };
                 self.out.reports_sent += 1;
                 if self.cfg.open_loop {
-                    let mut c = self.clients[i % self.clients.len()].clone();
+                    let mut c = self.client(i);
                     let req = authed(req, &self.bearers[i]);
                     let scheduled = Instant::now();
                     self.open_loop_reports.spawn(async move {
@@ -495,8 +589,8 @@ impl Driver {
                         (r, scheduled.elapsed())
                     });
                 } else {
-                    let k = i % self.reports.len();
-                    if self.reports[k].send(req).await.is_err() {
+                    let streams = &self.reports[cell];
+                    if streams[i % streams.len()].send(req).await.is_err() {
                         self.errors.add("ReportStream", Code::Unavailable);
                     }
                 }
@@ -562,7 +656,7 @@ impl Driver {
             let mut set = JoinSet::new();
             for (i, b) in self.env.bs().vehicles().iter().enumerate() {
                 if b.active {
-                    let mut c = self.clients[i % self.clients.len()].clone();
+                    let mut c = self.client(i);
                     let req = authed(
                         pb::DetachRequest {
                             vehicle_id: self.ids[i].clone(),

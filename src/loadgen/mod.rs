@@ -21,6 +21,7 @@
 //! overload) and [`churn`] (trip starts and ends as fast as they are answered).
 
 pub mod churn;
+pub mod city;
 mod conn;
 mod driver;
 pub mod hist;
@@ -61,6 +62,8 @@ pub struct LoadgenConfig {
     pub journal: Option<std::path::PathBuf>,
     /// Ride out a server restart: wait for it and `Resume` the fleet (`driver::reconnect`).
     pub resume: bool,
+    /// Drive a city of cells instead of one server ([`city`]).
+    pub city: Option<city::City>,
 }
 
 /// How the load generator speaks TLS (and mutual TLS) to the server.
@@ -114,6 +117,7 @@ impl LoadgenConfig {
             tls: None,
             journal: None,
             resume: false,
+            city: None,
         }
     }
 }
@@ -177,6 +181,10 @@ pub struct LoadgenReport {
     /// Vehicles resumed after a restart, and those the server refused to resume.
     pub resumed: u64,
     pub resume_refused: u64,
+    /// City runs: redirects followed to another cell (`Resume` there answered), and those
+    /// that failed (the vehicle stayed with its cell).
+    pub handovers: u64,
+    pub handovers_failed: u64,
     pub server_mean_travel_time_s: Option<f64>,
     /// Policies that answered the next hops, by name.
     pub decided_by: std::collections::BTreeMap<String, u64>,
@@ -218,6 +226,12 @@ impl LoadgenReport {
             s.push_str(&format!(
                 "  {call:<12} {:>9} {:>8.3} {:>8.3} {:>8.3} {:>8.3}\n",
                 l.count, l.p50_ms, l.p99_ms, l.p999_ms, l.max_ms
+            ));
+        }
+        if self.handovers + self.handovers_failed > 0 {
+            s.push_str(&format!(
+                "handovers: {} followed, {} failed\n",
+                self.handovers, self.handovers_failed
             ));
         }
         if !self.decided_by.is_empty() {

@@ -27,20 +27,11 @@ pub(super) async fn open_grants(
     which: &[usize],
     tx: &mpsc::Sender<GrantMsg>,
 ) -> Result<JoinSet<()>, LoadgenError> {
-    let conns = d.clients.len();
+    let conns = d.clients[0].len();
     let mut per_conn: Vec<Vec<_>> = (0..conns).map(|_| Vec::new()).collect();
     for &i in which {
-        let mut c = d.clients[i % conns].clone();
-        let req = pb::GrantsRequest {
-            vehicle_id: d.ids[i].clone(),
-        };
-        let stream = c
-            .grants(authed(req, &d.bearers[i]))
-            .await
-            .map_err(|s| call_err("Grants", &s))?
-            .into_inner();
-        let v = i as u32;
-        per_conn[i % conns].push(stream.map(move |g| g.map(|g| (v, g.slot, g.rb))).boxed());
+        let stream = grant_stream(d, i).await?;
+        per_conn[i % conns].push(stream);
     }
     let mut tasks = JoinSet::new();
     for streams in per_conn.into_iter().filter(|s| !s.is_empty()) {
@@ -60,6 +51,37 @@ pub(super) async fn open_grants(
     Ok(tasks)
 }
 
+/// Vehicle `i`'s grant stream at the cell serving it, as [`GrantMsg`]s.
+pub(super) async fn grant_stream(
+    d: &Driver,
+    i: usize,
+) -> Result<futures_util::stream::BoxStream<'static, Result<GrantMsg, tonic::Status>>, LoadgenError>
+{
+    let req = pb::GrantsRequest {
+        vehicle_id: d.ids[i].clone(),
+    };
+    let stream = d
+        .client(i)
+        .grants(authed(req, &d.bearers[i]))
+        .await
+        .map_err(|s| call_err("Grants", &s))?
+        .into_inner();
+    let (v, cell) = (i as u32, d.home[i]);
+    Ok(stream
+        .map(move |g| {
+            g.map(|g| match g.redirect {
+                Some(redirect) => GrantMsg::Redirect { v, redirect },
+                None => GrantMsg::Grant {
+                    v,
+                    cell,
+                    slot: g.slot,
+                    rb: g.rb,
+                },
+            })
+        })
+        .boxed())
+}
+
 impl Driver {
     /// Waits for the server to come back and resumes the fleet on it (see the module docs);
     /// an error when it does not come back in time.
@@ -68,7 +90,7 @@ impl Driver {
         self.grant_tasks.abort_all();
         let t = Instant::now();
         self.clock = loop {
-            match self.clients[0].clone().clock(pb::ClockRequest {}).await {
+            match self.clients[0][0].clone().clock(pb::ClockRequest {}).await {
                 Ok(s) => break s.into_inner(),
                 Err(s) if t.elapsed() < RECONNECT_FOR => {
                     tracing::debug!(status = ?s.code(), "server not back yet");
@@ -104,8 +126,9 @@ impl Driver {
                 vehicle_id: self.ids[i].clone(),
                 session_id: self.sessions[i].clone(),
                 position: Some(position),
+                handover_token: String::new(),
             };
-            let mut c = self.clients[i % self.clients.len()].clone();
+            let mut c = self.client(i);
             match c.resume(authed(req, &self.bearers[i])).await {
                 Ok(_) => {
                     self.out.resumed += 1;
@@ -128,17 +151,10 @@ impl Driver {
         self.finish_cut_arrivals().await;
         self.grant_tasks = open_grants(self, &driving, &self.grants_tx.clone()).await?;
         if !self.cfg.open_loop {
-            self.reports.clear();
-            for c in &self.clients {
-                let (tx, rx) = mpsc::channel(4096);
-                let mut c = c.clone();
-                self.report_streams.spawn(async move {
-                    c.report_stream(tokio_stream::wrappers::ReceiverStream::new(rx))
-                        .await
-                        .map(|r| r.into_inner())
-                });
-                self.reports.push(tx);
-            }
+            self.reports = vec![super::open_report_streams(
+                &self.clients[0],
+                &mut self.report_streams,
+            )];
         }
         Ok(())
     }
@@ -151,7 +167,7 @@ impl Driver {
                 vehicle_id: self.ids[i].clone(),
                 at: self.env.network().intersection(dest).name.clone(),
             };
-            let mut c = self.clients[i % self.clients.len()].clone();
+            let mut c = self.client(i);
             match c.next_hop(authed(req, &self.bearers[i])).await {
                 Ok(h) if h.get_ref().arrived => self.arrived(i, h.get_ref().trip_travel_time_s),
                 Ok(_) => {}

@@ -190,6 +190,29 @@ impl BsView {
         veh.reported = pos;
     }
 
+    /// Places `v` at `pos` with AoI `a` slots (not a report: a CV handed over from another
+    /// cell keeps the age of what is known of it). Ignored for inactive CVs.
+    pub fn place_aged(&mut self, v: VehicleId, pos: Position, a: u64) {
+        let veh = &self.vehicles[v.index()];
+        if !veh.active {
+            return;
+        }
+        let (old_since, old_pos) = (veh.since, veh.reported);
+        let since = aoi::since_initial(self.slot, a);
+        let (was, is) = (self.is_fresh(old_since), self.is_fresh(since));
+        self.unplace(old_pos, old_since);
+        self.place(pos, since);
+        match (was, is) {
+            (true, false) => self.fresh_active -= 1,
+            (false, true) => self.fresh_active += 1,
+            _ => {}
+        }
+        self.active_since_sum += since - old_since;
+        let veh = &mut self.vehicles[v.index()];
+        veh.since = since;
+        veh.reported = pos;
+    }
+
     /// Records the next hop the BS told `v`.
     pub fn set_next_hop(&mut self, v: VehicleId, m: IntersectionId) {
         self.vehicles[v.index()].next_hop = Some(m);
@@ -334,6 +357,27 @@ mod tests {
         };
         let bs = BsView::new(&net, cfg);
         (net, bs)
+    }
+
+    #[test]
+    fn a_vehicle_placed_with_its_age_keeps_that_age_and_counts_on_its_link() {
+        let (net, mut bs) = view();
+        let v = bs.attach(IntersectionId(0), IntersectionId(5), 0);
+        let l = net.outgoing(IntersectionId(0))[0];
+        bs.advance();
+        bs.report(v, Position::At(IntersectionId(0)));
+        let on = Position::On {
+            link: l,
+            offset_m: 3.0,
+        };
+        bs.place_aged(v, on, 7);
+        assert_eq!((bs.aoi(v), bs.flow(l)), (7, 1));
+        assert_eq!(bs.link_aoi_slots(l), 7.0);
+        assert_eq!(bs.mean_aoi_slots(), 7.0);
+        bs.advance();
+        assert_eq!(bs.aoi(v), 8);
+        bs.detach(v);
+        assert_eq!((bs.flow(l), bs.active_count()), (0, 0));
     }
 
     #[test]

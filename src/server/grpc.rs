@@ -154,10 +154,15 @@ impl Service {
         });
         let at =
             convert::position(self.cell.network(), p.as_ref()).map_err(|e| status(e.into()))?;
-        let a = self
-            .cell
-            .resume(&r.vehicle_id, &r.session_id, at, &who)
-            .map_err(status)?;
+        let a = if r.handover_token.is_empty() {
+            self.cell.resume(&r.vehicle_id, &r.session_id, at, &who)
+        } else {
+            let handover = TokenDigest::of(&r.handover_token);
+            self.cell
+                .take_over(&r.vehicle_id, &r.session_id, at, &handover, &who)
+                .await
+        }
+        .map_err(status)?;
         Ok(Response::new(pb::ResumeResponse {
             session_id: a.session_id,
             vehicle_index: a.vehicle_index,
@@ -179,6 +184,13 @@ impl Service {
                 slot: g.slot,
                 rb: g.rb,
                 aoi_slots: g.aoi_slots,
+                redirect: g.redirect.map(|r| pb::Redirect {
+                    cell: r.cell,
+                    grpc_address: r.grpc_address.clone(),
+                    handover_token: r.handover_token.clone(),
+                    session_id: r.session_id.clone(),
+                    timeout_ms: r.timeout_ms,
+                }),
             })
         });
         Ok(Response::new(Box::pin(stream)))

@@ -193,7 +193,32 @@ pub struct Metrics {
     pub http_shed: IntCounterVec,
     /// HTTP connections open now.
     pub http_connections: IntGauge,
+    /// Handovers between cells of a city, by direction (`out`, `in`) and outcome
+    /// (`HANDOVER_OUTCOMES`).
+    pub handovers: IntCounterVec,
+    /// Redirect sent → vehicle taken at the target (observed by the target).
+    pub handover_duration: Histogram,
 }
+
+/// The `outcome` label values of `agdrp_handovers_total` (pre-created at 0 for `out` and `in`):
+/// `ok`; `out`: `timeout` (the target did not take it in time: kept), `no_stream` (no grants
+/// stream to tell it on), `conflict` (its record was another cell's), `nats` (the sessions
+/// bucket failed); `in`: `refused` (no open handover of it here, or wrong tokens), `full`
+/// (this cell could not admit it), `nats`.
+pub const HANDOVER_OUTCOMES: [&str; 7] = [
+    "ok",
+    "timeout",
+    "no_stream",
+    "conflict",
+    "nats",
+    "refused",
+    "full",
+];
+
+/// Buckets of `agdrp_handover_seconds`: 1 ms to 5 s.
+const HANDOVER_BUCKETS: [f64; 12] = [
+    0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0,
+];
 
 fn reg<M: prometheus::core::Collector + Clone + 'static>(r: &Registry, m: M) -> M {
     r.register(Box::new(m.clone()))
@@ -379,6 +404,16 @@ impl Metrics {
                 IntGauge::new("agdrp_http_connections_open", "HTTP connections open now.")
                     .expect("valid metric"),
             ),
+            handovers: counter_vec(
+                "agdrp_handovers_total",
+                "Handovers of vehicles between cells of a city, by direction (out: redirected from here, in: taken here) and outcome.",
+                &["direction", "outcome"],
+            ),
+            handover_duration: histogram(
+                "agdrp_handover_seconds",
+                "Handover latency: the source's redirect to the vehicle taken here (wall clocks of two cells).",
+                &HANDOVER_BUCKETS,
+            ),
             registry: r,
         };
         for reason in GRPC_SHED_REASONS {
@@ -394,6 +429,11 @@ impl Metrics {
             m.reports_refused.with_label_values(&[reason.label()]);
         }
         m.decisions.with_label_values(&[policy]);
+        for direction in ["out", "in"] {
+            for outcome in HANDOVER_OUTCOMES {
+                m.handovers.with_label_values(&[direction, outcome]);
+            }
+        }
         for kind in ["trip", "policy_version"] {
             m.reconciled.with_label_values(&[kind]);
         }

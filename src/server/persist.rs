@@ -27,8 +27,8 @@ use super::shutdown::{Done, Listener};
 use super::ServerError;
 use crate::api::convert::link_name;
 use crate::store::{
-    DecisionRow, RetryPolicy, RoadSnapshotRow, Store, StoreWriter, TripEnd, TripStart, Write,
-    WriteKind, Writer, WriterStats,
+    DecisionRow, HandoverRow, RetryPolicy, RoadSnapshotRow, Store, StoreWriter, TripEnd, TripStart,
+    Write, WriteKind, Writer, WriterStats,
 };
 use std::sync::Arc;
 use std::time::Duration;
@@ -142,6 +142,7 @@ fn kinds_of(e: &CellEvent) -> Vec<(WriteKind, u64)> {
         CellEvent::PolicySwapped { .. } => {
             vec![(WriteKind::PolicyUnloaded, 1), (WriteKind::PolicyLoaded, 1)]
         }
+        CellEvent::HandedOut(_) | CellEvent::HandedIn(_) => vec![(WriteKind::Handover, 1)],
         _ => Vec::new(),
     }
 }
@@ -181,12 +182,31 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
             fallback: h.fallback.is_some(),
         }),
         CellEvent::PolicyLoaded(v) => Write::PolicyLoaded(v),
+        CellEvent::HandedOut(h) => Write::Handover(HandoverRow::Out {
+            session_id: h.session.to_string(),
+            vehicle_id: h.vehicle.to_string(),
+            to_cell: h.to,
+            left_at_ms: h.at_ms,
+            hops: h.hops,
+        }),
+        CellEvent::HandedIn(h) => Write::Handover(HandoverRow::In {
+            trip: TripStart {
+                session_id: h.session.to_string(),
+                vehicle_id: h.vehicle.to_string(),
+                origin: name(h.origin),
+                destination: name(h.destination),
+                attached_at_ms: h.attached_at_ms,
+                token_sha256: Some(h.token.to_hex()),
+            },
+            hops: h.hops,
+        }),
         // A swap is two rows (`keep` writes them); reports and slots are not kept.
         CellEvent::PolicySwapped { .. }
         | CellEvent::TripResumed { .. }
         | CellEvent::ReportAccepted { .. }
         | CellEvent::ReportRefused { .. }
         | CellEvent::CallRefused { .. }
+        | CellEvent::HandoverFailed { .. }
         | CellEvent::SlotEnded(_) => return None,
     })
 }

@@ -23,6 +23,22 @@ pub struct TripStart {
     pub token_sha256: Option<String>,
 }
 
+/// A vehicle's session moving between cells of a city (docs/CLUSTER.md "Handover").
+#[derive(Clone, Debug, PartialEq)]
+pub enum HandoverRow {
+    /// The target took the vehicle: this (the source) cell's segment of the trip ended.
+    Out {
+        session_id: String,
+        vehicle_id: String,
+        to_cell: u32,
+        left_at_ms: i64,
+        hops: u32,
+    },
+    /// This cell took the vehicle over: the trip's row now names it (written whole if this
+    /// cell's database has no row of the trip: cells need not share one).
+    In { trip: TripStart, hops: u32 },
+}
+
 /// A trip still open in the database: what a restarted server may let its vehicle resume.
 #[derive(Clone, Debug, PartialEq)]
 pub struct OpenTrip {

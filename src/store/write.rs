@@ -7,7 +7,9 @@
 //! session) is ignored, and so is a second end of a trip: the first one wins.
 
 use super::writer::{KindCounts, Write};
-use super::{DecisionRow, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart};
+use super::{
+    DecisionRow, HandoverRow, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart,
+};
 
 /// Rows per multi-row insert (× 5, 12 and 8 binds: well under SQLite's 32766 and
 /// PostgreSQL's 65535).
@@ -38,6 +40,7 @@ struct Plan<'a> {
     decisions: Vec<&'a DecisionRow>,
     snapshots: Vec<&'a RoadSnapshotRow>,
     policies: Vec<PolicyEvent<'a>>,
+    handovers: Vec<&'a HandoverRow>,
 }
 
 impl<'a> Plan<'a> {
@@ -49,6 +52,7 @@ impl<'a> Plan<'a> {
                 Write::TripEnded(t) => p.ends.push(t),
                 Write::Decision(d) => p.decisions.push(d),
                 Write::Snapshot(rows) => p.snapshots.extend(rows),
+                Write::Handover(h) => p.handovers.push(h),
                 Write::PolicyLoaded(v) => p.policies.push(PolicyEvent::Loaded(v)),
                 Write::PolicyUnloaded {
                     name,
@@ -64,6 +68,14 @@ impl<'a> Plan<'a> {
 
 const END_TRIP: &str = "UPDATE trips SET ended_at_ms = $2, outcome = $3, travel_time_s = $4, \
      hops = $5 WHERE session_id = $1 AND ended_at_ms IS NULL";
+const SEGMENT_ENDED: &str = "INSERT INTO trip_segments (session_id, vehicle_id, cell, to_cell, \
+     left_at_ms, hops) VALUES ($1, $2, $3, $4, $5, $6)";
+/// The target's row of a handed-over trip: the source's when they share a database (then only
+/// the serving cell and the hops change), else the whole trip.
+const TRIP_HANDED_IN: &str = "INSERT INTO trips (session_id, vehicle_id, origin, destination, \
+     attached_at_ms, token_sha256, cell, hops) VALUES ($1, $2, $3, $4, $5, $6, $7, $8) \
+     ON CONFLICT (session_id) DO UPDATE SET cell = excluded.cell, hops = excluded.hops \
+     WHERE trips.ended_at_ms IS NULL";
 const LOAD_POLICY: &str = "INSERT INTO policy_versions (name, algorithm, file_sha256, \
      loaded_at_ms, cell) VALUES ($1, $2, $3, $4, $5)";
 const UNLOAD_POLICY: &str = "UPDATE policy_versions SET unloaded_at_ms = $2 WHERE id = \
@@ -157,6 +169,41 @@ impl Store {
                             .bind(*name)
                             .bind(*at)
                             .bind(cell)
+                            .execute(&mut *tx)
+                            .await?;
+                    }
+                }
+            }
+            // Handovers before the ends: a trip handed in and ended in one batch has its row.
+            for h in &plan.handovers {
+                match h {
+                    HandoverRow::Out {
+                        session_id,
+                        vehicle_id,
+                        to_cell,
+                        left_at_ms,
+                        hops,
+                    } => {
+                        sqlx::query(SEGMENT_ENDED)
+                            .bind(session_id.as_str())
+                            .bind(vehicle_id.as_str())
+                            .bind(cell)
+                            .bind(i64::from(*to_cell))
+                            .bind(*left_at_ms)
+                            .bind(i64::from(*hops))
+                            .execute(&mut *tx)
+                            .await?;
+                    }
+                    HandoverRow::In { trip: t, hops } => {
+                        sqlx::query(TRIP_HANDED_IN)
+                            .bind(t.session_id.as_str())
+                            .bind(t.vehicle_id.as_str())
+                            .bind(t.origin.as_str())
+                            .bind(t.destination.as_str())
+                            .bind(t.attached_at_ms)
+                            .bind(t.token_sha256.as_deref())
+                            .bind(cell)
+                            .bind(i64::from(*hops))
                             .execute(&mut *tx)
                             .await?;
                     }

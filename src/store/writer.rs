@@ -27,7 +27,9 @@
 
 use super::metrics::Metrics;
 use super::task::Task;
-use super::{DecisionRow, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart};
+use super::{
+    DecisionRow, HandoverRow, PolicyVersion, RoadSnapshotRow, Store, StoreError, TripEnd, TripStart,
+};
 use prometheus::Registry;
 use serde::Serialize;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -51,6 +53,8 @@ pub enum Write {
     },
     /// One periodic snapshot: a row per link.
     Snapshot(Vec<RoadSnapshotRow>),
+    /// A vehicle's session moved between cells of a city.
+    Handover(HandoverRow),
 }
 
 /// The kind of a [`Write`] (the `kind` label of the store's metrics).
@@ -62,16 +66,18 @@ pub enum WriteKind {
     PolicyLoaded,
     PolicyUnloaded,
     Snapshot,
+    Handover,
 }
 
 impl WriteKind {
-    pub const ALL: [WriteKind; 6] = [
+    pub const ALL: [WriteKind; 7] = [
         WriteKind::TripStarted,
         WriteKind::TripEnded,
         WriteKind::Decision,
         WriteKind::PolicyLoaded,
         WriteKind::PolicyUnloaded,
         WriteKind::Snapshot,
+        WriteKind::Handover,
     ];
 
     /// The label value.
@@ -83,6 +89,7 @@ impl WriteKind {
             WriteKind::PolicyLoaded => "policy_loaded",
             WriteKind::PolicyUnloaded => "policy_unloaded",
             WriteKind::Snapshot => "snapshot",
+            WriteKind::Handover => "handover",
         }
     }
 
@@ -101,6 +108,7 @@ impl Write {
             Write::PolicyLoaded(_) => WriteKind::PolicyLoaded,
             Write::PolicyUnloaded { .. } => WriteKind::PolicyUnloaded,
             Write::Snapshot(_) => WriteKind::Snapshot,
+            Write::Handover(_) => WriteKind::Handover,
         }
     }
 
@@ -122,6 +130,7 @@ pub struct KindCounts {
     pub policy_loaded: u64,
     pub policy_unloaded: u64,
     pub snapshot: u64,
+    pub handover: u64,
 }
 
 impl KindCounts {
@@ -133,6 +142,7 @@ impl KindCounts {
             WriteKind::PolicyLoaded => &mut self.policy_loaded,
             WriteKind::PolicyUnloaded => &mut self.policy_unloaded,
             WriteKind::Snapshot => &mut self.snapshot,
+            WriteKind::Handover => &mut self.handover,
         }
     }
 

@@ -100,6 +100,7 @@ impl CellHandle {
         let session: Arc<str> = format!("{:x}-{n}", self.0.epoch).into();
         // A session this vehicle left suspended by a restart ends first: it attached anew.
         self.end_suspended(id)?;
+        let at_ms = crate::api::now_ms();
         let (index, now, vehicle, c) = self.enter(Entering {
             method: "Attach",
             id,
@@ -110,6 +111,8 @@ impl CellHandle {
             at: crate::model::Position::At(origin),
             credit_slots: 0,
             hops: 0,
+            aoi_slots: None,
+            attached_at_ms: at_ms,
             caller,
         })?;
         let started = TripStarted {
@@ -120,7 +123,7 @@ impl CellHandle {
             destination,
             slot: now,
             token: token.digest(),
-            at_ms: crate::api::now_ms(),
+            at_ms,
         };
         self.emit(room, CellEvent::TripStarted(started));
         drop(c);
@@ -148,6 +151,11 @@ pub(super) struct Entering<'a> {
     pub credit_slots: u64,
     /// Next hops already answered on the trip.
     pub hops: u32,
+    /// Its AoI when it is handed over from another cell (kept, not reset: the position it
+    /// gives with its `Resume` is no report on a granted RB); None: as fresh as a report.
+    pub aoi_slots: Option<u64>,
+    /// When the trip began (ms since the Unix epoch).
+    pub attached_at_ms: i64,
     pub caller: &'a Caller,
 }
 
@@ -197,7 +205,9 @@ impl CellHandle {
             }
         };
         let (origin, destination) = (e.origin, e.destination);
-        let a0 = self.0.cfg.scenario.fleet.initial_aoi_slots;
+        let a0 = e
+            .aoi_slots
+            .unwrap_or(self.0.cfg.scenario.fleet.initial_aoi_slots);
         let now = c.bs.slot();
         // Reuse a departed vehicle's record once its grants can no longer be reported on
         // (older than the grace), so the tables stay the fleet's size.
@@ -227,8 +237,12 @@ impl CellHandle {
         c.first_ignored[index.index()] = None;
         c.granted_at[index.index()] = Default::default();
         if e.at != Position::At(origin) {
-            // A resumed vehicle stands where it says: as fresh as a report.
-            c.bs.report(index, e.at);
+            match e.aoi_slots {
+                // A handed-over vehicle stands where it says, its information as old as it was.
+                Some(a) => c.bs.place_aged(index, e.at, a),
+                // A resumed vehicle stands where it says: as fresh as a report.
+                None => c.bs.report(index, e.at),
+            }
         }
         let start = match e.at {
             Position::At(m) => m,
@@ -253,6 +267,8 @@ impl CellHandle {
             token: e.token,
             peer,
             fix: (e.at, now),
+            attached_at_ms: e.attached_at_ms,
+            handing: None,
         });
         Ok((index, now, vehicle, c))
     }

@@ -72,15 +72,8 @@ impl CellHandle {
         e: &VehicleEntry,
         outcome: TripOutcome,
     ) -> Result<TripEnded, CellError> {
-        self.0.admission.release(e.peer);
         let mut c = self.cell()?;
-        let index = e.index;
-        if c.bs.vehicle(index).active {
-            c.bs.detach(index);
-            let now = c.bs.slot();
-            c.free.push_back((index, now));
-        }
-        c.streams[index.index()] = None;
+        self.unregister(&mut c, e);
         let slot = c.bs.slot();
         let slot_s = self.0.cfg.slot_ms / 1000.0;
         let ended = TripEnded {
@@ -97,6 +90,19 @@ impl CellHandle {
         };
         self.emit(room, CellEvent::TripEnded(ended.clone()));
         Ok(ended)
+    }
+
+    /// Takes `e`'s vehicle out of the model (its record freed for reuse after the quarantine)
+    /// and closes its grant stream: the part every way out of the cell shares.
+    pub(super) fn unregister(&self, c: &mut super::state::Cell, e: &VehicleEntry) {
+        self.0.admission.release(e.peer);
+        let index = e.index;
+        if c.bs.vehicle(index).active {
+            c.bs.detach(index);
+            let now = c.bs.slot();
+            c.free.push_back((index, now));
+        }
+        c.streams[index.index()] = None;
     }
 
     /// The vehicles silent for longer than the configured timeout at `now`.

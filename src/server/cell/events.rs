@@ -70,6 +70,37 @@ pub enum CellEvent {
     },
     /// A slot's work is done: its grants were made and pushed.
     SlotEnded(SlotEnded),
+    /// Another cell took over a vehicle this cell redirected to it: its trip goes on there
+    /// (this cell's segment of it ended).
+    HandedOut(Handover),
+    /// This cell took over a vehicle another cell redirected here (its trip goes on).
+    HandedIn(Handover),
+    /// A handover did not happen, and why: the vehicle stays with the cell it was with.
+    HandoverFailed {
+        /// `out` (this cell redirected it) or `in` (a `Resume` here was refused).
+        direction: &'static str,
+        reason: &'static str,
+    },
+}
+
+/// A vehicle's session moving between two cells of a city.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Handover {
+    pub session: Arc<str>,
+    pub vehicle: Arc<str>,
+    pub from: u32,
+    pub to: u32,
+    pub origin: IntersectionId,
+    pub destination: IntersectionId,
+    /// When the trip began (ms since the Unix epoch).
+    pub attached_at_ms: i64,
+    /// Next hops answered on the trip so far.
+    pub hops: u32,
+    /// The digest of the session's token (the trip's row keeps it, so it can be resumed).
+    pub token: crate::server::identity::TokenDigest,
+    /// Redirect sent → taken at the target (s; wall clocks of two cells).
+    pub latency_s: f64,
+    pub at_ms: i64,
 }
 
 /// Why a vehicle call was refused before it could change anything (the `reason` label of
@@ -190,6 +221,8 @@ impl CellEvent {
                 | CellEvent::TripEnded(_)
                 | CellEvent::PolicyLoaded(_)
                 | CellEvent::PolicySwapped { .. }
+                | CellEvent::HandedOut(_)
+                | CellEvent::HandedIn(_)
         )
     }
 }

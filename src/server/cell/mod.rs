@@ -13,6 +13,7 @@ pub mod admission;
 pub mod attach;
 pub mod detach;
 pub mod events;
+pub mod handover;
 pub mod next_hop;
 pub mod policy_swap;
 pub mod read;
@@ -27,7 +28,7 @@ pub use attach::Attached;
 pub use events::{CellEvent, Denial, Durable, Observer, OnLost, Room};
 pub use next_hop::Hop;
 pub use report::{Accepted, Report, SNAP_AT_INTERSECTION_M};
-pub use state::SlotGrant;
+pub use state::{Redirect, SlotGrant};
 pub use trips::{TripStats, TripSummary, TripTally};
 
 use super::config::{CellError, ServerConfig};
@@ -345,7 +346,14 @@ impl CellHandle {
                 Denial::MissingToken,
                 "vehicle calls need `authorization: Bearer <session token>` (from Attach)".into(),
             )),
-            Some(t) if t.matches(&e.token) => Ok(()),
+            Some(t) if t.matches(&e.token) => match &e.handing {
+                // Its own credential, but another cell is taking it over.
+                Some((to, addr)) => Err(CellError::FailedPrecondition(format!(
+                    "vehicle {:?} is being handed over to cell {to} at {addr}: Resume there with the handover token of its grants stream",
+                    e.id
+                ))),
+                None => Ok(()),
+            },
             Some(_) => Err(self.deny(
                 method,
                 Denial::WrongToken,

@@ -218,6 +218,11 @@ impl CellHandle {
         c.bs.set_next_hop(index, next);
         let slot = c.bs.slot();
         entry.hops += 1;
+        // Onto another cell's road: that cell is to serve it from now on (`handover`).
+        let handover = self.handover_for(link);
+        if let Some((to, addr)) = &handover {
+            entry.handing = Some((*to, addr.clone()));
+        }
         let decided = HopDecided {
             session,
             vehicle,
@@ -234,7 +239,11 @@ impl CellHandle {
         };
         self.emit(room, CellEvent::HopDecided(decided));
         drop(guard);
+        let session = entry.session.clone();
         drop(entry);
+        if let Some((to, addr)) = handover {
+            tokio::spawn(self.clone().hand_over(id.into(), session, to, addr));
+        }
         Ok(Hop {
             arrived: false,
             next: Some((next, link)),

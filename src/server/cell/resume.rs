@@ -221,6 +221,8 @@ impl CellHandle {
             at,
             credit_slots,
             hops: s.hops,
+            aoi_slots: None,
+            attached_at_ms: s.attached_at_ms,
             caller,
         });
         let (index, now, vehicle, c) = match entered {

@@ -18,13 +18,26 @@ use std::sync::Arc;
 use std::time::Instant;
 use tokio::sync::mpsc;
 
-/// One grant as the vehicle's stream carries it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// One grant as the vehicle's stream carries it, or (its last message) a redirect.
+#[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SlotGrant {
     pub slot: u64,
     pub rb: u32,
     /// The vehicle's AoI at that slot.
     pub aoi_slots: u64,
+    /// Set when this is no grant but the vehicle's handover to another cell.
+    pub redirect: Option<Arc<Redirect>>,
+}
+
+/// Where a vehicle is handed over to (the `Redirect` of its grants stream).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Redirect {
+    pub cell: u32,
+    pub grpc_address: String,
+    /// The one-time handover token (only its digest is kept, in the sessions record).
+    pub handover_token: String,
+    pub session_id: String,
+    pub timeout_ms: u32,
 }
 
 /// What the cell keeps per attached vehicle (the model keeps the rest, by `index`).
@@ -52,6 +65,11 @@ pub(super) struct VehicleEntry {
     pub peer: Option<std::net::IpAddr>,
     /// Its last accepted position and the slot it was accepted in (at attach: the origin).
     pub fix: (Position, u64),
+    /// When its trip began (ms since the Unix epoch), on whichever cell it attached to.
+    pub attached_at_ms: i64,
+    /// The cell it is being handed over to, and that cell's address: until the handover ends
+    /// this cell answers its calls with FAILED_PRECONDITION.
+    pub handing: Option<(u32, Arc<str>)>,
 }
 
 /// A trip left open by the last run, which its vehicle may resume (`Resume`) until `until`.

@@ -36,6 +36,14 @@ impl Observer for Metrics {
                 .inc(),
             CellEvent::PolicyLoaded(_) => {}
             CellEvent::PolicySwapped { .. } => self.policy_swaps.inc(),
+            CellEvent::HandedOut(_) => self.handovers.with_label_values(&["out", "ok"]).inc(),
+            CellEvent::HandedIn(h) => {
+                self.handovers.with_label_values(&["in", "ok"]).inc();
+                self.handover_duration.observe(h.latency_s.max(0.0));
+            }
+            CellEvent::HandoverFailed { direction, reason } => {
+                self.handovers.with_label_values(&[direction, reason]).inc()
+            }
             CellEvent::SlotEnded(s) => {
                 self.grants.inc_by(u64::from(s.grants));
                 self.grants_dropped.inc_by(u64::from(s.dropped));

@@ -97,6 +97,7 @@ impl CellHandle {
                     slot,
                     rb: g.rb.0,
                     aoi_slots: c.bs.aoi(g.vehicle),
+                    redirect: None,
                 };
                 outbox.push((g.vehicle, tx.clone(), msg));
             }

@@ -23,6 +23,7 @@ pub mod codec;
 pub mod metrics;
 pub mod peers;
 pub mod remote;
+pub mod sessions;
 mod tasks;
 
 use crate::model::cells::CellPlan;
@@ -52,6 +53,8 @@ pub struct ClusterConfig {
     /// The gRPC address its vehicles reach it at, as told to the others.
     pub advertise_grpc: String,
     pub advertise_http: Option<String>,
+    /// How long a handover waits for its target to take the vehicle (zero: no handovers).
+    pub handover_timeout: Duration,
 }
 
 /// Why the multi-cell mode could not start.
@@ -93,6 +96,8 @@ struct Inner {
     remote: watch::Sender<Arc<RemoteRoads>>,
     metrics: metrics::ClusterMetrics,
     started_unix_ms: i64,
+    /// The sessions bucket while it is open (handovers need it; none while NATS is away).
+    sessions: std::sync::RwLock<Option<async_nats::jetstream::kv::Store>>,
 }
 
 /// A handle on the cell's cluster tasks and what they know.
@@ -132,12 +137,39 @@ impl Cluster {
             remote: tx,
             metrics,
             started_unix_ms: remote::unix_ms(),
+            sessions: std::sync::RwLock::new(None),
         };
         Ok((Cluster(Arc::new(inner)), feed))
     }
 
     pub fn config(&self) -> &ClusterConfig {
         &self.0.cfg
+    }
+
+    /// The sessions bucket, if it is open now.
+    pub fn sessions(&self) -> Option<async_nats::jetstream::kv::Store> {
+        self.0.sessions.read().ok().and_then(|s| s.clone())
+    }
+
+    fn set_sessions(&self, store: Option<async_nats::jetstream::kv::Store>) {
+        if let Ok(mut s) = self.0.sessions.write() {
+            *s = store;
+        }
+    }
+
+    /// Where a vehicle sent onto `link` must be handed over to: the link's owner when that
+    /// is another cell, alive, whose address is known, and handovers are on (and the
+    /// sessions bucket is open). None: this cell keeps the vehicle.
+    pub fn handover_target(&self, link: crate::model::LinkId) -> Option<(u32, String)> {
+        let cfg = &self.0.cfg;
+        let to = cfg.plan.owner(link);
+        if to == cfg.cell || cfg.handover_timeout.is_zero() {
+            return None;
+        }
+        if !self.0.peers.alive(to, Instant::now()) || self.sessions().is_none() {
+            return None;
+        }
+        self.0.peers.get(to).map(|p| (to, p.beat.grpc))
     }
 
     /// Every cell of the plan, with what this one knows of it.

@@ -23,6 +23,8 @@ use tokio::sync::broadcast::error::RecvError;
 const PUT_TIMEOUT: Duration = Duration::from_secs(1);
 /// How long the cell's estimates stay in the bucket unrenewed (a new cell reads them).
 const ESTIMATES_MAX_AGE: Duration = Duration::from_secs(600);
+/// How long a vehicle's session record outlives its last write (longer than any trip).
+const SESSIONS_MAX_AGE: Duration = Duration::from_secs(6 * 3600);
 
 pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) {
     let cfg = cluster.config().clone();
@@ -64,7 +66,7 @@ pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) 
             o = open(&js, &cfg) => o,
             () = stop.recv() => break,
         };
-        let (estimates, cells) = match opened {
+        let (estimates, cells, sessions) = match opened {
             Ok(b) => b,
             Err(e) => {
                 tracing::warn!(error = %e, "NATS: buckets not open yet; retrying");
@@ -76,6 +78,7 @@ pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) 
         };
         tracing::info!(cell = cfg.cell, url = %cfg.url, "joined the city on NATS");
         liveness = Some(cells.clone());
+        cluster.set_sessions(Some(sessions));
         tokio::select! {
             () = publish(&cluster, &cell, estimates.clone(), &key) => {},
             () = heartbeat(&cluster, &cell, cells.clone(), &key) => {},
@@ -84,6 +87,7 @@ pub(super) async fn run(cluster: Cluster, cell: CellHandle, mut stop: Listener) 
             () = stop.recv() => break,
         }
         tracing::warn!("NATS: a cluster task ended; re-opening the buckets");
+        cluster.set_sessions(None);
         tokio::select! {
             () = tokio::time::sleep(Duration::from_secs(1)) => {},
             () = stop.recv() => break,
@@ -117,7 +121,7 @@ async fn mirror(cluster: Cluster) {
 async fn open(
     js: &async_nats::jetstream::Context,
     cfg: &super::ClusterConfig,
-) -> Result<(Store, Store), async_nats::Error> {
+) -> Result<(Store, Store, Store), async_nats::Error> {
     let bucket = |name: String, max_age| kv::Config {
         bucket: name,
         history: 1,
@@ -131,7 +135,12 @@ async fn open(
     )
     .await?;
     let c = get_or_create(js, bucket(format!("{}_cells", cfg.name), cfg.ttl)).await?;
-    Ok((e, c))
+    let s = get_or_create(
+        js,
+        bucket(format!("{}_sessions", cfg.name), SESSIONS_MAX_AGE),
+    )
+    .await?;
+    Ok((e, c, s))
 }
 
 /// Opens the bucket, creating it if it is missing. Created as the stream a KV bucket is
