@@ -4,95 +4,33 @@
 
 mod common;
 
+use agdrp::api::pb;
 use agdrp::cli::load_scenario;
-use agdrp::loadgen::{city::City, LoadgenConfig, LoadgenReport};
 use agdrp::model::cells::CellPlan;
-use common::http::{get, get_json};
+use common::city::{
+    all_alive, cell, cell_with, drive, handovers, handovers_reach, trips_and_segments,
+};
+use common::http::get;
 use common::nats::Nats;
-use common::serve::{sample, Serve, OPEN_LIMITS};
-use sqlx::Connection;
+use common::serve::sample;
+use common::server::{grants, within};
 use std::collections::HashMap;
-use std::sync::Arc;
-use std::time::{Duration, Instant};
 
-/// Cell `id` of `paper` in `plan` cells on `nats`, writing to `db`.
-fn cell(nats: &Nats, id: u32, plan: &str, db: &str) -> Serve {
-    let (id, url) = (id.to_string(), nats.url());
-    let mut args = vec![
-        "--scenario",
-        "paper",
-        "--cell",
-        &id,
-        "--nats",
-        &url,
-        "--cells",
-        plan,
-        "--cell-ttl-s",
-        "2",
-        "--cell-heartbeat-ms",
-        "250",
-        "--database",
-        db,
-    ];
-    args.extend(OPEN_LIMITS);
-    Serve::start(None, &args)
-}
-
-/// Waits until every cell sees every other alive.
-async fn all_alive(cells: &[&Serve]) {
-    let end = Instant::now() + Duration::from_secs(10);
-    'again: while Instant::now() < end {
-        for c in cells {
-            let v = get_json(c.http, "/api/v1/cells").await;
-            let alive = v["cells"].as_array().unwrap().iter();
-            if !alive.clone().all(|c| c["alive"] == true) {
-                tokio::time::sleep(Duration::from_millis(100)).await;
-                continue 'again;
+/// Reads `s` until its Redirect (the stream's last message), bounded.
+async fn redirect_on(s: &mut tonic::Streaming<pb::Grant>) -> pb::Redirect {
+    within(async {
+        loop {
+            let g = s.message().await.expect("a healthy stream");
+            match g {
+                Some(pb::Grant {
+                    redirect: Some(r), ..
+                }) => return r,
+                Some(_) => continue,
+                None => panic!("the grants stream ended without a redirect"),
             }
         }
-        return;
-    }
-    panic!("the cells did not all see each other alive within 10 s");
-}
-
-/// The `paper` fleet (`vehicles` of it) driven over `cells` in `plan`, to the end.
-async fn drive(cells: &[&Serve], plan: &str, vehicles: usize) -> LoadgenReport {
-    let scenario = load_scenario("paper").unwrap();
-    let net = scenario.build_network().unwrap();
-    let plan = agdrp::cli::cells::load_cells(plan, &net, scenario.radio.rbs).unwrap();
-    let mut lg = LoadgenConfig::new(String::new(), scenario);
-    lg.city = Some(City {
-        targets: cells.iter().map(|c| format!("http://{}", c.grpc)).collect(),
-        plan: Arc::new(plan),
-    });
-    lg.vehicles = Some(vehicles);
-    lg.id_prefix = "car".into();
-    lg.duration = Some(Duration::from_secs(150));
-    agdrp::loadgen::run(lg).await.expect("the city fleet ran")
-}
-
-/// Trips and their segments in the shared SQLite file at `url`.
-async fn trips_and_segments(
-    url: &str,
-) -> (Vec<(String, String, i64, String)>, Vec<(String, i64, i64)>) {
-    let mut db = sqlx::SqliteConnection::connect(url).await.unwrap();
-    let trips =
-        sqlx::query_as("SELECT vehicle_id, session_id, cell, COALESCE(outcome, '') FROM trips")
-            .fetch_all(&mut db)
-            .await
-            .unwrap();
-    let segs = sqlx::query_as("SELECT session_id, cell, to_cell FROM trip_segments ORDER BY id")
-        .fetch_all(&mut db)
-        .await
-        .unwrap();
-    (trips, segs)
-}
-
-fn handovers(scrape: &str, direction: &str, outcome: &str) -> f64 {
-    sample(
-        scrape,
-        &format!("agdrp_handovers_total{{direction=\"{direction}\",outcome=\"{outcome}\"}}"),
-    )
+    })
+    .await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -175,6 +113,85 @@ async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicl
             "{s}: ends where its row says"
         );
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_handover_nobody_takes_times_out_and_the_source_serves_the_vehicle_again() {
+    let nats = Nats::start();
+    let dir = tempfile::tempdir().unwrap();
+    let db = format!("sqlite://{}/city.db", dir.path().display());
+    let slow = ["--handover-timeout-ms", "600"];
+    let c0 = cell_with(&nats, 0, "1x2", &db, &slow);
+    let c1 = cell_with(&nats, 1, "1x2", &db, &slow);
+    all_alive(&[&c0, &c1]).await;
+    // r0c2 is cell 0's (its road west is a tie, to the lower id); every road on to r0c3 is
+    // cell 1's: the first hop is a handover.
+    let mut v0 = c0.vehicles().await;
+    let a = within(v0.attach(pb::AttachRequest {
+        vehicle_id: "edge".into(),
+        origin: "r0c2".into(),
+        destination: "r0c3".into(),
+    }))
+    .await
+    .expect("attached at cell 0")
+    .into_inner();
+    let mut g = grants(&mut v0, "edge").await;
+    let hop = |at: &str| pb::NextHopRequest {
+        vehicle_id: "edge".into(),
+        at: at.into(),
+    };
+    let first = within(v0.next_hop(hop("r0c2")))
+        .await
+        .expect("the first hop is answered")
+        .into_inner();
+    let r = redirect_on(&mut g).await;
+    assert_eq!(r.cell, 1, "{r:?}");
+    assert_eq!(r.grpc_address, c1.grpc.to_string(), "{r:?}");
+    assert_eq!(r.session_id, a.session_id);
+    assert_eq!(r.timeout_ms, 600);
+    // Handing: the source answers the vehicle's calls FAILED_PRECONDITION, naming the target.
+    let busy = within(v0.next_hop(hop(&first.next_intersection)))
+        .await
+        .expect_err("handing over");
+    assert_eq!(busy.code(), tonic::Code::FailedPrecondition, "{busy:?}");
+    assert!(busy.message().contains("cell 1"), "{busy:?}");
+    // A wrong handover token is denied and takes nothing.
+    let mut v1 = c1.vehicles().await;
+    v1.set_token("edge", &v0.token("edge"));
+    let resume = |handover_token: &str| pb::ResumeRequest {
+        vehicle_id: "edge".into(),
+        session_id: a.session_id.clone(),
+        position: Some(pb::resume_request::Position::AtIntersection(
+            pb::AtIntersection {
+                name: "r0c2".into(),
+            },
+        )),
+        handover_token: handover_token.into(),
+    };
+    let wrong = within(v1.resume(resume("not-the-token")))
+        .await
+        .expect_err("a wrong handover token");
+    assert_eq!(wrong.code(), tonic::Code::PermissionDenied, "{wrong:?}");
+    // Nobody takes it: past the timeout the source takes it back and serves it again.
+    handovers_reach(&c0, "out", "timeout", 1.0).await;
+    let late = within(v1.resume(resume(&r.handover_token)))
+        .await
+        .expect_err("a Resume past the timeout");
+    assert_eq!(late.code(), tonic::Code::FailedPrecondition, "{late:?}");
+    assert!(late.message().contains("timed out"), "{late:?}");
+    let _g = grants(&mut v0, "edge").await;
+    let again = within(v0.next_hop(hop(&first.next_intersection))).await;
+    assert!(again.is_ok(), "served again at cell 0: {again:?}");
+    let (m0, m1) = (
+        get(c0.http, "/metrics").await.body,
+        get(c1.http, "/metrics").await.body,
+    );
+    assert_eq!(handovers(&m0, "out", "ok"), 0.0);
+    assert_eq!(handovers(&m1, "in", "ok"), 0.0);
+    assert_eq!(handovers(&m1, "in", "refused"), 2.0, "wrong token, late");
+    assert_eq!(sample(&m1, "agdrp_attached_vehicles"), 0.0);
+    c1.stop();
+    c0.stop();
 }
 
 #[test]

@@ -9,7 +9,7 @@
 //! in the numbering of the cell that made it.
 
 use crate::model::cells::CellPlan;
-use crate::model::{IntersectionId, Network};
+use crate::model::{IntersectionId, Network, Position};
 use std::sync::Arc;
 
 /// The cells a city fleet drives.
@@ -36,6 +36,32 @@ impl City {
         }
         best.0
     }
+
+    /// Every cell, nearest BS site to `at` first (ties to the lower id): where a vehicle
+    /// whose cell stopped answering looks for one that takes it (`driver::rehome`).
+    pub fn by_distance(&self, net: &Network, at: Position) -> Vec<usize> {
+        let (x, y) = match at {
+            Position::At(m) => {
+                let m = net.intersection(m);
+                (m.x_m, m.y_m)
+            }
+            Position::On { link, offset_m } => {
+                let l = net.link(link);
+                let (a, b) = (net.intersection(l.from), net.intersection(l.to));
+                let f = if l.length_m > 0.0 {
+                    (offset_m / l.length_m).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                (a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m))
+            }
+        };
+        let d2 = |c: &crate::model::cells::CellSpec| (c.x_m - x).powi(2) + (c.y_m - y).powi(2);
+        let cells = self.plan.cells();
+        let mut order: Vec<usize> = (0..cells.len()).collect();
+        order.sort_by(|&a, &b| d2(&cells[a]).total_cmp(&d2(&cells[b])).then(a.cmp(&b)));
+        order
+    }
 }
 
 /// A cell's address as a URL a client can dial: cells advertise `host:port` by default.
@@ -50,6 +76,21 @@ pub fn dialable(address: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cells_are_tried_nearest_site_first() {
+        let sc = crate::cli::load_scenario("paper").unwrap();
+        let net = sc.build_network().unwrap();
+        let plan = CellPlan::grid(&net, 1, 2, sc.radio.rbs).unwrap();
+        let city = City {
+            targets: vec![String::new(); 2],
+            plan: Arc::new(plan),
+        };
+        let west = net.intersection_by_name("r0c0").unwrap();
+        let east = net.intersection_by_name("r3c3").unwrap();
+        assert_eq!(city.by_distance(&net, Position::At(west)), vec![0, 1]);
+        assert_eq!(city.by_distance(&net, Position::At(east)), vec![1, 0]);
+    }
 
     #[test]
     fn an_advertised_host_and_port_is_dialled_over_plain_http() {

@@ -19,6 +19,8 @@ use tonic::{Code, Status, Streaming};
 mod follow;
 #[path = "reconnect.rs"]
 mod reconnect;
+#[path = "rehome.rs"]
+mod rehome;
 
 type Client = BaseStationClient<Channel>;
 /// An attach task's end: the vehicle, the answer, how long it took.
@@ -79,6 +81,10 @@ pub(super) struct Driver {
     grant_tasks: JoinSet<()>,
     /// Arrivals whose last NextHop the server's restart cut off (`--resume`).
     arrivals_cut: Vec<usize>,
+    /// City runs: vehicles whose cell was lost, looking for one (`rehome`).
+    lost: BTreeMap<usize, rehome::Lost>,
+    /// Grants streams to open again (a handover that failed), since when.
+    regrants: Vec<(usize, Instant)>,
     /// The server's travel times of the arrivals so far (s).
     server_trips_s: f64,
     clock: Streaming<pb::SlotTick>,
@@ -316,6 +322,8 @@ impl Driver {
             grants_tx: gtx,
             grant_tasks: JoinSet::new(),
             arrivals_cut: Vec::new(),
+            lost: BTreeMap::new(),
+            regrants: Vec::new(),
             server_trips_s: 0.0,
             clock,
             reports,
@@ -454,12 +462,16 @@ impl Driver {
                 .grants_of(tick.slot, tick.grants as usize, wait, &mut stash)
                 .await;
             self.follow_redirects(&net).await;
+            self.rehome(&net).await;
 
             // Next hops for the waiting vehicles, concurrently.
             action.clear();
             let mut set = JoinSet::new();
             for d in self.env.observation().decisions {
                 let i = d.vehicle.index();
+                if self.is_lost(i) {
+                    continue; // its cell is gone: it asks none until one takes it
+                }
                 let req = pb::NextHopRequest {
                     vehicle_id: self.ids[i].clone(),
                     at: net.intersection(d.at).name.clone(),
@@ -490,7 +502,12 @@ impl Driver {
                             action.next_hops.push(NextHop { vehicle: v, next });
                         }
                     }
-                    Err(s) => self.errors.add("NextHop", s.code()),
+                    Err(s) => {
+                        if lost_server(s.code()) {
+                            self.cell_lost(v.index(), false);
+                        }
+                        self.errors.add("NextHop", s.code())
+                    }
                 }
             }
             let rbs = self.env.scenario().radio.rbs;
@@ -604,7 +621,12 @@ impl Driver {
                         self.arrivals_cut.push(i);
                         self.errors.add("NextHop", s.code());
                     }
-                    Ok((_, Err(s))) => self.errors.add("NextHop", s.code()),
+                    Ok((i, Err(s))) => {
+                        if lost_server(s.code()) {
+                            self.cell_lost(i, true);
+                        }
+                        self.errors.add("NextHop", s.code())
+                    }
                 }
             }
             while let Some(r) = self.open_loop_reports.try_join_next() {

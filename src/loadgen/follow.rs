@@ -2,15 +2,13 @@
 //! grants stream that another cell takes it over calls `Resume` there with its session, its
 //! token and the handover token, from where it stands, then listens to its grants there. A
 //! refused or failed `Resume` leaves it with its old cell, which takes it back when the
-//! handover times out (its old grants stream goes on).
+//! handover times out (its grants stream there is opened again: `driver::rehome`).
 
-use super::reconnect::grant_stream;
 use super::{authed, open_report_streams, to_pb, Driver};
 use crate::api::pb;
 use crate::loadgen::city::dialable;
 use crate::loadgen::LoadgenError;
 use crate::model::{Network, Position};
-use futures_util::StreamExt as _;
 use tokio::task::JoinSet;
 
 impl Driver {
@@ -37,6 +35,7 @@ impl Driver {
                 Err(e) => {
                     tracing::warn!(error = %e, address = %r.grpc_address, "redirect to a cell that cannot be reached");
                     self.out.handovers_failed += 1;
+                    self.regrants.push((i, std::time::Instant::now()));
                     continue;
                 }
             };
@@ -70,25 +69,15 @@ impl Driver {
                     self.home[i] = cell;
                     self.out.handovers += 1;
                     self.lat.entry("handover").or_default().record(took);
-                    match grant_stream(self, i).await {
-                        Ok(mut stream) => {
-                            let tx = self.grants_tx.clone();
-                            self.grant_tasks.spawn(async move {
-                                while let Some(Ok(m)) = stream.next().await {
-                                    if tx.send(m).await.is_err() {
-                                        break;
-                                    }
-                                }
-                            });
-                        }
-                        Err(e) => {
-                            tracing::warn!(error = %e, "grants stream at the new cell");
-                            self.errors.add("Grants", tonic::Code::Unavailable);
-                        }
+                    if self.listen(i).await.is_err() {
+                        self.errors.add("Grants", tonic::Code::Unavailable);
+                        self.regrants.push((i, std::time::Instant::now()));
                     }
                 }
                 Err(s) => {
+                    // Its old cell takes it back past the handover timeout: listen there.
                     self.out.handovers_failed += 1;
+                    self.regrants.push((i, std::time::Instant::now()));
                     self.errors.add("Resume", s.code());
                     tracing::debug!(vehicle = %self.ids[i], status = ?s.code(), message = s.message(), "handover refused");
                 }

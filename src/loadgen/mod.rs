@@ -185,6 +185,11 @@ pub struct LoadgenReport {
     /// that failed (the vehicle stayed with its cell).
     pub handovers: u64,
     pub handovers_failed: u64,
+    /// City runs: vehicles whose cell stopped answering that resumed their session at
+    /// another (or their restarted) cell, and those that found none within the re-home
+    /// window (`crate::loadgen::rehome`).
+    pub rehomed: u64,
+    pub rehome_failed: u64,
     pub server_mean_travel_time_s: Option<f64>,
     /// Policies that answered the next hops, by name.
     pub decided_by: std::collections::BTreeMap<String, u64>,
@@ -232,6 +237,12 @@ impl LoadgenReport {
             s.push_str(&format!(
                 "handovers: {} followed, {} failed\n",
                 self.handovers, self.handovers_failed
+            ));
+        }
+        if self.rehomed + self.rehome_failed > 0 {
+            s.push_str(&format!(
+                "re-homed after a cell was lost: {}, failed {}\n",
+                self.rehomed, self.rehome_failed
             ));
         }
         if !self.decided_by.is_empty() {

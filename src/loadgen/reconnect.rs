@@ -160,7 +160,7 @@ impl Driver {
     }
 
     /// The arrivals the outage cut off, asked again now that their trips are resumed.
-    async fn finish_cut_arrivals(&mut self) {
+    pub(super) async fn finish_cut_arrivals(&mut self) {
         for i in std::mem::take(&mut self.arrivals_cut) {
             let dest = self.env.bs().vehicle(VehicleId::from_index(i)).destination;
             let req = pb::NextHopRequest {

@@ -155,7 +155,15 @@ impl Service {
         let at =
             convert::position(self.cell.network(), p.as_ref()).map_err(|e| status(e.into()))?;
         let a = if r.handover_token.is_empty() {
-            self.cell.resume(&r.vehicle_id, &r.session_id, at, &who)
+            match self.cell.resume(&r.vehicle_id, &r.session_id, at, &who) {
+                // Not suspended here: in a city, perhaps a dead cell's vehicle re-homing.
+                Err(CellError::NotFound(_)) if self.cell.cluster().is_some() => {
+                    self.cell
+                        .rehome(&r.vehicle_id, &r.session_id, at, &who)
+                        .await
+                }
+                done => done,
+            }
         } else {
             let handover = TokenDigest::of(&r.handover_token);
             self.cell

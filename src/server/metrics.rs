@@ -204,8 +204,9 @@ pub struct Metrics {
 /// `ok`; `out`: `timeout` (the target did not take it in time: kept), `no_stream` (no grants
 /// stream to tell it on), `conflict` (its record was another cell's), `nats` (the sessions
 /// bucket failed); `in`: `refused` (no open handover of it here, or wrong tokens), `full`
-/// (this cell could not admit it), `nats`.
-pub const HANDOVER_OUTCOMES: [&str; 7] = [
+/// (this cell could not admit it), `nats`, `rehomed` (taken from a cell that died: the
+/// vehicle's own `Resume`, no redirect).
+pub const HANDOVER_OUTCOMES: [&str; 8] = [
     "ok",
     "timeout",
     "no_stream",
@@ -213,6 +214,7 @@ pub const HANDOVER_OUTCOMES: [&str; 7] = [
     "nats",
     "refused",
     "full",
+    "rehomed",
 ];
 
 /// Buckets of `agdrp_handover_seconds`: 1 ms to 5 s.

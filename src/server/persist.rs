@@ -199,6 +199,7 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
                 token_sha256: Some(h.token.to_hex()),
             },
             hops: h.hops,
+            dead_cell: h.rehomed.then_some((h.from, h.at_ms)),
         }),
         // A swap is two rows (`keep` writes them); reports and slots are not kept.
         CellEvent::PolicySwapped { .. }

@@ -35,8 +35,14 @@ pub enum HandoverRow {
         hops: u32,
     },
     /// This cell took the vehicle over: the trip's row now names it (written whole if this
-    /// cell's database has no row of the trip: cells need not share one).
-    In { trip: TripStart, hops: u32 },
+    /// cell's database has no row of the trip: cells need not share one). `dead_cell`: it
+    /// re-homed from that cell, which died, at that time (ms): this cell writes the dead
+    /// one's segment.
+    In {
+        trip: TripStart,
+        hops: u32,
+        dead_cell: Option<(u32, i64)>,
+    },
 }
 
 /// A trip still open in the database: what a restarted server may let its vehicle resume.

@@ -194,7 +194,22 @@ impl Store {
                             .execute(&mut *tx)
                             .await?;
                     }
-                    HandoverRow::In { trip: t, hops } => {
+                    HandoverRow::In {
+                        trip: t,
+                        hops,
+                        dead_cell,
+                    } => {
+                        if let Some((dead, at)) = dead_cell {
+                            sqlx::query(SEGMENT_ENDED)
+                                .bind(t.session_id.as_str())
+                                .bind(t.vehicle_id.as_str())
+                                .bind(i64::from(*dead))
+                                .bind(cell)
+                                .bind(*at)
+                                .bind(i64::from(*hops))
+                                .execute(&mut *tx)
+                                .await?;
+                        }
                         sqlx::query(TRIP_HANDED_IN)
                             .bind(t.session_id.as_str())
                             .bind(t.vehicle_id.as_str())

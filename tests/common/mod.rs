@@ -1,6 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod city;
 pub mod db;
 pub mod http;
 pub mod nats;

@@ -101,6 +101,14 @@ impl Vehicles {
         self.raw.next_hop(req).await
     }
 
+    pub async fn resume(
+        &mut self,
+        r: pb::ResumeRequest,
+    ) -> Result<Response<pb::ResumeResponse>, Status> {
+        let req = self.authed(&r.vehicle_id.clone(), r);
+        self.raw.resume(req).await
+    }
+
     pub async fn detach(
         &mut self,
         r: pb::DetachRequest,

@@ -50,6 +50,8 @@ impl CellHandle {
             self.take_back(id, &attached.session_id).await;
             return Err(e);
         }
+        // In a city, its session record outlives this cell (`rehome`).
+        self.publish_owned(id, &attached.session_id);
         Ok(attached)
     }
 

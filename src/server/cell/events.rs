@@ -101,6 +101,8 @@ pub struct Handover {
     /// Redirect sent → taken at the target (s; wall clocks of two cells).
     pub latency_s: f64,
     pub at_ms: i64,
+    /// Taken from a cell that died (no redirect: the vehicle re-homed by itself).
+    pub rehomed: bool,
 }
 
 /// Why a vehicle call was refused before it could change anything (the `reason` label of

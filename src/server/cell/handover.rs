@@ -94,26 +94,16 @@ impl CellHandle {
             let Some(e) = self.0.vehicles.get(id).filter(|e| &e.session == session) else {
                 return Ok(()); // gone meanwhile (it arrived or was detached): nothing to hand
             };
-            let c = self.cell().map_err(|_| "nats")?;
-            let b = c.bs.vehicle(e.index);
-            let net = self.network();
+            let (owned, stream) = self.record_of(&e).map_err(|_| "nats")?;
             let rec = SessionRecord {
-                vehicle: id.to_owned(),
-                session: session.to_string(),
-                origin: net.intersection(b.origin).name.clone(),
-                destination: net.intersection(e.destination).name.clone(),
-                attached_at_ms: e.attached_at_ms,
-                driven_slots: c.bs.slot().saturating_sub(e.attached_slot) + e.credit_slots,
-                hops: e.hops,
-                aoi_slots: c.bs.aoi(e.index),
-                token_sha256: e.token.to_hex(),
                 handover_sha256: Some(token.digest().to_hex()),
                 state: SessionState::Handing,
                 owner: to,
                 from: me,
                 redirected_at_ms: crate::api::now_ms(),
+                ..owned
             };
-            (rec, c.streams[e.index.index()].clone())
+            (rec, stream)
         };
         let stream = stream.ok_or("no_stream")?;
         // 1. The record, handing, on the revision this cell holds (or a stale session's).
@@ -248,6 +238,7 @@ impl CellHandle {
             token: e.token,
             latency_s: 0.0,
             at_ms: crate::api::now_ms(),
+            rehomed: false,
         };
         self.emit(&mut room, CellEvent::HandedOut(out));
         Ok(())
@@ -421,6 +412,7 @@ impl CellHandle {
             token,
             latency_s: waited_ms / 1000.0,
             at_ms: now_ms,
+            rehomed: false,
         };
         self.emit(room, CellEvent::HandedIn(handed));
         drop(c);

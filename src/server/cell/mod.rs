@@ -17,6 +17,7 @@ pub mod handover;
 pub mod next_hop;
 pub mod policy_swap;
 pub mod read;
+pub mod rehome;
 pub mod report;
 pub mod resume;
 mod state;

@@ -37,6 +37,9 @@ impl Observer for Metrics {
             CellEvent::PolicyLoaded(_) => {}
             CellEvent::PolicySwapped { .. } => self.policy_swaps.inc(),
             CellEvent::HandedOut(_) => self.handovers.with_label_values(&["out", "ok"]).inc(),
+            CellEvent::HandedIn(h) if h.rehomed => {
+                self.handovers.with_label_values(&["in", "rehomed"]).inc();
+            }
             CellEvent::HandedIn(h) => {
                 self.handovers.with_label_values(&["in", "ok"]).inc();
                 self.handover_duration.observe(h.latency_s.max(0.0));

@@ -96,6 +96,8 @@ struct Inner {
     remote: watch::Sender<Arc<RemoteRoads>>,
     metrics: metrics::ClusterMetrics,
     started_unix_ms: i64,
+    /// When this cell's cluster side began (a cell younger than the TTL calls nobody dead).
+    started: Instant,
     /// The sessions bucket while it is open (handovers need it; none while NATS is away).
     sessions: std::sync::RwLock<Option<async_nats::jetstream::kv::Store>>,
 }
@@ -137,6 +139,7 @@ impl Cluster {
             remote: tx,
             metrics,
             started_unix_ms: remote::unix_ms(),
+            started: Instant::now(),
             sessions: std::sync::RwLock::new(None),
         };
         Ok((Cluster(Arc::new(inner)), feed))
@@ -170,6 +173,17 @@ impl Cluster {
             return None;
         }
         self.0.peers.get(to).map(|p| (to, p.beat.grpc))
+    }
+
+    /// Whether cell `id` is dead to this one: not heard for the liveness TTL (or gone), and
+    /// this cell has been up for the TTL itself (one that just started has not heard the
+    /// others yet). This cell is never dead to itself.
+    pub fn is_dead(&self, id: u32) -> bool {
+        let now = Instant::now();
+        id != self.0.cfg.cell
+            && self.0.cfg.plan.cell(id).is_some()
+            && !self.0.peers.alive(id, now)
+            && now.saturating_duration_since(self.0.started) >= self.0.cfg.ttl
     }
 
     /// Every cell of the plan, with what this one knows of it.
