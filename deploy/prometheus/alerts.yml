@@ -52,3 +52,30 @@ groups:
           summary: >-
             agdrp {{ $labels.instance }} lost accepted {{ $labels.kind }} rows:
             the database refused them or was unreachable through every retry
+      - alert: AgdrpCellNatsDown
+        expr: agdrp_cluster_nats_connected == 0
+        for: 1m
+        labels:
+          severity: critical
+        annotations:
+          summary: >-
+            agdrp cell {{ $labels.instance }} has no NATS connection: it routes on ageing
+            estimates of the other cells and hands no vehicle over (docs/CLUSTER.md "Faults")
+      - alert: AgdrpCellPeerDead
+        expr: agdrp_cluster_peer_alive == 0
+        for: 2m
+        labels:
+          severity: warning
+        annotations:
+          summary: >-
+            agdrp {{ $labels.instance }} has not heard cell {{ $labels.cell }} for 2 minutes:
+            its vehicles re-home to its neighbours, its roads' estimates age
+      - alert: AgdrpHandoversFailing
+        expr: >
+          sum by (instance) (rate(agdrp_handovers_total{direction="out",outcome!="ok"}[10m]))
+          > 0.1 * clamp_min(sum by (instance) (rate(agdrp_handovers_total{direction="out"}[10m])), 1e-9)
+        for: 10m
+        labels:
+          severity: warning
+        annotations:
+          summary: "agdrp {{ $labels.instance }}: more than 10% of handovers out did not happen"

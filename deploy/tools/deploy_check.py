@@ -529,6 +529,10 @@ def check_grafana(scrape):
         "RB utilisation": ["agdrp_rb_utilisation_ratio"],
         "slot overruns": ["agdrp_slot_overruns_total"],
         "per-road congestion": ["agdrp_road_estimated_flow", "agdrp_road_estimated_travel_time_seconds"],
+        "handovers by outcome": ["agdrp_handovers_total", "outcome"],
+        "handover latency": ["agdrp_handover_seconds_bucket"],
+        "estimate lag per neighbour": ["agdrp_cluster_estimate_lag_seconds"],
+        "NATS connection state": ["agdrp_cluster_nats_connected"],
     }
     text = "\n".join(e for _, e, _ in exprs)
     for what, words in needed.items():
@@ -548,14 +552,36 @@ def check_grafana(scrape):
 # The live server
 
 
-def start_server(binary):
+def free_port():
+    import socket
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def start_nats():
+    """A throwaway JetStream nats-server on a free port (scripts/install-test-deps installs it), so
+    that the scrape has the city's metrics (agdrp_cluster_*) the dashboard's City row uses."""
+    binary = shutil.which("nats-server") or next(
+        (p for p in ("/usr/sbin/nats-server", "/usr/bin/nats-server") if os.path.exists(p)), None)
+    if binary is None:
+        raise SystemExit("deploy-check: FAIL: nats-server not found: run scripts/install-test-deps")
+    port = free_port()
+    store = tempfile.mkdtemp(prefix="agdrp-deploy-check-nats-")
+    proc = subprocess.Popen([binary, "-js", "-a", "127.0.0.1", "-p", str(port), "-sd", store],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    return proc, f"nats://127.0.0.1:{port}"
+
+
+def start_server(binary, nats_url):
     env = {k: v for k, v in os.environ.items() if not k.startswith("AGDRP_") and k != "DATABASE_URL"}
     env["AGDRP_LOG"] = "info"
     log = tempfile.NamedTemporaryFile("w+", prefix="agdrp-deploy-check-", suffix=".log", delete=False)
-    # A throwaway SQLite database, so the store's metrics are in the scrape too.
+    # A throwaway SQLite database, so the store's metrics are in the scrape too; cell 0 of a
+    # two-cell city, so are the city's.
     db = os.path.join(tempfile.mkdtemp(prefix="agdrp-deploy-check-db-"), "agdrp.db")
     proc = subprocess.Popen([binary, "serve", "--scenario", "tiny", "--grpc", "127.0.0.1:0", "--http", "127.0.0.1:0",
-                             "--database", f"sqlite://{db}"],
+                             "--database", f"sqlite://{db}", "--nats", nats_url, "--cells", "1x2", "--cell", "0"],
                             cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=log, start_new_session=True)
     deadline = time.time() + 60
     http = None
@@ -580,8 +606,9 @@ def http_get(addr, path):
 
 
 def live_scrape(binary):
-    section(f"live server ({rel(binary)} serve --scenario tiny)")
-    proc, http, logname = start_server(binary)
+    section(f"live server ({rel(binary)} serve --scenario tiny, cell 0 of 1x2 on a local nats-server)")
+    nats, nats_url = start_nats()
+    proc, http, logname = start_server(binary, nats_url)
     try:
         if http is None:
             with open(logname, encoding="utf-8", errors="replace") as f:
@@ -621,6 +648,11 @@ def live_scrape(binary):
             os.killpg(proc.pid, signal.SIGKILL)
             rc = proc.wait()
         took = time.time() - t0
+        nats.terminate()
+        try:
+            nats.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            nats.kill()
     check(rc == 0, f"SIGTERM: the server drained and exited 0 in {took:.2f} s",
           f"SIGTERM: the server exited {rc} after {took:.2f} s (log: {logname})")
     if rc == 0:

@@ -443,6 +443,7 @@ impl Metrics {
             "route_decisions",
             "road_snapshots",
             "trips",
+            "trip_segments",
             "policy_versions",
         ] {
             m.pruned.with_label_values(&[t]);

@@ -334,6 +334,8 @@ pub async fn retention(
                 m.with_label_values(&["road_snapshots"])
                     .inc_by(p.road_snapshots);
                 m.with_label_values(&["trips"]).inc_by(p.trips);
+                m.with_label_values(&["trip_segments"])
+                    .inc_by(p.trip_segments);
                 m.with_label_values(&["policy_versions"])
                     .inc_by(p.policy_versions);
                 tracing::info!(pruned = ?p, took = ?t.elapsed(), "retention pass");

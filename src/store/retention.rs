@@ -60,12 +60,18 @@ pub struct Pruned {
     pub route_decisions: u64,
     pub road_snapshots: u64,
     pub trips: u64,
+    /// Segments of handed-over trips (a city), pruned with the trips, by `left_at_ms`.
+    pub trip_segments: u64,
     pub policy_versions: u64,
 }
 
 impl Pruned {
     pub fn total(&self) -> u64 {
-        self.route_decisions + self.road_snapshots + self.trips + self.policy_versions
+        self.route_decisions
+            + self.road_snapshots
+            + self.trips
+            + self.trip_segments
+            + self.policy_versions
     }
 }
 
@@ -86,6 +92,10 @@ const SNAPSHOTS: Rule = Rule {
 const TRIPS: Rule = Rule {
     table: "trips",
     old: "attached_at_ms < $1 AND ended_at_ms IS NOT NULL",
+};
+const SEGMENTS: Rule = Rule {
+    table: "trip_segments",
+    old: "left_at_ms < $1",
 };
 const POLICIES: Rule = Rule {
     table: "policy_versions",
@@ -114,6 +124,9 @@ impl Store {
         }
         if let Some(age) = r.trips {
             p.trips = self.prune_table(&TRIPS, cutoff(now_ms, age), chunk).await?;
+            p.trip_segments = self
+                .prune_table(&SEGMENTS, cutoff(now_ms, age), chunk)
+                .await?;
         }
         if let Some(age) = r.policy_versions {
             p.policy_versions = self

@@ -115,4 +115,23 @@ impl ClusterMetrics {
         registry.register(Box::new(m.peer_alive.clone()))?;
         Ok(m)
     }
+
+    /// Creates every series of a city of `cells` seen from cell `me`, so that dashboards and
+    /// alerts find them before the first event (a lag not yet measured is NaN, a peer not
+    /// yet heard is not alive).
+    pub fn precreate(&self, cells: usize, me: u32) {
+        for kind in ["estimates", "heartbeat"] {
+            self.published.with_label_values(&[kind]);
+            self.published_bytes.with_label_values(&[kind]);
+            self.publish_failed.with_label_values(&[kind]);
+            self.refused.with_label_values(&[kind]);
+        }
+        for c in (0..cells as u32).filter(|&c| c != me) {
+            let c = c.to_string();
+            self.received.with_label_values(&[&c]);
+            self.received_bytes.with_label_values(&[&c]);
+            self.peer_alive.with_label_values(&[&c]);
+            self.estimate_lag.with_label_values(&[&c]).set(f64::NAN);
+        }
+    }
 }

@@ -128,6 +128,7 @@ impl Cluster {
             });
         }
         let metrics = metrics::ClusterMetrics::register(cell.metrics().registry())?;
+        metrics.precreate(n, cfg.cell);
         let (tx, rx) = watch::channel(Arc::new(RemoteRoads {
             by_cell: vec![None; n],
             lag_s: vec![None; n],
