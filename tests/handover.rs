@@ -10,7 +10,7 @@ use agdrp::model::cells::CellPlan;
 use common::city::{
     all_alive, cell, cell_with, drive, handovers, handovers_reach, trips_and_segments,
 };
-use common::http::get;
+use common::http::{get, get_json};
 use common::nats::Nats;
 use common::serve::sample;
 use common::server::{grants, within};
@@ -81,6 +81,30 @@ async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicl
             0.0,
             "nobody left behind"
         );
+    }
+    // The summary counts them, and the other cell's heartbeat tells its count to this one.
+    let trips_of = |c: &common::serve::Serve| {
+        let http = c.http;
+        async move { get_json(http, "/api/v1/summary").await["trips"].clone() }
+    };
+    let (t0, t1) = (trips_of(&c0).await, trips_of(&c1).await);
+    let n = report.handovers;
+    assert_eq!(
+        t0["handed_out"].as_u64().unwrap() + t1["handed_out"].as_u64().unwrap(),
+        n
+    );
+    assert_eq!(
+        t0["handed_in"].as_u64().unwrap() + t1["handed_in"].as_u64().unwrap(),
+        n
+    );
+    let own1 = t1["handed_in"].as_u64().unwrap() + t1["handed_out"].as_u64().unwrap();
+    let end = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while get_json(c0.http, "/api/v1/cells").await["cells"][1]["handovers"].as_u64() != Some(own1) {
+        assert!(
+            std::time::Instant::now() < end,
+            "cell 1's count never reached cell 0"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
     }
     c1.stop();
     c0.stop();

@@ -1,5 +1,5 @@
-//! Trip statistics, from the cell's `TripEnded` events: the figures the dashboard and
-//! `/api/v1/summary` show.
+//! Trip statistics, from the cell's `TripEnded` (and, in a city, `HandedIn`/`HandedOut`)
+//! events: the figures the dashboard and `/api/v1/summary` show.
 //!
 //! An arrival's realised travel time is the cell's own (model time from the attach slot to the
 //! arrival slot, the one the database keeps); its estimate is the T̂ shortest-path cost from
@@ -28,6 +28,10 @@ pub struct TripSummary {
     pub recent: usize,
     pub recent_mean_estimated_travel_time_s: Option<f64>,
     pub recent_mean_realised_travel_time_s: Option<f64>,
+    /// Vehicles this cell took over from another cell of its city (handed over, or
+    /// re-homed from a dead cell), and those it handed over to another (0 for a single cell).
+    pub handed_in: u64,
+    pub handed_out: u64,
 }
 
 /// How many of the latest arrivals the `recent` figures average.
@@ -40,6 +44,8 @@ pub struct TripStats {
     sum_estimated_s: f64,
     sum_realised_s: f64,
     recent: VecDeque<(f64, f64)>,
+    handed_in: u64,
+    handed_out: u64,
 }
 
 impl TripStats {
@@ -71,7 +77,14 @@ impl TripStats {
                 self.recent.iter().map(|t| t.1).sum::<f64>(),
                 r,
             ),
+            handed_in: self.handed_in,
+            handed_out: self.handed_out,
         }
+    }
+
+    /// Handovers in and out so far (a city's heartbeat carries their sum).
+    pub fn handovers(&self) -> u64 {
+        self.handed_in + self.handed_out
     }
 }
 
@@ -88,13 +101,16 @@ impl TripTally {
 
 impl Observer for TripTally {
     fn observe(&self, event: &CellEvent) {
-        if let CellEvent::TripEnded(t) = event {
-            if let (TripOutcome::Arrived, Some(realised)) = (t.outcome, t.travel_time_s) {
-                self.0
-                    .lock()
-                    .unwrap_or_else(|p| p.into_inner())
-                    .record(t.estimated_s, realised);
+        let stats = || self.0.lock().unwrap_or_else(|p| p.into_inner());
+        match event {
+            CellEvent::TripEnded(t) => {
+                if let (TripOutcome::Arrived, Some(realised)) = (t.outcome, t.travel_time_s) {
+                    stats().record(t.estimated_s, realised);
+                }
             }
+            CellEvent::HandedIn(_) => stats().handed_in += 1,
+            CellEvent::HandedOut(_) => stats().handed_out += 1,
+            _ => {}
         }
     }
 }

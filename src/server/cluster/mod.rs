@@ -86,6 +86,8 @@ pub struct CellView {
     pub heard_s_ago: Option<f64>,
     pub grpc: Option<String>,
     pub vehicles: Option<usize>,
+    /// Vehicles it handed in and out so far (null: never heard); this cell's own count.
+    pub handovers: Option<u64>,
     /// Published → received of its newest estimate batch (null: none yet, or this cell).
     pub estimate_lag_s: Option<f64>,
 }
@@ -188,7 +190,7 @@ impl Cluster {
     }
 
     /// Every cell of the plan, with what this one knows of it.
-    pub fn view(&self, vehicles_here: usize) -> Vec<CellView> {
+    pub fn view(&self, vehicles_here: usize, handovers_here: u64) -> Vec<CellView> {
         let now = Instant::now();
         let counts = self.0.cfg.plan.road_counts();
         let roads = self.0.remote.borrow().clone();
@@ -222,6 +224,11 @@ impl Cluster {
                         Some(vehicles_here)
                     } else {
                         p.as_ref().map(|p| p.beat.vehicles)
+                    },
+                    handovers: if this {
+                        Some(handovers_here)
+                    } else {
+                        p.as_ref().map(|p| p.beat.handovers)
                     },
                     estimate_lag_s: lag,
                 }

@@ -21,6 +21,9 @@ pub struct Heartbeat {
     pub started_unix_ms: i64,
     pub slot: u64,
     pub vehicles: usize,
+    /// Vehicles it handed in and out so far (its dashboard's handovers per second).
+    #[serde(default)]
+    pub handovers: u64,
 }
 
 /// One cell as this one knows it.
@@ -101,6 +104,7 @@ mod tests {
             started_unix_ms: 0,
             slot: 0,
             vehicles: 0,
+            handovers: 0,
         }
     }
 

@@ -241,6 +241,7 @@ async fn heartbeat(cluster: &Cluster, cell: &CellHandle, store: Store, key: &str
             started_unix_ms: cluster.0.started_unix_ms,
             slot: cell.slot().unwrap_or(0),
             vehicles: cell.attached(),
+            handovers: cell.trips().handovers(),
         };
         let Ok(bytes) = serde_json::to_vec(&beat) else {
             continue;

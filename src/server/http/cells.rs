@@ -47,7 +47,7 @@ pub(crate) async fn cells(State(app): State<AppState>, RawQuery(q): RawQuery) ->
             this: c.config().cell,
             city: Some(c.config().name.clone()),
             ttl_s: Some(c.config().ttl.as_secs_f64()),
-            cells: c.view(here),
+            cells: c.view(here, app.cell.trips().handovers()),
             link_cells: (0..app.cell.network().num_links())
                 .map(|l| c.config().plan.owner(crate::model::LinkId::from_index(l)))
                 .collect(),
@@ -70,6 +70,7 @@ pub(crate) async fn cells(State(app): State<AppState>, RawQuery(q): RawQuery) ->
                     heard_s_ago: None,
                     grpc: None,
                     vehicles: Some(here),
+                    handovers: Some(0),
                     estimate_lag_s: None,
                 }],
                 link_cells: vec![0; net.num_links()],

@@ -176,11 +176,18 @@
     }
     const body = document.querySelector("#city-cells tbody");
     body.replaceChildren();
-    c.cells.forEach((cell) => {
+    // Handovers per second: each cell's count (its heartbeat's) against the last poll's.
+    const now = performance.now(), last = state.cityLast;
+    state.cityLast = { at: now, counts: c.cells.map((cell) => cell.handovers) };
+    c.cells.forEach((cell, k) => {
       const tr = document.createElement("tr");
       const lag = cell.estimate_lag_s == null ? "–" : (cell.estimate_lag_s * 1000).toFixed(1) + " ms";
+      let rate = "–";
+      if (last && cell.handovers != null && last.counts[k] != null) {
+        rate = ((cell.handovers - last.counts[k]) / ((now - last.at) / 1000)).toFixed(1);
+      }
       [cell.id + (cell.this ? " (this)" : ""), cell.alive ? "yes" : "no",
-        cell.vehicles == null ? "–" : cell.vehicles, cell.roads, lag].forEach((v) => {
+        cell.vehicles == null ? "–" : cell.vehicles, rate, cell.roads, lag].forEach((v) => {
         const td = document.createElement("td");
         td.textContent = v;
         tr.appendChild(td);
