@@ -526,8 +526,12 @@ impl Driver {
                 .collect();
             if city {
                 grants.sort_by_key(|&(v, _, slot, _)| (v, std::cmp::Reverse(slot)));
-                grants.dedup_by_key(|g| g.0);
             }
+            // Grants the fleet's model cannot take this step (a vehicle's older one, or more
+            // than its RBs when the cells' slots fell unevenly into ours) are answered all
+            // the same, as a real vehicle answers every grant: unanswered, its cell would
+            // take the vehicle for unresponsive and grant it less.
+            let mut answered_too: Vec<Granted> = Vec::new();
             for (v, cell, slot, rb) in grants {
                 let vid = VehicleId::from_index(v as usize);
                 let live = self
@@ -537,12 +541,19 @@ impl Driver {
                     .get(v as usize)
                     .is_some_and(|b| b.active);
                 let model_rb = if city { granted.len() } else { rb as usize };
-                if live && model_rb < used.len() && !std::mem::replace(&mut used[model_rb], true) {
+                let again = city && action.grants.last().is_some_and(|g| g.vehicle == vid);
+                if live
+                    && !again
+                    && model_rb < used.len()
+                    && !std::mem::replace(&mut used[model_rb], true)
+                {
                     action.grants.push(crate::model::Grant {
                         vehicle: vid,
                         rb: crate::model::RbId(model_rb as u32),
                     });
                     granted.push((cell, slot, rb));
+                } else if live && city {
+                    answered_too.push((v, cell, slot, rb));
                 }
             }
             let active_before: Vec<bool> =
@@ -574,8 +585,16 @@ impl Driver {
             // Reports on this slot's grants, from the new positions.
             let positions: Vec<(Position, bool)> =
                 self.env.true_positions().map(|(_, p, a)| (p, a)).collect();
-            for (g, &(cell, slot, rb)) in action.grants.iter().zip(&granted) {
-                let i = g.vehicle.index();
+            // A vehicle's older grants first: its reports go in slot order.
+            answered_too.sort_by_key(|&(v, _, slot, _)| (v, slot));
+            let model = action
+                .grants
+                .iter()
+                .zip(&granted)
+                .map(|(g, &(cell, slot, rb))| (g.vehicle.index() as u32, cell, slot, rb));
+            let to_report: Vec<Granted> = answered_too.into_iter().chain(model).collect();
+            for (v, cell, slot, rb) in to_report {
+                let i = v as usize;
                 let (pos, active) = positions[i];
                 if !active {
                     continue;
