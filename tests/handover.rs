@@ -13,8 +13,10 @@ use common::city::{
 use common::http::{get, get_json};
 use common::nats::Nats;
 use common::serve::sample;
+use common::serve::Serve;
 use common::server::{grants, within};
 use std::collections::HashMap;
+use std::time::{Duration, Instant};
 
 /// Reads `s` until its Redirect (the stream's last message), bounded.
 async fn redirect_on(s: &mut tonic::Streaming<pb::Grant>) -> pb::Redirect {
@@ -33,15 +35,17 @@ async fn redirect_on(s: &mut tonic::Streaming<pb::Grant>) -> pb::Redirect {
     .await
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicle() {
+/// `paper` in `plan` (`n` cells) on one NATS and one SQLite file, 40 vehicles driven across it
+/// to the end: every vehicle arrives, every redirect is followed and taken, one trip row per
+/// vehicle with a chain of segments that ends at the cell its row names.
+async fn crossing(plan: &str, n: u32) {
     let nats = Nats::start();
     let dir = tempfile::tempdir().unwrap();
     let db = format!("sqlite://{}/city.db", dir.path().display());
-    let c0 = cell(&nats, 0, "1x2", &db);
-    let c1 = cell(&nats, 1, "1x2", &db);
-    all_alive(&[&c0, &c1]).await;
-    let report = drive(&[&c0, &c1], "1x2", 40).await;
+    let cells: Vec<Serve> = (0..n).map(|i| cell(&nats, i, plan, &db)).collect();
+    let refs: Vec<&Serve> = cells.iter().collect();
+    all_alive(&refs).await;
+    let report = drive(&refs, plan, 40).await;
     eprintln!("{}", report.render());
     assert_eq!(report.arrived, 40, "{}", report.render());
     assert_eq!(report.server_arrived, 40, "{}", report.render());
@@ -51,27 +55,30 @@ async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicl
         report.render()
     );
     assert_eq!(report.handovers_failed, 0, "{}", report.render());
+    let errors = &report.errors_by_status.0;
     assert!(
-        !report
-            .errors_by_status
-            .0
-            .keys()
-            .any(|k| k.starts_with("NextHop")),
+        !errors.keys().any(|k| k.starts_with("NextHop")),
         "{}",
         report.render()
     );
-    let (m0, m1) = (
-        get(c0.http, "/metrics").await.body,
-        get(c1.http, "/metrics").await.body,
-    );
-    let out = handovers(&m0, "out", "ok") + handovers(&m1, "out", "ok");
-    let inn = handovers(&m0, "in", "ok") + handovers(&m1, "in", "ok");
+    let mut scrapes = Vec::new();
+    for c in &cells {
+        scrapes.push(get(c.http, "/metrics").await.body);
+    }
+    let total = |direction, outcome| -> f64 {
+        scrapes
+            .iter()
+            .map(|m| handovers(m, direction, outcome))
+            .sum()
+    };
+    let n_ho = report.handovers as f64;
     assert_eq!(
-        out, report.handovers as f64,
+        total("out", "ok"),
+        n_ho,
         "every redirect followed was let go"
     );
-    assert_eq!(inn, report.handovers as f64, "and taken");
-    for m in [&m0, &m1] {
+    assert_eq!(total("in", "ok"), n_ho, "and taken");
+    for m in &scrapes {
         for why in ["timeout", "no_stream", "conflict", "nats"] {
             assert_eq!(handovers(m, "out", why), 0.0, "out {why}");
         }
@@ -82,32 +89,32 @@ async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicl
             "nobody left behind"
         );
     }
-    // The summary counts them, and the other cell's heartbeat tells its count to this one.
-    let trips_of = |c: &common::serve::Serve| {
-        let http = c.http;
-        async move { get_json(http, "/api/v1/summary").await["trips"].clone() }
-    };
-    let (t0, t1) = (trips_of(&c0).await, trips_of(&c1).await);
-    let n = report.handovers;
-    assert_eq!(
-        t0["handed_out"].as_u64().unwrap() + t1["handed_out"].as_u64().unwrap(),
-        n
-    );
-    assert_eq!(
-        t0["handed_in"].as_u64().unwrap() + t1["handed_in"].as_u64().unwrap(),
-        n
-    );
-    let own1 = t1["handed_in"].as_u64().unwrap() + t1["handed_out"].as_u64().unwrap();
-    let end = std::time::Instant::now() + std::time::Duration::from_secs(5);
-    while get_json(c0.http, "/api/v1/cells").await["cells"][1]["handovers"].as_u64() != Some(own1) {
-        assert!(
-            std::time::Instant::now() < end,
-            "cell 1's count never reached cell 0"
-        );
-        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    // The summaries count them, and every other cell's heartbeat tells its count to cell 0.
+    let mut counts = Vec::new();
+    for c in &cells {
+        let t = get_json(c.http, "/api/v1/summary").await["trips"].clone();
+        counts.push((
+            t["handed_in"].as_u64().unwrap(),
+            t["handed_out"].as_u64().unwrap(),
+        ));
     }
-    c1.stop();
-    c0.stop();
+    assert_eq!(counts.iter().map(|c| c.0).sum::<u64>(), report.handovers);
+    assert_eq!(counts.iter().map(|c| c.1).sum::<u64>(), report.handovers);
+    let end = Instant::now() + Duration::from_secs(5);
+    for (k, own) in counts.iter().enumerate().skip(1) {
+        while get_json(cells[0].http, "/api/v1/cells").await["cells"][k]["handovers"].as_u64()
+            != Some(own.0 + own.1)
+        {
+            assert!(
+                Instant::now() < end,
+                "cell {k}'s count never reached cell 0"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+    for c in cells.into_iter().rev() {
+        c.stop();
+    }
     // One trip per vehicle, arrived, its final cell on the row; one segment per cell left.
     let (trips, segs) = trips_and_segments(&db).await;
     assert_eq!(trips.len(), 40, "{trips:?}");
@@ -137,6 +144,16 @@ async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicl
             "{s}: ends where its row says"
         );
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_crossing_two_cells_is_handed_over_and_keeps_one_trip_per_vehicle() {
+    crossing("1x2", 2).await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_crossing_four_cells_is_handed_over_and_keeps_one_trip_per_vehicle() {
+    crossing("2x2", 4).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
