@@ -22,10 +22,14 @@ pub async fn migrations_apply_and_a_second_run_is_a_no_op(url: String) {
             AppliedMigration {
                 version: 3,
                 description: "cells".into()
+            },
+            AppliedMigration {
+                version: 4,
+                description: "segments".into()
             }
         ]
     );
-    assert_eq!(store.schema_version().await.unwrap(), Some(3));
+    assert_eq!(store.schema_version().await.unwrap(), Some(4));
     assert!(store.migrate().await.unwrap().is_empty());
     assert_eq!(store.counts().await.unwrap(), Counts::default());
     // A second store on the same database agrees.

@@ -133,6 +133,10 @@ pub async fn migration_2_keeps_every_version_1_row_and_allows_interrupted(url: S
             AppliedMigration {
                 version: 3,
                 description: "cells".into()
+            },
+            AppliedMigration {
+                version: 4,
+                description: "segments".into()
             }
         ]
     );
