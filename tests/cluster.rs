@@ -97,6 +97,12 @@ async fn a_cell_plans_with_the_roads_another_cell_published_and_sees_it_alive() 
         .await,
         "cell 1 never saw cell 0's vehicles on cell 0's roads"
     );
+    // Heartbeats and estimates are two buckets: the heartbeat may come a beat later.
+    let alive = || async { get_json(c1.http, "/api/v1/cells").await["cells"][0]["alive"] == true };
+    assert!(
+        eventually(Duration::from_secs(5), alive).await,
+        "cell 0 never alive to cell 1"
+    );
     let cells = get_json(c1.http, "/api/v1/cells").await;
     assert_eq!(cells["this"], 1);
     let zero = &cells["cells"][0];

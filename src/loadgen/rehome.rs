@@ -97,6 +97,9 @@ impl Driver {
                             let serves = s.code() == Code::FailedPrecondition;
                             return (i, serves.then_some(home), Some(s.code()));
                         }
+                        // A neighbour that answers: the cell is not dead to it yet, nor to
+                        // the farther ones: next slot.
+                        Err(s) if s.code() == Code::FailedPrecondition => break,
                         Err(_) => {}
                     }
                 }

@@ -71,6 +71,8 @@ impl CellHandle {
         let Ok(rec) = rec else { return };
         tokio::spawn(async move {
             let revision = match sessions::load(&store, &rec.vehicle).await {
+                // A handover of this session wrote it first: that record is the newer.
+                Ok(Some((r, _))) if r.session == rec.session => return,
                 Ok(found) => found.map(|(_, rev)| rev),
                 Err(e) => {
                     tracing::warn!(error = %e, vehicle = %rec.vehicle, "session record not written");

@@ -295,12 +295,23 @@ async fn watch_estimates(cluster: &Cluster, cell: &CellHandle, store: Store) {
     }
 }
 
-/// Follows the other cells' heartbeats.
+/// Follows the other cells' heartbeats. A healthy watch hears this cell's own heartbeat every
+/// `--cell-heartbeat-ms`; one silent for the TTL is stuck (seen once under load: the estimates
+/// flowing, no heartbeat delivered for seconds), so it ends and the buckets are re-opened.
 async fn watch_cells(cluster: &Cluster, store: Store) {
     let Ok(mut w) = store.watch_all().await else {
         return;
     };
-    while let Some(entry) = w.next().await {
+    let silent = cluster.0.cfg.ttl;
+    loop {
+        let Ok(next) = tokio::time::timeout(silent, w.next()).await else {
+            tracing::warn!(
+                ?silent,
+                "NATS: the cells watch heard nothing, not even this cell; re-opening it"
+            );
+            return;
+        };
+        let Some(entry) = next else { return };
         let Ok(entry) = entry else { return };
         let id = entry
             .key
