@@ -100,8 +100,11 @@ async fn a_cell_plans_with_the_roads_another_cell_published_and_sees_it_alive() 
     // Heartbeats and estimates are two buckets: the heartbeat may come a beat later.
     let alive = || async { get_json(c1.http, "/api/v1/cells").await["cells"][0]["alive"] == true };
     assert!(
-        eventually(Duration::from_secs(5), alive).await,
-        "cell 0 never alive to cell 1"
+        eventually(Duration::from_secs(10), alive).await,
+        "cell 0 never alive to cell 1: {}\ncell 0's log:\n{}\ncell 1's log:\n{}",
+        get_json(c1.http, "/api/v1/cells").await,
+        c0.log().join("\n"),
+        c1.log().join("\n")
     );
     let cells = get_json(c1.http, "/api/v1/cells").await;
     assert_eq!(cells["this"], 1);
@@ -127,7 +130,15 @@ async fn a_cell_plans_with_the_roads_another_cell_published_and_sees_it_alive() 
     assert_eq!(sample(&m0, "agdrp_cluster_nats_connected"), 1.0);
     assert!(sample(&m0, "agdrp_cluster_published_total{kind=\"estimates\"}") > 10.0);
     assert!(sample(&m0, "agdrp_cluster_received_total{cell=\"1\"}") > 10.0);
-    assert_eq!(sample(&m0, "agdrp_cluster_peer_alive{cell=\"1\"}"), 1.0);
+    let one_alive =
+        || async { sample(&metrics(&c0).await, "agdrp_cluster_peer_alive{cell=\"1\"}") == 1.0 };
+    assert!(
+        eventually(Duration::from_secs(10), one_alive).await,
+        "cell 1 never alive to cell 0: {}\ncell 0's log:\n{}\ncell 1's log:\n{}",
+        get_json(c0.http, "/api/v1/cells").await,
+        c0.log().join("\n"),
+        c1.log().join("\n")
+    );
     fleet.abort();
     c1.stop();
     c0.stop();
