@@ -40,22 +40,7 @@ impl City {
     /// Every cell, nearest BS site to `at` first (ties to the lower id): where a vehicle
     /// whose cell stopped answering looks for one that takes it (`driver::rehome`).
     pub fn by_distance(&self, net: &Network, at: Position) -> Vec<usize> {
-        let (x, y) = match at {
-            Position::At(m) => {
-                let m = net.intersection(m);
-                (m.x_m, m.y_m)
-            }
-            Position::On { link, offset_m } => {
-                let l = net.link(link);
-                let (a, b) = (net.intersection(l.from), net.intersection(l.to));
-                let f = if l.length_m > 0.0 {
-                    (offset_m / l.length_m).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                (a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m))
-            }
-        };
+        let (x, y) = crate::model::snap::xy(net, at);
         let d2 = |c: &crate::model::cells::CellSpec| (c.x_m - x).powi(2) + (c.y_m - y).powi(2);
         let cells = self.plan.cells();
         let mut order: Vec<usize> = (0..cells.len()).collect();

@@ -142,6 +142,17 @@ fn to_pb(net: &Network, p: Position) -> PbPosition {
     }
 }
 
+/// Where a vehicle stands, as a `Resume` names it (the same place as [`to_pb`]'s report).
+fn resume_position(net: &Network, p: Position) -> pb::resume_request::Position {
+    use pb::resume_request::Position as R;
+    match to_pb(net, p) {
+        PbPosition::OnLink(o) => R::OnLink(o),
+        PbPosition::AtIntersection(a) => R::AtIntersection(a),
+        // `to_pb` names a link or an intersection, never a point.
+        PbPosition::Coordinates(_) => unreachable!("to_pb gives no coordinates"),
+    }
+}
+
 /// One `ReportStream` per connection of a cell, the streams' ends joined in `set`.
 fn open_report_streams(
     clients: &[Client],

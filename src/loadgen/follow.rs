@@ -4,7 +4,7 @@
 //! refused or failed `Resume` leaves it with its old cell, which takes it back when the
 //! handover times out (its grants stream there is opened again: `driver::rehome`).
 
-use super::{authed, open_report_streams, to_pb, Driver};
+use super::{authed, open_report_streams, Driver};
 use crate::api::pb;
 use crate::loadgen::city::dialable;
 use crate::loadgen::LoadgenError;
@@ -39,13 +39,7 @@ impl Driver {
                     continue;
                 }
             };
-            use pb::report_request::Position as P;
-            use pb::resume_request::Position as R;
-            let position = match to_pb(net, pos) {
-                P::OnLink(o) => R::OnLink(o),
-                P::AtIntersection(a) => R::AtIntersection(a),
-                P::Coordinates(_) => continue,
-            };
+            let position = super::resume_position(net, pos);
             let req = pb::ResumeRequest {
                 vehicle_id: self.ids[i].clone(),
                 session_id: r.session_id.clone(),

@@ -8,7 +8,7 @@
 //! A vehicle whose session the server no longer holds is counted in `resume_refused` and left
 //! out (it would have to attach anew). docs/API.md "Restarts".
 
-use super::{authed, call_err, to_pb, Driver, GrantMsg};
+use super::{authed, call_err, Driver, GrantMsg};
 use crate::api::pb;
 use crate::loadgen::LoadgenError;
 use crate::model::VehicleId;
@@ -115,13 +115,7 @@ impl Driver {
             } else {
                 pos
             };
-            use pb::report_request::Position as P;
-            use pb::resume_request::Position as R;
-            let position = match to_pb(&net, at) {
-                P::OnLink(o) => R::OnLink(o),
-                P::AtIntersection(a) => R::AtIntersection(a),
-                P::Coordinates(_) => continue,
-            };
+            let position = super::resume_position(&net, at);
             let req = pb::ResumeRequest {
                 vehicle_id: self.ids[i].clone(),
                 session_id: self.sessions[i].clone(),

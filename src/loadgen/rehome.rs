@@ -14,7 +14,7 @@
 //! opened again as soon as the cell answers it.
 
 use super::reconnect::grant_stream;
-use super::{authed, lost_server, to_pb, Driver};
+use super::{authed, lost_server, Driver};
 use crate::api::pb;
 use crate::model::{Network, Position, VehicleId};
 use futures_util::StreamExt as _;
@@ -68,13 +68,7 @@ impl Driver {
             } else {
                 positions[i].0
             };
-            use pb::report_request::Position as P;
-            use pb::resume_request::Position as R;
-            let position = match to_pb(net, at) {
-                P::OnLink(o) => R::OnLink(o),
-                P::AtIntersection(a) => R::AtIntersection(a),
-                P::Coordinates(_) => continue,
-            };
+            let position = super::resume_position(net, at);
             let req = pb::ResumeRequest {
                 vehicle_id: self.ids[i].clone(),
                 session_id: self.sessions[i].clone(),
