@@ -5,12 +5,35 @@
 //! takes longer than a period, is counted in `agdrp_slot_overruns_total` (and logged at debug).
 //! Silent vehicles are swept about once a second; vehicles that never used their grants, after
 //! the slot that tells of them.
+//!
+//! The server runs it with [`spawn`], on an OS thread of its own with a one-thread runtime:
+//! a flood of calls fills the request runtime's queues, not the clock's, and the kernel
+//! schedules a thread that wakes once a slot ahead of busy workers (docs/OVERLOAD.md).
 
 use super::cell::CellHandle;
 use super::config::CellError;
 use super::shutdown::Listener;
 use std::time::{Duration, Instant};
 use tokio::time::MissedTickBehavior;
+
+/// Runs [`run`] on a thread named `agdrp-clock`; the receiver has its result (closed
+/// without one if it panicked).
+pub fn spawn(
+    cell: CellHandle,
+    stop: Listener,
+) -> std::io::Result<tokio::sync::oneshot::Receiver<Result<(), CellError>>> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("agdrp-clock".into())
+        .spawn(move || {
+            let r = rt.block_on(run(cell, stop));
+            let _ = tx.send(r);
+        })?;
+    Ok(rx)
+}
 
 /// Runs until the shutdown signal (every slot it runs ends with the cell's `SlotEnded`).
 pub async fn run(cell: CellHandle, mut stop: Listener) -> Result<(), CellError> {

@@ -224,9 +224,16 @@ pub async fn run_cell(
         tokio::spawn(follow_health(slots, health.clone(), signal.listener()));
     }
     let clock = {
-        let (cell, health, stop) = (cell.clone(), health.clone(), signal.listener());
+        let (health, ticks) = (
+            health.clone(),
+            clock::spawn(cell.clone(), signal.listener())?,
+        );
         tokio::spawn(async move {
-            let r = clock::run(cell, stop).await;
+            let Ok(r) = ticks.await else {
+                set_health(&health, ServingStatus::NotServing).await;
+                tracing::error!("slot clock panicked; health NOT_SERVING");
+                return Ok(());
+            };
             if let Err(e) = &r {
                 // No slots, no service: tell the load balancer before anything else.
                 set_health(&health, ServingStatus::NotServing).await;
