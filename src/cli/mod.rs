@@ -49,7 +49,7 @@ pub enum Command {
 }
 
 /// Scenarios compiled into the binary, usable by name anywhere a scenario file is expected.
-pub const BUILTIN_SCENARIOS: [(&str, &str); 5] = [
+pub const BUILTIN_SCENARIOS: [(&str, &str); 6] = [
     ("paper", include_str!("../../scenarios/paper.toml")),
     ("paper-1ms", include_str!("../../scenarios/paper-1ms.toml")),
     ("tiny", include_str!("../../scenarios/tiny.toml")),
@@ -58,6 +58,7 @@ pub const BUILTIN_SCENARIOS: [(&str, &str); 5] = [
         "city-20x20",
         include_str!("../../scenarios/city-20x20.toml"),
     ),
+    ("incidents", include_str!("../../scenarios/incidents.toml")),
 ];
 
 /// Loads a scenario from a path, or by built-in name when no such file exists.

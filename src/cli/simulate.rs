@@ -124,6 +124,12 @@ fn print_summary(s: &RunSummary) {
         m.mean_reward, m.total_reward
     );
     println!("  RB utilisation      {:>10.1}%", 100.0 * m.rb_utilisation);
+    if let Some(i) = &m.incidents {
+        println!(
+            "  incidents           {:>10}   ({} next hops onto a road under one)",
+            i.incidents, i.incident_entries
+        );
+    }
     println!(
         "  speed               {:>10.0} steps/s  ({:.3} s wall)",
         s.steps_per_s, s.wall_s

@@ -14,6 +14,7 @@
 //!
 //! The episode ends when every CV has arrived or after `max_steps`. Same seed → same trajectory.
 
+use super::incidents::{Capacities, Schedule};
 use super::metrics::{EpisodeMetrics, MetricsAccumulator, TraceRow};
 use super::scenario::Scenario;
 use crate::model::radio::GrantChecker;
@@ -103,6 +104,9 @@ pub struct Environment {
     checker: GrantChecker,
     hop_stamp: Vec<u64>,
     stamp: u64,
+    incidents: Schedule,
+    capacities: Capacities,
+    changed_roads: Vec<crate::model::RoadId>,
     metrics: MetricsAccumulator,
     trace: bool,
     expose_truth: bool,
@@ -149,6 +153,9 @@ impl Environment {
             checker: GrantChecker::default(),
             hop_stamp: Vec::new(),
             stamp: 0,
+            incidents: Schedule::default(),
+            capacities: Capacities::new(net.num_roads()),
+            changed_roads: Vec::new(),
             metrics: MetricsAccumulator::new(net.num_roads(), false),
             trace: false,
             expose_truth: false,
@@ -233,6 +240,17 @@ impl Environment {
         self.on_link_since_sum = 0;
         self.hop_stamp = vec![0; f.vehicles];
         self.metrics = MetricsAccumulator::new(self.net.num_roads(), self.trace);
+        let sc = &self.scenario;
+        self.incidents = Schedule::draw(
+            &self.net,
+            &sc.incident,
+            &sc.incidents,
+            seed,
+            self.slot_s,
+            sc.max_steps,
+        );
+        self.capacities = Capacities::new(self.net.num_roads());
+        self.metrics.set_incidents(self.incidents.incidents().len());
         self.done = false;
         self.observation()
     }
@@ -301,7 +319,8 @@ impl Environment {
         for &l in &self.dirty {
             let i = l as usize;
             let link = self.net.link(LinkId(l));
-            self.link_factor[i] = self.bpr.factor(self.link_flow[i] as f64, link.capacity);
+            let capacity = link.capacity * self.capacities.factor(LinkId(l).road());
+            self.link_factor[i] = self.bpr.factor(self.link_flow[i] as f64, capacity);
             self.link_tt[i] = link.free_flow_s * self.link_factor[i];
             self.is_dirty[i] = false;
         }
@@ -316,6 +335,19 @@ impl Environment {
         let slot_s = self.slot_s;
         let aoi_before = self.bs.mean_aoi_slots();
         let active_before = self.bs.active_count();
+
+        // Incidents starting or ending at t change the truth at once (the BS is not told).
+        if !self.incidents.is_empty() {
+            let mut changed = std::mem::take(&mut self.changed_roads);
+            changed.clear();
+            self.capacities.advance(&self.incidents, t, &mut changed);
+            for r in &changed {
+                for l in [2 * r.0, 2 * r.0 + 1] {
+                    self.set_flow(LinkId(l), 0);
+                }
+            }
+            self.changed_roads = changed;
+        }
 
         // 2. next hops.
         for h in &action.next_hops {
@@ -336,6 +368,9 @@ impl Environment {
             self.on_link_since_sum += self.bs.vehicle(v).since;
             self.bs.set_next_hop(v, h.next);
             self.set_flow(l, 1);
+            if self.capacities.blocked(l.road()) {
+                self.metrics.incident_entry();
+            }
         }
         self.decisions
             .retain(|d| self.veh[d.vehicle.index()].pos == Position::At(d.at));
@@ -483,6 +518,11 @@ impl Environment {
             .iter()
             .enumerate()
             .map(|(i, v)| (VehicleId::from_index(i), v.pos, v.active))
+    }
+
+    /// The episode's incidents (drawn at reset).
+    pub fn incidents(&self) -> &Schedule {
+        &self.incidents
     }
 
     /// True flow on each link.

@@ -38,6 +38,8 @@ pub struct MetricsAccumulator {
     arrived: usize,
     grants: u64,
     rb_capacity: u64,
+    incidents: usize,
+    incident_entries: u64,
     pub trace: Option<Vec<TraceRow>>,
 }
 
@@ -80,6 +82,16 @@ impl MetricsAccumulator {
     pub fn arrival(&mut self, seconds: f64) {
         self.vehicle_tt_sum += seconds;
         self.arrived += 1;
+    }
+
+    /// Records the episode's number of incidents (its schedule, drawn at reset).
+    pub fn set_incidents(&mut self, n: usize) {
+        self.incidents = n;
+    }
+
+    /// Records a CV sent onto a road while an incident holds it.
+    pub fn incident_entry(&mut self) {
+        self.incident_entries += 1;
     }
 
     pub fn arrived(&self) -> usize {
@@ -130,6 +142,10 @@ impl MetricsAccumulator {
             } else {
                 0.0
             },
+            incidents: (self.incidents > 0).then_some(IncidentMetrics {
+                incidents: self.incidents,
+                incident_entries: self.incident_entries,
+            }),
         }
     }
 }
@@ -161,6 +177,19 @@ pub struct EpisodeMetrics {
     pub total_reward: f64,
     pub mean_reward: f64,
     pub rb_utilisation: f64,
+    /// What the episode's incidents did (issue #27); absent, and no keys in the JSON, for an
+    /// episode without incidents.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub incidents: Option<IncidentMetrics>,
+}
+
+/// The incident keys of an episode's results.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct IncidentMetrics {
+    /// Incidents in the episode's schedule.
+    pub incidents: usize,
+    /// Next hops that sent a CV onto a road while an incident held it.
+    pub incident_entries: u64,
 }
 
 /// Writes a trace as CSV with a header row.

@@ -2,6 +2,7 @@
 //! Pure: no tokio, tonic, axum, sqlx or tch.
 
 pub mod env;
+pub mod incidents;
 pub mod metrics;
 pub mod runner;
 pub mod scenario;

@@ -16,6 +16,7 @@ pub use validate::ScenarioError;
 
 use crate::model::network_json::{parse_network_json, NetworkDefaults};
 use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
+use crate::sim::incidents::{IncidentsSection, ScriptedIncident};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -47,6 +48,16 @@ pub struct Scenario {
     pub reward: RewardSection,
     #[serde(default)]
     pub policy: PolicySection,
+    /// Random incidents (issue #27; off by default).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub incidents: IncidentsSection,
+    /// Scripted incidents, `[[incident]]` tables.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub incident: Vec<ScriptedIncident>,
+}
+
+fn is_default<T: Default + PartialEq>(x: &T) -> bool {
+    *x == T::default()
 }
 
 fn d_seed() -> u64 {
@@ -110,6 +121,17 @@ impl Scenario {
             })
             .map_err(ScenarioError::Network)?,
         };
+        if let Some((index, i)) = self
+            .incident
+            .iter()
+            .enumerate()
+            .find(|(_, i)| crate::sim::incidents::road_by_name(&net, &i.road).is_none())
+        {
+            return Err(ScenarioError::UnknownIncidentRoad {
+                index,
+                road: i.road.clone(),
+            });
+        }
         Ok(net)
     }
 

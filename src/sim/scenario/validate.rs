@@ -37,6 +37,15 @@ pub enum ScenarioError {
     Network(crate::model::NetworkError),
     #[error("invalid scenario: fleet.vehicles = {vehicles} needs at least 2 intersections for distinct origin and destination")]
     TooFewIntersections { vehicles: usize },
+    #[error("invalid scenario: incident {index} (the {}th [[incident]]): `{field}` = {value} is out of range (allowed: {allowed})", index + 1)]
+    Incident {
+        index: usize,
+        field: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+    #[error("invalid scenario: incident {index} (the {}th [[incident]]) names road {road:?}, which the network does not have", index + 1)]
+    UnknownIncidentRoad { index: usize, road: String },
 }
 
 fn check(
@@ -54,6 +63,10 @@ fn check(
             allowed,
         })
     }
+}
+
+fn factor(x: f64) -> bool {
+    x.is_finite() && x > 0.0 && x <= 1.0
 }
 
 fn pos(x: f64) -> bool {
@@ -179,6 +192,43 @@ impl Scenario {
         }
         if let Some(x) = r.aoi_scale_slots {
             check(pos(x), "reward.aoi_scale_slots", x, "> 0")?;
+        }
+        let i = &self.incidents;
+        check(
+            nonneg(i.per_road_hour) && i.per_road_hour <= 3600.0,
+            "incidents.per_road_hour",
+            i.per_road_hour,
+            "0..=3600",
+        )?;
+        check(
+            pos(i.mean_duration_s),
+            "incidents.mean_duration_s",
+            i.mean_duration_s,
+            "> 0",
+        )?;
+        check(
+            factor(i.capacity_factor),
+            "incidents.capacity_factor",
+            i.capacity_factor,
+            "0 < capacity_factor <= 1",
+        )?;
+        for (index, inc) in self.incident.iter().enumerate() {
+            let bad = |field, value, allowed| ScenarioError::Incident {
+                index,
+                field,
+                value,
+                allowed,
+            };
+            if !nonneg(inc.at_s) {
+                return Err(bad("at_s", inc.at_s, ">= 0"));
+            }
+            if !pos(inc.for_s) {
+                return Err(bad("for_s", inc.for_s, "> 0"));
+            }
+            if !factor(inc.capacity_factor) {
+                let allowed = "0 < capacity_factor <= 1";
+                return Err(bad("capacity_factor", inc.capacity_factor, allowed));
+            }
         }
         check(
             nonneg(self.policy.aoi_penalty),

@@ -1,0 +1,177 @@
+//! Incidents in the world model (issue #27 §1): the truth slows at once, the BS is not told,
+//! the same seed replays the same incidents, and a bad `[[incident]]` is refused by name.
+
+use agdrp::cli::load_scenario;
+use agdrp::model::{LinkId, RoadId};
+use agdrp::policy::{analytic, Policy};
+use agdrp::sim::{run_episode, Environment, Scenario, ScenarioError};
+use proptest::prelude::*;
+use std::path::Path;
+
+fn tiny_with(extra: &str) -> Result<Scenario, ScenarioError> {
+    let text = format!(
+        "name = \"tiny-incidents\"\nseed = 7\nmax_steps = 5000\n[network]\nrows = 2\ncols = 3\n\
+         [fleet]\nvehicles = 6\n[radio]\nrbs = 2\n{extra}"
+    );
+    let s = Scenario::from_toml(&text, Path::new("."))?;
+    s.build_network()?;
+    Ok(s)
+}
+
+fn run(scenario: Scenario, router: &str, seed: u64) -> (agdrp::sim::RunSummary, Environment) {
+    let mut env = Environment::new(scenario).unwrap();
+    let p = env.scenario().policy.router_params();
+    let mut policy = analytic(router, "round-robin", env.network(), p, seed).unwrap();
+    let s = run_episode(&mut env, &mut policy, seed).unwrap();
+    (s, env)
+}
+
+#[test]
+fn a_scripted_incident_slows_the_road_it_blocks_and_only_the_truth_knows_at_once() {
+    let (base, env) = run(tiny_with("").unwrap(), "shortest-free-flow", 7);
+    // The road the static router sends the most vehicles over, blocked for the whole episode.
+    let net = env.network().clone();
+    let times = env.road_travel_times_s();
+    let (busiest, base_time) = (0..net.num_roads())
+        .filter_map(|r| times[r].map(|t| (r, t)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap();
+    let name = net.road_name(RoadId::from_index(busiest)).to_string();
+    let with = |factor: f64| {
+        tiny_with(&format!(
+            "[[incident]]\nroad = \"{name}\"\nat_s = 0\nfor_s = 10000\ncapacity_factor = {factor}\n"
+        ))
+        .unwrap()
+    };
+    // A quarter of its capacity: slower, still traversed within the episode.
+    let (hit, env) = run(with(0.25), "shortest-free-flow", 7);
+    let after = env.road_travel_times_s()[busiest].expect("still traversed: the route is static");
+    assert!(after > base_time, "{after} vs {base_time} s on {name}");
+    assert!(hit.metrics.mean_vehicle_travel_time_s > base.metrics.mean_vehicle_travel_time_s);
+    let i = hit.metrics.incidents.expect("incident keys");
+    assert_eq!(i.incidents, 1);
+    assert!(i.incident_entries > 0);
+    assert!(
+        base.metrics.incidents.is_none(),
+        "no incident keys without incidents"
+    );
+
+    // A tenth, and a vehicle on it: the truth's travel time there is several times free flow,
+    // far above the BS's estimate of it, which uses the nominal capacity.
+    let mut env = Environment::new(with(0.1)).unwrap();
+    env.set_expose_truth(true);
+    let p = env.scenario().policy.router_params();
+    let mut policy = analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
+    let mut action = agdrp::policy::Action::default();
+    let links = [LinkId(2 * busiest as u32), LinkId(2 * busiest as u32 + 1)];
+    let mut seen = false;
+    while !env.is_done() && !seen {
+        policy.act_into(&env.observation(), &mut action).unwrap();
+        env.step(&action).unwrap();
+        for l in links {
+            if env.true_flows()[l.index()] > 0 {
+                let obs = env.observation();
+                let truth = obs.truth.unwrap().link_travel_time_s[l.index()];
+                let est = env.bs().estimate(&net, l).travel_time_s;
+                let ff = net.link(l).free_flow_s;
+                assert!(truth > 5.0 * ff, "truth {truth} s, free flow {ff} s");
+                assert!(
+                    est < truth,
+                    "the BS cannot know: estimate {est} vs truth {truth}"
+                );
+                seen = true;
+            }
+        }
+    }
+    assert!(seen, "a vehicle entered the blocked road");
+}
+
+#[test]
+fn random_incidents_replay_the_same_for_the_same_seed_and_differ_for_another() {
+    let s = load_scenario("incidents").unwrap();
+    let (a, ea) = run(s.clone(), "travel-time", 3);
+    let (b, eb) = run(s.clone(), "travel-time", 3);
+    let (_, ec) = run(s, "travel-time", 4);
+    assert_eq!(ea.incidents(), eb.incidents());
+    assert_ne!(ea.incidents(), ec.incidents());
+    assert_eq!(a.metrics, b.metrics);
+    assert!(a.metrics.incidents.unwrap().incidents > 0);
+}
+
+#[test]
+fn the_incidents_scenario_keeps_the_papers_fleet_so_incidents_are_what_changes() {
+    let paper = load_scenario("paper").unwrap();
+    let mut inc = load_scenario("incidents").unwrap();
+    assert!(inc.incidents.per_road_hour > 0.0);
+    inc.incidents = Default::default();
+    inc.name = paper.name.clone();
+    inc.description = paper.description.clone();
+    assert_eq!(
+        inc, paper,
+        "only the incidents differ from the paper's scenario"
+    );
+}
+
+#[test]
+fn a_bad_incident_is_refused_naming_it_and_its_field() {
+    let e = tiny_with("[[incident]]\nroad = \"nowhere\"\nat_s = 0\nfor_s = 10\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("\"nowhere\"") && e.contains("incident 0"), "{e}");
+    let ok = "road = \"r0c0-r0c1\"\nat_s = 0\nfor_s = 10\n";
+    let two = format!("[[incident]]\n{ok}[[incident]]\n{ok}capacity_factor = 0\n");
+    let e = tiny_with(&two).unwrap_err().to_string();
+    assert!(
+        e.contains("incident 1") && e.contains("capacity_factor"),
+        "{e}"
+    );
+    let e = tiny_with("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = -1\nfor_s = 10\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("at_s"), "{e}");
+    let e = tiny_with("[incidents]\nper_road_hour = -1\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("incidents.per_road_hour"), "{e}");
+    let e = tiny_with("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = 0\nfor_s = 1\nspeed = 3\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("speed"), "an unknown key is named: {e}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    /// Any numbers: either refused naming a field, or every incident drawn holds for at least
+    /// one slot and the episode runs.
+    #[test]
+    fn any_incident_numbers_are_refused_by_name_or_run(
+        at_s in prop_oneof![Just(-1.0f64), Just(f64::NAN), 0.0f64..100.0],
+        for_s in prop_oneof![Just(0.0f64), Just(f64::INFINITY), 0.01f64..100.0],
+        factor in prop_oneof![Just(0.0f64), Just(1.5f64), 0.01f64..1.0],
+        rate in prop_oneof![Just(-0.5f64), 0.0f64..100.0],
+    ) {
+        let extra = format!(
+            "[incidents]\nper_road_hour = {rate}\n[[incident]]\nroad = \"r0c0-r0c1\"\n\
+             at_s = {at_s}\nfor_s = {for_s}\ncapacity_factor = {factor}\n"
+        );
+        let extra = extra.replace("NaN", "nan"); // TOML spells it so (and `inf` as Rust does)
+        match tiny_with(&extra) {
+            Err(e) => {
+                let e = e.to_string();
+                prop_assert!(
+                    ["at_s", "for_s", "capacity_factor", "per_road_hour"].iter().any(|f| e.contains(f)),
+                    "{e}"
+                );
+            }
+            Ok(s) => {
+                let (_, env) = run(s, "travel-time", 1);
+                prop_assert!(!env.incidents().is_empty());
+                for i in env.incidents().incidents() {
+                    prop_assert!(i.until_slot > i.from_slot);
+                    prop_assert!(i.capacity_factor > 0.0 && i.capacity_factor <= 1.0);
+                }
+            }
+        }
+    }
+}
