@@ -95,7 +95,7 @@ fn compare_prints_every_router_and_scheduler() {
         "--json",
     ]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["rows"].as_array().unwrap().len(), 12);
+    assert_eq!(v["rows"].as_array().unwrap().len(), 16);
 }
 
 #[test]

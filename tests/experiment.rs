@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-const POLICIES: [&str; 16] = [
+const POLICIES: [&str; 20] = [
     "sac-agdrp",
     "sac-travel-time",
     "ddpg-agdrp",
@@ -12,15 +12,19 @@ const POLICIES: [&str; 16] = [
     "shortest-free-flow+round-robin",
     "shortest-free-flow+max-age-first",
     "shortest-free-flow+random",
+    "shortest-free-flow+aoi-guaranteed",
     "travel-time+round-robin",
     "travel-time+max-age-first",
     "travel-time+random",
+    "travel-time+aoi-guaranteed",
     "aoi-aware+round-robin",
     "aoi-aware+max-age-first",
     "aoi-aware+random",
+    "aoi-aware+aoi-guaranteed",
     "oracle+round-robin",
     "oracle+max-age-first",
     "oracle+random",
+    "oracle+aoi-guaranteed",
 ];
 
 fn experiment(out: &Path, episodes: &str) -> Output {
@@ -111,7 +115,7 @@ fn an_experiment_trains_evaluates_reports_and_plots_then_resumes_on_a_second_run
     let summary: serde_json::Value =
         serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
     let rows = summary["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 16);
+    assert_eq!(rows.len(), POLICIES.len());
     assert_eq!(summary["seeds"], serde_json::json!([1, 2]));
     assert_eq!(summary["commands"]["train"].as_array().unwrap().len(), 4);
     for (row, name) in rows.iter().zip(POLICIES) {
@@ -121,7 +125,7 @@ fn an_experiment_trains_evaluates_reports_and_plots_then_resumes_on_a_second_run
 
     let csv = read(&out.join("summary.csv"));
     let lines: Vec<&str> = csv.lines().collect();
-    assert_eq!(lines.len(), 17, "{csv}");
+    assert_eq!(lines.len(), POLICIES.len() + 1, "{csv}");
     assert!(lines[0].starts_with("policy,kind,"));
     for (line, name) in lines[1..].iter().zip(POLICIES) {
         assert!(line.starts_with(&format!("{name},")), "{line}");
@@ -194,7 +198,7 @@ fn an_experiment_trains_evaluates_reports_and_plots_then_resumes_on_a_second_run
     }
     assert_eq!(read(&out.join("runs/sac-agdrp/metrics.csv")), metrics);
     let again: serde_json::Value = serde_json::from_str(&read(&out.join("summary.json"))).unwrap();
-    assert_eq!(again["rows"].as_array().unwrap().len(), 16);
+    assert_eq!(again["rows"].as_array().unwrap().len(), POLICIES.len());
 
     // More episodes: every run resumes from its checkpoint and continues.
     let (_, stderr) = ok(&experiment(&out, "2"));

@@ -10,6 +10,7 @@ pub mod ablation;
 pub mod audit;
 pub mod decode;
 pub mod encoding;
+pub mod guaranteed;
 pub mod potential;
 pub mod routers;
 pub mod schedulers;
@@ -151,7 +152,7 @@ impl Policy for Composite {
 /// Names of the analytic routers, in table order.
 pub const ROUTERS: [&str; 4] = ["shortest-free-flow", "travel-time", "aoi-aware", "oracle"];
 /// Names of the schedulers, in table order.
-pub const SCHEDULERS: [&str; 3] = ["round-robin", "max-age-first", "random"];
+pub const SCHEDULERS: [&str; 4] = ["round-robin", "max-age-first", "random", "aoi-guaranteed"];
 
 /// An unknown policy name.
 #[derive(Debug, Error, PartialEq)]
@@ -198,6 +199,7 @@ pub fn scheduler_by_name(name: &str, seed: u64) -> Result<Box<dyn Scheduler>, Un
         "round-robin" => Box::new(RoundRobin::default()),
         "max-age-first" => Box::new(MaxAgeFirst::default()),
         "random" => Box::new(RandomScheduler::new(seed)),
+        "aoi-guaranteed" => Box::new(guaranteed::AoiGuaranteed::default()),
         _ => {
             return Err(UnknownName {
                 kind: "scheduler",

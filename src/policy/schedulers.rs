@@ -1,4 +1,5 @@
-//! RB schedulers that need no training: `round-robin`, `max-age-first`, `random`.
+//! RB schedulers that need no training: `round-robin`, `max-age-first`, `random` (and
+//! `aoi-guaranteed`, in `super::guaranteed`).
 //!
 //! Each grants `min(N, active CVs)` RBs per slot, one per CV (C1) and one CV per RB (C2).
 //! Round-robin and max-age-first reach the AoI lower bound `(V/N − 1)/2` while the fleet is
