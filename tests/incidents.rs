@@ -139,6 +139,50 @@ fn a_bad_incident_is_refused_naming_it_and_its_field() {
     assert!(e.contains("speed"), "an unknown key is named: {e}");
 }
 
+#[test]
+fn with_the_probe_estimator_the_bs_sees_a_blocked_road_from_its_vehicles_reports_and_bpr_alone_does_not(
+) {
+    // The road the static router uses first, blocked to a tenth from the start.
+    let (_, env) = run(tiny_with("").unwrap(), "shortest-free-flow", 7);
+    let net = env.network().clone();
+    let times = env.road_travel_times_s();
+    let busiest = (0..net.num_roads())
+        .filter_map(|r| times[r].map(|t| (r, t)))
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .unwrap()
+        .0;
+    let name = net.road_name(RoadId::from_index(busiest)).to_string();
+    let incident = format!(
+        "[[incident]]\nroad = \"{name}\"\nat_s = 0\nfor_s = 10000\ncapacity_factor = 0.1\n"
+    );
+    let watch = |probe: &str| {
+        let s = tiny_with(&format!("[traffic]\n{probe}\n{incident}"));
+        let mut env = Environment::new(s.unwrap()).unwrap();
+        let p = env.scenario().policy.router_params();
+        let mut policy =
+            analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
+        let mut action = agdrp::policy::Action::default();
+        let links = [LinkId(2 * busiest as u32), LinkId(2 * busiest as u32 + 1)];
+        // The largest ratio of the BS's estimate to the BPR-on-reports one over the episode.
+        let mut most = 1.0f64;
+        while !env.is_done() {
+            policy.act_into(&env.observation(), &mut action).unwrap();
+            env.step(&action).unwrap();
+            for l in links {
+                let est = env.bs().estimate(&net, l);
+                let bpr = env.scenario().bpr();
+                let prior = net.link(l).free_flow_s * bpr.factor(est.flow, net.link(l).capacity);
+                most = most.max(est.travel_time_s / prior);
+            }
+        }
+        most
+    };
+    let with = watch("probe_half_life_s = 30");
+    let without = watch("");
+    assert!(with > 3.0, "the probe saw the blocked road: {with}");
+    assert!(without < 1.5, "BPR alone cannot: {without}");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 

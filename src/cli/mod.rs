@@ -49,7 +49,7 @@ pub enum Command {
 }
 
 /// Scenarios compiled into the binary, usable by name anywhere a scenario file is expected.
-pub const BUILTIN_SCENARIOS: [(&str, &str); 6] = [
+pub const BUILTIN_SCENARIOS: [(&str, &str); 7] = [
     ("paper", include_str!("../../scenarios/paper.toml")),
     ("paper-1ms", include_str!("../../scenarios/paper-1ms.toml")),
     ("tiny", include_str!("../../scenarios/tiny.toml")),
@@ -59,6 +59,10 @@ pub const BUILTIN_SCENARIOS: [(&str, &str); 6] = [
         include_str!("../../scenarios/city-20x20.toml"),
     ),
     ("incidents", include_str!("../../scenarios/incidents.toml")),
+    (
+        "incidents-probe",
+        include_str!("../../scenarios/incidents-probe.toml"),
+    ),
 ];
 
 /// Loads a scenario from a path, or by built-in name when no such file exists.

@@ -44,6 +44,8 @@ pub struct BsConfig {
     pub slot_s: f64,
     /// Keys the per-(link, slot) capacity noise.
     pub noise_seed: u64,
+    /// The probe estimator blended over the BPR one (`super::probe`); None: BPR alone.
+    pub probe: Option<super::probe::ProbeConfig>,
 }
 
 /// The BS's knowledge of the cell at the current slot.
@@ -66,6 +68,7 @@ pub struct BsView {
     fresh_on_links: u64,
     link_fresh: Vec<u32>,
     fresh_links: Vec<u32>,
+    probe: Option<super::probe::ProbeState>,
 }
 
 const NOISE_STREAM: u64 = 0x00C0_FFEE;
@@ -88,6 +91,9 @@ impl BsView {
             fresh_on_links: 0,
             link_fresh: vec![0; network.num_links()],
             fresh_links: Vec::new(),
+            probe: cfg
+                .probe
+                .map(|p| super::probe::ProbeState::new(p, cfg.slot_s, network.num_links())),
         }
     }
 
@@ -119,7 +125,11 @@ impl BsView {
     ) -> VehicleId {
         let v = self.enter(origin, destination, a0);
         self.vehicles.push(v);
-        VehicleId::from_index(self.vehicles.len() - 1)
+        let id = VehicleId::from_index(self.vehicles.len() - 1);
+        if let Some(p) = &mut self.probe {
+            p.forget(id);
+        }
+        id
     }
 
     /// Registers a CV like [`BsView::attach`] but in the record of `v`, a CV that has left
@@ -136,6 +146,9 @@ impl BsView {
             return false;
         }
         self.vehicles[v.index()] = self.enter(origin, destination, a0);
+        if let Some(p) = &mut self.probe {
+            p.forget(v);
+        }
         true
     }
 
@@ -188,6 +201,9 @@ impl BsView {
         let veh = &mut self.vehicles[v.index()];
         veh.since = since;
         veh.reported = pos;
+        if let Some(p) = &mut self.probe {
+            p.report(v, pos, self.slot);
+        }
     }
 
     /// Places `v` at `pos` with AoI `a` slots (not a report: a CV handed over from another
@@ -211,6 +227,9 @@ impl BsView {
         let veh = &mut self.vehicles[v.index()];
         veh.since = since;
         veh.reported = pos;
+        if let Some(p) = &mut self.probe {
+            p.forget(v); // what another cell saw of it is not a report here
+        }
     }
 
     /// Records the next hop the BS told `v`.
@@ -315,7 +334,7 @@ impl BsView {
         } else {
             0.0
         };
-        self.cfg.estimator.estimate(
+        let mut e = self.cfg.estimator.estimate(
             &self.cfg.bpr,
             &EstimateInput {
                 free_flow_s: link.free_flow_s,
@@ -326,7 +345,15 @@ impl BsView {
                 mean_road_aoi_slots: mean_road_aoi,
                 z,
             },
-        )
+        );
+        if let Some(p) = &self.probe {
+            let (beta, phi) = p.blend(l, self.slot);
+            if beta > 0.0 {
+                e.travel_time_s = (1.0 - beta) * e.travel_time_s + beta * link.free_flow_s * phi;
+                e.travel_time_std_s *= 1.0 - beta;
+            }
+        }
+        e
     }
 
     /// Estimates of every link, written into `out` (reused to avoid allocation).
@@ -354,6 +381,7 @@ mod tests {
             bpr: Bpr::default(),
             slot_s: 0.1,
             noise_seed: 1,
+            probe: None,
         };
         let bs = BsView::new(&net, cfg);
         (net, bs)

@@ -11,6 +11,7 @@ pub mod cells;
 pub mod ids;
 pub mod network;
 pub mod network_json;
+pub mod probe;
 pub mod radio;
 pub mod rng;
 pub mod routing;

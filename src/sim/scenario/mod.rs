@@ -183,6 +183,12 @@ impl Scenario {
             bpr: self.bpr(),
             slot_s: self.slot_s(),
             noise_seed: seed,
+            probe: self.traffic.probe_half_life_s.map(|half_life_s| {
+                crate::model::probe::ProbeConfig {
+                    half_life_s,
+                    prior_reports: self.traffic.probe_prior_reports,
+                }
+            }),
         }
     }
 

@@ -59,6 +59,12 @@ pub struct TrafficSection {
     pub paper_delta_m: f64,
     /// AoI_max in slots (`paper-code`).
     pub paper_aoi_max_slots: f64,
+    /// The probe estimator (`crate::model::probe`) over the BPR one: an observation's weight
+    /// halves every this many seconds. None (default): BPR alone.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_half_life_s: Option<f64>,
+    /// n₀: the BPR prior counts as this many probe observations.
+    pub probe_prior_reports: f64,
 }
 
 /// Estimator choice in a scenario file.
@@ -151,6 +157,8 @@ impl Default for TrafficSection {
             capacity_floor: 0.5,
             paper_delta_m: 2.0,
             paper_aoi_max_slots: 10.0,
+            probe_half_life_s: None,
+            probe_prior_reports: 1.0,
         }
     }
 }

@@ -184,6 +184,15 @@ impl Scenario {
             t.paper_aoi_max_slots,
             "> 0",
         )?;
+        if let Some(h) = t.probe_half_life_s {
+            check(pos(h), "traffic.probe_half_life_s", h, "> 0")?;
+        }
+        check(
+            pos(t.probe_prior_reports),
+            "traffic.probe_prior_reports",
+            t.probe_prior_reports,
+            "> 0",
+        )?;
         let r = &self.reward;
         check(nonneg(r.w), "reward.w", r.w, ">= 0")?;
         check(nonneg(r.w_aoi), "reward.w_aoi", r.w_aoi, ">= 0")?;
