@@ -175,12 +175,23 @@ fn with_the_probe_estimator_the_bs_sees_a_blocked_road_from_its_vehicles_reports
                 most = most.max(est.travel_time_s / prior);
             }
         }
-        most
+        (most, env.metrics().incidents.expect("incident keys"))
     };
-    let with = watch("probe_half_life_s = 30");
-    let without = watch("");
+    let (with, seen) = watch("probe_half_life_s = 30");
+    let (without, unseen) = watch("");
     assert!(with > 3.0, "the probe saw the blocked road: {with}");
     assert!(without < 1.5, "BPR alone cannot: {without}");
+    assert_eq!((seen.incidents_started, seen.incidents_detected), (1, 1));
+    let delay = seen.mean_detection_delay_s.expect("detected");
+    assert!(
+        delay > 0.0,
+        "not before a vehicle on it reported twice: {delay}"
+    );
+    assert_eq!(
+        (unseen.incidents_started, unseen.incidents_detected),
+        (1, 0)
+    );
+    assert_eq!(unseen.mean_detection_delay_s, None);
 }
 
 proptest! {

@@ -126,8 +126,9 @@ fn print_summary(s: &RunSummary) {
     println!("  RB utilisation      {:>10.1}%", 100.0 * m.rb_utilisation);
     if let Some(i) = &m.incidents {
         println!(
-            "  incidents           {:>10}   ({} next hops onto a road under one)",
-            i.incidents, i.incident_entries
+            "  incidents           {:>10}   ({} started, {} seen by the BS, {} next hops onto a \
+             road under one)",
+            i.incidents, i.incidents_started, i.incidents_detected, i.incident_entries
         );
     }
     println!(

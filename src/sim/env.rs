@@ -14,7 +14,7 @@
 //!
 //! The episode ends when every CV has arrived or after `max_steps`. Same seed → same trajectory.
 
-use super::incidents::{Capacities, Schedule};
+use super::incidents::{Capacities, Detections, Schedule, DETECT_FACTOR};
 use super::metrics::{EpisodeMetrics, MetricsAccumulator, TraceRow};
 use super::scenario::Scenario;
 use crate::model::radio::GrantChecker;
@@ -106,6 +106,7 @@ pub struct Environment {
     stamp: u64,
     incidents: Schedule,
     capacities: Capacities,
+    detections: Detections,
     changed_roads: Vec<crate::model::RoadId>,
     metrics: MetricsAccumulator,
     trace: bool,
@@ -155,6 +156,7 @@ impl Environment {
             stamp: 0,
             incidents: Schedule::default(),
             capacities: Capacities::new(net.num_roads()),
+            detections: Detections::default(),
             changed_roads: Vec::new(),
             metrics: MetricsAccumulator::new(net.num_roads(), false),
             trace: false,
@@ -250,6 +252,7 @@ impl Environment {
             sc.max_steps,
         );
         self.capacities = Capacities::new(self.net.num_roads());
+        self.detections = Detections::new(&self.incidents);
         self.metrics.set_incidents(self.incidents.incidents().len());
         self.done = false;
         self.observation()
@@ -438,6 +441,15 @@ impl Environment {
             }
         }
         self.bs.advance();
+        if !self.incidents.is_empty() {
+            // What the BS makes of its reports so far, against the incidents holding at t.
+            let (net, bs) = (&self.net, &self.bs);
+            self.detections.check(&self.incidents, t, |r| {
+                [2 * r.0, 2 * r.0 + 1].into_iter().map(LinkId).any(|l| {
+                    bs.estimate(net, l).travel_time_s >= DETECT_FACTOR * net.link(l).free_flow_s
+                })
+            });
+        }
 
         // 5. reward from the truth at t+1.
         let t1 = self.bs.slot() as i64;
@@ -495,11 +507,18 @@ impl Environment {
 
     /// The episode's metrics so far.
     pub fn metrics(&self) -> EpisodeMetrics {
-        self.metrics.summarize(
+        let mut m = self.metrics.summarize(
             self.veh.len(),
             self.scenario.slot_ms,
             self.scenario.aoi_bound_slots(),
-        )
+        );
+        if let Some(i) = &mut m.incidents {
+            let d = self.detections.summary(&self.incidents, self.slot_s);
+            i.incidents_started = d.started;
+            i.incidents_detected = d.detected;
+            i.mean_detection_delay_s = d.mean_delay_s;
+        }
+        m
     }
 
     /// Per-road realised travel times so far (None where never traversed).

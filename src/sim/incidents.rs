@@ -221,6 +221,71 @@ impl Capacities {
     }
 }
 
+/// The BS has seen an incident once its estimate of a link of the road reaches this multiple
+/// of the link's free-flow time while the incident holds (an unblocked road of the shipped
+/// scenarios rarely looks like that: BPR reaches 2× at F/C ≈ 1.65).
+pub const DETECT_FACTOR: f64 = 2.0;
+
+/// When the BS first saw each incident of a [`Schedule`] (by [`DETECT_FACTOR`]).
+#[derive(Clone, Debug, Default)]
+pub struct Detections {
+    at: Vec<Option<u64>>,
+    started: usize,
+}
+
+/// What became of an episode's incidents by its end.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectionSummary {
+    /// Incidents that had started.
+    pub started: usize,
+    /// Of those, the ones the BS saw while they held.
+    pub detected: usize,
+    /// Mean seconds from start to detection over the detected ones (None: none).
+    pub mean_delay_s: Option<f64>,
+}
+
+impl Detections {
+    pub fn new(schedule: &Schedule) -> Self {
+        Detections {
+            at: vec![None; schedule.incidents().len()],
+            started: 0,
+        }
+    }
+
+    /// At slot `t`: marks the incidents holding now that the BS was not yet seen to know of,
+    /// and now does (`looks_blocked(road)`).
+    pub fn check(
+        &mut self,
+        schedule: &Schedule,
+        t: u64,
+        mut looks_blocked: impl FnMut(RoadId) -> bool,
+    ) {
+        let all = schedule.incidents();
+        while self.started < all.len() && all[self.started].from_slot <= t {
+            self.started += 1;
+        }
+        for (i, inc) in all[..self.started].iter().enumerate() {
+            if self.at[i].is_none() && inc.active_at(t) && looks_blocked(inc.road) {
+                self.at[i] = Some(t);
+            }
+        }
+    }
+
+    pub fn summary(&self, schedule: &Schedule, slot_s: f64) -> DetectionSummary {
+        let delays: Vec<f64> = schedule.incidents()[..self.started]
+            .iter()
+            .zip(&self.at)
+            .filter_map(|(inc, at)| at.map(|t| (t - inc.from_slot) as f64 * slot_s))
+            .collect();
+        DetectionSummary {
+            started: self.started,
+            detected: delays.len(),
+            mean_delay_s: (!delays.is_empty())
+                .then(|| delays.iter().sum::<f64>() / delays.len() as f64),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -331,5 +396,35 @@ mod tests {
             capacity_factor: 0.5,
         }];
         assert!(Schedule::draw(&net, &s, &IncidentsSection::default(), 1, 0.1, 100).is_empty());
+    }
+
+    #[test]
+    fn an_incident_is_detected_at_the_first_slot_it_looks_blocked_while_it_holds() {
+        let net = grid();
+        let name = net.road_name(RoadId(2)).to_string();
+        let inc = |at_s| ScriptedIncident {
+            road: name.clone(),
+            at_s,
+            for_s: 1.0,
+            capacity_factor: 0.1,
+        };
+        let sched = Schedule::draw(
+            &net,
+            &[inc(0.5), inc(5.0)],
+            &IncidentsSection::default(),
+            1,
+            0.1,
+            100,
+        );
+        let mut d = Detections::new(&sched);
+        // The road looks blocked at slots 8 and 20..: the first incident (5..15) at 8, the
+        // second (50..60) never (nothing looks blocked then), slots before 50 are not its.
+        for t in 0..70 {
+            d.check(&sched, t, |_| t == 8 || (20..30).contains(&t));
+        }
+        let s = d.summary(&sched, 0.1);
+        assert_eq!((s.started, s.detected), (2, 1));
+        let delay = s.mean_delay_s.expect("one detected");
+        assert!((delay - 0.3).abs() < 1e-9, "{delay}");
     }
 }

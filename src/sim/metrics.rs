@@ -145,6 +145,10 @@ impl MetricsAccumulator {
             incidents: (self.incidents > 0).then_some(IncidentMetrics {
                 incidents: self.incidents,
                 incident_entries: self.incident_entries,
+                // Filled by the environment, which tracks detection.
+                incidents_started: 0,
+                incidents_detected: 0,
+                mean_detection_delay_s: None,
             }),
         }
     }
@@ -190,6 +194,13 @@ pub struct IncidentMetrics {
     pub incidents: usize,
     /// Next hops that sent a CV onto a road while an incident held it.
     pub incident_entries: u64,
+    /// Incidents that had started by the episode's end …
+    pub incidents_started: usize,
+    /// … and those the BS saw while they held: its estimate of a link of the road at least
+    /// `incidents::DETECT_FACTOR` × free flow.
+    pub incidents_detected: usize,
+    /// Mean seconds from an incident's start to its detection (None, null: none detected).
+    pub mean_detection_delay_s: Option<f64>,
 }
 
 /// Writes a trace as CSV with a header row.
