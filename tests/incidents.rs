@@ -194,6 +194,32 @@ fn with_the_probe_estimator_the_bs_sees_a_blocked_road_from_its_vehicles_reports
     assert_eq!(unseen.mean_detection_delay_s, None);
 }
 
+#[test]
+fn a_scenarios_aoi_guarantee_holds_for_every_cv_through_the_episode() {
+    // 6 CVs, 2 RBs: a bound of 2 slots is just feasible (6 = N·(2 + 1)).
+    let s = tiny_with("[policy]\naoi_guarantee_slots = 2\n").unwrap();
+    let mut env = Environment::new(s).unwrap();
+    let p = env.scenario().policy.router_params();
+    assert_eq!(p.aoi_guarantee_slots, Some(2));
+    let mut policy = analytic("travel-time", "aoi-guaranteed", env.network(), p, 7).unwrap();
+    let mut action = agdrp::policy::Action::default();
+    let (mut worst, mut slots) = (0, 0);
+    while !env.is_done() {
+        policy.act_into(&env.observation(), &mut action).unwrap();
+        env.step(&action).unwrap();
+        slots += 1;
+        // The initial AoI (5 slots) is the fleet's, not the scheduler's: from slot 10 on.
+        if slots > 10 {
+            for (v, _, active) in env.true_positions() {
+                if active {
+                    worst = worst.max(env.bs().aoi(v));
+                }
+            }
+        }
+    }
+    assert!(worst <= 2, "worst AoI {worst} slots against a bound of 2");
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 

@@ -7,7 +7,7 @@ use crate::agent::torch::parse_device;
 use crate::policy::ablation::Ablation;
 use crate::policy::audit::{AuditCounts, AuditHandle, RouteAudit};
 use crate::policy::decode::RouteGuard;
-use crate::policy::{analytic, router_by_name, scheduler_by_name, Policy, ROUTERS, SCHEDULERS};
+use crate::policy::{analytic, router_by_name, scheduler_with, Policy, ROUTERS, SCHEDULERS};
 use crate::sim::{run_episode, Environment, Scenario};
 use anyhow::{bail, Context};
 use clap::builder::PossibleValuesParser;
@@ -148,7 +148,7 @@ pub fn run(args: EvaluateArgs) -> anyhow::Result<()> {
             .map(|r| router_by_name(r, env.network(), p))
             .transpose()?;
         let scheduler = (args.scheduler.as_deref())
-            .map(|s| scheduler_by_name(s, scenario.seed))
+            .map(|s| scheduler_with(s, scenario.seed, p))
             .transpose()?;
         policy = Box::new(Ablation::new(policy, router, scheduler));
     }

@@ -88,14 +88,14 @@ mod tests {
     }
 
     fn composite(env: &Environment, router: &str, scheduler: &str) -> Box<dyn Policy> {
-        let p = RouterParams { aoi_penalty: 0.5 };
+        let p = RouterParams::default();
         Box::new(analytic(router, scheduler, env.network(), p, 7).unwrap())
     }
 
     #[test]
     fn replacing_both_decisions_runs_exactly_the_replacement() {
         let mut e = env();
-        let p = RouterParams { aoi_penalty: 0.5 };
+        let p = RouterParams::default();
         let mut ablated = Ablation::new(
             composite(&e, "shortest-free-flow", "random"),
             Some(router_by_name("travel-time", e.network(), p).unwrap()),
@@ -129,7 +129,7 @@ mod tests {
     #[test]
     fn an_oracle_router_makes_the_ablation_need_the_truth() {
         let e = env();
-        let p = RouterParams { aoi_penalty: 0.5 };
+        let p = RouterParams::default();
         let ablated = Ablation::new(
             composite(&e, "travel-time", "round-robin"),
             Some(router_by_name("oracle", e.network(), p).unwrap()),

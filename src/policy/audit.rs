@@ -166,7 +166,7 @@ mod tests {
     }
 
     fn audited(e: &Environment, router: &str) -> (RouteAudit, AuditHandle) {
-        let p = RouterParams { aoi_penalty: 0.5 };
+        let p = RouterParams::default();
         let inner = Box::new(analytic(router, "round-robin", e.network(), p, 7).unwrap());
         RouteAudit::new(
             inner,
@@ -188,7 +188,7 @@ mod tests {
         let (mut a, handle) = audited(&e, "travel-time");
         assert_eq!(handle.reference, "travel-time");
         let with = run_episode(&mut e, &mut a, 3).unwrap();
-        let p = RouterParams { aoi_penalty: 0.5 };
+        let p = RouterParams::default();
         let mut plain = analytic("travel-time", "round-robin", e.network(), p, 7).unwrap();
         let without = run_episode(&mut e, &mut plain, 3).unwrap();
         assert_eq!(with.metrics, without.metrics);

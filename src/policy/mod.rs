@@ -163,11 +163,23 @@ pub struct UnknownName {
     pub known: String,
 }
 
-/// Parameters the analytic routers take from the scenario.
+/// Parameters the analytic routers and schedulers take from the scenario.
 #[derive(Clone, Copy, Debug)]
 pub struct RouterParams {
     /// λ of `aoi-aware`.
     pub aoi_penalty: f64,
+    /// The AoI bound of `aoi-guaranteed` in slots (None: `2·⌈V/N⌉ − 1`, from the fleet now).
+    pub aoi_guarantee_slots: Option<u64>,
+}
+
+impl Default for RouterParams {
+    /// The scenario defaults (`policy.aoi_penalty` = 0.5, no fixed bound).
+    fn default() -> Self {
+        RouterParams {
+            aoi_penalty: 0.5,
+            aoi_guarantee_slots: None,
+        }
+    }
 }
 
 /// Builds a router by name for `network`.
@@ -192,14 +204,26 @@ pub fn router_by_name(
     })
 }
 
-/// Builds a scheduler by name.
+/// Builds a scheduler by name, with the default parameters.
 pub fn scheduler_by_name(name: &str, seed: u64) -> Result<Box<dyn Scheduler>, UnknownName> {
+    scheduler_with(name, seed, RouterParams::default())
+}
+
+/// Builds a scheduler by name with the scenario's parameters.
+pub fn scheduler_with(
+    name: &str,
+    seed: u64,
+    p: RouterParams,
+) -> Result<Box<dyn Scheduler>, UnknownName> {
     use schedulers::*;
     Ok(match name {
         "round-robin" => Box::new(RoundRobin::default()),
         "max-age-first" => Box::new(MaxAgeFirst::default()),
         "random" => Box::new(RandomScheduler::new(seed)),
-        "aoi-guaranteed" => Box::new(guaranteed::AoiGuaranteed::default()),
+        "aoi-guaranteed" => Box::new(match p.aoi_guarantee_slots {
+            Some(b) => guaranteed::AoiGuaranteed::with_bound(b),
+            None => guaranteed::AoiGuaranteed::default(),
+        }),
         _ => {
             return Err(UnknownName {
                 kind: "scheduler",
@@ -220,7 +244,7 @@ pub fn analytic(
 ) -> Result<Composite, UnknownName> {
     Ok(Composite {
         router: router_by_name(router, network, p)?,
-        scheduler: scheduler_by_name(scheduler, seed)?,
+        scheduler: scheduler_with(scheduler, seed, p)?,
     })
 }
 

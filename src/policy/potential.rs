@@ -179,7 +179,7 @@ mod tests {
             "travel-time",
             "round-robin",
             &net,
-            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            crate::policy::RouterParams::default(),
             1,
         )
         .unwrap();

@@ -172,6 +172,7 @@ mod tests {
             e.network(),
             crate::policy::RouterParams {
                 aoi_penalty: lambda,
+                ..Default::default()
             },
             1,
         )
@@ -249,7 +250,7 @@ mod tests {
             "travel-time",
             "round-robin",
             e.network(),
-            crate::policy::RouterParams { aoi_penalty: 0.5 },
+            crate::policy::RouterParams::default(),
             1,
         )
         .unwrap();

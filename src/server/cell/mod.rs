@@ -103,7 +103,8 @@ impl CellHandle {
                 cfg.router
             )));
         }
-        let scheduler = crate::policy::scheduler_by_name(&cfg.scheduler, sc.seed)
+        let params = sc.policy.router_params();
+        let scheduler = crate::policy::scheduler_with(&cfg.scheduler, sc.seed, params)
             .map_err(|e| Config(e.to_string()))?;
         let mut bs_cfg = sc.bs_config(sc.seed);
         bs_cfg.slot_s = cfg.slot_ms / 1000.0;

@@ -106,6 +106,9 @@ pub struct RewardScales {
 pub struct PolicySection {
     /// λ of `aoi-aware`: link cost `T̂·(1 + λ·A_l·slot_s/ft)`.
     pub aoi_penalty: f64,
+    /// The AoI bound of `aoi-guaranteed`, in slots (None: `2·⌈V/N⌉ − 1` from the fleet now).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub aoi_guarantee_slots: Option<u64>,
 }
 
 impl PolicySection {
@@ -114,6 +117,7 @@ impl PolicySection {
     pub fn router_params(&self) -> crate::policy::RouterParams {
         crate::policy::RouterParams {
             aoi_penalty: self.aoi_penalty,
+            aoi_guarantee_slots: self.aoi_guarantee_slots,
         }
     }
 }
@@ -174,6 +178,9 @@ impl Default for RewardSection {
 }
 impl Default for PolicySection {
     fn default() -> Self {
-        PolicySection { aoi_penalty: 0.5 }
+        PolicySection {
+            aoi_penalty: 0.5,
+            aoi_guarantee_slots: None,
+        }
     }
 }
