@@ -2,7 +2,7 @@
 //! the same seed replays the same incidents, and a bad `[[incident]]` is refused by name.
 
 use agdrp::cli::load_scenario;
-use agdrp::model::{LinkId, RoadId};
+use agdrp::model::RoadId;
 use agdrp::policy::{analytic, Policy};
 use agdrp::sim::{run_episode, Environment, Scenario, ScenarioError};
 use proptest::prelude::*;
@@ -63,7 +63,7 @@ fn a_scripted_incident_slows_the_road_it_blocks_and_only_the_truth_knows_at_once
     let p = env.scenario().policy.router_params();
     let mut policy = analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
     let mut action = agdrp::policy::Action::default();
-    let links = [LinkId(2 * busiest as u32), LinkId(2 * busiest as u32 + 1)];
+    let links = RoadId::from_index(busiest).links();
     let mut seen = false;
     while !env.is_done() && !seen {
         policy.act_into(&env.observation(), &mut action).unwrap();
@@ -114,28 +114,22 @@ fn the_incidents_scenario_keeps_the_papers_fleet_so_incidents_are_what_changes()
 
 #[test]
 fn a_bad_incident_is_refused_naming_it_and_its_field() {
-    let e = tiny_with("[[incident]]\nroad = \"nowhere\"\nat_s = 0\nfor_s = 10\n")
-        .unwrap_err()
-        .to_string();
+    let refused = |extra: &str| tiny_with(extra).unwrap_err().to_string();
+    let e = refused("[[incident]]\nroad = \"nowhere\"\nat_s = 0\nfor_s = 10\n");
     assert!(e.contains("\"nowhere\"") && e.contains("incident 0"), "{e}");
     let ok = "road = \"r0c0-r0c1\"\nat_s = 0\nfor_s = 10\n";
-    let two = format!("[[incident]]\n{ok}[[incident]]\n{ok}capacity_factor = 0\n");
-    let e = tiny_with(&two).unwrap_err().to_string();
+    let e = refused(&format!(
+        "[[incident]]\n{ok}[[incident]]\n{ok}capacity_factor = 0\n"
+    ));
     assert!(
         e.contains("incident 1") && e.contains("capacity_factor"),
         "{e}"
     );
-    let e = tiny_with("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = -1\nfor_s = 10\n")
-        .unwrap_err()
-        .to_string();
+    let e = refused("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = -1\nfor_s = 10\n");
     assert!(e.contains("at_s"), "{e}");
-    let e = tiny_with("[incidents]\nper_road_hour = -1\n")
-        .unwrap_err()
-        .to_string();
+    let e = refused("[incidents]\nper_road_hour = -1\n");
     assert!(e.contains("incidents.per_road_hour"), "{e}");
-    let e = tiny_with("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = 0\nfor_s = 1\nspeed = 3\n")
-        .unwrap_err()
-        .to_string();
+    let e = refused("[[incident]]\nroad = \"r0c0-r0c1\"\nat_s = 0\nfor_s = 1\nspeed = 3\n");
     assert!(e.contains("speed"), "an unknown key is named: {e}");
 }
 
@@ -162,7 +156,7 @@ fn with_the_probe_estimator_the_bs_sees_a_blocked_road_from_its_vehicles_reports
         let mut policy =
             analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
         let mut action = agdrp::policy::Action::default();
-        let links = [LinkId(2 * busiest as u32), LinkId(2 * busiest as u32 + 1)];
+        let links = RoadId::from_index(busiest).links();
         // The largest ratio of the BS's estimate to the BPR-on-reports one over the episode.
         let mut most = 1.0f64;
         while !env.is_done() {

@@ -71,6 +71,14 @@ impl LinkId {
     }
 }
 
+impl RoadId {
+    /// Its two links (`2r`: as described, from → to; `2r + 1`: back).
+    #[inline]
+    pub fn links(self) -> [LinkId; 2] {
+        [LinkId(2 * self.0), LinkId(2 * self.0 + 1)]
+    }
+}
+
 /// Compass direction of an outgoing link, used by the 4-way action encoding (N, E, S, W).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Direction {

@@ -25,7 +25,8 @@ use serde::{Deserialize, Serialize};
 /// The largest congestion factor one observation may give (a CV that did not move).
 pub const MAX_FACTOR: f64 = 50.0;
 
-/// The probe estimator's parameters (off unless a scenario or `serve` sets them).
+/// The probe estimator's parameters (off unless the scenario sets them; `serve` takes them
+/// from its scenario like every estimator setting).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ProbeConfig {
     /// An observation's weight halves every this many seconds.
@@ -87,10 +88,9 @@ impl ProbeState {
             return;
         };
         let last = p.last.replace((link, offset_m, t));
-        let Some((l0, o0, t0)) = last.filter(|&(l0, _, t0)| l0 == link && t0 < t) else {
+        let Some((_, o0, t0)) = last.filter(|&(l0, _, t0)| l0 == link && t0 < t) else {
             return;
         };
-        debug_assert_eq!(l0, link);
         let speed = (offset_m - o0).max(0.0) / ((t - t0) as f64 * self.slot_s);
         p.free_mps = p.free_mps.max(speed);
         if p.free_mps <= 0.0 {

@@ -30,7 +30,8 @@ use crate::model::{Grant, Position, RbId, VehicleId};
 #[derive(Clone, Debug, Default)]
 pub struct AoiGuaranteed {
     bound: Option<u64>,
-    /// (slack, id) of the active CVs, then (index, id) of those left for value.
+    /// Scratch, reused slot to slot: (slack, id) of the active CVs, (Whittle index, id) of
+    /// those left for value, CVs by the horizon their slack falls within.
     slack: Vec<(i64, u32)>,
     value: Vec<(f64, u32)>,
     count: Vec<usize>,
@@ -93,36 +94,29 @@ impl Scheduler for AoiGuaranteed {
         }
         let must = must.min(n).min(self.slack.len());
         self.slack.sort_unstable_by_key(|&(s, id)| (s, id));
-        out.extend(
-            self.slack[..must]
-                .iter()
-                .map(|&(_, v)| VehicleId(v))
-                .map(|v| Grant {
-                    vehicle: v,
-                    rb: RbId::from_index(0),
-                }),
-        );
+        let mut grant = |id: u32| {
+            let rb = RbId::from_index(out.len());
+            out.push(Grant {
+                vehicle: VehicleId(id),
+                rb,
+            });
+        };
+        self.slack[..must].iter().for_each(|&(_, id)| grant(id));
         // Value for the rest.
         let rest = (n - must).min(self.slack.len() - must);
         if rest > 0 {
             self.value.clear();
-            for &(_, id) in &self.slack[must..] {
-                let v = VehicleId(id);
-                let a = bs.aoi(v) as f64;
-                self.value.push((weight(obs, v) * a * (a + 1.0) / 2.0, id));
+            for &(s, id) in &self.slack[must..] {
+                let a = (b as i64 - s) as f64; // the AoI, from its slack
+                let index = weight(obs, VehicleId(id)) * a * (a + 1.0) / 2.0;
+                self.value.push((index, id));
             }
             let order = |x: &(f64, u32), y: &(f64, u32)| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1));
             if rest < self.value.len() {
                 self.value.select_nth_unstable_by(rest - 1, order);
             }
             self.value[..rest].sort_unstable_by(order);
-            out.extend(self.value[..rest].iter().map(|&(_, v)| Grant {
-                vehicle: VehicleId(v),
-                rb: RbId::from_index(0),
-            }));
-        }
-        for (k, g) in out.iter_mut().enumerate() {
-            g.rb = RbId::from_index(k);
+            self.value[..rest].iter().for_each(|&(_, id)| grant(id));
         }
     }
 }

@@ -15,7 +15,7 @@
 //! The episode ends when every CV has arrived or after `max_steps`. Same seed → same trajectory.
 
 use super::incidents::{Capacities, Detections, Schedule, DETECT_FACTOR};
-use super::metrics::{EpisodeMetrics, MetricsAccumulator, TraceRow};
+use super::metrics::{EpisodeMetrics, IncidentMetrics, MetricsAccumulator, TraceRow};
 use super::scenario::Scenario;
 use crate::model::radio::GrantChecker;
 use crate::model::rng::Rng;
@@ -253,7 +253,6 @@ impl Environment {
         );
         self.capacities = Capacities::new(self.net.num_roads());
         self.detections = Detections::new(&self.incidents);
-        self.metrics.set_incidents(self.incidents.incidents().len());
         self.done = false;
         self.observation()
     }
@@ -345,8 +344,8 @@ impl Environment {
             changed.clear();
             self.capacities.advance(&self.incidents, t, &mut changed);
             for r in &changed {
-                for l in [2 * r.0, 2 * r.0 + 1] {
-                    self.set_flow(LinkId(l), 0);
+                for l in r.links() {
+                    self.set_flow(l, 0);
                 }
             }
             self.changed_roads = changed;
@@ -445,7 +444,7 @@ impl Environment {
             // What the BS makes of its reports so far, against the incidents holding at t.
             let (net, bs) = (&self.net, &self.bs);
             self.detections.check(&self.incidents, t, |r| {
-                [2 * r.0, 2 * r.0 + 1].into_iter().map(LinkId).any(|l| {
+                r.links().into_iter().any(|l| {
                     bs.estimate(net, l).travel_time_s >= DETECT_FACTOR * net.link(l).free_flow_s
                 })
             });
@@ -512,11 +511,15 @@ impl Environment {
             self.scenario.slot_ms,
             self.scenario.aoi_bound_slots(),
         );
-        if let Some(i) = &mut m.incidents {
+        if !self.incidents.is_empty() {
             let d = self.detections.summary(&self.incidents, self.slot_s);
-            i.incidents_started = d.started;
-            i.incidents_detected = d.detected;
-            i.mean_detection_delay_s = d.mean_delay_s;
+            m.incidents = Some(IncidentMetrics {
+                incidents: self.incidents.incidents().len(),
+                incident_entries: self.metrics.incident_entries(),
+                incidents_started: d.started,
+                incidents_detected: d.detected,
+                mean_detection_delay_s: d.mean_delay_s,
+            });
         }
         m
     }

@@ -179,7 +179,10 @@ impl Capacities {
     /// Moves to slot `t` (slots only ever increase), pushing into `changed` every road whose
     /// factor changed.
     pub fn advance(&mut self, schedule: &Schedule, t: u64, changed: &mut Vec<RoadId>) {
-        let mut touched = Vec::new();
+        // Roads an incident started or ended on go into `changed` first; those whose factor
+        // came out the same are dropped again below.
+        let from = changed.len();
+        let touched = changed;
         let all = schedule.incidents();
         while self.next < all.len() && all[self.next].from_slot <= t {
             let i = all[self.next];
@@ -196,7 +199,13 @@ impl Capacities {
             }
             keep
         });
-        for r in touched {
+        touched[from..].sort_unstable();
+        let mut k = from;
+        for n in from..touched.len() {
+            let r = touched[n];
+            if n > from && touched[n - 1] == r {
+                continue; // one road, several incidents: once
+            }
             let f = self
                 .active
                 .iter()
@@ -205,9 +214,11 @@ impl Capacities {
                 .fold(1.0, f64::min);
             if f != self.factor[r.index()] {
                 self.factor[r.index()] = f;
-                changed.push(r);
+                touched[k] = r;
+                k += 1;
             }
         }
+        touched.truncate(k);
     }
 
     /// The fraction of its capacity road `r` has now.

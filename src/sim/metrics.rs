@@ -38,7 +38,6 @@ pub struct MetricsAccumulator {
     arrived: usize,
     grants: u64,
     rb_capacity: u64,
-    incidents: usize,
     incident_entries: u64,
     pub trace: Option<Vec<TraceRow>>,
 }
@@ -84,14 +83,14 @@ impl MetricsAccumulator {
         self.arrived += 1;
     }
 
-    /// Records the episode's number of incidents (its schedule, drawn at reset).
-    pub fn set_incidents(&mut self, n: usize) {
-        self.incidents = n;
-    }
-
     /// Records a CV sent onto a road while an incident holds it.
     pub fn incident_entry(&mut self) {
         self.incident_entries += 1;
+    }
+
+    /// CVs sent onto a road while an incident held it, so far.
+    pub fn incident_entries(&self) -> u64 {
+        self.incident_entries
     }
 
     pub fn arrived(&self) -> usize {
@@ -142,14 +141,8 @@ impl MetricsAccumulator {
             } else {
                 0.0
             },
-            incidents: (self.incidents > 0).then_some(IncidentMetrics {
-                incidents: self.incidents,
-                incident_entries: self.incident_entries,
-                // Filled by the environment, which tracks detection.
-                incidents_started: 0,
-                incidents_detected: 0,
-                mean_detection_delay_s: None,
-            }),
+            // The environment's, which knows the schedule and what the BS saw of it.
+            incidents: None,
         }
     }
 }

@@ -6,7 +6,7 @@
 //! is locked. AoI is always the [`crate::model::BsView`]'s.
 
 use super::CellHandle;
-use crate::model::{IntersectionId, LinkEstimate, LinkId, Position, VehicleId};
+use crate::model::{IntersectionId, LinkEstimate, LinkId, Position, RoadId, VehicleId};
 use crate::server::config::CellError;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -106,8 +106,11 @@ impl CellHandle {
         let net = self.network();
         Ok((0..net.num_roads())
             .map(|r| {
-                c.bs.link_aoi_slots(LinkId::from_index(2 * r))
-                    + c.bs.link_aoi_slots(LinkId::from_index(2 * r + 1))
+                RoadId::from_index(r)
+                    .links()
+                    .into_iter()
+                    .map(|l| c.bs.link_aoi_slots(l))
+                    .sum::<f64>()
             })
             .collect())
     }
