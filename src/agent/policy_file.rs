@@ -227,7 +227,10 @@ impl PolicyFile {
                 "V = {}, N = {}, {} intersections, {} links",
                 m.vehicles, m.rbs, m.intersections, m.links
             );
-            let got = shape_of(scenario.fleet.vehicles, scenario.radio.rbs, net);
+            let mut got = shape_of(scenario.fleet.vehicles, scenario.radio.rbs, net);
+            if scenario.demand.is_on() {
+                got.push_str(", continuous demand (a fleet that varies)");
+            }
             if trained != want || got != trained {
                 return Err(PolicyFileError::DoesNotFit {
                     path: path.into(),

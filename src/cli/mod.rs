@@ -49,7 +49,7 @@ pub enum Command {
 }
 
 /// Scenarios compiled into the binary, usable by name anywhere a scenario file is expected.
-pub const BUILTIN_SCENARIOS: [(&str, &str); 7] = [
+pub const BUILTIN_SCENARIOS: [(&str, &str); 8] = [
     ("paper", include_str!("../../scenarios/paper.toml")),
     ("paper-1ms", include_str!("../../scenarios/paper-1ms.toml")),
     ("tiny", include_str!("../../scenarios/tiny.toml")),
@@ -62,6 +62,10 @@ pub const BUILTIN_SCENARIOS: [(&str, &str); 7] = [
     (
         "incidents-probe",
         include_str!("../../scenarios/incidents-probe.toml"),
+    ),
+    (
+        "city-incidents",
+        include_str!("../../scenarios/city-incidents.toml"),
     ),
 ];
 

@@ -194,6 +194,13 @@ impl Driver {
         }
         sc.validate()
             .map_err(|e| LoadgenError::Config(e.to_string()))?;
+        if sc.demand.is_on() {
+            return Err(LoadgenError::Config(format!(
+                "scenario {:?} has continuous demand ([demand] per_hour > 0); the load \
+                 generator drives a fixed fleet: drop [demand] (or run it in `agdrp simulate`)",
+                sc.name
+            )));
+        }
         let vehicles = sc.fleet.vehicles;
         let mut env =
             Environment::new(sc.clone()).map_err(|e| LoadgenError::Config(e.to_string()))?;

@@ -12,8 +12,13 @@
 //!    0 at slot t+1 (eq. 1);
 //! 5. the reward is computed from the truth at t+1: `−w·mean_l T_l/τ_T − w′·mean_roads A_l/τ_A`.
 //!
-//! The episode ends when every CV has arrived or after `max_steps`. Same seed → same trajectory.
+//! 6. with continuous demand ([`super::demand`]), the CVs entering at t+1 stand at their
+//!    origins, their ids reusing those of CVs that have left.
+//!
+//! The episode ends when every CV has arrived (and no more may enter) or after `max_steps`.
+//! Same seed → same trajectory.
 
+use super::demand::{Demand, Entry};
 use super::incidents::{Capacities, Detections, Schedule, DETECT_FACTOR};
 use super::metrics::{EpisodeMetrics, IncidentMetrics, MetricsAccumulator, TraceRow};
 use super::scenario::Scenario;
@@ -108,6 +113,12 @@ pub struct Environment {
     capacities: Capacities,
     detections: Detections,
     changed_roads: Vec<crate::model::RoadId>,
+    demand: Demand,
+    entries: Vec<Entry>,
+    /// Ids of CVs that have left, for entering CVs to reuse (continuous demand only).
+    free: Vec<u32>,
+    /// CVs in the episode so far: the fleet plus every entry.
+    vehicles_total: usize,
     metrics: MetricsAccumulator,
     trace: bool,
     expose_truth: bool,
@@ -158,6 +169,10 @@ impl Environment {
             capacities: Capacities::new(net.num_roads()),
             detections: Detections::default(),
             changed_roads: Vec::new(),
+            demand: Demand::new(&scenario.demand, 0, 1.0, 0, (1.0, 1.0)),
+            entries: Vec::new(),
+            free: Vec::new(),
+            vehicles_total: 0,
             metrics: MetricsAccumulator::new(net.num_roads(), false),
             trace: false,
             expose_truth: false,
@@ -253,6 +268,15 @@ impl Environment {
         );
         self.capacities = Capacities::new(self.net.num_roads());
         self.detections = Detections::new(&self.incidents);
+        self.demand = Demand::new(
+            &sc.demand,
+            seed,
+            self.slot_s,
+            m,
+            (f.speed_min_mps, f.speed_max_mps),
+        );
+        self.free.clear();
+        self.vehicles_total = f.vehicles;
         self.done = false;
         self.observation()
     }
@@ -415,6 +439,9 @@ impl Environment {
                 let dep = tv.departed.unwrap_or(0);
                 self.metrics.arrival((t + 1 - dep) as f64 * slot_s);
                 self.bs.detach(v);
+                if self.demand.open_at(t + 1) {
+                    self.free.push(vi as u32);
+                }
                 arrived_now += 1;
             } else {
                 self.decisions.push(Decision {
@@ -450,6 +477,11 @@ impl Environment {
             });
         }
 
+        // 6. entries at t+1.
+        if self.demand.open_at(t + 1) {
+            self.enter(t + 1);
+        }
+
         // 5. reward from the truth at t+1.
         let t1 = self.bs.slot() as i64;
         let mean_tt = self.tt_sum / self.net.num_links() as f64;
@@ -467,12 +499,13 @@ impl Environment {
             self.scenario.radio.rbs,
         );
         let active = self.bs.active_count();
+        let arrived = self.metrics.arrived();
         if let Some(tr) = self.metrics.trace.as_mut() {
             tr.push(TraceRow {
                 slot: t,
                 time_s: t as f64 * slot_s,
                 active: active_before,
-                arrived: self.veh.len() - active,
+                arrived,
                 // Undefined (NaN, skipped by plots) once no CV is left.
                 mean_aoi_slots: if active_before > 0 {
                     aoi_before
@@ -485,7 +518,8 @@ impl Environment {
                 reward,
             });
         }
-        self.done = active == 0 || self.bs.slot() >= self.scenario.max_steps;
+        self.done = (active == 0 && !self.demand.open_at(self.bs.slot()))
+            || self.bs.slot() >= self.scenario.max_steps;
         let info = StepInfo {
             slot: self.bs.slot(),
             arrived_now,
@@ -504,10 +538,50 @@ impl Environment {
         })
     }
 
+    /// Lets in the CVs of continuous demand entering at slot `t` (the BS's current slot).
+    fn enter(&mut self, t: u64) {
+        let mut entries = std::mem::take(&mut self.entries);
+        entries.clear();
+        self.demand.draw(t, &mut entries);
+        let a0 = self.scenario.fleet.initial_aoi_slots;
+        for e in &entries {
+            let fresh = TrueVehicle {
+                pos: Position::At(e.origin),
+                destination: e.destination,
+                cruise_mps: e.cruise_mps,
+                entered: t,
+                departed: None,
+                active: true,
+            };
+            let v = match self.free.pop() {
+                Some(i) => {
+                    let v = VehicleId(i);
+                    let reused = self.bs.reattach(v, e.origin, e.destination, a0);
+                    debug_assert!(reused, "a freed id is inactive");
+                    self.veh[v.index()] = fresh;
+                    v
+                }
+                None => {
+                    let v = self.bs.attach(e.origin, e.destination, a0);
+                    self.veh.push(fresh);
+                    self.hop_stamp.push(0);
+                    v
+                }
+            };
+            self.decisions.push(Decision {
+                vehicle: v,
+                at: e.origin,
+                destination: e.destination,
+            });
+        }
+        self.vehicles_total += entries.len();
+        self.entries = entries;
+    }
+
     /// The episode's metrics so far.
     pub fn metrics(&self) -> EpisodeMetrics {
         let mut m = self.metrics.summarize(
-            self.veh.len(),
+            self.vehicles_total,
             self.scenario.slot_ms,
             self.scenario.aoi_bound_slots(),
         );

@@ -1,6 +1,7 @@
 //! The offline simulator: scenarios, the environment, metrics and episode runner.
 //! Pure: no tokio, tonic, axum, sqlx or tch.
 
+pub mod demand;
 pub mod env;
 pub mod incidents;
 pub mod metrics;

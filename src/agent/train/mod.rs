@@ -74,6 +74,11 @@ impl Trainer {
     /// A fresh run. `agent` must have the encoding's dimensions.
     pub fn new(cfg: TrainConfig, agent: Box<dyn Agent>) -> Result<Self, crate::sim::ScenarioError> {
         let env = Environment::new(cfg.effective_scenario())?;
+        if cfg.encoding == EncodingKind::Central && env.scenario().demand.is_on() {
+            return Err(crate::sim::ScenarioError::CentralWithDemand {
+                scenario: env.scenario().name.clone(),
+            });
+        }
         let (obs_dim, act_dim) = cfg.encoding.dims(&env);
         assert_eq!(
             (agent.obs_dim(), agent.act_dim()),

@@ -16,6 +16,7 @@ pub use validate::ScenarioError;
 
 use crate::model::network_json::{parse_network_json, NetworkDefaults};
 use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
+use crate::sim::demand::DemandSection;
 use crate::sim::incidents::{IncidentsSection, ScriptedIncident};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -54,6 +55,9 @@ pub struct Scenario {
     /// Scripted incidents, `[[incident]]` tables.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub incident: Vec<ScriptedIncident>,
+    /// Vehicles entering through the run (issue #27; off by default: the fleet alone).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub demand: DemandSection,
 }
 
 fn is_default<T: Default + PartialEq>(x: &T) -> bool {

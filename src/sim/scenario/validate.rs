@@ -44,6 +44,8 @@ pub enum ScenarioError {
         value: f64,
         allowed: &'static str,
     },
+    #[error("the central encoding needs a fixed fleet; scenario {scenario:?} has continuous demand ([demand] per_hour > 0): use the per-vehicle encoding")]
+    CentralWithDemand { scenario: String },
     #[error("invalid scenario: incident {index} (the {}th [[incident]]) names road {road:?}, which the network does not have", index + 1)]
     UnknownIncidentRoad { index: usize, road: String },
 }
@@ -238,6 +240,13 @@ impl Scenario {
                 let allowed = "0 < capacity_factor <= 1";
                 return Err(bad("capacity_factor", inc.capacity_factor, allowed));
             }
+        }
+        if let Err((key, value, allowed)) = self.demand.check() {
+            return Err(ScenarioError::Invalid {
+                key,
+                value: value.to_string(),
+                allowed,
+            });
         }
         check(
             nonneg(self.policy.aoi_penalty),
