@@ -2,8 +2,8 @@
 //!
 //! Paper symbols map onto these modules as documented in `docs/MODEL.md`: the road network
 //! ([`network`]), BPR and the BS estimators ([`traffic`]), AoI ([`aoi`]), the BS's knowledge
-//! ([`bs`]), RB grants ([`radio`]), shortest paths ([`routing`]), and deterministic randomness
-//! ([`rng`]). The simulator (`crate::sim`) and the server both run on these.
+//! ([`bs`]), RB grants ([`radio`]), shortest paths ([`routing`]), the roads the BS believes slowed
+//! ([`watch`]), and deterministic randomness ([`rng`]). The simulator (`crate::sim`) and the server both run on these.
 
 pub mod aoi;
 pub mod bs;
@@ -17,6 +17,7 @@ pub mod rng;
 pub mod routing;
 pub mod snap;
 pub mod traffic;
+pub mod watch;
 
 pub use bs::{BsConfig, BsVehicle, BsView, Position};
 pub use ids::{Direction, IntersectionId, LinkId, RbId, RoadId, VehicleId};

@@ -167,6 +167,9 @@ pub struct Metrics {
     pub rb_utilisation: Gauge,
     pub slot_duration: Histogram,
     pub slot_overruns: IntCounter,
+    /// Roads the cell's estimates say have slowed (`model::watch`), now and ever.
+    pub roads_slowed: IntGauge,
+    pub road_slowdowns: IntCounter,
     pub grants: IntCounter,
     pub grants_dropped: IntCounter,
     pub grant_errors: IntCounter,
@@ -321,6 +324,18 @@ impl Metrics {
             slot_overruns: counter(
                 "agdrp_slot_overruns_total",
                 "Slots that started more than one period late or took longer than one period.",
+            ),
+            roads_slowed: reg(
+                &r,
+                IntGauge::new(
+                    "agdrp_roads_slowed",
+                    "Roads whose estimated travel time is at 2x free flow now (not yet under 1.5x): the incidents the BS has seen (GET /api/v1/incidents).",
+                )
+                .expect("valid metric"),
+            ),
+            road_slowdowns: counter(
+                "agdrp_road_slowdowns_total",
+                "Times a road's estimated travel time reached 2x free flow.",
             ),
             grants: counter(
                 "agdrp_grants_total",

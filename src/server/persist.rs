@@ -208,6 +208,8 @@ fn write_of(cell: &CellHandle, e: CellEvent) -> Option<Write> {
         | CellEvent::ReportRefused { .. }
         | CellEvent::CallRefused { .. }
         | CellEvent::HandoverFailed { .. }
+        | CellEvent::RoadSlowed(_)
+        | CellEvent::RoadCleared(_)
         | CellEvent::SlotEnded(_) => return None,
     })
 }

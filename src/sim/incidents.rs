@@ -235,7 +235,7 @@ impl Capacities {
 /// The BS has seen an incident once its estimate of a link of the road reaches this multiple
 /// of the link's free-flow time while the incident holds (an unblocked road of the shipped
 /// scenarios rarely looks like that: BPR reaches 2× at F/C ≈ 1.65).
-pub const DETECT_FACTOR: f64 = 2.0;
+pub const DETECT_FACTOR: f64 = crate::model::watch::SLOW_FACTOR;
 
 /// When the BS first saw each incident of a [`Schedule`] (by [`DETECT_FACTOR`]).
 #[derive(Clone, Debug, Default)]

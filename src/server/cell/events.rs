@@ -70,6 +70,11 @@ pub enum CellEvent {
     },
     /// A slot's work is done: its grants were made and pushed.
     SlotEnded(SlotEnded),
+    /// The slot's estimates say a road has slowed (`model::watch`): an incident, as the BS
+    /// sees it.
+    RoadSlowed(super::watch::SlowedRoad),
+    /// A slowed road's estimates are back under the clear threshold.
+    RoadCleared(super::watch::ClearedRoad),
     /// Another cell took over a vehicle this cell redirected to it: its trip goes on there
     /// (this cell's segment of it ended).
     HandedOut(Handover),
@@ -211,6 +216,8 @@ pub struct SlotEnded {
     pub grant_error: bool,
     /// The link estimates the slot was scheduled and routed on (shared, not copied).
     pub estimates: Arc<Vec<crate::model::LinkEstimate>>,
+    /// The roads slowed at the end of the slot, by id (shared; a new list only on a change).
+    pub slowed_roads: Arc<Vec<u32>>,
 }
 
 impl CellEvent {

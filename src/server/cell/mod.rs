@@ -24,6 +24,7 @@ mod state;
 pub mod tally;
 pub mod tick;
 pub mod trips;
+pub mod watch;
 
 pub use attach::Attached;
 pub use events::{CellEvent, Denial, Durable, Observer, OnLost, Room};
@@ -122,6 +123,7 @@ impl CellHandle {
             estimates: Arc::new(Vec::new()),
             decoder: Default::default(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
+            watch: watch::Watch::new(&network),
             recent: VecDeque::new(),
             streams: Vec::new(),
             unused: Vec::new(),

@@ -126,6 +126,8 @@ pub(super) struct Cell {
     pub free: VecDeque<(VehicleId, u64)>,
     pub started: bool,
     pub closed: bool,
+    /// The roads its estimates say have slowed (`super::watch`).
+    pub watch: super::watch::Watch,
     /// The other cells' estimates, when this cell is one of a city (`server::cluster`).
     pub remote: Option<crate::server::cluster::remote::RemoteFeed>,
 }

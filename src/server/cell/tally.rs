@@ -47,6 +47,11 @@ impl Observer for Metrics {
             CellEvent::HandoverFailed { direction, reason } => {
                 self.handovers.with_label_values(&[direction, reason]).inc()
             }
+            CellEvent::RoadSlowed(_) => {
+                self.road_slowdowns.inc();
+                self.roads_slowed.inc();
+            }
+            CellEvent::RoadCleared(_) => self.roads_slowed.dec(),
             CellEvent::SlotEnded(s) => {
                 self.grants.inc_by(u64::from(s.grants));
                 self.grants_dropped.inc_by(u64::from(s.dropped));

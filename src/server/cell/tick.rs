@@ -35,6 +35,8 @@ impl CellHandle {
         c.started = true;
         let slot = c.bs.slot();
         c.refresh_estimates(&inner.network);
+        let now_ms = crate::api::now_ms();
+        c.watch.update(&inner.network, &c.estimates, slot, now_ms);
         c.grants.clear();
         let obs = Observation {
             network: &inner.network,
@@ -122,12 +124,15 @@ impl CellHandle {
                 c.streams[v.index()] = None;
             }
         }
+        let changes = c.watch.take_events();
+        self.tell_watch(changes);
         let ended = SlotEnded {
             slot,
             grants: granted,
             dropped,
             grant_error,
             estimates,
+            slowed_roads: c.watch.slowed_ids(),
         };
         self.emit(&mut Room::default(), CellEvent::SlotEnded(ended));
         Ok(slot)

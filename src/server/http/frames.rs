@@ -4,8 +4,8 @@
 //! The producer ([`spawn`]) is a live subscriber of the cell's event stream (its slot ends):
 //! at the end of a slot, at most every [`FRAME_PERIOD`] and only while anyone listens, it builds one [`Frame`]
 //! — the summary (with the cell's own trip statistics), the slot's per-link F̂, F̂/Ĉ, T̂ and
-//! AoI, per-intersection vehicle counts, and at most [`MAX_DOTS`] vehicle dots (an even sample
-//! when there are more) — serialises it once and publishes it on a `tokio::sync::broadcast`
+//! AoI, per-intersection vehicle counts, at most [`MAX_DOTS`] vehicle dots (an even sample
+//! when there are more) and the roads the BS believes slowed — serialises it once and publishes it on a `tokio::sync::broadcast`
 //! of [`CHANNEL_FRAMES`] frames. Publishing never waits: a client that falls behind loses the
 //! oldest frames (`Lagged`) and continues with the newest, so a slow client never stalls the
 //! server or other clients.
@@ -55,6 +55,8 @@ pub struct Frame {
     pub vehicles: Dots,
     /// Vehicles the BS places at each intersection (index as in `/api/v1/network`).
     pub intersection_vehicles: Vec<u32>,
+    /// Roads the BS believes slowed (road index: links `2r`, `2r + 1`; `/api/v1/incidents`).
+    pub slowed_roads: Vec<u32>,
 }
 
 /// Per-link values, indexed by link id (as in `/api/v1/network`).
@@ -174,11 +176,11 @@ async fn produce(
     let mut seq = 0u64;
     let mut last_frame: Option<Instant> = None;
     loop {
-        match events.recv().await {
-            Ok(_) => {}
+        let ended = match events.recv().await {
+            Ok(ended) => ended,
             Err(RecvError::Lagged(_)) => continue,
             Err(RecvError::Closed) => break, // the cell closed: shutting down
-        }
+        };
         let due = last_frame.is_none_or(|t| t.elapsed() >= FRAME_PERIOD);
         if !due || tx.receiver_count() == 0 {
             continue;
@@ -186,7 +188,7 @@ async fn produce(
         let Some(cell) = weak.upgrade() else { break };
         last_frame = Some(Instant::now());
         seq += 1;
-        match frame(&cell, seq) {
+        match frame(&cell, seq, &ended.slowed_roads) {
             Ok(frame) => match serde_json::to_string(&frame) {
                 Ok(s) => {
                     let s: Arc<str> = s.into();
@@ -208,7 +210,11 @@ async fn produce(
 }
 
 /// Frame `seq`, from what the cell knows now.
-fn frame(cell: &CellHandle, seq: u64) -> Result<Frame, crate::server::CellError> {
+fn frame(
+    cell: &CellHandle,
+    seq: u64,
+    slowed_roads: &[u32],
+) -> Result<Frame, crate::server::CellError> {
     let net = cell.network();
     let (slot, estimates) = cell.slot_estimates()?;
     let positions = cell.positions(MAX_DOTS)?;
@@ -256,6 +262,7 @@ fn frame(cell: &CellHandle, seq: u64) -> Result<Frame, crate::server::CellError>
         summary,
         links,
         intersection_vehicles: positions.at_intersection,
+        slowed_roads: slowed_roads.to_vec(),
     })
 }
 

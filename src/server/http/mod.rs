@@ -20,6 +20,7 @@ pub mod cells;
 pub mod frames;
 pub mod guard;
 pub mod history;
+pub mod incidents;
 pub mod openapi;
 pub mod problem;
 pub mod query;
@@ -74,6 +75,7 @@ pub static ROUTES: &[Route] = &[
     route!(GET, get, "/api/v1/network", rest::network),
     route!(GET, get, "/api/v1/roads", rest::roads),
     route!(GET, get, "/api/v1/roads/{id}", rest::road),
+    route!(GET, get, "/api/v1/incidents", incidents::incidents),
     route!(GET, get, "/api/v1/vehicles", rest::vehicles),
     route!(GET, get, "/api/v1/vehicles/{id}", rest::vehicle),
     route!(GET, get, "/api/v1/trips", rest::trips),

@@ -49,6 +49,7 @@ impl Modify for AdminToken {
         super::rest::network,
         super::rest::roads,
         super::rest::road,
+        super::incidents::incidents,
         super::rest::vehicles,
         super::rest::vehicle,
         super::rest::trips,

@@ -197,6 +197,46 @@
     setTimeout(city, 2000);
   }
 
+  // Roads the BS believes slowed (the frames' slowed_roads): drawn dashed red on the map and
+  // listed with since when, from /api/v1/incidents, fetched when the set changes.
+  function markSlowed(f) {
+    const slowed = new Set(f.slowed_roads || []);
+    state.roadEls.forEach((e, i) => {
+      e.classList.toggle("slowed", slowed.has(Math.floor(i / 2)));
+    });
+    const key = [...slowed].join(",");
+    if (key !== state.slowedKey) {
+      state.slowedKey = key;
+      incidents();
+    }
+  }
+
+  async function incidents() {
+    let v;
+    try {
+      v = await getJSON("/api/v1/incidents");
+    } catch (e) {
+      return;
+    }
+    const body = document.querySelector("#incidents tbody");
+    body.replaceChildren();
+    const row = (cells, cls) => {
+      const tr = document.createElement("tr");
+      if (cls) tr.className = cls;
+      cells.forEach((c) => {
+        const td = document.createElement("td");
+        td.textContent = c;
+        tr.appendChild(td);
+      });
+      body.appendChild(tr);
+    };
+    const clock = (ms) => new Date(ms).toLocaleTimeString();
+    v.slowed.forEach((s) => row([s.name, clock(s.since_ms), "now", fmt(s.factor, 1) + "×"], "open"));
+    v.recent.slice(0, 8).forEach((c) => row([c.name, clock(c.since_ms), fmt(c.lasted_s, 0) + " s", "cleared"]));
+    $("incidents-note").textContent = v.slowed.length + " road(s) slowed now (T̂ ≥ " + v.slow_factor +
+      "× free flow; clear under " + v.clear_factor + "×)";
+  }
+
   function showTip(ev, id) {
     const tip = $("tip");
     const l = state.net.links[id];
@@ -457,6 +497,7 @@
     document.body.dataset.frames = String(state.frames);
     showSummary(f.summary);
     colourLinks();
+    markSlowed(f);
     drawDots();
     const h = state.history;
     push(h.aoi, f.summary.mean_aoi_slots);
@@ -514,6 +555,7 @@
       drawMap();
       showSummary(summary);
       city();
+      incidents();
       document.body.dataset.ready = "true";
     } catch (e) {
       console.error("dashboard: could not load the network", e);
