@@ -10,6 +10,7 @@ pub mod serve;
 pub mod serve_cluster;
 pub mod serve_limits;
 mod simulate;
+pub mod sweep;
 pub mod train;
 
 use crate::sim::Scenario;
@@ -38,6 +39,8 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     /// Evaluate a training run's checkpoints on held-out seeds and keep the best.
     Select(select::SelectArgs),
+    /// Evaluate policies while one scenario parameter takes several values; JSON and figures.
+    Sweep(sweep::SweepArgs),
     /// Run the base-station server (gRPC) until SIGINT/SIGTERM.
     Serve(Box<serve::ServeArgs>),
     /// Drive a running server with the simulator's fleet as real gRPC clients.
@@ -100,6 +103,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Evaluate(args) => evaluate::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Select(args) => select::run(args),
+        Command::Sweep(args) => sweep::run(args),
         Command::Serve(args) => serve::run(*args),
         Command::Loadgen(args) => loadgen::run(args),
         Command::Migrate(args) => migrate::run(args),

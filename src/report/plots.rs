@@ -15,8 +15,10 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 mod figures;
+mod sweep;
 
 pub use figures::{aoi_over_time, reward_curves, road_travel_times, vehicle_travel_times};
+pub use sweep::{sweep, SweepSeries};
 
 /// A plot could not be written.
 #[derive(Debug, Error)]
