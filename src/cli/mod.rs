@@ -138,6 +138,28 @@ mod tests {
     }
 
     #[test]
+    fn serve_auto_takes_the_scenarios_policy_serve_and_an_explicit_policy_overrides_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("s.toml");
+        std::fs::write(&path, "name = \"s\"\n[policy]\nserve = \"travel-time\"\n").unwrap();
+        let cfg = |extra: &[&str]| {
+            let mut argv = vec!["agdrp", "serve", "--scenario", path.to_str().unwrap()];
+            argv.extend_from_slice(extra);
+            match Cli::try_parse_from(argv).unwrap().command {
+                Command::Serve(a) => serve::config(&a).unwrap(),
+                _ => unreachable!(),
+            }
+        };
+        let auto = cfg(&[]);
+        assert_eq!(
+            (auto.router.as_str(), auto.policy.is_none()),
+            ("travel-time", true)
+        );
+        let named = cfg(&["--policy", "aoi-aware"]);
+        assert_eq!(named.router, "aoi-aware");
+    }
+
+    #[test]
     fn the_cli_definition_is_consistent() {
         use clap::CommandFactory;
         Cli::command().debug_assert();

@@ -217,7 +217,14 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     }
     cfg.time_scale = args.time_scale;
     let fallback = args.router.clone();
-    match args.policy.as_str() {
+    let chosen = match (args.policy.as_str(), &cfg.scenario.policy.serve) {
+        ("auto", Some(p)) => {
+            tracing::info!(policy = %p, "--policy auto: the scenario's policy.serve");
+            p.clone()
+        }
+        (p, _) => p.to_owned(),
+    };
+    match chosen.as_str() {
         "auto" if std::path::Path::new(SHIPPED_POLICY).exists() => {
             cfg.policy = Some(SHIPPED_POLICY.into());
             cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into());

@@ -109,6 +109,11 @@ pub struct PolicySection {
     /// The AoI bound of `aoi-guaranteed`, in slots (None: `2·⌈V/N⌉ − 1` from the fleet now).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub aoi_guarantee_slots: Option<u64>,
+    /// What `agdrp serve --policy auto` answers next hops with on this scenario: a router
+    /// name or a policy file (None: the shipped policy). The measured best of its scenario
+    /// (docs/RESULTS.md), so a server started on it serves what its results recommend.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub serve: Option<String>,
 }
 
 impl PolicySection {
@@ -181,6 +186,7 @@ impl Default for PolicySection {
         PolicySection {
             aoi_penalty: 0.5,
             aoi_guarantee_slots: None,
+            serve: None,
         }
     }
 }
