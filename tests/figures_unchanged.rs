@@ -23,12 +23,15 @@ fn run(args: &[&str]) -> Value {
     strip(v)
 }
 
+/// Keys added after the figures were recorded (new figures, not changed ones).
+const ADDED: [&str; 1] = ["max_aoi_slots"];
+
 fn strip(v: Value) -> Value {
     const WALL: [&str; 4] = ["wall_s", "steps_per_s", "wall_s_ci95", "steps_per_s_ci95"];
     match v {
         Value::Object(m) => Value::Object(
             m.into_iter()
-                .filter(|(k, _)| !WALL.contains(&k.as_str()))
+                .filter(|(k, _)| !WALL.contains(&k.as_str()) && !ADDED.contains(&k.as_str()))
                 .map(|(k, x)| (k, strip(x)))
                 .collect(),
         ),

@@ -212,6 +212,15 @@ fn a_scenarios_aoi_guarantee_holds_for_every_cv_through_the_episode() {
         }
     }
     assert!(worst <= 2, "worst AoI {worst} slots against a bound of 2");
+    // The episode's max AoI (after each CV's first report) says the same.
+    let max = env.metrics().max_aoi_slots;
+    assert!((1..=2).contains(&max), "max_aoi_slots {max}");
+    // Random grants keep no such bound.
+    let mut env = Environment::new(tiny_with("").unwrap()).unwrap();
+    let p = env.scenario().policy.router_params();
+    let mut random = analytic("travel-time", "random", env.network(), p, 7).unwrap();
+    let r = run_episode(&mut env, &mut random, 7).unwrap();
+    assert!(r.metrics.max_aoi_slots > 2, "{}", r.metrics.max_aoi_slots);
 }
 
 proptest! {

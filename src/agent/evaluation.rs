@@ -44,6 +44,8 @@ pub struct Evaluation {
     pub slot_ms: f64,
     pub mean_aoi_slots: f64,
     pub mean_aoi_slots_ci95: f64,
+    /// The largest AoI any CV had on any seed.
+    pub max_aoi_slots: u64,
     pub mean_aoi_ms: f64,
     pub aoi_bound_slots: f64,
     pub mean_road_travel_time_s: f64,
@@ -89,6 +91,11 @@ impl Evaluation {
             slot_ms: scenario.slot_ms,
             mean_aoi_slots: aoi.0,
             mean_aoi_slots_ci95: aoi.1,
+            max_aoi_slots: runs
+                .iter()
+                .map(|r| r.metrics.max_aoi_slots)
+                .max()
+                .unwrap_or(0),
             mean_aoi_ms: aoi.0 * scenario.slot_ms,
             aoi_bound_slots: scenario.aoi_bound_slots(),
             mean_road_travel_time_s: road.0,

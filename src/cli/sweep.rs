@@ -68,6 +68,8 @@ pub struct SweepRow {
     pub mean_vehicle_travel_time_s_ci95: f64,
     pub mean_aoi_slots: f64,
     pub mean_aoi_slots_ci95: f64,
+    /// The largest AoI of any CV on any seed.
+    pub max_aoi_slots: u64,
     /// Over all seeds (absent without incidents).
     pub incidents_started: Option<usize>,
     pub incidents_detected: Option<usize>,
@@ -128,6 +130,7 @@ fn row(value: f64, e: &crate::agent::evaluation::Evaluation) -> SweepRow {
         mean_vehicle_travel_time_s_ci95: e.mean_vehicle_travel_time_s_ci95,
         mean_aoi_slots: e.mean_aoi_slots,
         mean_aoi_slots_ci95: e.mean_aoi_slots_ci95,
+        max_aoi_slots: e.max_aoi_slots,
         incidents_started: any.then_some(started),
         incidents_detected: any.then_some(detected),
         detected_share: (any && started > 0).then(|| detected as f64 / started as f64),
@@ -177,12 +180,13 @@ pub fn run(args: SweepArgs) -> anyhow::Result<()> {
             let e = evaluate(&mut env, policy.as_mut(), &args.seeds.0, note, None)?;
             let r = row(value, &e);
             eprintln!(
-                "{} = {value:<8} {:<32} TT {:8.2} ± {:6.2} s  AoI {:7.2} slots{}",
+                "{} = {value:<8} {:<32} TT {:8.2} ± {:6.2} s  AoI {:7.2} (max {}) slots{}",
                 args.vary,
                 e.policy,
                 r.mean_vehicle_travel_time_s,
                 r.mean_vehicle_travel_time_s_ci95,
                 r.mean_aoi_slots,
+                r.max_aoi_slots,
                 match (r.detected_share, r.mean_detection_delay_s) {
                     (Some(s), Some(d)) => format!("  seen {:.0} % after {d:.1} s", 100.0 * s),
                     (Some(s), None) => format!("  seen {:.0} %", 100.0 * s),

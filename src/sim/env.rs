@@ -56,6 +56,8 @@ struct TrueVehicle {
     entered: u64,
     departed: Option<u64>,
     active: bool,
+    /// It has reported at least once (its AoI counts toward the max from then on).
+    reported: bool,
 }
 
 /// Per-step diagnostics.
@@ -239,6 +241,7 @@ impl Environment {
                 entered: 0,
                 departed: None,
                 active: true,
+                reported: false,
             });
             self.decisions.push(Decision {
                 vehicle: v,
@@ -361,6 +364,13 @@ impl Environment {
         let slot_s = self.slot_s;
         let aoi_before = self.bs.mean_aoi_slots();
         let active_before = self.bs.active_count();
+        let bs = &self.bs;
+        let max_aoi = (self.veh.iter().enumerate())
+            .filter(|(_, v)| v.active && v.reported)
+            .map(|(i, _)| bs.aoi(VehicleId::from_index(i)))
+            .max()
+            .unwrap_or(0);
+        self.metrics.max_aoi(max_aoi);
 
         // Incidents starting or ending at t change the truth at once (the BS is not told).
         if !self.incidents.is_empty() {
@@ -456,10 +466,12 @@ impl Environment {
         // 4. reports on granted RBs.
         for g in &action.grants {
             let v = g.vehicle;
-            let tv = &self.veh[v.index()];
+            let tv = &mut self.veh[v.index()];
             if !tv.active {
                 continue;
             }
+            tv.reported = true;
+            let tv = &self.veh[v.index()];
             let old = self.bs.vehicle(v).since;
             self.bs.report(v, tv.pos);
             if matches!(tv.pos, Position::On { .. }) {
@@ -552,6 +564,7 @@ impl Environment {
                 entered: t,
                 departed: None,
                 active: true,
+                reported: false,
             };
             let v = match self.free.pop() {
                 Some(i) => {

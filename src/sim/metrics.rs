@@ -39,6 +39,7 @@ pub struct MetricsAccumulator {
     grants: u64,
     rb_capacity: u64,
     incident_entries: u64,
+    max_aoi_slots: u64,
     pub trace: Option<Vec<TraceRow>>,
 }
 
@@ -83,6 +84,11 @@ impl MetricsAccumulator {
         self.arrived += 1;
     }
 
+    /// Records the largest AoI of an active, once-reported CV at the start of a step.
+    pub fn max_aoi(&mut self, slots: u64) {
+        self.max_aoi_slots = self.max_aoi_slots.max(slots);
+    }
+
     /// Records a CV sent onto a road while an incident holds it.
     pub fn incident_entry(&mut self) {
         self.incident_entries += 1;
@@ -122,6 +128,7 @@ impl MetricsAccumulator {
             slot_ms,
             mean_aoi_slots,
             mean_aoi_ms: mean_aoi_slots * slot_ms,
+            max_aoi_slots: self.max_aoi_slots,
             aoi_bound_slots,
             mean_road_travel_time_s: mean_or_nan(&per_road),
             roads_traversed: per_road.len(),
@@ -165,6 +172,10 @@ pub struct EpisodeMetrics {
     pub slot_ms: f64,
     pub mean_aoi_slots: f64,
     pub mean_aoi_ms: f64,
+    /// The largest AoI an active CV had at the start of a slot after its first report (its
+    /// initial AoI, before the BS ever heard from it, aside): what a scheduler's guarantee
+    /// bounds (`policy.aoi_guarantee_slots`).
+    pub max_aoi_slots: u64,
     pub aoi_bound_slots: f64,
     /// NaN (JSON null) if no road was traversed.
     pub mean_road_travel_time_s: f64,
