@@ -35,6 +35,10 @@ pub struct AoiGuaranteed {
     slack: Vec<(i64, u32)>,
     value: Vec<(f64, u32)>,
     count: Vec<usize>,
+    /// α per link this slot (NaN: not needed yet) and the links set, so each link's
+    /// estimate is taken once a slot however many CVs are on it.
+    link_weight: Vec<f64>,
+    touched: Vec<u32>,
 }
 
 impl AoiGuaranteed {
@@ -106,11 +110,26 @@ impl Scheduler for AoiGuaranteed {
         let rest = (n - must).min(self.slack.len() - must);
         if rest > 0 {
             self.value.clear();
+            self.link_weight.resize(obs.network.num_links(), f64::NAN);
             for &(s, id) in &self.slack[must..] {
                 let a = (b as i64 - s) as f64; // the AoI, from its slack
-                let index = weight(obs, VehicleId(id)) * a * (a + 1.0) / 2.0;
-                self.value.push((index, id));
+                let w = match obs.bs.vehicle(VehicleId(id)).reported {
+                    Position::On { link, .. } => {
+                        let slot = &mut self.link_weight[link.index()];
+                        if slot.is_nan() {
+                            *slot = link_weight(obs, link);
+                            self.touched.push(link.0);
+                        }
+                        *slot
+                    }
+                    Position::At(_) => 1.0,
+                };
+                self.value.push((w * a * (a + 1.0) / 2.0, id));
             }
+            for &l in &self.touched {
+                self.link_weight[l as usize] = f64::NAN;
+            }
+            self.touched.clear();
             let order = |x: &(f64, u32), y: &(f64, u32)| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1));
             if rest < self.value.len() {
                 self.value.select_nth_unstable_by(rest - 1, order);
@@ -121,11 +140,9 @@ impl Scheduler for AoiGuaranteed {
     }
 }
 
-/// α of a CV: its link's relative uncertainty times the CVs placed there (1 at an intersection).
-fn weight(obs: &Observation<'_>, v: VehicleId) -> f64 {
-    let Position::On { link, .. } = obs.bs.vehicle(v).reported else {
-        return 1.0;
-    };
+/// α of a CV on `link`: its relative uncertainty times the CVs placed there (a CV at an
+/// intersection has α = 1).
+fn link_weight(obs: &Observation<'_>, link: crate::model::LinkId) -> f64 {
     let est = match obs.estimates {
         Some(all) => all[link.index()],
         None => obs.bs.estimate(obs.network, link),
