@@ -104,6 +104,9 @@ fn the_incidents_scenario_keeps_the_papers_fleet_so_incidents_are_what_changes()
     let mut inc = load_scenario("incidents").unwrap();
     assert!(inc.incidents.per_road_hour > 0.0);
     inc.incidents = Default::default();
+    // What the server serves by default there (its measured best) is no part of the world.
+    assert!(inc.policy.serve.is_some());
+    inc.policy.serve = None;
     inc.name = paper.name.clone();
     inc.description = paper.description.clone();
     assert_eq!(
