@@ -154,6 +154,15 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     assert!(r["frames"].as_u64().unwrap() >= 3, "{r}");
     assert_eq!(r["toggled"], true, "{r}");
     assert_eq!(r["policy"], "aoi-aware", "{r}");
+    // The incidents panel answered (no incident on `paper`: nothing drawn slowed is not
+    // required, the panel must show the server's count).
+    assert!(
+        r["incidents_note"]
+            .as_str()
+            .unwrap_or("")
+            .contains("slowed now"),
+        "{r}"
+    );
     let png = std::fs::read(&shot).expect("a screenshot");
     assert!(
         png.starts_with(b"\x89PNG") && png.len() > 10_000,

@@ -3,9 +3,10 @@
 //!
 //! The BS is never told of an incident; it sees one when its estimate of a road says so. A
 //! road is *slowed* from the slot in which T̂ of one of its links reaches [`SLOW_FACTOR`] ×
-//! free flow (the simulator's detection rule, `sim::incidents::DETECT_FACTOR`) until the slot
-//! in which both links are back under [`CLEAR_FACTOR`] × free flow — the gap between the two
-//! keeps an estimate hovering near the threshold from flapping. [`RoadWatch::update`] runs
+//! free flow (the simulator's detection rule, `sim::incidents::DETECT_FACTOR`) until both
+//! links have stayed under [`CLEAR_FACTOR`] × free flow for `clear_after` slots (the server:
+//! [`CLEAR_AFTER_S`]) — the gap between the two factors and the hold keep an estimate hovering
+//! near the threshold, or a noisy one dipping for a slot, from flapping. [`RoadWatch::update`] runs
 //! once per slot over the slot's estimates and names each road that changed, so the server
 //! tells them once, as events, and keeps no second copy of the estimates.
 
@@ -15,8 +16,10 @@ use super::traffic::LinkEstimate;
 
 /// T̂ / free flow at which a road counts as slowed.
 pub const SLOW_FACTOR: f64 = 2.0;
-/// T̂ / free flow under which (on both links) a slowed road counts as clear again.
+/// T̂ / free flow under which (on both links) a slowed road counts as clear again …
 pub const CLEAR_FACTOR: f64 = 1.5;
+/// … once it has stayed there this long (seconds).
+pub const CLEAR_AFTER_S: f64 = 5.0;
 
 /// A road that changed in this slot.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -27,7 +30,8 @@ pub enum RoadChange {
         slot: u64,
         factor: f64,
     },
-    /// Both links fell under [`CLEAR_FACTOR`]; it had been slowed since `since`.
+    /// Both links stayed under [`CLEAR_FACTOR`] for the hold; it had been slowed since
+    /// `since` (`slot` is the first slot of the hold).
     Cleared { road: RoadId, since: u64, slot: u64 },
 }
 
@@ -35,6 +39,9 @@ pub enum RoadChange {
 #[derive(Clone, Debug, Default)]
 pub struct RoadWatch {
     since: Vec<Option<u64>>,
+    /// Per slowed road: the first slot of its current run under the clear factor.
+    under: Vec<Option<u64>>,
+    clear_after: u64,
     count: usize,
 }
 
@@ -47,10 +54,13 @@ pub fn road_factor(net: &Network, estimates: &[LinkEstimate], r: RoadId) -> f64 
 }
 
 impl RoadWatch {
-    /// No road slowed, over `net`'s roads.
-    pub fn new(net: &Network) -> Self {
+    /// No road slowed, over `net`'s roads; a slowed road clears after `clear_after` slots
+    /// under the clear factor (0: at once).
+    pub fn new(net: &Network, clear_after: u64) -> Self {
         RoadWatch {
             since: vec![None; net.num_roads()],
+            under: vec![None; net.num_roads()],
+            clear_after,
             count: 0,
         }
     }
@@ -69,22 +79,29 @@ impl RoadWatch {
         for (i, since) in self.since.iter_mut().enumerate() {
             let road = RoadId::from_index(i);
             let factor = road_factor(net, estimates, road);
+            let under = &mut self.under[i];
             match *since {
                 None if factor >= SLOW_FACTOR => {
                     *since = Some(slot);
+                    *under = None;
                     self.count += 1;
                     out.push(RoadChange::Slowed { road, slot, factor });
                 }
                 Some(from) if factor < CLEAR_FACTOR => {
-                    *since = None;
-                    self.count -= 1;
-                    out.push(RoadChange::Cleared {
-                        road,
-                        since: from,
-                        slot,
-                    });
+                    let first = *under.get_or_insert(slot);
+                    if slot - first >= self.clear_after {
+                        *since = None;
+                        *under = None;
+                        self.count -= 1;
+                        out.push(RoadChange::Cleared {
+                            road,
+                            since: from,
+                            slot: first,
+                        });
+                    }
                 }
-                _ => {}
+                Some(_) => *under = None,
+                None => {}
             }
         }
     }
@@ -141,7 +158,7 @@ mod tests {
     #[test]
     fn a_road_is_slowed_at_twice_free_flow_and_clear_only_under_one_and_a_half() {
         let n = net();
-        let mut w = RoadWatch::new(&n);
+        let mut w = RoadWatch::new(&n, 0);
         let mut out = Vec::new();
         w.update(&n, &estimates(&n, &[(3, 1.9)]), 0, &mut out);
         assert!(out.is_empty());
@@ -177,10 +194,38 @@ mod tests {
     #[test]
     fn either_link_of_a_road_slows_it() {
         let n = net();
-        let mut w = RoadWatch::new(&n);
+        let mut w = RoadWatch::new(&n, 0);
         let mut out = Vec::new();
         w.update(&n, &estimates(&n, &[(0, 3.0), (5, 4.0)]), 7, &mut out);
         let roads: Vec<_> = w.slowed().collect();
         assert_eq!(roads, vec![(RoadId(0), 7), (RoadId(2), 7)]);
+    }
+
+    #[test]
+    fn a_slowed_road_clears_only_after_the_hold_and_a_dip_restarts_it() {
+        let n = net();
+        let mut w = RoadWatch::new(&n, 3);
+        let mut out = Vec::new();
+        w.update(&n, &estimates(&n, &[(3, 3.0)]), 0, &mut out);
+        out.clear();
+        let clear = estimates(&n, &[]);
+        w.update(&n, &clear, 1, &mut out);
+        w.update(&n, &clear, 2, &mut out);
+        // Slow again before the hold ends: the run under the factor starts over.
+        w.update(&n, &estimates(&n, &[(3, 1.8)]), 3, &mut out);
+        for t in 4..7 {
+            w.update(&n, &clear, t, &mut out);
+        }
+        assert!(out.is_empty(), "{out:?}");
+        w.update(&n, &clear, 7, &mut out);
+        let road = LinkId(3).road();
+        assert_eq!(
+            out,
+            vec![RoadChange::Cleared {
+                road,
+                since: 0,
+                slot: 4
+            }]
+        );
     }
 }

@@ -329,7 +329,7 @@ impl Metrics {
                 &r,
                 IntGauge::new(
                     "agdrp_roads_slowed",
-                    "Roads whose estimated travel time is at 2x free flow now (not yet under 1.5x): the incidents the BS has seen (GET /api/v1/incidents).",
+                    "Roads whose estimated travel time reached 2x free flow and has not yet stayed under 1.5x for 5 s: the incidents (and jams) the BS has seen (GET /api/v1/incidents).",
                 )
                 .expect("valid metric"),
             ),

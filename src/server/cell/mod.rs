@@ -123,7 +123,7 @@ impl CellHandle {
             estimates: Arc::new(Vec::new()),
             decoder: Default::default(),
             encoder: crate::agent::learned::encoder_for(sc, &network),
-            watch: watch::Watch::new(&network),
+            watch: watch::Watch::new(&network, cfg.slot_ms / 1000.0),
             recent: VecDeque::new(),
             streams: Vec::new(),
             unused: Vec::new(),

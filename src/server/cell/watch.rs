@@ -2,8 +2,8 @@
 //! slowed, and when.
 //!
 //! Every slot, on the estimates it schedules and routes on, the tick runs the model's
-//! [`RoadWatch`] (T̂ of a link at 2× free flow slows its road; both links under 1.5× clear
-//! it) and the cell tells each change once, as [`CellEvent::RoadSlowed`] /
+//! [`RoadWatch`] (T̂ of a link at 2× free flow slows its road; both links under 1.5× for 5 s
+//! clear it) and the cell tells each change once, as [`CellEvent::RoadSlowed`] /
 //! [`CellEvent::RoadCleared`] (the metrics count them). `GET /api/v1/incidents` and the
 //! dashboard's frames read the same record: the roads slowed now, with since when, and the
 //! last [`RECENT`] that cleared. The server knows no truth: a road shows here once the
@@ -66,9 +66,11 @@ pub(super) struct Watch {
 }
 
 impl Watch {
-    pub fn new(net: &Network) -> Self {
+    /// The watch over `net` for slots of `slot_s` seconds.
+    pub fn new(net: &Network, slot_s: f64) -> Self {
+        let hold = (crate::model::watch::CLEAR_AFTER_S / slot_s).ceil() as u64;
         Watch {
-            roads: RoadWatch::new(net),
+            roads: RoadWatch::new(net, hold),
             since_ms: vec![0; net.num_roads()],
             ..Watch::default()
         }

@@ -5,7 +5,7 @@ use super::problem::{json, ApiResult, Problem};
 use super::query::Query;
 use super::state::AppState;
 use crate::api::convert::link_name;
-use crate::model::watch::{CLEAR_FACTOR, SLOW_FACTOR};
+use crate::model::watch::{CLEAR_AFTER_S, CLEAR_FACTOR, SLOW_FACTOR};
 use crate::model::{Network, RoadId};
 use crate::server::cell::watch::{ClearedRoad, IncidentsNow, SlowedRoad};
 use axum::extract::{RawQuery, State};
@@ -39,7 +39,9 @@ pub struct ClearedRoadView {
     pub name: String,
     pub since_slot: u64,
     pub since_ms: i64,
+    /// The first slot of the hold under the clear factor (its estimate was back then) …
     pub cleared_slot: u64,
+    /// … and when the hold ended and it was declared clear.
     pub cleared_ms: i64,
     /// Seconds it was slowed (wall clock).
     pub lasted_s: f64,
@@ -53,8 +55,10 @@ pub struct IncidentsView {
     pub slot: u64,
     /// A road slows when T̂ of a link reaches this × free flow …
     pub slow_factor: f64,
-    /// … and clears when both are back under this.
+    /// … and clears when both have stayed under this …
     pub clear_factor: f64,
+    /// … for this many seconds.
+    pub clear_after_s: f64,
     /// The roads slowed now, by road index.
     pub slowed: Vec<SlowedRoadView>,
     /// The last cleared (at most 32), newest first.
@@ -95,6 +99,7 @@ pub fn view(net: &Network, now: &IncidentsNow, now_ms: i64) -> IncidentsView {
         slot: now.slot,
         slow_factor: SLOW_FACTOR,
         clear_factor: CLEAR_FACTOR,
+        clear_after_s: CLEAR_AFTER_S,
         slowed: now
             .slowed
             .iter()
@@ -110,7 +115,8 @@ pub fn view(net: &Network, now: &IncidentsNow, now_ms: i64) -> IncidentsView {
     tag = "cell",
     summary = "Roads the BS believes slowed",
     description = "The incidents the base station has seen: every road whose estimated travel \
-        time T̂ reached 2× free flow on one of its links and is not yet back under 1.5× on both, \
+        time T̂ reached 2× free flow on one of its links and has not yet stayed under 1.5× on both \
+        for 5 s, \
         with since when, and the last 32 that cleared. The server knows no truth: a road shows \
         here once the vehicles on it have reported it slow (with the probe estimator, \
         `traffic.probe_half_life_s`; BPR on stale flows rarely gets there).",

@@ -197,12 +197,19 @@
     setTimeout(city, 2000);
   }
 
-  // Roads the BS believes slowed (the frames' slowed_roads): drawn dashed red on the map and
+  // Roads the BS believes slowed (the frames' slowed_roads): drawn dashed black on the map and
   // listed with since when, from /api/v1/incidents, fetched when the set changes.
   function markSlowed(f) {
     const slowed = new Set(f.slowed_roads || []);
     state.roadEls.forEach((e, i) => {
-      e.classList.toggle("slowed", slowed.has(Math.floor(i / 2)));
+      const on = slowed.has(Math.floor(i / 2));
+      e.classList.toggle("slowed", on);
+      const w = Number(e.getAttribute("stroke-width")) || 1;
+      if (on) {
+        e.setAttribute("stroke-dasharray", w * 2 + " " + w * 1.2);
+      } else {
+        e.removeAttribute("stroke-dasharray");
+      }
     });
     const key = [...slowed].join(",");
     if (key !== state.slowedKey) {
@@ -234,7 +241,7 @@
     v.slowed.forEach((s) => row([s.name, clock(s.since_ms), "now", fmt(s.factor, 1) + "×"], "open"));
     v.recent.slice(0, 8).forEach((c) => row([c.name, clock(c.since_ms), fmt(c.lasted_s, 0) + " s", "cleared"]));
     $("incidents-note").textContent = v.slowed.length + " road(s) slowed now (T̂ ≥ " + v.slow_factor +
-      "× free flow; clear under " + v.clear_factor + "×)";
+      "× free flow; clear after " + v.clear_after_s + " s under " + v.clear_factor + "×)";
   }
 
   function showTip(ev, id) {
