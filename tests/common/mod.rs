@@ -20,6 +20,8 @@ pub fn episode_record(v: &serde_json::Value) -> serde_json::Map<String, serde_js
     for k in ["policy", "wall_s", "steps_per_s"] {
         assert!(r.remove(k).is_some(), "per-seed record lacks {k}");
     }
+    // Added after many records were committed: a new figure, not a changed one.
+    r.remove("max_aoi_slots");
     assert!(r["mean_vehicle_travel_time_s"].is_number(), "{r:?}");
     r
 }
