@@ -55,9 +55,13 @@ fn the_same_seed_replays_the_same_entries_and_another_seed_does_not() {
 }
 
 #[test]
-fn the_initial_fleet_is_the_same_with_demand_on_or_off() {
-    let off = Environment::new(tiny_with("").unwrap()).unwrap();
-    let on = Environment::new(tiny_with("[demand]\nper_hour = 3600\n").unwrap()).unwrap();
+fn the_initial_fleet_and_the_incidents_are_the_same_with_demand_on_or_off() {
+    let inc = "[incidents]\nper_road_hour = 20\nmean_duration_s = 60\n";
+    let off = Environment::new(tiny_with(inc).unwrap()).unwrap();
+    let on =
+        Environment::new(tiny_with(&format!("{inc}[demand]\nper_hour = 3600\n")).unwrap()).unwrap();
+    assert!(!off.incidents().is_empty());
+    assert_eq!(off.incidents(), on.incidents());
     let start = |e: &Environment| -> Vec<(Position, agdrp::model::IntersectionId)> {
         e.bs()
             .vehicles()

@@ -6,7 +6,7 @@ use super::query::Query;
 use super::state::AppState;
 use crate::api::convert::link_name;
 use crate::model::watch::{CLEAR_AFTER_S, CLEAR_FACTOR, SLOW_FACTOR};
-use crate::model::{Network, RoadId};
+use crate::model::Network;
 use crate::server::cell::watch::{ClearedRoad, IncidentsNow, SlowedRoad};
 use axum::extract::{RawQuery, State};
 use serde::Serialize;
@@ -83,7 +83,7 @@ fn slowed(net: &Network, s: &SlowedRoad, slot: u64, now_ms: i64) -> SlowedRoadVi
 fn cleared(net: &Network, c: &ClearedRoad) -> ClearedRoadView {
     ClearedRoadView {
         road: c.road.0,
-        name: net.road_name(RoadId(c.road.0)).to_owned(),
+        name: net.road_name(c.road).to_owned(),
         since_slot: c.since_slot,
         since_ms: c.since_ms,
         cleared_slot: c.slot,
