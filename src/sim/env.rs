@@ -364,13 +364,6 @@ impl Environment {
         let slot_s = self.slot_s;
         let aoi_before = self.bs.mean_aoi_slots();
         let active_before = self.bs.active_count();
-        let bs = &self.bs;
-        let max_aoi = (self.veh.iter().enumerate())
-            .filter(|(_, v)| v.active && v.reported)
-            .map(|(i, _)| bs.aoi(VehicleId::from_index(i)))
-            .max()
-            .unwrap_or(0);
-        self.metrics.max_aoi(max_aoi);
 
         // Incidents starting or ending at t change the truth at once (the BS is not told).
         if !self.incidents.is_empty() {
@@ -446,6 +439,11 @@ impl Environment {
             tv.pos = Position::At(to);
             if to == tv.destination {
                 tv.active = false;
+                if tv.reported {
+                    // Its AoI peaks here, at this slot's start (the max's last chance).
+                    self.metrics.max_aoi(self.bs.aoi(v));
+                }
+                let tv = &self.veh[vi];
                 let dep = tv.departed.unwrap_or(0);
                 self.metrics.arrival((t + 1 - dep) as f64 * slot_s);
                 self.bs.detach(v);
@@ -470,7 +468,11 @@ impl Environment {
             if !tv.active {
                 continue;
             }
-            tv.reported = true;
+            // An AoI peaks just before a report: the max is taken there (O(N) a slot, not
+            // O(V)), at arrivals, and for the CVs still out when the metrics are read.
+            if std::mem::replace(&mut tv.reported, true) {
+                self.metrics.max_aoi(self.bs.aoi(v));
+            }
             let tv = &self.veh[v.index()];
             let old = self.bs.vehicle(v).since;
             self.bs.report(v, tv.pos);
@@ -598,6 +600,14 @@ impl Environment {
             self.scenario.slot_ms,
             self.scenario.aoi_bound_slots(),
         );
+        // The CVs still out: their AoI at the last slot's start, one less than now.
+        let bs = &self.bs;
+        let tail = (self.veh.iter().enumerate())
+            .filter(|(_, v)| v.active && v.reported)
+            .map(|(i, _)| bs.aoi(VehicleId::from_index(i)).saturating_sub(1))
+            .max()
+            .unwrap_or(0);
+        m.max_aoi_slots = m.max_aoi_slots.max(tail);
         if !self.incidents.is_empty() {
             let d = self.detections.summary(&self.incidents, self.slot_s);
             m.incidents = Some(IncidentMetrics {
