@@ -226,6 +226,50 @@ fn a_scenarios_aoi_guarantee_holds_for_every_cv_through_the_episode() {
     assert!(r.metrics.max_aoi_slots > 2, "{}", r.metrics.max_aoi_slots);
 }
 
+#[test]
+fn routers_that_read_no_estimate_drive_the_same_journeys_under_every_scheduler() {
+    // What the city table leans on (docs/RESULTS.md): shortest-free-flow routes on free-flow
+    // times and the oracle on the truth, so the RB grants change what the BS knows (AoI, the
+    // probe's picture) but not one journey, with incidents, demand and the probe estimator on.
+    let world = "[traffic]\nprobe_half_life_s = 30\nprobe_prior_reports = 1\n\
+                 [demand]\nper_hour = 3600\nuntil_s = 60\n\
+                 [incidents]\nper_road_hour = 6\nmean_duration_s = 60\ncapacity_factor = 0.1\n";
+    for router in ["shortest-free-flow", "oracle"] {
+        let mut runs = Vec::new();
+        for scheduler in ["round-robin", "max-age-first", "random", "aoi-guaranteed"] {
+            let mut env = Environment::new(tiny_with(world).unwrap()).unwrap();
+            let p = env.scenario().policy.router_params();
+            let mut policy = analytic(router, scheduler, env.network(), p, 3).unwrap();
+            let s = run_episode(&mut env, &mut policy, 3).unwrap();
+            runs.push((scheduler, s.metrics));
+        }
+        let (_, rr) = &runs[0];
+        assert!(
+            rr.arrived > 6,
+            "{router}: demand added CVs ({} arrived)",
+            rr.arrived
+        );
+        for (scheduler, m) in &runs[1..] {
+            assert_eq!(
+                (m.arrived, m.steps, m.mean_vehicle_travel_time_s.to_bits()),
+                (
+                    rr.arrived,
+                    rr.steps,
+                    rr.mean_vehicle_travel_time_s.to_bits()
+                ),
+                "{router} + {scheduler} against round-robin"
+            );
+        }
+        // ...while the grants themselves differ: random ones leave some CV staler.
+        let random = &runs[2].1;
+        assert_ne!(
+            random.mean_aoi_slots.to_bits(),
+            rr.mean_aoi_slots.to_bits(),
+            "{router}"
+        );
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
