@@ -19,9 +19,11 @@ bootstrap:
 	@scripts/bootstrap
 
 # Debian packages the tests need (promtool, PostgreSQL) and a throwaway PostgreSQL on
-# 127.0.0.1:55432 for tests/store.rs; idempotent, quiet when already installed and running.
+# 127.0.0.1:55432 for tests/store.rs, and SUMO 1.28 in a cached venv (scripts/sumo-env) for the
+# SUMO tests; idempotent, quiet when already installed and running.
 test-deps:
 	@scripts/install-test-deps
+	@scripts/sumo-env
 	@scripts/install-browser-deps
 	@scripts/start-postgres >/dev/null
 

@@ -2,8 +2,10 @@
 
 use super::load_scenario;
 use crate::policy::{analytic, RouterParams, ROUTERS, SCHEDULERS};
+use crate::sim::fcd::FcdWriter;
 use crate::sim::metrics::write_trace_csv;
 use crate::sim::runner::mean_ci95;
+use crate::sim::runner::run_episode_observed;
 use crate::sim::{run_episode, Environment, RunSummary};
 use anyhow::Context;
 use clap::builder::PossibleValuesParser;
@@ -45,6 +47,26 @@ pub struct SimulateArgs {
     /// `agdrp evaluate --route-guard`).
     #[arg(long, requires = "policy")]
     pub route_guard: Option<crate::policy::decode::RouteGuard>,
+    /// Write the run's floating car data in SUMO's FCD format (`fcd_file.xsd`: a timestep
+    /// per written slot, every CV's x, y, angle, speed, edge, lane and pos; docs/SUMO.md).
+    #[arg(long, value_name = "FILE.xml", conflicts_with = "compare")]
+    pub fcd: Option<PathBuf>,
+    /// With --fcd: seconds between timesteps (SUMO's `--device.fcd.period`), a whole number
+    /// of slots. Default: every slot.
+    #[arg(long, value_name = "SECONDS", requires = "fcd")]
+    pub fcd_period: Option<f64>,
+}
+
+/// `--fcd-period` in slots of `slot_ms`: a positive whole number of slots, or why not.
+pub fn fcd_period_slots(period_s: Option<f64>, slot_ms: f64) -> anyhow::Result<u64> {
+    let Some(s) = period_s else { return Ok(1) };
+    let slots = s * 1000.0 / slot_ms;
+    if !(s.is_finite() && s > 0.0) || (slots - slots.round()).abs() > 1e-6 || slots.round() < 1.0 {
+        anyhow::bail!(
+            "--fcd-period {s}: must be a positive whole number of slots ({slot_ms} ms each)"
+        );
+    }
+    Ok(slots.round() as u64)
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
@@ -73,7 +95,22 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             seed,
         )?),
     };
-    let summary = run_episode(&mut env, policy.as_mut(), seed)?;
+    let summary = match &args.fcd {
+        None => run_episode(&mut env, policy.as_mut(), seed)?,
+        Some(path) => {
+            let period = fcd_period_slots(args.fcd_period, scenario.slot_ms)?;
+            let f = std::fs::File::create(path)
+                .with_context(|| format!("creating FCD file {}", path.display()))?;
+            let mut fcd = FcdWriter::new(std::io::BufWriter::new(f), period)
+                .with_context(|| format!("writing FCD file {}", path.display()))?;
+            let summary =
+                run_episode_observed(&mut env, policy.as_mut(), seed, &mut |e| fcd.slot(e))
+                    .with_context(|| format!("writing FCD file {}", path.display()))?;
+            fcd.finish()
+                .with_context(|| format!("writing FCD file {}", path.display()))?;
+            summary
+        }
+    };
     if let Some(path) = &args.trace {
         let f = std::fs::File::create(path)
             .with_context(|| format!("creating trace {}", path.display()))?;

@@ -58,6 +58,8 @@ struct TrueVehicle {
     active: bool,
     /// It has reported at least once (its AoI counts toward the max from then on).
     reported: bool,
+    /// Journeys this id has begun before the current one (continuous demand reuses ids).
+    journey: u32,
 }
 
 /// Per-step diagnostics.
@@ -242,6 +244,7 @@ impl Environment {
                 departed: None,
                 active: true,
                 reported: false,
+                journey: 0,
             });
             self.decisions.push(Decision {
                 vehicle: v,
@@ -559,7 +562,7 @@ impl Environment {
         self.demand.draw(t, &mut entries);
         let a0 = self.scenario.fleet.initial_aoi_slots;
         for e in &entries {
-            let fresh = TrueVehicle {
+            let mut fresh = TrueVehicle {
                 pos: Position::At(e.origin),
                 destination: e.destination,
                 cruise_mps: e.cruise_mps,
@@ -567,12 +570,14 @@ impl Environment {
                 departed: None,
                 active: true,
                 reported: false,
+                journey: 0,
             };
             let v = match self.free.pop() {
                 Some(i) => {
                     let v = VehicleId(i);
                     let reused = self.bs.reattach(v, e.origin, e.destination, a0);
                     debug_assert!(reused, "a freed id is inactive");
+                    fresh.journey = self.veh[v.index()].journey + 1;
                     self.veh[v.index()] = fresh;
                     v
                 }
@@ -637,6 +642,26 @@ impl Environment {
             .iter()
             .enumerate()
             .map(|(i, v)| (VehicleId::from_index(i), v.pos, v.active))
+    }
+
+    /// A CV's true speed now (m/s): on a link, its cruise speed capped at the link's free-flow
+    /// speed and slowed by the link's congestion factor, exactly the step's mobility rule; 0
+    /// at an intersection. What floating car data reports ([`super::fcd`]).
+    pub fn true_speed_mps(&self, v: VehicleId) -> f64 {
+        let tv = &self.veh[v.index()];
+        match tv.pos {
+            Position::On { link, .. } => {
+                let li = link.index();
+                tv.cruise_mps.min(self.link_vff[li]) / self.link_factor[li]
+            }
+            Position::At(_) => 0.0,
+        }
+    }
+
+    /// Which journey of its id a CV is on: 0 for the first, k after k earlier ones (continuous
+    /// demand gives a departed CV's id to a new one, [`super::demand`]).
+    pub fn journey(&self, v: VehicleId) -> u32 {
+        self.veh[v.index()].journey
     }
 
     /// The episode's incidents (drawn at reset).

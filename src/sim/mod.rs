@@ -3,6 +3,7 @@
 
 pub mod demand;
 pub mod env;
+pub mod fcd;
 pub mod incidents;
 pub mod metrics;
 pub mod runner;

@@ -18,6 +18,12 @@ pub enum RunError {
         slot: u64,
         source: ActionError,
     },
+    #[error("writing the run's output at slot {slot}")]
+    Output {
+        slot: u64,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// One episode's results with its identity and speed: the `simulate --json` object.
@@ -38,11 +44,29 @@ pub fn run_episode(
     policy: &mut dyn Policy,
     seed: u64,
 ) -> Result<RunSummary, RunError> {
+    run_episode_observed(env, policy, seed, &mut |_| Ok(()))
+}
+
+/// [`run_episode`], showing the environment to `observe` after the reset and after every
+/// step (e.g. [`super::fcd::FcdWriter`]); an error from it ends the episode.
+pub fn run_episode_observed(
+    env: &mut Environment,
+    policy: &mut dyn Policy,
+    seed: u64,
+    observe: &mut dyn FnMut(&Environment) -> std::io::Result<()>,
+) -> Result<RunSummary, RunError> {
     env.set_expose_truth(policy.needs_truth());
     policy.reset(seed);
     env.reset(seed);
     let mut action = Action::default();
     let start = Instant::now();
+    let seen = |env: &Environment, observe: &mut dyn FnMut(&Environment) -> std::io::Result<()>| {
+        observe(env).map_err(|source| RunError::Output {
+            slot: env.slot(),
+            source,
+        })
+    };
+    seen(env, observe)?;
     while !env.is_done() {
         policy.act_into(&env.observation(), &mut action)?;
         let slot = env.slot();
@@ -51,6 +75,7 @@ pub fn run_episode(
             slot,
             source,
         })?;
+        seen(env, observe)?;
     }
     let wall_s = start.elapsed().as_secs_f64();
     let metrics = env.metrics();

@@ -10,6 +10,7 @@ pub mod rest;
 pub mod results;
 pub mod serve;
 pub mod server;
+pub mod sumo;
 pub mod train;
 pub mod vehicles;
 
