@@ -269,6 +269,7 @@ impl CellHandle {
             token: e.token,
             peer,
             fix: (e.at, now),
+            speed_mps: 0.0,
             attached_at_ms: e.attached_at_ms,
             handing: None,
         });

@@ -37,6 +37,8 @@ pub struct VehicleRow {
     pub aoi_slots: u64,
     pub next_hop: Option<IntersectionId>,
     pub last_seq: Option<u64>,
+    /// The speed of its last accepted report (m/s; 0 until one).
+    pub speed_mps: f64,
     /// Since it was last heard from.
     pub silent: Duration,
 }
@@ -57,6 +59,7 @@ struct EntryCopy {
     id: String,
     index: VehicleId,
     last_seq: Option<u64>,
+    speed_mps: f64,
     last_heard: Instant,
 }
 
@@ -139,6 +142,7 @@ impl CellHandle {
                 id: e.key().clone(),
                 index: e.index,
                 last_seq: e.last_seq,
+                speed_mps: e.speed_mps,
                 last_heard: e.last_heard,
             })
             .collect();
@@ -155,6 +159,7 @@ impl CellHandle {
             id: e.key().clone(),
             index: e.index,
             last_seq: e.last_seq,
+            speed_mps: e.speed_mps,
             last_heard: e.last_heard,
         });
         let Some(entry) = entry else {
@@ -182,6 +187,7 @@ impl CellHandle {
                     aoi_slots: c.bs.aoi(e.index),
                     next_hop: v.next_hop,
                     last_seq: e.last_seq,
+                    speed_mps: e.speed_mps,
                     silent: now.saturating_duration_since(e.last_heard),
                     id: e.id,
                 })

@@ -276,6 +276,7 @@ impl CellHandle {
             drop(c);
             e.last_seq = Some(r.seq);
             e.fix = (r.position, current);
+            e.speed_mps = r.speed_mps;
             (e.index, e.destination, aoi)
         };
         // Without room for the trip's end the trip stays open: `NextHop` at the destination

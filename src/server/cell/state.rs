@@ -65,6 +65,8 @@ pub(super) struct VehicleEntry {
     pub peer: Option<std::net::IpAddr>,
     /// Its last accepted position and the slot it was accepted in (at attach: the origin).
     pub fix: (Position, u64),
+    /// The speed its last accepted report gave (m/s; 0 until one).
+    pub speed_mps: f64,
     /// When its trip began (ms since the Unix epoch), on whichever cell it attached to.
     pub attached_at_ms: i64,
     /// The cell it is being handed over to, and that cell's address: until the handover ends

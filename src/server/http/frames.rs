@@ -325,6 +325,17 @@ impl Drop for Slot {
     }
 }
 
+/// A client's place among the live streams, held for as long as its stream runs: event
+/// streams and FCD recordings (`super::fcd`) share the caps.
+pub struct StreamPlace(#[allow(dead_code)] Slot);
+
+impl Hub {
+    /// Takes a place for a live stream of a client at `ip`, or refuses it (counted).
+    pub fn take_place(&self, ip: Option<IpAddr>) -> Result<StreamPlace, Refused> {
+        Slot::take(&self.clients, ip).map(StreamPlace)
+    }
+}
+
 /// A new event stream for a client at `peer`: the latest frame at once, then every frame as
 /// published.
 pub fn stream(

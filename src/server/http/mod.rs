@@ -17,6 +17,7 @@
 //! paths and methods are RFC 9457 problems.
 
 pub mod cells;
+pub mod fcd;
 pub mod frames;
 pub mod guard;
 pub mod history;
@@ -83,6 +84,7 @@ pub static ROUTES: &[Route] = &[
     route!(GET, get, "/api/v1/policy", rest::get_policy),
     route!(PUT, put, "/api/v1/policy", rest::put_policy),
     route!(GET, get, "/api/v1/events", rest::events),
+    route!(GET, get, "/api/v1/fcd", fcd::fcd),
     route!(GET, get, "/api/v1/openapi.json", openapi::document),
 ];
 

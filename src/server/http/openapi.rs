@@ -50,6 +50,7 @@ impl Modify for AdminToken {
         super::rest::roads,
         super::rest::road,
         super::incidents::incidents,
+        super::fcd::fcd,
         super::rest::vehicles,
         super::rest::vehicle,
         super::rest::trips,

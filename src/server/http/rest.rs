@@ -344,7 +344,7 @@ async fn swap(
 
 /// The peer's address: there when the server is served with `super::serve::Serve` (as
 /// `crate::server::run_cell` does) or `into_make_service_with_connect_info::<SocketAddr>()`.
-pub(crate) struct Peer(Option<SocketAddr>);
+pub(crate) struct Peer(pub(crate) Option<SocketAddr>);
 
 impl<S: Send + Sync> FromRequestParts<S> for Peer {
     type Rejection = std::convert::Infallible;
@@ -378,22 +378,29 @@ pub(crate) async fn events(
     Peer(peer): Peer,
     RawQuery(q): RawQuery,
 ) -> ApiResult {
-    use super::frames::Refused;
     Query::parse(q.as_deref(), &[])?;
     match super::frames::stream(&app.hub, peer.map(|p| p.ip())) {
         Ok(sse) => Ok(sse.into_response()),
-        Err(Refused::Unavailable) => Err(Problem::new(
+        Err(r) => stream_refused(r),
+    }
+}
+
+/// The answer to a live stream (events, FCD) the caps or a shutdown refused.
+pub(super) fn stream_refused(r: super::frames::Refused) -> ApiResult {
+    use super::frames::Refused;
+    match r {
+        Refused::Unavailable => Err(Problem::new(
             Kind::Unavailable,
-            "live events are not available (the server is shutting down)",
+            "live streams are not available (the server is shutting down)",
         )),
-        Err(Refused::TooMany(n)) => Err(Problem::new(
+        Refused::TooMany(n) => Err(Problem::new(
             Kind::Unavailable,
-            format!("{n} event streams are open; try again later"),
+            format!("{n} live streams are open; try again later"),
         )),
-        Err(Refused::TooManyFromIp(n)) => {
+        Refused::TooManyFromIp(n) => {
             let mut r = Problem::new(
                 Kind::TooManyRequests,
-                format!("{n} event streams are open from your address; close one first"),
+                format!("{n} live streams are open from your address; close one first"),
             )
             .into_response();
             r.headers_mut()
