@@ -5,6 +5,7 @@ pub mod evaluate;
 pub mod experiment;
 pub mod loadgen;
 pub mod migrate;
+pub mod network;
 pub mod select;
 pub mod serve;
 pub mod serve_cluster;
@@ -47,6 +48,8 @@ pub enum Command {
     Loadgen(loadgen::LoadgenArgs),
     /// Apply the database schema migrations (SQLite file or PostgreSQL) and exit.
     Migrate(migrate::MigrateArgs),
+    /// Road networks: `network import` converts a SUMO `.net.xml` to the JSON format.
+    Network(network::NetworkArgs),
     /// List the built-in scenarios, routers and schedulers.
     List,
 }
@@ -107,6 +110,7 @@ pub fn main() -> anyhow::Result<()> {
         Command::Serve(args) => serve::run(*args),
         Command::Loadgen(args) => loadgen::run(args),
         Command::Migrate(args) => migrate::run(args),
+        Command::Network(args) => network::run(args),
         Command::List => {
             println!(
                 "scenarios:  {}",

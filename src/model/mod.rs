@@ -16,6 +16,7 @@ pub mod radio;
 pub mod rng;
 pub mod routing;
 pub mod snap;
+pub mod sumo_net;
 pub mod traffic;
 pub mod watch;
 

@@ -13,34 +13,40 @@
 
 use super::ids::IntersectionId;
 use super::network::{Intersection, Network, NetworkError, RoadSpec};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use thiserror::Error;
 
-#[derive(Debug, Deserialize)]
+/// A network file as written: what `agdrp network import` produces from a SUMO network and
+/// what [`parse_network_json`] reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileNetwork {
-    intersections: Vec<FileIntersection>,
-    roads: Vec<FileRoad>,
+pub struct FileNetwork {
+    pub intersections: Vec<FileIntersection>,
+    pub roads: Vec<FileRoad>,
 }
 
-#[derive(Debug, Deserialize)]
+/// One intersection of a [`FileNetwork`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileIntersection {
-    id: String,
-    x_m: f64,
-    y_m: f64,
+pub struct FileIntersection {
+    pub id: String,
+    pub x_m: f64,
+    pub y_m: f64,
 }
 
-#[derive(Debug, Deserialize)]
+/// One (two-way) road of a [`FileNetwork`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct FileRoad {
-    id: String,
-    from: String,
-    to: String,
-    length_m: f64,
-    free_flow_s: Option<f64>,
-    capacity: Option<f64>,
+pub struct FileRoad {
+    pub id: String,
+    pub from: String,
+    pub to: String,
+    pub length_m: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub free_flow_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub capacity: Option<f64>,
 }
 
 /// Why a network file could not be loaded.
@@ -65,6 +71,14 @@ pub fn parse_network_json(
     defaults: NetworkDefaults,
 ) -> Result<Network, NetworkFileError> {
     let file: FileNetwork = serde_json::from_str(text).map_err(NetworkFileError::Json)?;
+    Ok(build_network(&file, defaults)?)
+}
+
+/// Validates a [`FileNetwork`] into a [`Network`] (defaults for the fields it leaves out).
+pub fn build_network(
+    file: &FileNetwork,
+    defaults: NetworkDefaults,
+) -> Result<Network, NetworkError> {
     let mut index: HashMap<&str, IntersectionId> = HashMap::new();
     let mut nodes = Vec::with_capacity(file.intersections.len());
     for (i, n) in file.intersections.iter().enumerate() {
@@ -72,7 +86,7 @@ pub fn parse_network_json(
             .insert(n.id.as_str(), IntersectionId::from_index(i))
             .is_some()
         {
-            return Err(NetworkError::DuplicateIntersection(n.id.clone()).into());
+            return Err(NetworkError::DuplicateIntersection(n.id.clone()));
         }
         nodes.push(Intersection {
             name: n.id.clone(),
@@ -100,7 +114,7 @@ pub fn parse_network_json(
             capacity: r.capacity.unwrap_or(defaults.capacity),
         });
     }
-    Ok(Network::new(nodes, roads)?)
+    Network::new(nodes, roads)
 }
 
 #[cfg(test)]

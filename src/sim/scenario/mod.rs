@@ -14,12 +14,13 @@ pub use sections::{
 };
 pub use validate::ScenarioError;
 
-use crate::model::network_json::{parse_network_json, NetworkDefaults};
+use crate::model::network_json::{build_network, parse_network_json, NetworkDefaults};
+use crate::model::sumo_net::read_sumo_net;
 use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
 use crate::sim::demand::DemandSection;
 use crate::sim::incidents::{IncidentsSection, ScriptedIncident};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A whole scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -96,24 +97,42 @@ impl Scenario {
         Scenario::from_toml(&text, path.parent().unwrap_or(Path::new(".")))
     }
 
-    /// Builds the road network (grid or file).
+    /// Builds the road network (grid, JSON file, or SUMO `.net.xml[.gz]`).
     pub fn build_network(&self) -> Result<Network, ScenarioError> {
         let n = &self.network;
         let net = match &n.file {
             Some(path) => {
-                let text =
-                    std::fs::read_to_string(path).map_err(|error| ScenarioError::NetworkRead {
-                        path: path.clone(),
-                        error,
-                    })?;
                 let d = NetworkDefaults {
                     free_flow_mps: n.free_flow_mps,
                     capacity: n.capacity,
                 };
-                parse_network_json(&text, d).map_err(|error| ScenarioError::NetworkFile {
-                    path: path.clone(),
-                    error,
-                })?
+                let read = |path: &PathBuf| {
+                    std::fs::read(path).map_err(|error| ScenarioError::NetworkRead {
+                        path: path.clone(),
+                        error,
+                    })
+                };
+                if is_sumo_net(path) {
+                    // `network.capacity` is per lane for a SUMO network (docs/SUMO.md).
+                    let import = read_sumo_net(&read(path)?, n.capacity).map_err(|error| {
+                        ScenarioError::SumoNetwork {
+                            path: path.clone(),
+                            error,
+                        }
+                    })?;
+                    build_network(&import.network, d).map_err(|error| {
+                        ScenarioError::NetworkFile {
+                            path: path.clone(),
+                            error: error.into(),
+                        }
+                    })?
+                } else {
+                    let text = String::from_utf8_lossy(&read(path)?).into_owned();
+                    parse_network_json(&text, d).map_err(|error| ScenarioError::NetworkFile {
+                        path: path.clone(),
+                        error,
+                    })?
+                }
             }
             None => Network::grid(GridSpec {
                 rows: n.rows,
@@ -200,6 +219,12 @@ impl Scenario {
     pub fn aoi_bound_slots(&self) -> f64 {
         crate::model::aoi::aoi_bound_slots(self.fleet.vehicles, self.radio.rbs)
     }
+}
+
+/// Whether `path` names a SUMO network (`.net.xml`, `.net.xml.gz`) rather than a JSON one.
+pub fn is_sumo_net(path: &Path) -> bool {
+    let name = path.to_string_lossy();
+    name.ends_with(".net.xml") || name.ends_with(".net.xml.gz")
 }
 
 #[cfg(test)]

@@ -33,6 +33,12 @@ pub enum ScenarioError {
         path: PathBuf,
         error: crate::model::network_json::NetworkFileError,
     },
+    #[error("SUMO network {path}: {error}")]
+    SumoNetwork {
+        path: PathBuf,
+        #[source]
+        error: crate::model::sumo_net::SumoNetError,
+    },
     #[error("invalid network: {0}")]
     Network(crate::model::NetworkError),
     #[error("invalid scenario: fleet.vehicles = {vehicles} needs at least 2 intersections for distinct origin and destination")]
