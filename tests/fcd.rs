@@ -6,14 +6,8 @@ mod common;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::{Command, Output};
 
-fn agdrp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_agdrp"))
-        .args(args)
-        .output()
-        .expect("run agdrp")
-}
+use common::agdrp;
 
 /// A 2×3 grid (blocks 433 × 250 m) with 6 CVs at t = 0, more entering for a minute, and an
 /// incident: ids are reused by later journeys and some CVs crawl.

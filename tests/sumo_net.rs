@@ -6,28 +6,13 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn agdrp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_agdrp"))
-        .args(args)
-        .output()
-        .expect("run agdrp")
-}
+use common::agdrp;
 
 fn netgenerate(sumo: &common::sumo::Sumo, out: &Path, args: &[&str]) {
-    let o = Command::new(sumo.home.join("bin/netgenerate"))
-        .args(args)
-        .arg("-o")
-        .arg(out)
-        .env("SUMO_HOME", &sumo.home)
-        .output()
-        .expect("run netgenerate");
-    assert!(
-        o.status.success(),
-        "netgenerate: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let mut argv: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+    argv.extend([std::ffi::OsStr::new("-o"), out.as_os_str()]);
+    sumo.bin("netgenerate", &argv);
 }
 
 fn scenario(dir: &Path, name: &str, network: &Path) -> PathBuf {

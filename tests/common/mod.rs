@@ -14,6 +14,14 @@ pub mod sumo;
 pub mod train;
 pub mod vehicles;
 
+/// Runs the `agdrp` binary the tests were built with; its whole output.
+pub fn agdrp(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(args)
+        .output()
+        .expect("run agdrp")
+}
+
 /// One `per_seed` record of `agdrp evaluate --json` without what differs between two runs of
 /// the same episode (the policy's name, wall-clock time): equal records are equal episodes.
 pub fn episode_record(v: &serde_json::Value) -> serde_json::Map<String, serde_json::Value> {

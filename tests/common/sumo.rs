@@ -70,6 +70,21 @@ impl Sumo {
         (out.trim() != "valid").then_some(out)
     }
 
+    /// Runs one of SUMO's programs (`bin/NAME`, e.g. `netgenerate`) with `args`; panics
+    /// with its stderr.
+    pub fn bin(&self, name: &str, args: &[&std::ffi::OsStr]) {
+        let o = Command::new(self.home.join("bin").join(name))
+            .args(args)
+            .env("SUMO_HOME", &self.home)
+            .output()
+            .expect("run a SUMO program");
+        assert!(
+            o.status.success(),
+            "{name} failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+
     /// Runs one of SUMO's tools (`tools/NAME.py`) with `args`; panics with its stderr.
     pub fn tool(&self, name: &str, args: &[&str]) -> String {
         let o = Command::new(&self.python)
