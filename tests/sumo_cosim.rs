@@ -1,0 +1,161 @@
+//! SUMO vehicles as the BS's clients (issue #26 §3, short form): SUMO drives a netgenerate
+//! grid with randomTrips demand, the bridge (clients/sumo/agdrp_sumo.py) makes each SUMO
+//! vehicle an agdrp vehicle over the real gRPC API, and every trip the bridge opened ends at
+//! the BS as SUMO's `tripinfo` records it.
+
+mod common;
+
+use common::serve::Serve;
+use std::path::Path;
+use std::process::Command;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
+    let sumo = common::sumo::sumo();
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let net = d.join("grid.net.xml");
+    let os = |s: &str| std::ffi::OsString::from(s);
+    sumo.bin(
+        "netgenerate",
+        &[
+            "--grid",
+            "--grid.number",
+            "3",
+            "--grid.length",
+            "200",
+            "--no-turnarounds.geometry",
+            "false",
+            "-o",
+        ]
+        .map(os)
+        .iter()
+        .map(|s| s.as_os_str())
+        .chain([net.as_os_str()])
+        .collect::<Vec<_>>(),
+    );
+    let trips = d.join("trips.xml");
+    sumo.tool(
+        "randomTrips.py",
+        &[
+            "-n",
+            net.to_str().unwrap(),
+            "-e",
+            "24",
+            "-p",
+            "2",
+            "--seed",
+            "1",
+            "-o",
+            trips.to_str().unwrap(),
+        ],
+    );
+    let scenario = d.join("grid.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"sumo-grid\"\nseed = 1\n[network]\nfile = \"{}\"\n[fleet]\nvehicles = 20\n[radio]\nrbs = 8\n",
+            net.display()
+        ),
+    )
+    .unwrap();
+    let serve = Serve::start(
+        None,
+        &[
+            "--scenario",
+            scenario.to_str().unwrap(),
+            "--time-scale",
+            "2",
+            "--policy",
+            "travel-time",
+        ],
+    );
+    let (tripinfo, stats) = (d.join("tripinfo.xml"), d.join("stats.json"));
+    let bridge = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/sumo/agdrp_sumo.py");
+    let target = serve.grpc.to_string();
+    let args = [
+        bridge.to_str().unwrap(),
+        "--target",
+        &target,
+        "--net",
+        net.to_str().unwrap(),
+        "--routes",
+        trips.to_str().unwrap(),
+        "--tripinfo",
+        tripinfo.to_str().unwrap(),
+        "--end",
+        "300",
+        "--stats",
+        stats.to_str().unwrap(),
+    ];
+    let o = tokio::task::spawn_blocking({
+        let (py, home) = (sumo.python.clone(), sumo.home.clone());
+        let args: Vec<String> = args.iter().map(|s| s.to_string()).collect();
+        move || {
+            Command::new(py)
+                .args(args)
+                .env("SUMO_HOME", home)
+                .output()
+                .expect("run the bridge")
+        }
+    })
+    .await
+    .unwrap();
+    assert!(
+        o.status.success(),
+        "bridge: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    eprintln!("bridge: {s}");
+    let n = |k: &str| s[k].as_u64().unwrap_or_else(|| panic!("{k} in {s}"));
+    assert!(n("attached") >= 10, "{s}");
+    assert_eq!(
+        n("arrived") + n("detached_elsewhere"),
+        n("attached"),
+        "every trip ended: {s}"
+    );
+    assert!(
+        n("arrived") * 10 >= n("attached") * 9,
+        "most arrive where they were going: {s}"
+    );
+    assert!(
+        n("followed") > 0 && n("followed") * 10 >= n("next_hops") * 9,
+        "{s}"
+    );
+    assert!(n("reports") > 10 * n("attached"), "{s}");
+    assert!(n("reports_refused") * 20 <= n("reports"), "{s}");
+    assert!(
+        n("grants_missed") * 10 <= n("reports"),
+        "the bridge kept up: {s}"
+    );
+
+    // The BS saw the same trips end, and holds no vehicle.
+    let sum = common::http::get_json(serve.http, "/api/v1/summary").await;
+    assert_eq!(sum["vehicles"], 0, "{sum}");
+    assert_eq!(sum["arrived"].as_u64(), Some(n("arrived")), "{sum}");
+    // SUMO's own record: a tripinfo per vehicle that arrived in SUMO, with a duration.
+    let ti = std::fs::read_to_string(&tripinfo).unwrap();
+    let durations: Vec<f64> = ti
+        .split("<tripinfo ")
+        .skip(1)
+        .map(|t| {
+            t.split("duration=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap()
+        })
+        .collect();
+    assert!(
+        durations.len() as u64 >= n("arrived"),
+        "{} tripinfos, {s}",
+        durations.len()
+    );
+    assert!(durations.iter().all(|&d| d > 0.0));
+    serve.stop();
+}
