@@ -154,6 +154,7 @@ fn simulate_writes_fcd_that_sumo_validates_and_that_matches_the_run() {
     // SUMO's own converter reads it: one OMNeT++ node per journey.
     let omnet = dir.path().join("run.omnet.xml");
     sumo.tool(
+        dir.path(),
         "traceExporter.py",
         &[
             "--fcd-input",

@@ -106,6 +106,7 @@ async fn a_recorded_window_is_valid_fcd_of_the_vehicles_the_cell_holds() {
 
     let omnet = dir.path().join("served.omnet.xml");
     sumo.tool(
+        dir.path(),
         "traceExporter.py",
         &[
             "--fcd-input",

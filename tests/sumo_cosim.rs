@@ -36,6 +36,7 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
     );
     let trips = d.join("trips.xml");
     sumo.tool(
+        d,
         "randomTrips.py",
         &[
             "-n",
@@ -158,4 +159,19 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
     );
     assert!(durations.iter().all(|&d| d > 0.0));
     serve.stop();
+}
+
+#[test]
+fn the_bridges_own_python_tests_pass() {
+    let sumo = common::sumo::sumo();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/sumo");
+    let o = Command::new(&sumo.python)
+        .args(["-B", "-m", "unittest", "discover", "-s"])
+        .arg(&dir)
+        .env("SUMO_HOME", &sumo.home)
+        .output()
+        .expect("run python -m unittest");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("Ran 3 tests") && err.contains("OK"), "{err}");
 }

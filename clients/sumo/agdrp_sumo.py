@@ -59,6 +59,11 @@ def load_stubs(proto_root):
     return bs_pb2, bs_pb2_grpc
 
 
+def junction_of_internal(edge_id):
+    """The junction an internal edge (`:J_3`, SUMO's lane-to-lane connection inside J) crosses."""
+    return edge_id[1:].rsplit("_", 1)[0]
+
+
 class Vehicle:
     """One SUMO vehicle's agdrp session."""
 
@@ -102,7 +107,7 @@ class Bridge:
     def position(self, vid):
         road = traci.vehicle.getRoadID(vid)
         if road.startswith(":"):  # an internal lane: the vehicle is crossing that junction
-            junction = road[1:].rsplit("_", 1)[0]
+            junction = junction_of_internal(road)
             return self.pb.ReportRequest(at_intersection=self.pb.AtIntersection(name=junction))
         length = self.net.getEdge(road).getLength()
         pos = min(max(traci.vehicle.getLanePosition(vid), 0.0), length)

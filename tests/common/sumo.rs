@@ -85,11 +85,13 @@ impl Sumo {
         );
     }
 
-    /// Runs one of SUMO's tools (`tools/NAME.py`) with `args`; panics with its stderr.
-    pub fn tool(&self, name: &str, args: &[&str]) -> String {
+    /// Runs one of SUMO's tools (`tools/NAME.py`) with `args` in the folder `cwd` (some write
+    /// files of their own there); panics with its stderr.
+    pub fn tool(&self, cwd: &Path, name: &str, args: &[&str]) -> String {
         let o = Command::new(&self.python)
             .arg(self.home.join("tools").join(name))
             .args(args)
+            .current_dir(cwd)
             .env("SUMO_HOME", &self.home)
             .output()
             .expect("run a SUMO tool");
