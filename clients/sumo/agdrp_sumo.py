@@ -268,7 +268,9 @@ class Bridge:
         cmd = [os.path.join(os.environ["SUMO_HOME"], "bin", "sumo"), "-n", self.args.net,
                "-r", self.args.routes, "--step-length", str(self.args.step_s),
                "--tripinfo-output", self.args.tripinfo, "--no-step-log", "true",
-               "--end", str(self.args.end), "--seed", str(self.args.seed)]
+               "--end", str(self.args.end), "--seed", str(self.args.seed),
+               # Trips may name junctions (randomTrips --junction-taz), as agdrp's do.
+               "--junction-taz"]
         traci.start(cmd)
         self.tick = threading.Condition()
         self.server_slot, self.sumo_slot, self.clock_ended = first.slot, first.slot, False
