@@ -69,6 +69,11 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
             "2",
             "--policy",
             "travel-time",
+            // The bridge is one peer for the whole SUMO fleet.
+            "--max-vehicles-per-peer",
+            "1000",
+            "--attach-rate-per-peer",
+            "1000",
         ],
     );
     let (tripinfo, stats) = (d.join("tripinfo.xml"), d.join("stats.json"));
