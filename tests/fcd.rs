@@ -174,6 +174,26 @@ fn simulate_writes_fcd_that_sumo_validates_and_that_matches_the_run() {
         ids.len(),
         "traceExporter's nodes against the FCD's journeys"
     );
+
+    // And SUMO's trajectory plotter draws it.
+    let png = dir.path().join("trajectories.png");
+    sumo.tool(
+        dir.path(),
+        "plot_trajectories.py",
+        &[
+            fcd.to_str().unwrap(),
+            "-t",
+            "xy",
+            "-o",
+            png.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        std::fs::metadata(&png)
+            .map(|m| m.len() > 1000)
+            .unwrap_or(false),
+        "no plot"
+    );
 }
 
 #[test]
