@@ -292,9 +292,13 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
         .iter()
         .map(|(a, b)| (a.as_str(), b.as_str()))
         .collect();
+    let mut leaving: HashMap<&str, Vec<&Edge>> = HashMap::new();
+    for e in &edges {
+        leaving.entry(e.from.as_str()).or_default().push(e);
+    }
     let mut turns_without_connection = 0;
     for inc in &edges {
-        for out in edges.iter().filter(|o| o.from == inc.to) {
+        for out in leaving.get(inc.to.as_str()).into_iter().flatten() {
             if !have.contains(&(inc.id.as_str(), out.id.as_str())) {
                 turns_without_connection += 1;
             }

@@ -29,7 +29,7 @@ use tokio_stream::wrappers::ReceiverStream;
 pub const MAX_WINDOW_S: f64 = 600.0;
 /// The window when `seconds` is not given.
 pub const DEFAULT_WINDOW_S: f64 = 10.0;
-/// The period when `period_s` is not given (or one slot, if slots are longer).
+/// The period when `period_s` is not given (rounded to whole slots, at least one).
 pub const DEFAULT_PERIOD_S: f64 = 1.0;
 
 /// A window and period, in slots.
@@ -70,7 +70,8 @@ pub fn window(
     }
     let period = match period_s {
         Some(v) => number("period_s", v)?,
-        None => DEFAULT_PERIOD_S.max(slot_s),
+        // The whole number of slots nearest the default (at least one).
+        None => (DEFAULT_PERIOD_S / slot_s).round().max(1.0) * slot_s,
     };
     let in_slots = period / slot_s;
     if (in_slots - in_slots.round()).abs() > 1e-6 || in_slots.round() < 1.0 {
