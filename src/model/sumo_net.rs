@@ -412,4 +412,25 @@ mod tests {
             assert!(e.contains(needle), "{needle}: {e}");
         }
     }
+
+    proptest::proptest! {
+        /// Any bytes, and any damage to a real net: a network or an error, never a panic.
+        #[test]
+        fn any_bytes_read_as_a_network_or_an_error(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..400)) {
+            let _ = read_sumo_net(&bytes, 4.0);
+        }
+
+        #[test]
+        fn a_damaged_net_reads_or_is_refused(cut in 0usize..2000, junk in "[<>\"=a-z0-9 /]{0,12}") {
+            let text = net("", EDGES);
+            let cut = cut.min(text.len());
+            let mut damaged = text.as_bytes()[..cut].to_vec();
+            damaged.extend_from_slice(junk.as_bytes());
+            damaged.extend_from_slice(&text.as_bytes()[cut..]);
+            if let Ok(i) = read_sumo_net(&damaged, 4.0) {
+                let d = super::super::network_json::NetworkDefaults { free_flow_mps: 13.9, capacity: 4.0 };
+                let _ = super::super::network_json::build_network(&i.network, d);
+            }
+        }
+    }
 }

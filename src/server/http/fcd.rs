@@ -68,10 +68,11 @@ pub fn window(
             format!("seconds must be at most {MAX_WINDOW_S}, got {secs}"),
         ));
     }
+    let slots = ((secs / slot_s).ceil() as u64).max(1);
     let period = match period_s {
         Some(v) => number("period_s", v)?,
-        // The whole number of slots nearest the default (at least one).
-        None => (DEFAULT_PERIOD_S / slot_s).round().max(1.0) * slot_s,
+        // The whole number of slots nearest the default, at least one, at most the window.
+        None => (DEFAULT_PERIOD_S / slot_s).round().clamp(1.0, slots as f64) * slot_s,
     };
     let in_slots = period / slot_s;
     if (in_slots - in_slots.round()).abs() > 1e-6 || in_slots.round() < 1.0 {
@@ -80,14 +81,14 @@ pub fn window(
             format!("period_s must be a whole number of slots ({slot_ms} ms each), got {period}"),
         ));
     }
-    if period > secs {
+    if period > secs.max(slot_s) + 1e-9 {
         return Err(Problem::invalid(
             "period_s",
             format!("period_s ({period}) is longer than the window ({secs} s)"),
         ));
     }
     Ok(Window {
-        slots: ((secs / slot_s).ceil() as u64).max(1),
+        slots,
         period: in_slots.round() as u64,
     })
 }
@@ -257,6 +258,29 @@ mod tests {
         ] {
             let e = window(s, p, 100.0).unwrap_err();
             assert!(format!("{e:?}").contains(name), "{s:?} {p:?}: {e:?}");
+        }
+    }
+
+    proptest::proptest! {
+        /// Any query values: a window within the limits in whole slots, or a 400 naming the
+        /// parameter that was wrong.
+        #[test]
+        fn any_window_is_in_whole_slots_or_refused_by_name(
+            secs in proptest::option::of("[-0-9.e]{0,8}|[0-9]{1,3}(\\.[0-9]{1,2})?"),
+            period in proptest::option::of("[-0-9.e]{0,8}|[0-9]{1,2}(\\.[0-9])?"),
+            slot_ms in 1.0f64..5000.0,
+        ) {
+            match window(secs.as_deref(), period.as_deref(), slot_ms) {
+                Ok(w) => {
+                    proptest::prop_assert!(w.slots >= 1 && w.period >= 1 && w.period <= w.slots);
+                    let slot_s = slot_ms / 1000.0;
+                    proptest::prop_assert!(w.slots as f64 * slot_s <= MAX_WINDOW_S + slot_s);
+                }
+                Err(e) => {
+                    let e = format!("{e:?}");
+                    proptest::prop_assert!(e.contains("seconds") || e.contains("period_s"), "{}", e);
+                }
+            }
         }
     }
 }
