@@ -1,0 +1,31 @@
+//! Fuzz target `sumo_net`: arbitrary bytes as a SUMO network (`.net.xml` or gzip;
+//! `agdrp::model::sumo_net::read_sumo_net`, docs/SUMO.md).
+//! Invariants: nothing panics; an accepted net names only junctions it keeps, every road has
+//! a positive finite length, free-flow time and capacity, and it either builds into a network
+//! or is refused by the network's rules (never a panic there either).
+#![no_main]
+
+use agdrp::model::network_json::{build_network, NetworkDefaults};
+use agdrp::model::sumo_net::read_sumo_net;
+use libfuzzer_sys::fuzz_target;
+
+const DEFAULTS: NetworkDefaults = NetworkDefaults {
+    free_flow_mps: 13.9,
+    capacity: 4.0,
+};
+
+fuzz_target!(|data: &[u8]| {
+    let Ok(import) = read_sumo_net(data, 4.0) else {
+        return;
+    };
+    let n = &import.network;
+    for r in &n.roads {
+        assert!(n.intersections.iter().any(|i| i.id == r.from));
+        assert!(n.intersections.iter().any(|i| i.id == r.to));
+        assert!(r.length_m.is_finite() && r.length_m > 0.0);
+        assert!(r.free_flow_s.is_some_and(|t| t.is_finite() && t > 0.0));
+        assert!(r.capacity.is_some_and(|c| c.is_finite() && c > 0.0));
+    }
+    assert_eq!(import.edges, 2 * n.roads.len());
+    let _ = build_network(n, DEFAULTS);
+});
