@@ -31,24 +31,6 @@ for_s = 120
 capacity_factor = 0.1
 "#;
 
-/// The attributes of one XML element's line, `name="value"` pairs (values unescaped).
-fn attrs(line: &str) -> BTreeMap<String, String> {
-    let mut out = BTreeMap::new();
-    let mut rest = line;
-    while let Some(eq) = rest.find("=\"") {
-        let name = rest[..eq].rsplit(' ').next().unwrap_or("").to_owned();
-        let after = &rest[eq + 2..];
-        let end = after.find('"').expect("a closing quote");
-        let value = after[..end]
-            .replace("&gt;", ">")
-            .replace("&lt;", "<")
-            .replace("&amp;", "&");
-        out.insert(name, value);
-        rest = &after[end + 1..];
-    }
-    out
-}
-
 fn xy(name: &str) -> (f64, f64) {
     // rRcC: column C at x = 433·C, row R at y = 250·R (the Annex A grid's default blocks).
     let (r, c) = name[1..].split_once('c').expect("rRcC");
@@ -92,10 +74,10 @@ fn simulate_writes_fcd_that_sumo_validates_and_that_matches_the_run() {
     let mut last: BTreeMap<String, (String, f64)> = BTreeMap::new();
     for line in text.lines().map(str::trim) {
         if line.starts_with("<timestep") {
-            times.push(attrs(line)["time"].parse::<f64>().unwrap());
+            times.push(common::sumo::attrs(line)["time"].parse::<f64>().unwrap());
             step_ids.clear();
         } else if line.starts_with("<vehicle") {
-            let a = attrs(line);
+            let a = common::sumo::attrs(line);
             let id = a["id"].clone();
             assert!(step_ids.insert(id.clone()), "{id} twice in one timestep");
             ids.insert(id.clone());

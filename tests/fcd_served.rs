@@ -80,25 +80,10 @@ async fn a_recorded_window_is_valid_fcd_of_the_vehicles_the_cell_holds() {
     // The reported positions lie on the grid: on a link, within it, at the reported speed.
     let mut moving = 0;
     for l in r.body.lines().filter(|l| l.contains("edge=")) {
-        let pos: f64 = l
-            .split("pos=\"")
-            .nth(1)
-            .unwrap()
-            .split('"')
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap();
+        let a = common::sumo::attrs(l);
+        let pos: f64 = a["pos"].parse().unwrap();
         assert!((0.0..=433.0).contains(&pos), "{l}");
-        let speed: f64 = l
-            .split("speed=\"")
-            .nth(1)
-            .unwrap()
-            .split('"')
-            .next()
-            .unwrap()
-            .parse()
-            .unwrap();
+        let speed: f64 = a["speed"].parse().unwrap();
         assert!((0.0..=10.0).contains(&speed), "{l}");
         moving += usize::from(speed > 0.0);
     }

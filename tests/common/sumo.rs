@@ -2,8 +2,27 @@
 //! (installing it on first use, as `make test`'s test-deps step does), never a SUMO assumed
 //! to be on the machine.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+
+/// The attributes of one XML element's line, `name="value"` pairs (values unescaped).
+pub fn attrs(line: &str) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    let mut rest = line;
+    while let Some(eq) = rest.find("=\"") {
+        let name = rest[..eq].rsplit(' ').next().unwrap_or("").to_owned();
+        let after = &rest[eq + 2..];
+        let end = after.find('"').expect("a closing quote");
+        let value = after[..end]
+            .replace("&gt;", ">")
+            .replace("&lt;", "<")
+            .replace("&amp;", "&");
+        out.insert(name, value);
+        rest = &after[end + 1..];
+    }
+    out
+}
 
 /// The SUMO venv: its python (with sumolib, traci, libsumo, lxml) and SUMO_HOME.
 pub struct Sumo {
