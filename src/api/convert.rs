@@ -78,14 +78,9 @@ pub fn link(net: &Network, field: &'static str, spec: &str) -> Result<LinkId, Fi
     }
 }
 
-/// The external name of a link, `"FROM->TO"`.
+/// The external name of a link, `"FROM->TO"` ([`Network::link_name`]).
 pub fn link_name(net: &Network, l: LinkId) -> String {
-    let link = net.link(l);
-    format!(
-        "{}->{}",
-        net.intersection(link.from).name,
-        net.intersection(link.to).name
-    )
+    net.link_name(l)
 }
 
 /// A finite, non-negative number.

@@ -2,7 +2,7 @@
 
 use super::load_scenario;
 use crate::policy::{analytic, RouterParams, ROUTERS, SCHEDULERS};
-use crate::sim::fcd::FcdWriter;
+use crate::sim::fcd::{whole_slots, FcdWriter};
 use crate::sim::metrics::write_trace_csv;
 use crate::sim::runner::mean_ci95;
 use crate::sim::runner::run_episode_observed;
@@ -57,16 +57,14 @@ pub struct SimulateArgs {
     pub fcd_period: Option<f64>,
 }
 
-/// `--fcd-period` in slots of `slot_ms`: a positive whole number of slots, or why not.
+/// `--fcd-period` in slots of `slot_ms` ([`whole_slots`]), or why not.
 pub fn fcd_period_slots(period_s: Option<f64>, slot_ms: f64) -> anyhow::Result<u64> {
     let Some(s) = period_s else { return Ok(1) };
-    let slots = s * 1000.0 / slot_ms;
-    if !(s.is_finite() && s > 0.0) || (slots - slots.round()).abs() > 1e-6 || slots.round() < 1.0 {
-        anyhow::bail!(
+    whole_slots(s, slot_ms).ok_or_else(|| {
+        anyhow::anyhow!(
             "--fcd-period {s}: must be a positive whole number of slots ({slot_ms} ms each)"
-        );
-    }
-    Ok(slots.round() as u64)
+        )
+    })
 }
 
 pub fn run(args: SimulateArgs) -> anyhow::Result<()> {

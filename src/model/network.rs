@@ -313,6 +313,15 @@ impl Network {
     pub fn road_name(&self, r: RoadId) -> &str {
         &self.road_names[r.index()]
     }
+    /// The external name of a link, `"FROM->TO"` (the API's, the dashboard's, FCD's edge).
+    pub fn link_name(&self, l: LinkId) -> String {
+        let link = self.link(l);
+        format!(
+            "{}->{}",
+            self.intersection(link.from).name,
+            self.intersection(link.to).name
+        )
+    }
     /// Outgoing links of `m`, in N, E, S, W order.
     #[inline]
     pub fn outgoing(&self, m: IntersectionId) -> &[LinkId] {

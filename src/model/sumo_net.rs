@@ -101,19 +101,16 @@ fn number(
     id: &str,
     attribute: &'static str,
 ) -> Result<f64, SumoNetError> {
-    let bad = |problem: String| SumoNetError::Attribute {
-        element,
-        id: id.to_owned(),
-        attribute,
-        problem,
-    };
-    let v = node
-        .attribute(attribute)
-        .ok_or_else(|| bad("is missing".to_owned()))?;
+    let v = attr(node, element, id, attribute)?;
     v.parse::<f64>()
         .ok()
         .filter(|x| x.is_finite())
-        .ok_or_else(|| bad(format!("is not a finite number: {v:?}")))
+        .ok_or_else(|| SumoNetError::Attribute {
+            element,
+            id: id.to_owned(),
+            attribute,
+            problem: format!("is not a finite number: {v:?}"),
+        })
 }
 
 fn attr<'a>(

@@ -89,28 +89,42 @@ pub fn vehicle(
     pos: Position,
     speed: Option<f64>,
 ) -> io::Result<()> {
+    // SUMO's own attribute order: its tools parse FCD by pattern (sumolib's `parse_fast`), so
+    // the order matters to them (plot_trajectories.py draws nothing otherwise).
     let id = xml_escape(id);
     let (x, y) = xy(net, pos);
+    let on = match pos {
+        Position::On { link, offset_m } => Some((link, net.link(link), offset_m)),
+        Position::At(_) => None,
+    };
     write!(out, r#"        <vehicle id="{id}" x="{x:.2}" y="{y:.2}""#)?;
-    if let Position::On { link, offset_m } = pos {
-        let l = net.link(link);
+    if let Some((_, l, _)) = on {
         let (a, b) = (net.intersection(l.from), net.intersection(l.to));
-        let angle = sumo_angle(b.x_m - a.x_m, b.y_m - a.y_m);
-        write!(out, r#" angle="{angle:.2}""#)?;
-        write!(out, r#" type="DEFAULT_VEHTYPE""#)?;
-        if let Some(s) = speed {
-            write!(out, r#" speed="{:.2}""#, s.max(0.0))?;
-        }
-        let edge = xml_escape(&format!("{}->{}", a.name, b.name));
-        let pos_m = offset_m.clamp(0.0, l.length_m);
-        writeln!(out, r#" pos="{pos_m:.2}" lane="{edge}_0" edge="{edge}"/>"#)
-    } else {
-        write!(out, r#" type="DEFAULT_VEHTYPE""#)?;
-        if let Some(s) = speed {
-            write!(out, r#" speed="{:.2}""#, s.max(0.0))?;
-        }
-        writeln!(out, "/>")
+        write!(
+            out,
+            r#" angle="{:.2}""#,
+            sumo_angle(b.x_m - a.x_m, b.y_m - a.y_m)
+        )?;
     }
+    write!(out, r#" type="DEFAULT_VEHTYPE""#)?;
+    if let Some(s) = speed {
+        write!(out, r#" speed="{:.2}""#, s.max(0.0))?;
+    }
+    if let Some((link, l, offset_m)) = on {
+        let edge = xml_escape(&net.link_name(link));
+        let pos_m = offset_m.clamp(0.0, l.length_m);
+        write!(out, r#" pos="{pos_m:.2}" lane="{edge}_0" edge="{edge}""#)?;
+    }
+    writeln!(out, "/>")
+}
+
+/// `seconds` as a whole number (≥ 1) of slots of `slot_ms`, or None when it is not one: the
+/// period of an FCD file (`simulate --fcd-period`) and of a served window alike.
+pub fn whole_slots(seconds: f64, slot_ms: f64) -> Option<u64> {
+    let n = seconds * 1000.0 / slot_ms;
+    let ok =
+        seconds.is_finite() && seconds > 0.0 && (n - n.round()).abs() <= 1e-6 && n.round() >= 1.0;
+    ok.then(|| n.round() as u64)
 }
 
 /// SUMO's heading of a move `(dx, dy)`: degrees clockwise from north, in `[0, 360)`.
@@ -149,6 +163,15 @@ mod tests {
         assert_eq!(sumo_angle(1.0, 0.0), 90.0);
         assert_eq!(sumo_angle(0.0, -1.0), 180.0);
         assert_eq!(sumo_angle(-1.0, 0.0), 270.0);
+    }
+
+    #[test]
+    fn a_period_is_a_whole_number_of_slots_or_none() {
+        assert_eq!(whole_slots(0.5, 100.0), Some(5));
+        assert_eq!(whole_slots(0.9, 300.0), Some(3));
+        for bad in [0.15, 0.0, -1.0, f64::NAN, f64::INFINITY, 0.01] {
+            assert_eq!(whole_slots(bad, 100.0), None, "{bad}");
+        }
     }
 
     #[test]

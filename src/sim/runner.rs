@@ -60,13 +60,13 @@ pub fn run_episode_observed(
     env.reset(seed);
     let mut action = Action::default();
     let start = Instant::now();
-    let seen = |env: &Environment, observe: &mut dyn FnMut(&Environment) -> std::io::Result<()>| {
+    let mut seen = |env: &Environment| {
         observe(env).map_err(|source| RunError::Output {
             slot: env.slot(),
             source,
         })
     };
-    seen(env, observe)?;
+    seen(env)?;
     while !env.is_done() {
         policy.act_into(&env.observation(), &mut action)?;
         let slot = env.slot();
@@ -75,7 +75,7 @@ pub fn run_episode_observed(
             slot,
             source,
         })?;
-        seen(env, observe)?;
+        seen(env)?;
     }
     let wall_s = start.elapsed().as_secs_f64();
     let metrics = env.metrics();

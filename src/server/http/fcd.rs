@@ -16,7 +16,7 @@ use super::query::Query;
 use super::rest::{stream_refused, Peer};
 use super::state::AppState;
 use crate::server::cell::{CellHandle, WeakCell};
-use crate::sim::fcd::{timestep, vehicle, FOOTER, HEADER, TIMESTEP_END};
+use crate::sim::fcd::{timestep, vehicle, whole_slots, FOOTER, HEADER, TIMESTEP_END};
 use axum::body::{Body, Bytes};
 use axum::extract::{RawQuery, State};
 use axum::http::{header, HeaderValue};
@@ -70,27 +70,28 @@ pub fn window(
     }
     let slots = ((secs / slot_s).ceil() as u64).max(1);
     let period = match period_s {
-        Some(v) => number("period_s", v)?,
+        Some(v) => {
+            let p = number("period_s", v)?;
+            let n = whole_slots(p, slot_ms).ok_or_else(|| {
+                Problem::invalid(
+                    "period_s",
+                    format!(
+                        "period_s must be a whole number of slots ({slot_ms} ms each), got {p}"
+                    ),
+                )
+            })?;
+            if p > secs.max(slot_s) + 1e-9 {
+                return Err(Problem::invalid(
+                    "period_s",
+                    format!("period_s ({p}) is longer than the window ({secs} s)"),
+                ));
+            }
+            n
+        }
         // The whole number of slots nearest the default, at least one, at most the window.
-        None => (DEFAULT_PERIOD_S / slot_s).round().clamp(1.0, slots as f64) * slot_s,
+        None => ((DEFAULT_PERIOD_S / slot_s).round() as u64).clamp(1, slots),
     };
-    let in_slots = period / slot_s;
-    if (in_slots - in_slots.round()).abs() > 1e-6 || in_slots.round() < 1.0 {
-        return Err(Problem::invalid(
-            "period_s",
-            format!("period_s must be a whole number of slots ({slot_ms} ms each), got {period}"),
-        ));
-    }
-    if period > secs.max(slot_s) + 1e-9 {
-        return Err(Problem::invalid(
-            "period_s",
-            format!("period_s ({period}) is longer than the window ({secs} s)"),
-        ));
-    }
-    Ok(Window {
-        slots,
-        period: in_slots.round() as u64,
-    })
+    Ok(Window { slots, period })
 }
 
 #[utoipa::path(

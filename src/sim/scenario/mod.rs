@@ -20,7 +20,7 @@ use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
 use crate::sim::demand::DemandSection;
 use crate::sim::incidents::{IncidentsSection, ScriptedIncident};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// A whole scenario.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -106,15 +106,14 @@ impl Scenario {
                     free_flow_mps: n.free_flow_mps,
                     capacity: n.capacity,
                 };
-                let read = |path: &PathBuf| {
-                    std::fs::read(path).map_err(|error| ScenarioError::NetworkRead {
-                        path: path.clone(),
-                        error,
-                    })
+                let unreadable = |error| ScenarioError::NetworkRead {
+                    path: path.clone(),
+                    error,
                 };
                 if is_sumo_net(path) {
                     // `network.capacity` is per lane for a SUMO network (docs/SUMO.md).
-                    let import = read_sumo_net(&read(path)?, n.capacity).map_err(|error| {
+                    let bytes = std::fs::read(path).map_err(unreadable)?;
+                    let import = read_sumo_net(&bytes, n.capacity).map_err(|error| {
                         ScenarioError::SumoNetwork {
                             path: path.clone(),
                             error,
@@ -127,7 +126,7 @@ impl Scenario {
                         }
                     })?
                 } else {
-                    let text = String::from_utf8_lossy(&read(path)?).into_owned();
+                    let text = std::fs::read_to_string(path).map_err(unreadable)?;
                     parse_network_json(&text, d).map_err(|error| ScenarioError::NetworkFile {
                         path: path.clone(),
                         error,
