@@ -6,6 +6,7 @@ use crate::sim::fcd::{whole_slots, FcdWriter};
 use crate::sim::metrics::write_trace_csv;
 use crate::sim::runner::mean_ci95;
 use crate::sim::runner::run_episode_observed;
+use crate::sim::tripinfo::TripinfoWriter;
 use crate::sim::{run_episode, Environment, RunSummary};
 use anyhow::Context;
 use clap::builder::PossibleValuesParser;
@@ -55,6 +56,45 @@ pub struct SimulateArgs {
     /// of slots. Default: every slot.
     #[arg(long, value_name = "SECONDS", requires = "fcd")]
     pub fcd_period: Option<f64>,
+    /// Write a `<tripinfo>` per journey that arrived, in SUMO's tripinfo format
+    /// (`tripinfo_file.xsd`; a trip file's trips under their own ids), for comparing the run
+    /// with SUMO's (docs/SUMO.md).
+    #[arg(long, value_name = "FILE.xml", conflicts_with = "compare")]
+    pub tripinfo: Option<PathBuf>,
+    /// Write each road's realised travel time as CSV (`road,from,to,traversals,
+    /// mean_travel_time_s`; both directions together; roads never traversed left out).
+    #[arg(long, value_name = "FILE.csv", conflicts_with = "compare")]
+    pub road_times: Option<PathBuf>,
+}
+
+/// The run's per-road realised travel times as CSV, a road a line (never traversed: none).
+fn write_road_times(env: &Environment, mut out: impl Write) -> std::io::Result<()> {
+    let net = env.network();
+    writeln!(out, "road,from,to,traversals,mean_travel_time_s")?;
+    let times = env.road_travel_times_s();
+    for (r, (t, n)) in times.iter().zip(env.road_traversals()).enumerate() {
+        let Some(t) = t else { continue };
+        let [l, _] = crate::model::RoadId::from_index(r).links();
+        let link = net.link(l);
+        let name = |m| csv_field(&net.intersection(m).name);
+        let road = csv_field(net.road_name(crate::model::RoadId::from_index(r)));
+        writeln!(
+            out,
+            "{road},{},{},{n},{t:.3}",
+            name(link.from),
+            name(link.to)
+        )?;
+    }
+    out.flush()
+}
+
+/// A name as one CSV field: quoted (RFC 4180) when it holds a comma, quote or line break.
+fn csv_field(s: &str) -> std::borrow::Cow<'_, str> {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\"")).into()
+    } else {
+        s.into()
+    }
 }
 
 /// `--fcd-period` in slots of `slot_ms` ([`whole_slots`]), or why not.
@@ -93,22 +133,49 @@ pub fn run(args: SimulateArgs) -> anyhow::Result<()> {
             seed,
         )?),
     };
-    let summary = match &args.fcd {
-        None => run_episode(&mut env, policy.as_mut(), seed)?,
+    let create = |path: &PathBuf, what: &str| {
+        std::fs::File::create(path)
+            .map(std::io::BufWriter::new)
+            .with_context(|| format!("creating {what} file {}", path.display()))
+    };
+    let mut fcd = match &args.fcd {
         Some(path) => {
             let period = fcd_period_slots(args.fcd_period, scenario.slot_ms)?;
-            let f = std::fs::File::create(path)
-                .with_context(|| format!("creating FCD file {}", path.display()))?;
-            let mut fcd = FcdWriter::new(std::io::BufWriter::new(f), period)
+            let w = FcdWriter::new(create(path, "FCD")?, period)
                 .with_context(|| format!("writing FCD file {}", path.display()))?;
-            let summary =
-                run_episode_observed(&mut env, policy.as_mut(), seed, &mut |e| fcd.slot(e))
-                    .with_context(|| format!("writing FCD file {}", path.display()))?;
-            fcd.finish()
-                .with_context(|| format!("writing FCD file {}", path.display()))?;
-            summary
+            Some((w, path))
         }
+        None => None,
     };
+    let mut trips = match &args.tripinfo {
+        Some(path) => {
+            let w = TripinfoWriter::new(create(path, "tripinfo")?)
+                .with_context(|| format!("writing tripinfo file {}", path.display()))?;
+            Some((w, path))
+        }
+        None => None,
+    };
+    let summary = run_episode_observed(&mut env, policy.as_mut(), seed, &mut |e| {
+        if let Some((w, _)) = fcd.as_mut() {
+            w.slot(e)?;
+        }
+        if let Some((w, _)) = trips.as_mut() {
+            w.slot(e)?;
+        }
+        Ok(())
+    })?;
+    if let Some((w, path)) = fcd {
+        w.finish()
+            .with_context(|| format!("writing FCD file {}", path.display()))?;
+    }
+    if let Some((w, path)) = trips {
+        w.finish()
+            .with_context(|| format!("writing tripinfo file {}", path.display()))?;
+    }
+    if let Some(path) = &args.road_times {
+        write_road_times(&env, create(path, "road times")?)
+            .with_context(|| format!("writing road times {}", path.display()))?;
+    }
     if let Some(path) = &args.trace {
         let f = std::fs::File::create(path)
             .with_context(|| format!("creating trace {}", path.display()))?;

@@ -128,21 +128,22 @@ fn attr<'a>(
         })
 }
 
+/// `bytes` decompressed if they are gzip (by the magic bytes, as SUMO reads `.gz` files), else
+/// as they are: for every SUMO file read (networks, trips).
+pub fn gunzip(bytes: &[u8]) -> std::io::Result<std::borrow::Cow<'_, [u8]>> {
+    if !bytes.starts_with(&[0x1f, 0x8b]) {
+        return Ok(std::borrow::Cow::Borrowed(bytes));
+    }
+    let mut out = Vec::new();
+    flate2::read::MultiGzDecoder::new(bytes).read_to_end(&mut out)?;
+    Ok(std::borrow::Cow::Owned(out))
+}
+
 /// Reads a `.net.xml` (plain or gzip) into the model's network description;
 /// `capacity_per_lane` is the BPR capacity C of one lane.
 pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport, SumoNetError> {
-    let plain;
-    let bytes = if bytes.starts_with(&[0x1f, 0x8b]) {
-        let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(bytes)
-            .read_to_end(&mut out)
-            .map_err(SumoNetError::Gzip)?;
-        plain = out;
-        &plain[..]
-    } else {
-        bytes
-    };
-    let text = std::str::from_utf8(bytes).map_err(SumoNetError::Utf8)?;
+    let bytes = gunzip(bytes).map_err(SumoNetError::Gzip)?;
+    let text = std::str::from_utf8(&bytes).map_err(SumoNetError::Utf8)?;
     let doc = roxmltree::Document::parse(text).map_err(SumoNetError::Xml)?;
     let root = doc.root_element();
     if root.tag_name().name() != "net" {

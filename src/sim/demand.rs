@@ -9,12 +9,19 @@
 //! as many CVs leave as enter. `profile = [[at_s, factor], …]` scales the rate piecewise
 //! (a rush hour); `until_s` stops the entries (the episode then ends once the cell has emptied).
 //!
+//! `trips = "FILE.trips.xml"` lets in a SUMO trip file's trips as well, each at the slot of its
+//! `depart` ([`super::trips`]): the same trips SUMO drives, for judging the world model against
+//! SUMO's (issue #26 §3).
+//!
 //! The draws come from the episode's seed on a stream of their own: the same seed gives the
 //! same entries, and the initial fleet and the incidents are the same with demand on or off.
 
+use super::trips::TripTable;
 use crate::model::rng::Rng;
 use crate::model::IntersectionId;
 use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::sync::Arc;
 
 /// The `[demand]` section (off while `per_hour` is 0).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -29,12 +36,16 @@ pub struct DemandSection {
     /// No entries from this second on (None: until the episode's cap).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub until_s: Option<f64>,
+    /// A SUMO trip file whose trips enter too, each at its `depart` ([`super::trips`]);
+    /// relative to the scenario file. `until_s` does not apply to them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trips: Option<PathBuf>,
 }
 
 impl DemandSection {
     /// Whether vehicles enter through the run.
     pub fn is_on(&self) -> bool {
-        self.per_hour > 0.0
+        self.per_hour > 0.0 || self.trips.is_some()
     }
 
     /// The rate multiplier at `t_s`.
@@ -94,6 +105,8 @@ pub struct Entry {
     pub origin: IntersectionId,
     pub destination: IntersectionId,
     pub cruise_mps: f64,
+    /// The trip of the trip file it drives (its index in the [`TripTable`]), if any.
+    pub trip: Option<u32>,
 }
 
 /// An episode's entries, drawn slot by slot.
@@ -104,6 +117,9 @@ pub struct Demand {
     slot_s: f64,
     intersections: usize,
     speed: (f64, f64),
+    trips: Arc<TripTable>,
+    /// The next trip of `trips` to enter.
+    next_trip: usize,
 }
 
 const DEMAND_STREAM: u64 = 0x0DE3_A4D0;
@@ -126,13 +142,15 @@ fn poisson(rng: &mut Rng, mut mean: f64) -> usize {
 }
 
 impl Demand {
-    /// The entries of the episode of `seed` on a network of `intersections` (≥ 2).
+    /// The entries of the episode of `seed` on a network of `intersections` (≥ 2), with the
+    /// trip file's `trips` (resolved on the same network; empty without one).
     pub fn new(
         section: &DemandSection,
         seed: u64,
         slot_s: f64,
         intersections: usize,
         speed: (f64, f64),
+        trips: Arc<TripTable>,
     ) -> Self {
         Demand {
             section: section.clone(),
@@ -140,21 +158,38 @@ impl Demand {
             slot_s,
             intersections,
             speed,
+            trips,
+            next_trip: 0,
         }
     }
 
     /// Whether any CV may still enter at or after slot `t`.
     pub fn open_at(&self, t: u64) -> bool {
-        self.section.is_on()
+        self.random_open_at(t) || self.next_trip < self.trips.len()
+    }
+
+    fn random_open_at(&self, t: u64) -> bool {
+        self.section.per_hour > 0.0
             && self
                 .section
                 .until_s
                 .is_none_or(|u| (t as f64) * self.slot_s < u)
     }
 
-    /// The CVs entering at slot `t` (call once per slot, in order), appended to `out`.
+    /// The CVs entering at slot `t` (call once per slot, in order), appended to `out`: the
+    /// trip file's due trips first, then the random entries.
     pub fn draw(&mut self, t: u64, out: &mut Vec<Entry>) {
-        if !self.open_at(t) || self.intersections < 2 {
+        let schedule = self.trips.schedule();
+        while let Some(s) = schedule.get(self.next_trip).filter(|s| s.slot <= t) {
+            out.push(Entry {
+                origin: s.origin,
+                destination: s.destination,
+                cruise_mps: self.rng.uniform(self.speed.0, self.speed.1),
+                trip: Some(s.index),
+            });
+            self.next_trip += 1;
+        }
+        if !self.random_open_at(t) || self.intersections < 2 {
             return;
         }
         let t_s = t as f64 * self.slot_s;
@@ -170,6 +205,7 @@ impl Demand {
                 origin: IntersectionId::from_index(origin),
                 destination: IntersectionId::from_index(dest),
                 cruise_mps: self.rng.uniform(self.speed.0, self.speed.1),
+                trip: None,
             });
         }
     }
@@ -188,7 +224,7 @@ mod tests {
 
     #[test]
     fn entries_come_at_the_configured_rate() {
-        let mut d = Demand::new(&section(3600.0), 7, 0.1, 16, (5.0, 10.0));
+        let mut d = Demand::new(&section(3600.0), 7, 0.1, 16, (5.0, 10.0), Arc::default());
         let mut out = Vec::new();
         for t in 0..100_000 {
             d.draw(t, &mut out);
@@ -201,7 +237,14 @@ mod tests {
     #[test]
     fn the_same_seed_draws_the_same_entries() {
         let run = |seed| {
-            let mut d = Demand::new(&section(20_000.0), seed, 0.1, 16, (5.0, 10.0));
+            let mut d = Demand::new(
+                &section(20_000.0),
+                seed,
+                0.1,
+                16,
+                (5.0, 10.0),
+                Arc::default(),
+            );
             let mut out = Vec::new();
             for t in 0..2_000 {
                 d.draw(t, &mut out);
@@ -218,13 +261,14 @@ mod tests {
             per_hour: 3600.0,
             profile: vec![[100.0, 0.0], [200.0, 2.0]],
             until_s: Some(300.0),
+            trips: None,
         };
         assert_eq!(s.factor_at(50.0), 1.0);
         assert_eq!(s.factor_at(150.0), 0.0);
         assert_eq!(s.factor_at(250.0), 2.0);
         // (100·1 + 100·0 + 100·2) CV-seconds at 1/s over 400 s → 0.75/s.
         assert!((s.mean_per_hour(400.0) - 2700.0).abs() < 1e-9);
-        let mut d = Demand::new(&s, 1, 1.0, 4, (5.0, 10.0));
+        let mut d = Demand::new(&s, 1, 1.0, 4, (5.0, 10.0), Arc::default());
         let mut quiet = Vec::new();
         for t in 100..200 {
             d.draw(t, &mut quiet);
@@ -250,6 +294,7 @@ mod tests {
                     per_hour: 1.0,
                     profile: vec![[10.0, 1.0], [5.0, 1.0]],
                     until_s: None,
+                    trips: None,
                 },
                 "demand.profile at_s",
             ),
@@ -258,6 +303,7 @@ mod tests {
                     per_hour: 1.0,
                     profile: vec![[10.0, -1.0]],
                     until_s: None,
+                    trips: None,
                 },
                 "demand.profile factor",
             ),

@@ -20,8 +20,10 @@
 
 use super::demand::{Demand, Entry};
 use super::incidents::{Capacities, Detections, Schedule, DETECT_FACTOR};
+use super::journey::{Arrival, Journey};
 use super::metrics::{EpisodeMetrics, IncidentMetrics, MetricsAccumulator, TraceRow};
 use super::scenario::Scenario;
+use super::trips::TripTable;
 use crate::model::radio::GrantChecker;
 use crate::model::rng::Rng;
 use crate::model::{Bpr, BsView, GrantError, IntersectionId, LinkId, Network, Position, VehicleId};
@@ -60,6 +62,8 @@ struct TrueVehicle {
     reported: bool,
     /// Journeys this id has begun before the current one (continuous demand reuses ids).
     journey: u32,
+    /// The current journey's record (for tripinfo).
+    log: Journey,
 }
 
 /// Per-step diagnostics.
@@ -118,7 +122,11 @@ pub struct Environment {
     detections: Detections,
     changed_roads: Vec<crate::model::RoadId>,
     demand: Demand,
+    /// The scenario's trip file, resolved on the network (empty without one).
+    trips: Arc<TripTable>,
     entries: Vec<Entry>,
+    /// The journeys that ended in the last step.
+    arrivals: Vec<Arrival>,
     /// Ids of CVs that have left, for entering CVs to reuse (continuous demand only).
     free: Vec<u32>,
     /// CVs in the episode so far: the fleet plus every entry.
@@ -138,11 +146,12 @@ impl Environment {
                 vehicles: scenario.fleet.vehicles,
             });
         }
-        Ok(Self::with_network(scenario, net))
+        let trips = Arc::new(scenario.load_trips(&net)?);
+        Ok(Self::with_network(scenario, net, trips))
     }
 
-    /// Builds the environment on an already-built network.
-    pub fn with_network(scenario: Scenario, net: Arc<Network>) -> Self {
+    /// Builds the environment on an already-built network and trip table.
+    fn with_network(scenario: Scenario, net: Arc<Network>, trips: Arc<TripTable>) -> Self {
         let links = net.num_links();
         let mut env = Environment {
             bpr: scenario.bpr(),
@@ -173,8 +182,10 @@ impl Environment {
             capacities: Capacities::new(net.num_roads()),
             detections: Detections::default(),
             changed_roads: Vec::new(),
-            demand: Demand::new(&scenario.demand, 0, 1.0, 0, (1.0, 1.0)),
+            demand: Demand::new(&scenario.demand, 0, 1.0, 0, (1.0, 1.0), trips.clone()),
+            trips,
             entries: Vec::new(),
+            arrivals: Vec::new(),
             free: Vec::new(),
             vehicles_total: 0,
             metrics: MetricsAccumulator::new(net.num_roads(), false),
@@ -245,6 +256,7 @@ impl Environment {
                 active: true,
                 reported: false,
                 journey: 0,
+                log: Journey::new(0, None),
             });
             self.decisions.push(Decision {
                 vehicle: v,
@@ -280,9 +292,15 @@ impl Environment {
             self.slot_s,
             m,
             (f.speed_min_mps, f.speed_max_mps),
+            self.trips.clone(),
         );
         self.free.clear();
+        self.arrivals.clear();
         self.vehicles_total = f.vehicles;
+        if !self.trips.is_empty() {
+            // A trip file's trips may depart at 0 s: they stand at their origins from the start.
+            self.enter(0);
+        }
         self.done = false;
         self.observation()
     }
@@ -367,6 +385,7 @@ impl Environment {
         let slot_s = self.slot_s;
         let aoi_before = self.bs.mean_aoi_slots();
         let active_before = self.bs.active_count();
+        self.arrivals.clear();
 
         // Incidents starting or ending at t change the truth at once (the BS is not told).
         if !self.incidents.is_empty() {
@@ -393,6 +412,9 @@ impl Environment {
                 link: l,
                 offset_m: 0.0,
             };
+            let ideal_mps = tv.cruise_mps.min(self.link_vff[l.index()]);
+            let link = self.net.link(l);
+            tv.log.hop(t, l, link.length_m, link.free_flow_s, ideal_mps);
             tv.entered = t;
             tv.departed.get_or_insert(t);
             self.moving.push(v.0);
@@ -440,6 +462,7 @@ impl Environment {
             );
             let tv = &mut self.veh[vi];
             tv.pos = Position::At(to);
+            tv.log.stand(t + 1);
             if to == tv.destination {
                 tv.active = false;
                 if tv.reported {
@@ -449,6 +472,15 @@ impl Environment {
                 let tv = &self.veh[vi];
                 let dep = tv.departed.unwrap_or(0);
                 self.metrics.arrival((t + 1 - dep) as f64 * slot_s);
+                self.arrivals.push(Arrival {
+                    vehicle: v,
+                    journey_no: tv.journey,
+                    departed: dep,
+                    arrived: t + 1,
+                    arrival_speed_mps: speed,
+                    cruise_mps: tv.cruise_mps,
+                    journey: tv.log.clone(),
+                });
                 self.bs.detach(v);
                 if self.demand.open_at(t + 1) {
                     self.free.push(vi as u32);
@@ -571,6 +603,7 @@ impl Environment {
                 active: true,
                 reported: false,
                 journey: 0,
+                log: Journey::new(t, e.trip),
             };
             let v = match self.free.pop() {
                 Some(i) => {
@@ -631,6 +664,11 @@ impl Environment {
         self.metrics.road_travel_times_s()
     }
 
+    /// Per-road traversals so far (both directions), beside [`Self::road_travel_times_s`].
+    pub fn road_traversals(&self) -> &[u64] {
+        self.metrics.road_traversals()
+    }
+
     /// The per-slot trace, if enabled.
     pub fn trace(&self) -> Option<&[TraceRow]> {
         self.metrics.trace.as_deref()
@@ -662,6 +700,25 @@ impl Environment {
     /// demand gives a departed CV's id to a new one, [`super::demand`]).
     pub fn journey(&self, v: VehicleId) -> u32 {
         self.veh[v.index()].journey
+    }
+
+    /// The name of CV `v`'s current journey in FCD and tripinfo: its trip's id when it drives
+    /// one of the trip file's trips, else `cv{i}` for its first journey and `cv{i}.{k}` after
+    /// k earlier ones (under continuous demand an id serves several journeys; SUMO's own ids
+    /// for repeated flows are `flow.k`).
+    pub fn journey_name(&self, v: VehicleId) -> String {
+        let tv = &self.veh[v.index()];
+        super::journey::name(&self.trips, v, tv.log.trip, tv.journey)
+    }
+
+    /// The journeys that ended at their destinations in the last step (empty after reset).
+    pub fn arrivals(&self) -> &[Arrival] {
+        &self.arrivals
+    }
+
+    /// The scenario's trip file, resolved on the network (empty without one).
+    pub fn trips(&self) -> &TripTable {
+        &self.trips
     }
 
     /// The episode's incidents (drawn at reset).

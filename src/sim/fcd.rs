@@ -7,10 +7,9 @@
 //! degrees clockwise from north), `speed` (m/s, the mobility rule's), and on a link its
 //! `edge` (the API's link name `FROM->TO`), `lane` (`EDGE_0`: the model has one lane a
 //! link) and `pos` (metres from the link's start). A CV waiting at an intersection is written
-//! there at speed 0 with no edge. Under continuous demand a slot's id serves several journeys
-//! ([`super::demand`]); FCD names a journey, so CV `i`'s first journey is `cv{i}` and the one after k
-//! earlier ones `cv{i}.{k}` (SUMO's own ids for repeated flows are `flow.k`). Pure: writes
-//! to any [`Write`].
+//! there at speed 0 with no edge. FCD names a journey ([`Environment::journey_name`]): a trip
+//! file's trip by its id, else CV `i`'s first journey `cv{i}` and the one after k earlier ones
+//! `cv{i}.{k}` (continuous demand reuses ids). Pure: writes to any [`Write`].
 
 use super::env::Environment;
 use crate::model::bs::Position;
@@ -45,11 +44,7 @@ impl<W: Write> FcdWriter<W> {
         let net = env.network();
         timestep(&mut self.out, slot as f64 * env.scenario().slot_ms / 1000.0)?;
         for (v, pos, _) in env.true_positions().filter(|(_, _, active)| *active) {
-            let i = v.index();
-            let id = match env.journey(v) {
-                0 => format!("cv{i}"),
-                k => format!("cv{i}.{k}"),
-            };
+            let id = env.journey_name(v);
             vehicle(&mut self.out, net, &id, pos, Some(env.true_speed_mps(v)))?;
         }
         self.out.write_all(TIMESTEP_END.as_bytes())

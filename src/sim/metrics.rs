@@ -103,6 +103,11 @@ impl MetricsAccumulator {
         self.arrived
     }
 
+    /// Per-road traversals so far (both directions).
+    pub fn road_traversals(&self) -> &[u64] {
+        &self.road_tt_count
+    }
+
     /// Per-road mean realised travel time (None for roads never traversed).
     pub fn road_travel_times_s(&self) -> Vec<Option<f64>> {
         self.road_tt_sum

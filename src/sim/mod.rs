@@ -5,10 +5,13 @@ pub mod demand;
 pub mod env;
 pub mod fcd;
 pub mod incidents;
+pub mod journey;
 pub mod metrics;
 pub mod runner;
 pub mod scenario;
 pub mod seeds;
+pub mod tripinfo;
+pub mod trips;
 
 pub use env::{ActionError, Environment, StepInfo, StepResult};
 pub use metrics::{EpisodeMetrics, TraceRow};

@@ -19,6 +19,7 @@ use crate::model::sumo_net::read_sumo_net;
 use crate::model::{Bpr, BsConfig, Estimator, GridSpec, Network};
 use crate::sim::demand::DemandSection;
 use crate::sim::incidents::{IncidentsSection, ScriptedIncident};
+use crate::sim::trips::{read_sumo_trips, resolve, TripTable};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -79,9 +80,12 @@ impl Scenario {
     /// Parses and validates scenario text. Relative network files resolve against `base_dir`.
     pub fn from_toml(text: &str, base_dir: &Path) -> Result<Self, ScenarioError> {
         let mut s: Scenario = toml::from_str(text).map_err(ScenarioError::Toml)?;
-        if let Some(f) = &s.network.file {
+        for f in [&mut s.network.file, &mut s.demand.trips]
+            .into_iter()
+            .flatten()
+        {
             if f.is_relative() {
-                s.network.file = Some(base_dir.join(f));
+                *f = base_dir.join(&*f);
             }
         }
         s.validate()?;
@@ -157,6 +161,24 @@ impl Scenario {
         Ok(net)
     }
 
+    /// The trip file of `[demand] trips`, resolved on `net` (this scenario's network); empty
+    /// without one.
+    pub fn load_trips(&self, net: &Network) -> Result<TripTable, ScenarioError> {
+        let Some(path) = &self.demand.trips else {
+            return Ok(TripTable::default());
+        };
+        let bytes = std::fs::read(path).map_err(|error| ScenarioError::TripsRead {
+            path: path.clone(),
+            error,
+        })?;
+        let bad = |error| ScenarioError::Trips {
+            path: path.clone(),
+            error,
+        };
+        let trips = read_sumo_trips(&bytes).map_err(bad)?;
+        resolve(&trips, net, self.slot_s()).map_err(bad)
+    }
+
     /// The reward's normalisers on `net` (this scenario's network): the reward, the
     /// encodings and the progress potential all take them from here.
     pub fn reward_scales(&self, net: &Network) -> RewardScales {
@@ -168,7 +190,8 @@ impl Scenario {
             aoi_slots: self
                 .reward
                 .aoi_scale_slots
-                .unwrap_or(self.fleet.vehicles as f64 / self.radio.rbs as f64),
+                // At least one CV's worth: a trip file may stand in for the whole fleet.
+                .unwrap_or(self.fleet.vehicles.max(1) as f64 / self.radio.rbs as f64),
         }
     }
 

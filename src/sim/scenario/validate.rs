@@ -54,6 +54,17 @@ pub enum ScenarioError {
     CentralWithDemand { scenario: String },
     #[error("invalid scenario: incident {index} (the {}th [[incident]]) names road {road:?}, which the network does not have", index + 1)]
     UnknownIncidentRoad { index: usize, road: String },
+    #[error("cannot read trip file {path}: {error}")]
+    TripsRead {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("trip file {path}: {error}")]
+    Trips {
+        path: PathBuf,
+        #[source]
+        error: crate::sim::trips::TripsError,
+    },
 }
 
 fn check(
@@ -130,11 +141,12 @@ impl Scenario {
         )?;
         check(pos(n.capacity), "network.capacity", n.capacity, "> 0")?;
         let f = &self.fleet;
+        // No standing fleet is allowed when vehicles enter through the run (a trip file alone).
         check(
-            (1..=10_000_000).contains(&f.vehicles),
+            (1..=10_000_000).contains(&f.vehicles) || (f.vehicles == 0 && self.demand.is_on()),
             "fleet.vehicles",
             f.vehicles,
-            "1..=10000000",
+            "1..=10000000, or 0 with [demand]",
         )?;
         check(
             pos(f.speed_min_mps),
