@@ -22,6 +22,7 @@
 //! Pure: bytes in, a description out (gzip is recognised by its magic bytes).
 
 use super::network_json::{FileIntersection, FileNetwork, FileRoad};
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Read;
 use thiserror::Error;
@@ -29,12 +30,8 @@ use thiserror::Error;
 /// Why a SUMO network could not be read; every variant names the element.
 #[derive(Debug, Error)]
 pub enum SumoNetError {
-    #[error("not a gzip file that decompresses: {0}")]
-    Gzip(#[source] std::io::Error),
-    #[error("not UTF-8 XML: {0}")]
-    Utf8(#[source] std::str::Utf8Error),
-    #[error("not XML: {0}")]
-    Xml(#[source] roxmltree::Error),
+    #[error(transparent)]
+    File(#[from] XmlFileError),
     #[error("not a SUMO network: the root element is <{0}>, expected <net>")]
     NotANet(String),
     #[error("the network has no normal edges")]
@@ -128,23 +125,45 @@ fn attr<'a>(
         })
 }
 
-/// `bytes` decompressed if they are gzip (by the magic bytes, as SUMO reads `.gz` files), else
-/// as they are: for every SUMO file read (networks, trips).
-pub fn gunzip(bytes: &[u8]) -> std::io::Result<std::borrow::Cow<'_, [u8]>> {
+/// Why a SUMO file's bytes are not an XML document (networks and trips alike).
+#[derive(Debug, Error)]
+pub enum XmlFileError {
+    #[error("not a gzip file that decompresses: {0}")]
+    Gzip(#[source] std::io::Error),
+    #[error("not UTF-8 XML: {0}")]
+    Utf8(#[source] std::str::Utf8Error),
+    #[error("not XML: {0}")]
+    Xml(#[source] roxmltree::Error),
+}
+
+/// The text of a SUMO XML file: `bytes` decompressed if they are gzip (by the magic bytes, as
+/// SUMO reads `.gz` files), as UTF-8. For every SUMO file read (networks, trips); parse it
+/// with [`parse_xml`].
+pub fn xml_text(bytes: &[u8]) -> Result<Cow<'_, str>, XmlFileError> {
     if !bytes.starts_with(&[0x1f, 0x8b]) {
-        return Ok(std::borrow::Cow::Borrowed(bytes));
+        return std::str::from_utf8(bytes)
+            .map(Cow::Borrowed)
+            .map_err(XmlFileError::Utf8);
     }
     let mut out = Vec::new();
-    flate2::read::MultiGzDecoder::new(bytes).read_to_end(&mut out)?;
-    Ok(std::borrow::Cow::Owned(out))
+    flate2::read::MultiGzDecoder::new(bytes)
+        .read_to_end(&mut out)
+        .map_err(XmlFileError::Gzip)?;
+    String::from_utf8(out)
+        .map(Cow::Owned)
+        .map_err(|e| XmlFileError::Utf8(e.utf8_error()))
+}
+
+/// [`xml_text`]'s text as an XML document.
+pub fn parse_xml(text: &str) -> Result<roxmltree::Document<'_>, XmlFileError> {
+    roxmltree::Document::parse(text).map_err(XmlFileError::Xml)
 }
 
 /// Reads a `.net.xml` (plain or gzip) into the model's network description;
 /// `capacity_per_lane` is the BPR capacity C of one lane.
 pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport, SumoNetError> {
-    let bytes = gunzip(bytes).map_err(SumoNetError::Gzip)?;
-    let text = std::str::from_utf8(&bytes).map_err(SumoNetError::Utf8)?;
-    let doc = roxmltree::Document::parse(text).map_err(SumoNetError::Xml)?;
+    let text = xml_text(bytes)?;
+    let doc = parse_xml(&text)?;
     let root = doc.root_element();
     if root.tag_name().name() != "net" {
         return Err(SumoNetError::NotANet(root.tag_name().name().to_owned()));

@@ -17,19 +17,15 @@
 //! Pure: bytes in (gzip recognised by its magic bytes), trips out; [`resolve`] ties them to a
 //! network.
 
-use crate::model::sumo_net::gunzip;
+use crate::model::sumo_net::{parse_xml, xml_text, XmlFileError};
 use crate::model::{IntersectionId, Network};
 use thiserror::Error;
 
 /// Why a trip file could not be used; every variant names the element.
 #[derive(Debug, Error)]
 pub enum TripsError {
-    #[error("not a gzip file that decompresses: {0}")]
-    Gzip(#[source] std::io::Error),
-    #[error("not UTF-8 XML: {0}")]
-    Utf8(#[source] std::str::Utf8Error),
-    #[error("not XML: {0}")]
-    Xml(#[source] roxmltree::Error),
+    #[error(transparent)]
+    File(#[from] XmlFileError),
     #[error("not a SUMO route file: the root element is <{0}>, expected <routes>")]
     NotRoutes(String),
     #[error("<{element}> (the {}th element) is not read: agdrp takes <trip>s between junctions (randomTrips.py --junction-taz)", index + 1)]
@@ -101,9 +97,8 @@ const SKIPPED: [&str; 2] = ["vType", "vTypeDistribution"];
 
 /// Reads a SUMO route file of trips between junctions (plain or gzip), sorted by `depart`.
 pub fn read_sumo_trips(bytes: &[u8]) -> Result<Vec<Trip>, TripsError> {
-    let bytes = gunzip(bytes).map_err(TripsError::Gzip)?;
-    let text = std::str::from_utf8(&bytes).map_err(TripsError::Utf8)?;
-    let doc = roxmltree::Document::parse(text).map_err(TripsError::Xml)?;
+    let text = xml_text(bytes)?;
+    let doc = parse_xml(&text)?;
     let root = doc.root_element();
     if root.tag_name().name() != "routes" {
         return Err(TripsError::NotRoutes(root.tag_name().name().to_owned()));
