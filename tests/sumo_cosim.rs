@@ -15,9 +15,8 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let net = d.join("grid.net.xml");
-    let os = |s: &str| std::ffi::OsString::from(s);
-    sumo.bin(
-        "netgenerate",
+    sumo.netgenerate(
+        &net,
         &[
             "--grid",
             "--grid.number",
@@ -26,13 +25,7 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
             "200",
             "--no-turnarounds.geometry",
             "false",
-            "-o",
-        ]
-        .map(os)
-        .iter()
-        .map(|s| s.as_os_str())
-        .chain([net.as_os_str()])
-        .collect::<Vec<_>>(),
+        ],
     );
     let trips = d.join("trips.xml");
     sumo.tool(

@@ -9,12 +9,6 @@ use std::path::{Path, PathBuf};
 
 use common::agdrp;
 
-fn netgenerate(sumo: &common::sumo::Sumo, out: &Path, args: &[&str]) {
-    let mut argv: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
-    argv.extend([std::ffi::OsStr::new("-o"), out.as_os_str()]);
-    sumo.bin("netgenerate", &argv);
-}
-
 fn scenario(dir: &Path, name: &str, network: &Path) -> PathBuf {
     let p = dir.join(format!("{name}.toml"));
     std::fs::write(
@@ -48,8 +42,7 @@ fn a_netgenerate_grid_imports_and_runs_the_same_from_xml_gzip_and_json() {
     let dir = tempfile::tempdir().unwrap();
     let xml = dir.path().join("grid.net.xml");
     let gz = dir.path().join("grid.net.xml.gz");
-    netgenerate(
-        &sumo,
+    sumo.netgenerate(
         &xml,
         &[
             "--grid",
@@ -61,8 +54,7 @@ fn a_netgenerate_grid_imports_and_runs_the_same_from_xml_gzip_and_json() {
             "2",
         ],
     );
-    netgenerate(
-        &sumo,
+    sumo.netgenerate(
         &gz,
         &[
             "--grid",
@@ -131,7 +123,7 @@ fn networks_the_model_cannot_hold_yet_are_refused_naming_the_junction() {
         ),
     ] {
         let net = dir.path().join(format!("{name}.net.xml"));
-        netgenerate(&sumo, &net, &args);
+        sumo.netgenerate(&net, &args);
         let out = dir.path().join(format!("{name}.json"));
         let o = agdrp(&[
             "network",

@@ -14,18 +14,9 @@ use common::agdrp;
 fn grid_and_trips(sumo: &common::sumo::Sumo, dir: &Path) -> (PathBuf, PathBuf) {
     let net = dir.join("grid.net.xml");
     let trips = dir.join("grid.trips.xml");
-    let arg = std::ffi::OsStr::new;
-    sumo.bin(
-        "netgenerate",
-        &[
-            arg("--grid"),
-            arg("--grid.number"),
-            arg("3"),
-            arg("--grid.length"),
-            arg("200"),
-            arg("-o"),
-            net.as_os_str(),
-        ],
+    sumo.netgenerate(
+        &net,
+        &["--grid", "--grid.number", "3", "--grid.length", "200"],
     );
     sumo.tool(
         dir,

@@ -74,10 +74,10 @@ fn write_road_times(env: &Environment, mut out: impl Write) -> std::io::Result<(
     let times = env.road_travel_times_s();
     for (r, (t, n)) in times.iter().zip(env.road_traversals()).enumerate() {
         let Some(t) = t else { continue };
-        let [l, _] = crate::model::RoadId::from_index(r).links();
-        let link = net.link(l);
+        let road = crate::model::RoadId::from_index(r);
+        let link = net.link(road.links()[0]);
         let name = |m| csv_field(&net.intersection(m).name);
-        let road = csv_field(net.road_name(crate::model::RoadId::from_index(r)));
+        let road = csv_field(net.road_name(road));
         writeln!(
             out,
             "{road},{},{},{n},{t:.3}",

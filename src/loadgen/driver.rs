@@ -196,7 +196,7 @@ impl Driver {
             .map_err(|e| LoadgenError::Config(e.to_string()))?;
         if sc.demand.is_on() {
             return Err(LoadgenError::Config(format!(
-                "scenario {:?} has continuous demand ([demand] per_hour > 0); the load \
+                "scenario {:?} has continuous demand ([demand] per_hour > 0 or trips); the load \
                  generator drives a fixed fleet: drop [demand] (or run it in `agdrp simulate`)",
                 sc.name
             )));

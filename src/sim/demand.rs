@@ -9,8 +9,8 @@
 //! as many CVs leave as enter. `profile = [[at_s, factor], …]` scales the rate piecewise
 //! (a rush hour); `until_s` stops the entries (the episode then ends once the cell has emptied).
 //!
-//! `trips = "FILE.trips.xml"` lets in a SUMO trip file's trips as well, each at the slot of its
-//! `depart` ([`super::trips`]): the same trips SUMO drives, for judging the world model against
+//! `trips = "FILE.trips.xml"` lets in a SUMO trip file's trips as well, each at the first slot
+//! at or after its `depart` ([`super::trips`]): the same trips SUMO drives, for judging the world model against
 //! SUMO's (issue #26 §3).
 //!
 //! The draws come from the episode's seed on a stream of their own: the same seed gives the
@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::sync::Arc;
 
-/// The `[demand]` section (off while `per_hour` is 0).
+/// The `[demand]` section (off while `per_hour` is 0 and no trip file is named).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DemandSection {

@@ -56,7 +56,6 @@ struct TrueVehicle {
     destination: IntersectionId,
     cruise_mps: f64,
     entered: u64,
-    departed: Option<u64>,
     active: bool,
     /// It has reported at least once (its AoI counts toward the max from then on).
     reported: bool,
@@ -252,7 +251,6 @@ impl Environment {
                 destination,
                 cruise_mps,
                 entered: 0,
-                departed: None,
                 active: true,
                 reported: false,
                 journey: 0,
@@ -416,7 +414,6 @@ impl Environment {
             let link = self.net.link(l);
             tv.log.hop(t, l, link.length_m, link.free_flow_s, ideal_mps);
             tv.entered = t;
-            tv.departed.get_or_insert(t);
             self.moving.push(v.0);
             self.on_link += 1;
             self.on_link_since_sum += self.bs.vehicle(v).since;
@@ -470,16 +467,15 @@ impl Environment {
                     self.metrics.max_aoi(self.bs.aoi(v));
                 }
                 let tv = &self.veh[vi];
-                let dep = tv.departed.unwrap_or(0);
+                let dep = tv.log.departed.unwrap_or(0);
                 self.metrics.arrival((t + 1 - dep) as f64 * slot_s);
                 self.arrivals.push(Arrival {
                     vehicle: v,
                     journey_no: tv.journey,
-                    departed: dep,
                     arrived: t + 1,
                     arrival_speed_mps: speed,
                     cruise_mps: tv.cruise_mps,
-                    journey: tv.log.clone(),
+                    journey: tv.log,
                 });
                 self.bs.detach(v);
                 if self.demand.open_at(t + 1) {
@@ -599,7 +595,6 @@ impl Environment {
                 destination: e.destination,
                 cruise_mps: e.cruise_mps,
                 entered: t,
-                departed: None,
                 active: true,
                 reported: false,
                 journey: 0,
@@ -694,12 +689,6 @@ impl Environment {
             }
             Position::At(_) => 0.0,
         }
-    }
-
-    /// Which journey of its id a CV is on: 0 for the first, k after k earlier ones (continuous
-    /// demand gives a departed CV's id to a new one, [`super::demand`]).
-    pub fn journey(&self, v: VehicleId) -> u32 {
-        self.veh[v.index()].journey
     }
 
     /// The name of CV `v`'s current journey in FCD and tripinfo: its trip's id when it drives

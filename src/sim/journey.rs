@@ -18,10 +18,12 @@ pub fn name(trips: &TripTable, v: VehicleId, trip: Option<u32>, k: u32) -> Strin
 }
 
 /// What the environment keeps of a CV's current journey.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Journey {
     /// The slot it entered the cell (stood at its origin).
     pub born: u64,
+    /// The slot it left its origin (its first hop), once it has.
+    pub departed: Option<u64>,
     /// The trip of the scenario's trip file it drives, if any.
     pub trip: Option<u32>,
     /// The slot it last came to stand at an intersection (its origin: `born`).
@@ -60,6 +62,7 @@ impl Journey {
             self.waits += u32::from(stood > 0);
         } else {
             self.first_link = Some(link);
+            self.departed = Some(t);
         }
         self.last_link = Some(link);
         self.route_m += length_m;
@@ -79,8 +82,6 @@ pub struct Arrival {
     pub vehicle: VehicleId,
     /// Which journey of its id (0 first; ids are reused under continuous demand).
     pub journey_no: u32,
-    /// The slot it left its origin (its first hop).
-    pub departed: u64,
     /// The slot it arrived (stood at its destination).
     pub arrived: u64,
     /// Its speed on the last link when it arrived (m/s).
@@ -110,6 +111,6 @@ mod tests {
         assert_eq!(j.route_m, 350.0);
         assert!((j.ideal_s - 40.0).abs() < 1e-12);
         assert!((j.free_flow_s - 35.0).abs() < 1e-12);
-        assert_eq!((j.born, j.trip), (3, Some(7)));
+        assert_eq!((j.born, j.trip, j.departed), (3, Some(7), Some(5)));
     }
 }

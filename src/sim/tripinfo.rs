@@ -29,7 +29,6 @@ use std::io::{self, Write};
 /// Writes an episode's tripinfo, the arrivals of each step as they happen.
 pub struct TripinfoWriter<W: Write> {
     out: W,
-    written: usize,
 }
 
 /// The document's start: the XML declaration and `<tripinfos>` naming SUMO's schema.
@@ -45,7 +44,7 @@ impl<W: Write> TripinfoWriter<W> {
     /// Starts the document.
     pub fn new(mut out: W) -> io::Result<Self> {
         out.write_all(HEADER.as_bytes())?;
-        Ok(TripinfoWriter { out, written: 0 })
+        Ok(TripinfoWriter { out })
     }
 
     /// Writes the journeys that ended in the environment's last step. Call it after `reset`
@@ -54,14 +53,8 @@ impl<W: Write> TripinfoWriter<W> {
         let slot_s = env.scenario().slot_ms / 1000.0;
         for a in env.arrivals() {
             tripinfo(&mut self.out, env, a, slot_s)?;
-            self.written += 1;
         }
         Ok(())
-    }
-
-    /// Journeys written so far.
-    pub fn written(&self) -> usize {
-        self.written
     }
 
     /// Closes the document and hands the sink back (flushed).
@@ -76,14 +69,14 @@ impl<W: Write> TripinfoWriter<W> {
 fn tripinfo(out: &mut impl Write, env: &Environment, a: &Arrival, slot_s: f64) -> io::Result<()> {
     let net = env.network();
     let j = &a.journey;
-    let (Some(first), Some(last)) = (j.first_link, j.last_link) else {
+    let (Some(first), Some(last), Some(departed)) = (j.first_link, j.last_link, j.departed) else {
         return Ok(()); // an arrival has entered at least one link
     };
     let id = xml_escape(&name(env.trips(), a.vehicle, j.trip, a.journey_no));
-    let depart = a.departed as f64 * slot_s;
+    let depart = departed as f64 * slot_s;
     let arrival = a.arrived as f64 * slot_s;
     let duration = arrival - depart;
-    let delay = a.departed.saturating_sub(j.born) as f64 * slot_s;
+    let delay = departed.saturating_sub(j.born) as f64 * slot_s;
     let lane = |l| format!("{}_0", xml_escape(&net.link_name(l)));
     let arrival_pos = net.link(last).length_m;
     let time_loss = (duration - j.ideal_s).max(0.0);

@@ -104,6 +104,13 @@ impl Sumo {
         );
     }
 
+    /// Makes a network with SUMO's `netgenerate` (`args`, e.g. `--grid …`) into `out`.
+    pub fn netgenerate(&self, out: &Path, args: &[&str]) {
+        let mut argv: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+        argv.extend([std::ffi::OsStr::new("-o"), out.as_os_str()]);
+        self.bin("netgenerate", &argv);
+    }
+
     /// Runs one of SUMO's tools (`tools/NAME.py`) with `args` in the folder `cwd` (some write
     /// files of their own there); panics with its stderr.
     pub fn tool(&self, cwd: &Path, name: &str, args: &[&str]) -> String {

@@ -50,7 +50,7 @@ pub enum ScenarioError {
         value: f64,
         allowed: &'static str,
     },
-    #[error("the central encoding needs a fixed fleet; scenario {scenario:?} has continuous demand ([demand] per_hour > 0): use the per-vehicle encoding")]
+    #[error("the central encoding needs a fixed fleet; scenario {scenario:?} has continuous demand ([demand] per_hour > 0 or trips): use the per-vehicle encoding")]
     CentralWithDemand { scenario: String },
     #[error("invalid scenario: incident {index} (the {}th [[incident]]) names road {road:?}, which the network does not have", index + 1)]
     UnknownIncidentRoad { index: usize, road: String },
