@@ -58,18 +58,42 @@ fn import(a: ImportArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&import.network)?;
     std::fs::write(&a.out, json + "\n").with_context(|| format!("writing {}", a.out.display()))?;
     eprintln!(
-        "{}: {} intersections, {} roads ({} SUMO edges) -> {}",
+        "{}: {} intersections, {} roads ({} one-way) from {} SUMO edges -> {}",
         a.file.display(),
         net.num_intersections(),
         net.num_roads(),
+        import.one_way_roads,
         import.edges,
         a.out.display()
     );
+    for (n, what) in [
+        (import.edges_not_for_cars, "edges no car may use, left out"),
+        (import.loops, "loops (an edge back to its own junction), left out"),
+        (
+            import.edges_merged,
+            "edges merged into a parallel one (same junctions, same direction)",
+        ),
+        (
+            import.edges_unreachable,
+            "car edges outside the largest strongly connected part, left out",
+        ),
+        (
+            import.junctions_unreachable,
+            "junctions outside the largest strongly connected part, left out",
+        ),
+    ] {
+        if n > 0 {
+            eprintln!("note: {n} {what}");
+        }
+    }
     if import.turns_without_connection > 0 {
         eprintln!(
             "note: {} turns (mostly U-turns) have no SUMO connection; the model allows them until turn restrictions land (issue #26 §1)",
             import.turns_without_connection
         );
+    }
+    if let Err(e) = net.compass() {
+        eprintln!("note: the learned policies' 4-way action cannot act on this network ({e}); the analytic routers can");
     }
     Ok(())
 }

@@ -75,7 +75,7 @@ fn write_road_times(env: &Environment, mut out: impl Write) -> std::io::Result<(
     for (r, (t, n)) in times.iter().zip(env.road_traversals()).enumerate() {
         let Some(t) = t else { continue };
         let road = crate::model::RoadId::from_index(r);
-        let link = net.link(road.links()[0]);
+        let link = net.link(net.road_links(road)[0]);
         let name = |m| csv_field(&net.intersection(m).name);
         let road = csv_field(net.road_name(road));
         writeln!(

@@ -59,6 +59,8 @@ pub struct CellPlan {
     cells: Vec<CellSpec>,
     /// The owner of each road, by road index.
     owner: Vec<u32>,
+    /// The owner of each link (its road's), by link index.
+    link_owner: Vec<u32>,
 }
 
 impl CellPlan {
@@ -118,7 +120,14 @@ impl CellPlan {
                 return Err(CellsError::NoRoads { cell: c.id });
             }
         }
-        Ok(CellPlan { cells, owner: done })
+        let link_owner = (0..network.num_links())
+            .map(|l| done[network.road_of(LinkId::from_index(l)).index()])
+            .collect();
+        Ok(CellPlan {
+            cells,
+            owner: done,
+            link_owner,
+        })
     }
 
     /// `rows × cols` cells with their sites at the centres of equal tiles of the network's
@@ -169,11 +178,11 @@ impl CellPlan {
     }
     /// The cell that serves link `l` (its road's).
     pub fn owner(&self, l: LinkId) -> u32 {
-        self.owner[l.road().index()]
+        self.link_owner[l.index()]
     }
     /// The links (both directions of each road) cell `id` serves, in link order.
     pub fn links_of(&self, id: u32) -> Vec<LinkId> {
-        (0..self.owner.len() * 2)
+        (0..self.link_owner.len())
             .map(LinkId::from_index)
             .filter(|l| self.owner(*l) == id)
             .collect()
@@ -190,7 +199,7 @@ impl CellPlan {
 
 /// The id of the cell in `among` whose site is nearest road `r`'s midpoint.
 fn nearest(network: &Network, r: usize, among: &[impl std::borrow::Borrow<CellSpec>]) -> u32 {
-    let link = network.link(LinkId::from_index(2 * r));
+    let link = network.link(network.road_links(RoadId::from_index(r))[0]);
     let (a, b) = (
         network.intersection(link.from),
         network.intersection(link.to),
@@ -233,7 +242,7 @@ mod tests {
         assert_eq!(plan.cells().iter().map(|c| c.rbs).sum::<usize>(), 2500);
         for l in 0..net.num_links() {
             let l = LinkId::from_index(l);
-            assert_eq!(plan.owner(l), plan.owner(l.reverse()));
+            assert_eq!(plan.owner(l), plan.owner(net.reverse(l).unwrap()));
         }
     }
 

@@ -41,11 +41,11 @@ dense_id!(
     IntersectionId
 );
 dense_id!(
-    /// A directed link: one direction of a road. Road `r` owns links `2r` and `2r + 1`.
+    /// A directed link: one direction of a road (`Network::road_of`, `Network::road_links`).
     LinkId
 );
 dense_id!(
-    /// A bidirectional road (paper: l ∈ 𝓛).
+    /// A road, one-way (one link) or two-way (two) (paper: l ∈ 𝓛).
     RoadId
 );
 dense_id!(
@@ -56,28 +56,6 @@ dense_id!(
     /// A radio resource block within one slot (paper: n ∈ 𝓝).
     RbId
 );
-
-impl LinkId {
-    /// The road this link is one direction of.
-    #[inline]
-    pub fn road(self) -> RoadId {
-        RoadId(self.0 / 2)
-    }
-
-    /// The other direction of the same road.
-    #[inline]
-    pub fn reverse(self) -> LinkId {
-        LinkId(self.0 ^ 1)
-    }
-}
-
-impl RoadId {
-    /// Its two links (`2r`: as described, from → to; `2r + 1`: back).
-    #[inline]
-    pub fn links(self) -> [LinkId; 2] {
-        [LinkId(2 * self.0), LinkId(2 * self.0 + 1)]
-    }
-}
 
 /// Compass direction of an outgoing link, used by the 4-way action encoding (N, E, S, W).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -121,14 +99,6 @@ impl Direction {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn a_link_and_its_reverse_share_a_road() {
-        let l = LinkId(7);
-        assert_eq!(l.reverse(), LinkId(6));
-        assert_eq!(l.reverse().reverse(), l);
-        assert_eq!(l.road(), l.reverse().road());
-    }
 
     #[test]
     fn directions_follow_the_compass() {

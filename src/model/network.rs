@@ -1,10 +1,15 @@
-//! The road network: intersections joined by bidirectional roads, each two directed links.
+//! The road network: intersections joined by roads, each one directed link (one-way) or two
+//! (two-way).
 //!
-//! A [`Network`] is built once (from the 3GPP TR 36.885 Annex A grid builder or from a JSON file,
-//! see [`super::network_json`]) and is immutable afterwards; it is validated on construction so
-//! every other module can index it without checks: ids are dense, lengths are positive and
-//! finite, the graph is connected, and each intersection has at most one outgoing link per
-//! compass direction (the 4-way action encoding needs that).
+//! A [`Network`] is built once (from the 3GPP TR 36.885 Annex A grid builder, from a JSON file
+//! or a SUMO network, see [`super::network_json`] and [`super::sumo_net`]) and is immutable
+//! afterwards; it is validated on construction so every other module can index it without
+//! checks: ids are dense, lengths are positive and finite, at most one link joins an ordered
+//! pair of intersections, and the graph is strongly connected (every intersection reaches
+//! every other, so no trip is ever stranded). An intersection may have any number of
+//! outgoing links (issue #26 §1); the compass table the 4-way action encoding of the learned
+//! policies reads exists only when each intersection has at most one outgoing link per compass
+//! direction ([`Network::compass`]).
 
 use super::ids::{Direction, IntersectionId, LinkId, RoadId};
 use thiserror::Error;
@@ -27,10 +32,15 @@ pub struct Link {
     pub free_flow_s: f64,
     /// BPR capacity C_l (vehicles).
     pub capacity: f64,
+    /// The compass direction nearest its heading (diagonals go to the nearer axis).
     pub direction: Direction,
+    /// Its heading in degrees clockwise from north, `[0, 360)` (SUMO's convention).
+    pub heading_deg: f64,
 }
 
-/// A road as the user described it; it owns links `2r` (from → to) and `2r + 1` (to → from).
+/// A road as the user described it. Roads' links are numbered in road order: a two-way road
+/// owns two consecutive links (from → to, then to → from), a one-way road one (from → to), so
+/// in a network of two-way roads road `r` owns links `2r` and `2r + 1`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RoadSpec {
     pub name: String,
@@ -39,10 +49,12 @@ pub struct RoadSpec {
     pub length_m: f64,
     pub free_flow_s: f64,
     pub capacity: f64,
+    /// Only `a → b` can be driven.
+    pub oneway: bool,
 }
 
 /// Why a network description was rejected; every variant names the offending element.
-#[derive(Debug, Error, PartialEq)]
+#[derive(Clone, Debug, Error, PartialEq)]
 pub enum NetworkError {
     #[error("network has no intersections")]
     Empty,
@@ -54,8 +66,8 @@ pub enum NetworkError {
     UnknownIntersection { road: String, intersection: String },
     #[error("road {0:?} starts and ends at the same intersection")]
     SelfLoop(String),
-    #[error("roads {0:?} and {1:?} join the same two intersections")]
-    ParallelRoads(String, String),
+    #[error("roads {0:?} and {1:?} both lead from {2:?} to {3:?}: the model holds one link per ordered pair of intersections")]
+    ParallelRoads(String, String, String, String),
     #[error("road {road:?}: {field} must be positive and finite, got {value}")]
     NonPositive {
         road: String,
@@ -64,7 +76,7 @@ pub enum NetworkError {
     },
     #[error("intersection {0:?} has a non-finite coordinate")]
     BadCoordinate(String),
-    #[error("intersection {intersection:?} has two outgoing roads heading {direction:?} ({a:?}, {b:?}); the 4-way action needs at most one per compass direction")]
+    #[error("intersection {intersection:?} has two outgoing roads heading {direction:?} ({a:?}, {b:?}); the learned policies' 4-way action needs at most one per compass direction")]
     DirectionClash {
         intersection: String,
         direction: Direction,
@@ -73,9 +85,15 @@ pub enum NetworkError {
     },
     #[error("network is not connected: intersection {0:?} cannot be reached from {1:?}")]
     Disconnected(String, String),
+    #[error("network is not strongly connected: intersection {0:?} has no way back to {1:?} (one-way roads lead into it only)")]
+    NoWayBack(String, String),
     #[error("grid needs at least 1x2 intersections and positive block sizes, got {rows}x{cols}")]
     BadGrid { rows: usize, cols: usize },
 }
+
+/// The outgoing link per intersection and compass direction (N, E, S, W), for the learned
+/// policies' 4-way action; see [`Network::compass`].
+pub type CompassTable = Vec<[Option<LinkId>; 4]>;
 
 /// The immutable, validated road graph.
 #[derive(Clone, Debug)]
@@ -83,10 +101,19 @@ pub struct Network {
     intersections: Vec<Intersection>,
     links: Vec<Link>,
     road_names: Vec<String>,
-    /// Outgoing link per intersection and direction.
-    out: Vec<[Option<LinkId>; 4]>,
-    /// Outgoing links per intersection (compact, direction order).
+    /// Per link: its road, and the other direction of that road (two-way roads).
+    road_of: Vec<RoadId>,
+    reverse: Vec<Option<LinkId>>,
+    /// Road `r` owns links `road_first[r]..road_first[r + 1]`.
+    road_first: Vec<u32>,
+    /// `0..num_links` as ids, so [`Network::road_links`] can hand out slices.
+    link_ids: Vec<LinkId>,
+    /// The compass table, or why the network has none.
+    compass: Result<CompassTable, NetworkError>,
+    /// Outgoing links per intersection, by compass direction and then heading.
     out_list: Vec<Vec<LinkId>>,
+    /// Incoming links per intersection, in link order.
+    in_list: Vec<Vec<LinkId>>,
     /// Intersection ids by external name (the server resolves names on every report).
     by_name: std::collections::HashMap<String, IntersectionId>,
 }
@@ -139,7 +166,9 @@ impl Network {
         let mut pair_seen = std::collections::HashMap::new();
         let n = intersections.len();
         let mut links = Vec::with_capacity(roads.len() * 2);
-        for r in &roads {
+        let (mut road_of, mut reverse) = (Vec::new(), Vec::new());
+        let mut road_first = Vec::with_capacity(roads.len() + 1);
+        for (ri, r) in roads.iter().enumerate() {
             if !road_seen.insert(r.name.as_str()) {
                 return Err(NetworkError::DuplicateRoad(r.name.clone()));
             }
@@ -167,40 +196,57 @@ impl Network {
             if r.a == r.b {
                 return Err(NetworkError::SelfLoop(r.name.clone()));
             }
-            let key = (r.a.min(r.b), r.a.max(r.b));
-            if let Some(prev) = pair_seen.insert(key, r.name.clone()) {
-                return Err(NetworkError::ParallelRoads(prev, r.name.clone()));
-            }
-            for (from, to) in [(r.a, r.b), (r.b, r.a)] {
+            let dirs: &[(IntersectionId, IntersectionId)] = if r.oneway {
+                &[(r.a, r.b)]
+            } else {
+                &[(r.a, r.b), (r.b, r.a)]
+            };
+            road_first.push(links.len() as u32);
+            let first = links.len();
+            for &(from, to) in dirs {
+                if let Some(prev) = pair_seen.insert((from, to), r.name.clone()) {
+                    return Err(NetworkError::ParallelRoads(
+                        prev,
+                        r.name.clone(),
+                        intersections[from.index()].name.clone(),
+                        intersections[to.index()].name.clone(),
+                    ));
+                }
                 let (f, t) = (&intersections[from.index()], &intersections[to.index()]);
+                let (dx, dy) = (t.x_m - f.x_m, t.y_m - f.y_m);
                 links.push(Link {
                     from,
                     to,
                     length_m: r.length_m,
                     free_flow_s: r.free_flow_s,
                     capacity: r.capacity,
-                    direction: Direction::from_vector(t.x_m - f.x_m, t.y_m - f.y_m),
+                    direction: Direction::from_vector(dx, dy),
+                    heading_deg: dx.atan2(dy).to_degrees().rem_euclid(360.0),
                 });
+                road_of.push(RoadId::from_index(ri));
+            }
+            let two_way = links.len() - first == 2;
+            reverse.push(two_way.then(|| LinkId::from_index(first + 1)));
+            if two_way {
+                reverse.push(Some(LinkId::from_index(first)));
             }
         }
-        let mut out = vec![[None; 4]; n];
+        road_first.push(links.len() as u32);
+        let mut out_list: Vec<Vec<LinkId>> = vec![Vec::new(); n];
+        let mut in_list: Vec<Vec<LinkId>> = vec![Vec::new(); n];
         for (i, l) in links.iter().enumerate() {
-            let slot = &mut out[l.from.index()][l.direction.index()];
-            if let Some(prev) = *slot {
-                let prev: LinkId = prev;
-                return Err(NetworkError::DirectionClash {
-                    intersection: intersections[l.from.index()].name.clone(),
-                    direction: l.direction,
-                    a: roads[prev.road().index()].name.clone(),
-                    b: roads[i / 2].name.clone(),
-                });
-            }
-            *slot = Some(LinkId::from_index(i));
+            out_list[l.from.index()].push(LinkId::from_index(i));
+            in_list[l.to.index()].push(LinkId::from_index(i));
         }
-        let out_list = out
-            .iter()
-            .map(|dirs| dirs.iter().flatten().copied().collect())
-            .collect();
+        for out in &mut out_list {
+            out.sort_by(|&a, &b| {
+                let (a, b) = (&links[a.index()], &links[b.index()]);
+                (a.direction.index(), a.heading_deg)
+                    .partial_cmp(&(b.direction.index(), b.heading_deg))
+                    .unwrap_or(std::cmp::Ordering::Equal)
+            });
+        }
+        let compass = compass_table(&intersections, &links, &road_of, &roads, &out_list);
         let by_name = intersections
             .iter()
             .enumerate()
@@ -209,35 +255,56 @@ impl Network {
         let net = Network {
             by_name,
             intersections,
+            link_ids: (0..links.len()).map(LinkId::from_index).collect(),
             links,
             road_names: roads.into_iter().map(|r| r.name).collect(),
-            out,
+            road_of,
+            reverse,
+            road_first,
+            compass,
             out_list,
+            in_list,
         };
-        net.check_connected()?;
+        net.check_strongly_connected()?;
         Ok(net)
     }
 
-    fn check_connected(&self) -> Result<(), NetworkError> {
+    /// Every intersection reachable from the first, and the first from every intersection.
+    fn check_strongly_connected(&self) -> Result<(), NetworkError> {
+        let first = &self.intersections[0].name;
+        if let Some(i) = self.unreached(true) {
+            let name = self.intersections[i].name.clone();
+            return Err(NetworkError::Disconnected(name, first.clone()));
+        }
+        if let Some(i) = self.unreached(false) {
+            let name = self.intersections[i].name.clone();
+            return Err(NetworkError::NoWayBack(name, first.clone()));
+        }
+        Ok(())
+    }
+
+    /// The first intersection not reached from intersection 0 along the links (`forward`) or
+    /// against them.
+    fn unreached(&self, forward: bool) -> Option<usize> {
         let mut reached = vec![false; self.intersections.len()];
         let mut stack = vec![IntersectionId(0)];
         reached[0] = true;
         while let Some(m) = stack.pop() {
-            for &l in self.outgoing(m) {
-                let to = self.links[l.index()].to;
-                if !reached[to.index()] {
-                    reached[to.index()] = true;
-                    stack.push(to);
+            let next = if forward {
+                self.outgoing(m)
+            } else {
+                self.incoming(m)
+            };
+            for &l in next {
+                let link = &self.links[l.index()];
+                let other = if forward { link.to } else { link.from };
+                if !reached[other.index()] {
+                    reached[other.index()] = true;
+                    stack.push(other);
                 }
             }
         }
-        match reached.iter().position(|r| !r) {
-            Some(i) => Err(NetworkError::Disconnected(
-                self.intersections[i].name.clone(),
-                self.intersections[0].name.clone(),
-            )),
-            None => Ok(()),
-        }
+        reached.iter().position(|r| !r)
     }
 
     /// The Annex A grid: `rows × cols` intersections, blocks `block_x_m × block_y_m`.
@@ -274,6 +341,7 @@ impl Network {
                 length_m: len,
                 free_flow_s: len / free_flow_mps,
                 capacity,
+                oneway: false,
             })
         };
         for r in 0..rows {
@@ -322,15 +390,47 @@ impl Network {
             self.intersection(link.to).name
         )
     }
-    /// Outgoing links of `m`, in N, E, S, W order.
+    /// Outgoing links of `m`: by compass direction (N, E, S, W), then by heading.
     #[inline]
     pub fn outgoing(&self, m: IntersectionId) -> &[LinkId] {
         &self.out_list[m.index()]
     }
-    /// The outgoing link of `m` heading `d`, if any.
+    /// Incoming links of `m`, in link order.
+    #[inline]
+    pub fn incoming(&self, m: IntersectionId) -> &[LinkId] {
+        &self.in_list[m.index()]
+    }
+    /// The road link `l` is one direction of.
+    #[inline]
+    pub fn road_of(&self, l: LinkId) -> RoadId {
+        self.road_of[l.index()]
+    }
+    /// The other direction of `l`'s road; `None` for a one-way road.
+    #[inline]
+    pub fn reverse(&self, l: LinkId) -> Option<LinkId> {
+        self.reverse[l.index()]
+    }
+    /// The links of road `r`: `[from → to]` for a one-way road, `[from → to, to → from]`.
+    #[inline]
+    pub fn road_links(&self, r: RoadId) -> &[LinkId] {
+        let (a, b) = (self.road_first[r.index()], self.road_first[r.index() + 1]);
+        &self.link_ids[a as usize..b as usize]
+    }
+    /// The compass table the learned policies' 4-way action reads, or — for a network with
+    /// two outgoing links of one intersection in one compass direction — the clash, so a
+    /// learned policy refuses the network naming it ([`NetworkError::DirectionClash`]).
+    pub fn compass(&self) -> Result<&CompassTable, &NetworkError> {
+        self.compass.as_ref()
+    }
+    /// The outgoing link of `m` heading `d`, if any. Always `None` on a network without a
+    /// compass table ([`Network::compass`]): the learned policies that read it check the
+    /// table exists when they are bound to a network.
     #[inline]
     pub fn outgoing_in(&self, m: IntersectionId, d: Direction) -> Option<LinkId> {
-        self.out[m.index()][d.index()]
+        match &self.compass {
+            Ok(t) => t[m.index()][d.index()],
+            Err(_) => None,
+        }
     }
     /// The link from `a` to the adjacent `b`, if they are adjacent.
     pub fn link_between(&self, a: IntersectionId, b: IntersectionId) -> Option<LinkId> {
@@ -361,95 +461,34 @@ impl Network {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
 
-    #[test]
-    fn the_default_grid_has_16_intersections_24_roads_and_48_links() {
-        let net = Network::grid(GridSpec::default()).unwrap();
-        assert_eq!(net.num_intersections(), 16);
-        assert_eq!(net.num_roads(), 24);
-        assert_eq!(net.num_links(), 48);
-        let ft: Vec<f64> = net.links().iter().map(|l| l.free_flow_s.round()).collect();
-        assert!(ft.iter().all(|&t| t == 18.0 || t == 31.0), "{ft:?}");
-        assert_eq!(ft.iter().filter(|&&t| t == 31.0).count(), 24);
-    }
-
-    #[test]
-    fn grid_links_point_the_right_way_and_reverse_pairs_match() {
-        let net = Network::grid(GridSpec::default()).unwrap();
-        let corner = IntersectionId(0);
-        assert_eq!(net.outgoing(corner).len(), 2);
-        let east = net.outgoing_in(corner, Direction::East).unwrap();
-        assert_eq!(net.link(east).to, IntersectionId(1));
-        let north = net.outgoing_in(corner, Direction::North).unwrap();
-        assert_eq!(net.link(north).to, IntersectionId(4));
-        for (i, l) in net.links().iter().enumerate() {
-            let rev = net.link(LinkId::from_index(i).reverse());
-            assert_eq!((l.from, l.to), (rev.to, rev.from));
+/// The compass table, or the first intersection with two outgoing links in one compass
+/// direction.
+fn compass_table(
+    intersections: &[Intersection],
+    links: &[Link],
+    road_of: &[RoadId],
+    roads: &[RoadSpec],
+    out_list: &[Vec<LinkId>],
+) -> Result<CompassTable, NetworkError> {
+    let mut table = vec![[None; 4]; out_list.len()];
+    for (m, out) in out_list.iter().enumerate() {
+        for &l in out {
+            let d = links[l.index()].direction;
+            let slot: &mut Option<LinkId> = &mut table[m][d.index()];
+            if let Some(prev) = *slot {
+                return Err(NetworkError::DirectionClash {
+                    intersection: intersections[m].name.clone(),
+                    direction: d,
+                    a: roads[road_of[prev.index()].index()].name.clone(),
+                    b: roads[road_of[l.index()].index()].name.clone(),
+                });
+            }
+            *slot = Some(l);
         }
     }
-
-    fn node(name: &str, x: f64, y: f64) -> Intersection {
-        Intersection {
-            name: name.into(),
-            x_m: x,
-            y_m: y,
-        }
-    }
-    fn road(name: &str, a: u32, b: u32, len: f64) -> RoadSpec {
-        RoadSpec {
-            name: name.into(),
-            a: IntersectionId(a),
-            b: IntersectionId(b),
-            length_m: len,
-            free_flow_s: len / 13.9,
-            capacity: 4.0,
-        }
-    }
-
-    #[test]
-    fn a_disconnected_network_names_the_unreachable_intersection() {
-        let err = Network::new(
-            vec![
-                node("a", 0.0, 0.0),
-                node("b", 1.0, 0.0),
-                node("c", 5.0, 5.0),
-            ],
-            vec![road("ab", 0, 1, 100.0)],
-        )
-        .unwrap_err();
-        assert_eq!(err, NetworkError::Disconnected("c".into(), "a".into()));
-    }
-
-    #[test]
-    fn bad_roads_are_rejected_by_name() {
-        let nodes = || vec![node("a", 0.0, 0.0), node("b", 1.0, 0.0)];
-        let e = Network::new(nodes(), vec![road("ab", 0, 1, -3.0)]).unwrap_err();
-        assert!(e.to_string().contains("\"ab\"") && e.to_string().contains("length_m"));
-        let e = Network::new(nodes(), vec![road("ab", 0, 1, 1.0), road("ab", 1, 0, 1.0)]);
-        assert_eq!(e.unwrap_err(), NetworkError::DuplicateRoad("ab".into()));
-        let e = Network::new(nodes(), vec![road("aa", 0, 0, 1.0)]).unwrap_err();
-        assert_eq!(e, NetworkError::SelfLoop("aa".into()));
-        let e = Network::new(vec![node("a", 0.0, 0.0), node("a", 1.0, 0.0)], vec![]);
-        assert_eq!(
-            e.unwrap_err(),
-            NetworkError::DuplicateIntersection("a".into())
-        );
-    }
-
-    #[test]
-    fn two_roads_in_one_compass_direction_are_a_clash() {
-        let e = Network::new(
-            vec![
-                node("a", 0.0, 0.0),
-                node("b", 10.0, 1.0),
-                node("c", 10.0, -1.0),
-            ],
-            vec![road("ab", 0, 1, 10.0), road("ac", 0, 2, 10.0)],
-        )
-        .unwrap_err();
-        assert!(matches!(e, NetworkError::DirectionClash { .. }), "{e}");
-    }
+    Ok(table)
 }
+
+#[cfg(test)]
+mod tests;

@@ -7,7 +7,7 @@
 //!               "free_flow_s": 18.0, "capacity": 4} ]
 //! }
 //! ```
-//! Every road is bidirectional (two directed links). `free_flow_s` defaults to
+//! A road is two-way (two directed links) unless `"oneway": true`. `free_flow_s` defaults to
 //! `length_m / free_flow_mps` and `capacity` to the scenario's default capacity. Unknown fields
 //! are rejected, and every error names the offending element (see `docs/NETWORK_FORMAT.md`).
 
@@ -35,7 +35,7 @@ pub struct FileIntersection {
     pub y_m: f64,
 }
 
-/// One (two-way) road of a [`FileNetwork`].
+/// One road of a [`FileNetwork`]: two-way unless `oneway`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FileRoad {
@@ -47,6 +47,9 @@ pub struct FileRoad {
     pub free_flow_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub capacity: Option<f64>,
+    /// Only `from → to` can be driven (default: two-way).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub oneway: bool,
 }
 
 /// Why a network file could not be loaded.
@@ -112,6 +115,7 @@ pub fn build_network(
             length_m: r.length_m,
             free_flow_s: r.free_flow_s.unwrap_or(r.length_m / defaults.free_flow_mps),
             capacity: r.capacity.unwrap_or(defaults.capacity),
+            oneway: r.oneway,
         });
     }
     Network::new(nodes, roads)

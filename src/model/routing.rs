@@ -46,8 +46,7 @@ impl Dijkstra {
             if d > self.dist[m as usize] {
                 continue;
             }
-            for &out in net.outgoing(IntersectionId(m)) {
-                let inbound = out.reverse();
+            for &inbound in net.incoming(IntersectionId(m)) {
                 let from = net.link(inbound).from;
                 let nd = d + cost[inbound.index()];
                 if nd < self.dist[from.index()] {

@@ -3,21 +3,25 @@
 //! writes as JSON and scenarios load like any network file.
 //!
 //! - Junctions become intersections (their `x`, `y`: SUMO's coordinates are metres with y
-//!   northwards, as the model's); internal junctions, and junctions no normal edge touches,
+//!   northwards, as the model's); internal junctions, and junctions no kept edge touches,
 //!   are dropped.
-//! - Normal edges (no `function`, or `normal`) become links: length and speed from their
-//!   lanes (the first lane's length, the fastest lane's speed), capacity `lanes × capacity per
+//! - Normal edges (no `function`, or `normal`) that cars may use become links: a lane counts
+//!   if it admits SUMO's `passenger` class (its `allow`/`disallow`); length and speed from those
+//!   lanes (the first one's length, the fastest one's speed), capacity `lanes × capacity per
 //!   lane` (the scenario's `network.capacity` read per lane). Internal, crossing, walking-area
-//!   and connector edges are dropped.
-//! - The model's roads are two-way (until #26 §1): an edge and its reverse become one road,
-//!   named after the smaller id, with the two directions' mean length, free-flow time and
-//!   capacity. A one-way edge, or two edges between the same junctions in one direction, is
-//!   refused naming them; so is a junction with two roads in one compass direction
-//!   ([`super::network::NetworkError::DirectionClash`]).
+//!   and connector edges, edges no car may use, and loops are dropped.
+//! - An edge and its reverse become one two-way road, named after the smaller id, with the two
+//!   directions' mean length, free-flow time and capacity (so a grid imports as the model's
+//!   grids are built); an edge with no edge back becomes a one-way road. Two edges between the
+//!   same junctions in one direction (a split carriageway) become one link: the faster one's
+//!   length and time, the lanes of both.
+//! - Only the largest strongly connected part is kept (every kept junction reaches every
+//!   other), so no trip is stranded: OpenStreetMap extracts end in one-way stubs at their
+//!   border. What was dropped is counted ([`SumoImport`]).
 //! - Connections say which turns exist. The model lets a vehicle leave an intersection by any
-//!   link (turn restrictions are #26 §1 as well), so the import counts the turns SUMO does not
-//!   have ([`SumoImport::turns_without_connection`]) instead of enforcing them; a connection
-//!   naming an edge the file lacks is refused.
+//!   link (turn restrictions are #26 §1's), so the import counts the turns SUMO does not have
+//!   ([`SumoImport::turns_without_connection`]) instead of enforcing them; a connection naming
+//!   an edge the file lacks is refused.
 //!
 //! Pure: bytes in, a description out (gzip is recognised by its magic bytes).
 
@@ -51,19 +55,6 @@ pub enum SumoNetError {
     },
     #[error("edge {0:?} has no lanes")]
     NoLanes(String),
-    #[error("edge {edge:?} runs from {from:?} to {to:?} with no edge back: one-way streets need #26 §1 (the model's roads are two-way)")]
-    OneWay {
-        edge: String,
-        from: String,
-        to: String,
-    },
-    #[error("edges {a:?} and {b:?} both run from {from:?} to {to:?}: the model holds one road per pair of junctions")]
-    Parallel {
-        a: String,
-        b: String,
-        from: String,
-        to: String,
-    },
     #[error("connection from {from:?} to {to:?}: edge {missing:?} is not in the file")]
     DanglingConnection {
         from: String,
@@ -72,12 +63,23 @@ pub enum SumoNetError {
     },
 }
 
-/// A SUMO network as the model takes it.
+/// A SUMO network as the model takes it, and what of it the model left out.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SumoImport {
     pub network: FileNetwork,
-    /// Normal edges read (each road is two of them).
+    /// Normal edges read.
     pub edges: usize,
+    /// Normal edges left out because no lane of theirs admits cars (`passenger`).
+    pub edges_not_for_cars: usize,
+    /// Edges merged into another between the same two junctions in the same direction.
+    pub edges_merged: usize,
+    /// Loops (an edge from a junction to itself), left out.
+    pub loops: usize,
+    /// Junctions and car edges outside the largest strongly connected part, left out.
+    pub junctions_unreachable: usize,
+    pub edges_unreachable: usize,
+    /// Roads that are one-way (an edge with none back).
+    pub one_way_roads: usize,
     /// (incoming, outgoing) link pairs at a junction that SUMO has no connection for: turns
     /// the model allows and SUMO does not (U-turns, mostly), until #26 §1 restricts them.
     pub turns_without_connection: usize,
@@ -159,6 +161,57 @@ pub fn parse_xml(text: &str) -> Result<roxmltree::Document<'_>, XmlFileError> {
     roxmltree::Document::parse(text).map_err(XmlFileError::Xml)
 }
 
+/// A lane admits SUMO's `passenger` class: named in `allow` (or `allow="all"`), else not named
+/// in `disallow` (nor `disallow="all"`).
+fn admits_cars(lane: roxmltree::Node) -> bool {
+    let names = |v: &str| v.split_whitespace().any(|c| c == "passenger" || c == "all");
+    match (lane.attribute("allow"), lane.attribute("disallow")) {
+        (Some(allow), _) => names(allow),
+        (None, Some(disallow)) => !names(disallow),
+        (None, None) => true,
+    }
+}
+
+/// A normal edge's car lanes: `None` when it has lanes but none for cars.
+fn read_edge(node: roxmltree::Node, id: String) -> Result<Option<Edge>, SumoNetError> {
+    let from = attr(node, "edge", &id, "from")?.to_owned();
+    let to = attr(node, "edge", &id, "to")?.to_owned();
+    let (mut length_m, mut speed_mps, mut lanes, mut any) = (None, 0f64, 0usize, false);
+    for lane in node.children().filter(|n| n.has_tag_name("lane")) {
+        any = true;
+        let lid = lane.attribute("id").unwrap_or("?").to_owned();
+        let len = number(lane, "lane", &lid, "length")?;
+        let speed = number(lane, "lane", &lid, "speed")?;
+        for (a, v) in [("length", len), ("speed", speed)] {
+            if v <= 0.0 {
+                return Err(SumoNetError::Attribute {
+                    element: "lane",
+                    id: lid,
+                    attribute: a,
+                    problem: format!("must be positive, got {v}"),
+                });
+            }
+        }
+        if !admits_cars(lane) {
+            continue;
+        }
+        length_m.get_or_insert(len);
+        speed_mps = speed_mps.max(speed);
+        lanes += 1;
+    }
+    if !any {
+        return Err(SumoNetError::NoLanes(id));
+    }
+    Ok(length_m.map(|length_m| Edge {
+        id,
+        from,
+        to,
+        length_m,
+        speed_mps,
+        lanes,
+    }))
+}
+
 /// Reads a `.net.xml` (plain or gzip) into the model's network description;
 /// `capacity_per_lane` is the BPR capacity C of one lane.
 pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport, SumoNetError> {
@@ -172,6 +225,7 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
     let mut edges: Vec<Edge> = Vec::new();
     let mut all_edges: HashSet<String> = HashSet::new();
     let mut connections: Vec<(String, String)> = Vec::new();
+    let (mut normal, mut not_for_cars) = (0, 0);
     for node in root.children().filter(|n| n.is_element()) {
         match node.tag_name().name() {
             "junction" => {
@@ -189,38 +243,11 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
                 if !matches!(node.attribute("function"), None | Some("normal")) {
                     continue;
                 }
-                let from = attr(node, "edge", &id, "from")?.to_owned();
-                let to = attr(node, "edge", &id, "to")?.to_owned();
-                let (mut length_m, mut speed_mps, mut lanes) = (None, 0f64, 0usize);
-                for lane in node.children().filter(|n| n.has_tag_name("lane")) {
-                    let lid = lane.attribute("id").unwrap_or("?").to_owned();
-                    let len = number(lane, "lane", &lid, "length")?;
-                    let speed = number(lane, "lane", &lid, "speed")?;
-                    for (a, v) in [("length", len), ("speed", speed)] {
-                        if v <= 0.0 {
-                            return Err(SumoNetError::Attribute {
-                                element: "lane",
-                                id: lid,
-                                attribute: a,
-                                problem: format!("must be positive, got {v}"),
-                            });
-                        }
-                    }
-                    length_m.get_or_insert(len);
-                    speed_mps = speed_mps.max(speed);
-                    lanes += 1;
+                normal += 1;
+                match read_edge(node, id)? {
+                    Some(e) => edges.push(e),
+                    None => not_for_cars += 1,
                 }
-                let Some(length_m) = length_m else {
-                    return Err(SumoNetError::NoLanes(id));
-                };
-                edges.push(Edge {
-                    id,
-                    from,
-                    to,
-                    length_m,
-                    speed_mps,
-                    lanes,
-                });
             }
             "connection" => {
                 let from = attr(node, "connection", "?", "from")?.to_owned();
@@ -230,11 +257,9 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
             _ => {}
         }
     }
-    if edges.is_empty() {
+    if normal == 0 {
         return Err(SumoNetError::NoEdges);
     }
-    // Each direction once, then each road from its two directions.
-    let mut by_pair: HashMap<(&str, &str), &Edge> = HashMap::new();
     for e in &edges {
         for (end, j) in [("from", &e.from), ("to", &e.to)] {
             if !junctions.contains_key(j) {
@@ -245,54 +270,7 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
                 });
             }
         }
-        if let Some(prev) = by_pair.insert((e.from.as_str(), e.to.as_str()), e) {
-            return Err(SumoNetError::Parallel {
-                a: prev.id.clone(),
-                b: e.id.clone(),
-                from: e.from.clone(),
-                to: e.to.clone(),
-            });
-        }
     }
-    let mut roads = Vec::new();
-    let mut used: HashSet<&str> = HashSet::new();
-    let mut sorted: Vec<&Edge> = edges.iter().collect();
-    sorted.sort_by(|a, b| a.id.cmp(&b.id));
-    for e in sorted {
-        let Some(back) = by_pair.get(&(e.to.as_str(), e.from.as_str())) else {
-            return Err(SumoNetError::OneWay {
-                edge: e.id.clone(),
-                from: e.from.clone(),
-                to: e.to.clone(),
-            });
-        };
-        if e.id > back.id {
-            continue; // the road is named, and was made, by the smaller id
-        }
-        used.insert(e.from.as_str());
-        used.insert(e.to.as_str());
-        let mean = |a: f64, b: f64| (a + b) / 2.0;
-        roads.push(FileRoad {
-            id: e.id.clone(),
-            from: e.from.clone(),
-            to: e.to.clone(),
-            length_m: mean(e.length_m, back.length_m),
-            free_flow_s: Some(mean(
-                e.length_m / e.speed_mps,
-                back.length_m / back.speed_mps,
-            )),
-            capacity: Some(capacity_per_lane * mean(e.lanes as f64, back.lanes as f64)),
-        });
-    }
-    let intersections = junctions
-        .iter()
-        .filter(|(id, _)| used.contains(id.as_str()))
-        .map(|(id, &(x_m, y_m))| FileIntersection {
-            id: id.clone(),
-            x_m,
-            y_m,
-        })
-        .collect();
     for (from, to) in &connections {
         for e in [from, to] {
             if !all_edges.contains(e) {
@@ -304,150 +282,205 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
             }
         }
     }
-    // Turns: at each junction, every (incoming, outgoing) pair the model allows.
+    let loops = edges.iter().filter(|e| e.from == e.to).count();
+    edges.retain(|e| e.from != e.to);
+    let keep = largest_strongly_connected(&edges);
+    let touched: HashSet<&str> = edges
+        .iter()
+        .flat_map(|e| [e.from.as_str(), e.to.as_str()])
+        .collect();
+    let junctions_unreachable = touched.iter().filter(|j| !keep.contains(**j)).count();
+    let car_edges = edges.len();
+    edges.retain(|e| keep.contains(&e.from) && keep.contains(&e.to));
+    let edges_unreachable = car_edges - edges.len();
+    let turns_without_connection = turns_without_connection(&edges, &connections);
+    let (links, edges_merged) = merge_parallel(edges);
+    let roads = pair_roads(&links, capacity_per_lane);
+    if roads.is_empty() {
+        return Err(SumoNetError::NoEdges);
+    }
+    let intersections = junctions
+        .iter()
+        .filter(|(id, _)| keep.contains(id.as_str()))
+        .map(|(id, &(x_m, y_m))| FileIntersection {
+            id: id.clone(),
+            x_m,
+            y_m,
+        })
+        .collect();
+    Ok(SumoImport {
+        one_way_roads: roads.iter().filter(|r| r.oneway).count(),
+        network: FileNetwork {
+            intersections,
+            roads,
+        },
+        edges: normal,
+        edges_not_for_cars: not_for_cars,
+        edges_merged,
+        loops,
+        junctions_unreachable,
+        edges_unreachable,
+        turns_without_connection,
+    })
+}
+
+/// At each junction, the (incoming, outgoing) edge pairs SUMO has no connection for.
+fn turns_without_connection(edges: &[Edge], connections: &[(String, String)]) -> usize {
     let have: HashSet<(&str, &str)> = connections
         .iter()
         .map(|(a, b)| (a.as_str(), b.as_str()))
         .collect();
     let mut leaving: HashMap<&str, Vec<&Edge>> = HashMap::new();
-    for e in &edges {
+    for e in edges {
         leaving.entry(e.from.as_str()).or_default().push(e);
     }
-    let mut turns_without_connection = 0;
-    for inc in &edges {
-        for out in leaving.get(inc.to.as_str()).into_iter().flatten() {
-            if !have.contains(&(inc.id.as_str(), out.id.as_str())) {
-                turns_without_connection += 1;
+    edges
+        .iter()
+        .flat_map(|inc| {
+            leaving
+                .get(inc.to.as_str())
+                .into_iter()
+                .flatten()
+                .map(move |out| (inc, out))
+        })
+        .filter(|(inc, out)| !have.contains(&(inc.id.as_str(), out.id.as_str())))
+        .count()
+}
+
+/// One edge per ordered pair of junctions, in edge-id order: parallel edges merge into the
+/// smallest id, with the faster one's length and speed and the lanes of all. Returns the
+/// edges and how many were merged away.
+fn merge_parallel(mut edges: Vec<Edge>) -> (Vec<Edge>, usize) {
+    edges.sort_by(|a, b| a.id.cmp(&b.id));
+    let n = edges.len();
+    let mut at: HashMap<(String, String), usize> = HashMap::new();
+    let mut out: Vec<Edge> = Vec::with_capacity(n);
+    for e in edges {
+        match at.get(&(e.from.clone(), e.to.clone())) {
+            Some(&i) => {
+                let m = &mut out[i];
+                if e.length_m / e.speed_mps < m.length_m / m.speed_mps {
+                    (m.length_m, m.speed_mps) = (e.length_m, e.speed_mps);
+                }
+                m.lanes += e.lanes;
+            }
+            None => {
+                at.insert((e.from.clone(), e.to.clone()), out.len());
+                out.push(e);
             }
         }
     }
-    Ok(SumoImport {
-        network: FileNetwork {
-            intersections,
-            roads,
-        },
-        edges: edges.len(),
-        turns_without_connection,
-    })
+    let merged = n - out.len();
+    (out, merged)
+}
+
+/// The junctions of the largest strongly connected part of the edges' graph (Kosaraju; ties
+/// go to the part found first in junction-id order).
+fn largest_strongly_connected(edges: &[Edge]) -> HashSet<String> {
+    let mut names: Vec<&str> = edges
+        .iter()
+        .flat_map(|e| [e.from.as_str(), e.to.as_str()])
+        .collect();
+    names.sort_unstable();
+    names.dedup();
+    let index: HashMap<&str, usize> = names.iter().enumerate().map(|(i, &n)| (n, i)).collect();
+    let n = names.len();
+    let (mut fwd, mut back) = (vec![Vec::new(); n], vec![Vec::new(); n]);
+    for e in edges {
+        let (a, b) = (index[e.from.as_str()], index[e.to.as_str()]);
+        fwd[a].push(b);
+        back[b].push(a);
+    }
+    // Pass 1: finishing order of a depth-first search on the edges.
+    let mut order = Vec::with_capacity(n);
+    let mut seen = vec![false; n];
+    for s in 0..n {
+        if seen[s] {
+            continue;
+        }
+        seen[s] = true;
+        let mut stack = vec![(s, 0usize)];
+        while let Some((v, i)) = stack.pop() {
+            if let Some(&w) = fwd[v].get(i) {
+                stack.push((v, i + 1));
+                if !seen[w] {
+                    seen[w] = true;
+                    stack.push((w, 0));
+                }
+            } else {
+                order.push(v);
+            }
+        }
+    }
+    // Pass 2: against the edges, latest finisher first; each search is one part.
+    let mut part = vec![usize::MAX; n];
+    let mut sizes = Vec::new();
+    for &s in order.iter().rev() {
+        if part[s] != usize::MAX {
+            continue;
+        }
+        let id = sizes.len();
+        let mut size = 0;
+        let mut stack = vec![s];
+        part[s] = id;
+        while let Some(v) = stack.pop() {
+            size += 1;
+            for &w in &back[v] {
+                if part[w] == usize::MAX {
+                    part[w] = id;
+                    stack.push(w);
+                }
+            }
+        }
+        sizes.push(size);
+    }
+    let best = (0..sizes.len())
+        .max_by_key(|&p| (sizes[p], std::cmp::Reverse(p)))
+        .unwrap_or(0);
+    (0..n)
+        .filter(|&v| part[v] == best)
+        .map(|v| names[v].to_owned())
+        .collect()
+}
+
+/// Roads from one-edge-per-pair links: an edge and its reverse make a two-way road named
+/// after the smaller id (the directions' means); an edge with none back is a one-way road.
+fn pair_roads(links: &[Edge], capacity_per_lane: f64) -> Vec<FileRoad> {
+    let by_pair: HashMap<(&str, &str), &Edge> = links
+        .iter()
+        .map(|e| ((e.from.as_str(), e.to.as_str()), e))
+        .collect();
+    let mut roads = Vec::new();
+    for e in links {
+        let ff = |e: &Edge| e.length_m / e.speed_mps;
+        let road = match by_pair.get(&(e.to.as_str(), e.from.as_str())) {
+            Some(back) if e.id > back.id => continue, // made by the smaller id
+            Some(back) => {
+                let mean = |a: f64, b: f64| (a + b) / 2.0;
+                FileRoad {
+                    id: e.id.clone(),
+                    from: e.from.clone(),
+                    to: e.to.clone(),
+                    length_m: mean(e.length_m, back.length_m),
+                    free_flow_s: Some(mean(ff(e), ff(back))),
+                    capacity: Some(capacity_per_lane * mean(e.lanes as f64, back.lanes as f64)),
+                    oneway: false,
+                }
+            }
+            None => FileRoad {
+                id: e.id.clone(),
+                from: e.from.clone(),
+                to: e.to.clone(),
+                length_m: e.length_m,
+                free_flow_s: Some(ff(e)),
+                capacity: Some(capacity_per_lane * e.lanes as f64),
+                oneway: true,
+            },
+        };
+        roads.push(road);
+    }
+    roads
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Three junctions in an L, two-way edges, one lane each but two on A-B, every turn but
-    /// the U-turns connected.
-    fn net(extra: &str, edges: &str) -> String {
-        format!(
-            r#"<?xml version="1.0"?><net version="1.20">
-  <edge id=":B_0" function="internal"><lane id=":B_0_0" index="0" speed="5" length="3"/></edge>
-  {edges}
-  <junction id="A" type="dead_end" x="0" y="0"/>
-  <junction id="B" type="priority" x="100" y="0"/>
-  <junction id="C" type="dead_end" x="100" y="200"/>
-  <junction id=":B_0_0" type="internal" x="100" y="0"/>
-  <connection from="AB" to="BC" fromLane="0" toLane="0"/>
-  <connection from="CB" to="BA" fromLane="0" toLane="0"/>
-  {extra}
-</net>"#
-        )
-    }
-    const EDGES: &str = r#"<edge id="AB" from="A" to="B"><lane id="AB_0" index="0" speed="10" length="100"/><lane id="AB_1" index="1" speed="12" length="100"/></edge>
-  <edge id="BA" from="B" to="A"><lane id="BA_0" index="0" speed="10" length="100"/><lane id="BA_1" index="1" speed="10" length="100"/></edge>
-  <edge id="BC" from="B" to="C"><lane id="BC_0" index="0" speed="10" length="200"/></edge>
-  <edge id="CB" from="C" to="B"><lane id="CB_0" index="0" speed="10" length="200"/></edge>"#;
-
-    #[test]
-    fn a_small_two_way_net_becomes_roads_with_lanes_speeds_and_lengths() {
-        let i = read_sumo_net(net("", EDGES).as_bytes(), 4.0).unwrap();
-        assert_eq!(i.edges, 4);
-        let ids: Vec<&str> = i
-            .network
-            .intersections
-            .iter()
-            .map(|n| n.id.as_str())
-            .collect();
-        assert_eq!(ids, ["A", "B", "C"], "internal junctions dropped");
-        assert_eq!(i.network.roads.len(), 2);
-        let ab = &i.network.roads[0];
-        assert_eq!(
-            (ab.id.as_str(), ab.from.as_str(), ab.to.as_str()),
-            ("AB", "A", "B")
-        );
-        assert_eq!(ab.capacity, Some(8.0), "two lanes × 4");
-        // 100 m at the fastest lane's 12 m/s one way, 10 m/s back: the mean.
-        assert!((ab.free_flow_s.unwrap() - (100.0 / 12.0 + 10.0) / 2.0).abs() < 1e-9);
-        // Turns: at B, AB→BA and CB→BC (U-turns) have no connection; at the dead ends, BA→AB
-        // and BC→CB neither.
-        assert_eq!(i.turns_without_connection, 4);
-        let d = super::super::network_json::NetworkDefaults {
-            free_flow_mps: 13.9,
-            capacity: 4.0,
-        };
-        let built = super::super::network_json::build_network(&i.network, d).unwrap();
-        assert_eq!(built.num_links(), 4);
-    }
-
-    #[test]
-    fn a_gzipped_net_reads_the_same() {
-        use std::io::Write;
-        let text = net("", EDGES);
-        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
-        gz.write_all(text.as_bytes()).unwrap();
-        let gz = gz.finish().unwrap();
-        assert_eq!(
-            read_sumo_net(&gz, 4.0).unwrap(),
-            read_sumo_net(text.as_bytes(), 4.0).unwrap()
-        );
-    }
-
-    #[test]
-    fn bad_nets_are_refused_naming_the_element() {
-        let one_way = EDGES.replace(r#"<edge id="CB" from="C" to="B"><lane id="CB_0" index="0" speed="10" length="200"/></edge>"#, "");
-        let zero = EDGES.replace(
-            r#"speed="10" length="200"/></edge>
-  <edge id="CB""#,
-            r#"speed="10" length="0"/></edge>
-  <edge id="CB""#,
-        );
-        let dangling = EDGES.replace(r#"from="C" to="B""#, r#"from="D" to="B""#);
-        let cases: Vec<(Vec<u8>, &str)> = vec![
-            (b"not xml at all".to_vec(), "not XML"),
-            (b"<html/>".to_vec(), "<html>"),
-            (net("", "").into_bytes(), "no normal edges"),
-            (net("", &one_way).into_bytes(), "\"BC\""),
-            (net("", &zero).into_bytes(), "\"BC_0\""),
-            (net("", &dangling).into_bytes(), "\"D\""),
-            (
-                net(r#"<connection from="AB" to="XY"/>"#, EDGES).into_bytes(),
-                "\"XY\"",
-            ),
-            (vec![0x1f, 0x8b, 0, 1, 2], "gzip"),
-        ];
-        for (bytes, needle) in cases {
-            let e = read_sumo_net(&bytes, 4.0).unwrap_err().to_string();
-            assert!(e.contains(needle), "{needle}: {e}");
-        }
-    }
-
-    proptest::proptest! {
-        /// Any bytes, and any damage to a real net: a network or an error, never a panic.
-        #[test]
-        fn any_bytes_read_as_a_network_or_an_error(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..400)) {
-            let _ = read_sumo_net(&bytes, 4.0);
-        }
-
-        #[test]
-        fn a_damaged_net_reads_or_is_refused(cut in 0usize..2000, junk in "[<>\"=a-z0-9 /]{0,12}") {
-            let text = net("", EDGES);
-            let cut = cut.min(text.len());
-            let mut damaged = text.as_bytes()[..cut].to_vec();
-            damaged.extend_from_slice(junk.as_bytes());
-            damaged.extend_from_slice(&text.as_bytes()[cut..]);
-            if let Ok(i) = read_sumo_net(&damaged, 4.0) {
-                let d = super::super::network_json::NetworkDefaults { free_flow_mps: 13.9, capacity: 4.0 };
-                let _ = super::super::network_json::build_network(&i.network, d);
-            }
-        }
-    }
-}
+mod tests;

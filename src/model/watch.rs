@@ -47,8 +47,9 @@ pub struct RoadWatch {
 
 /// The larger T̂ / free flow of a road's two links.
 pub fn road_factor(net: &Network, estimates: &[LinkEstimate], r: RoadId) -> f64 {
-    r.links()
-        .into_iter()
+    net.road_links(r)
+        .iter()
+        .copied()
         .map(|l: LinkId| estimates[l.index()].travel_time_s / net.link(l).free_flow_s)
         .fold(0.0, f64::max)
 }
@@ -163,7 +164,7 @@ mod tests {
         w.update(&n, &estimates(&n, &[(3, 1.9)]), 0, &mut out);
         assert!(out.is_empty());
         w.update(&n, &estimates(&n, &[(3, 2.5)]), 1, &mut out);
-        let road = LinkId(3).road();
+        let road = n.road_of(LinkId(3));
         assert_eq!(
             out,
             vec![RoadChange::Slowed {
@@ -218,7 +219,7 @@ mod tests {
         }
         assert!(out.is_empty(), "{out:?}");
         w.update(&n, &clear, 7, &mut out);
-        let road = LinkId(3).road();
+        let road = n.road_of(LinkId(3));
         assert_eq!(
             out,
             vec![RoadChange::Cleared {

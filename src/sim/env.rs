@@ -367,7 +367,7 @@ impl Environment {
         for &l in &self.dirty {
             let i = l as usize;
             let link = self.net.link(LinkId(l));
-            let capacity = link.capacity * self.capacities.factor(LinkId(l).road());
+            let capacity = link.capacity * self.capacities.factor(self.net.road_of(LinkId(l)));
             self.link_factor[i] = self.bpr.factor(self.link_flow[i] as f64, capacity);
             self.link_tt[i] = link.free_flow_s * self.link_factor[i];
             self.is_dirty[i] = false;
@@ -391,7 +391,8 @@ impl Environment {
             changed.clear();
             self.capacities.advance(&self.incidents, t, &mut changed);
             for r in &changed {
-                for l in r.links() {
+                for i in 0..self.net.road_links(*r).len() {
+                    let l = self.net.road_links(*r)[i];
                     self.set_flow(l, 0);
                 }
             }
@@ -419,7 +420,7 @@ impl Environment {
             self.on_link_since_sum += self.bs.vehicle(v).since;
             self.bs.set_next_hop(v, h.next);
             self.set_flow(l, 1);
-            if self.capacities.blocked(l.road()) {
+            if self.capacities.blocked(self.net.road_of(l)) {
                 self.metrics.incident_entry();
             }
         }
@@ -454,7 +455,7 @@ impl Environment {
             let v = VehicleId::from_index(vi);
             self.on_link_since_sum -= self.bs.vehicle(v).since;
             self.metrics.traversal(
-                link.road().index(),
+                self.net.road_of(link).index(),
                 (t + 1 - self.veh[vi].entered) as f64 * slot_s,
             );
             let tv = &mut self.veh[vi];
@@ -516,7 +517,7 @@ impl Environment {
             // What the BS makes of its reports so far, against the incidents holding at t.
             let (net, bs) = (&self.net, &self.bs);
             self.detections.check(&self.incidents, t, |r| {
-                r.links().into_iter().any(|l| {
+                net.road_links(r).iter().any(|&l| {
                     bs.estimate(net, l).travel_time_s >= DETECT_FACTOR * net.link(l).free_flow_s
                 })
             });

@@ -72,6 +72,7 @@ impl LearnedPolicy {
         net: &Network,
         device: Device,
     ) -> Result<Self, LoadError> {
+        fits_compass(path, net)?;
         let m = &file.meta;
         let (od, ad) = match m.encoding {
             EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
@@ -176,6 +177,7 @@ impl LearnedPolicy {
         net: &Network,
         device: Device,
     ) -> Result<Self, LoadError> {
+        fits_compass(path, net)?;
         let p = path.display().to_string();
         let mut m = m.map_err(|e| LoadError::Script {
             path: p.clone(),
@@ -239,4 +241,15 @@ fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
         layers.push((w.shape.as_slice(), w.data.as_slice(), b.data.as_slice()));
     }
     NativeActor::new(&layers)
+}
+
+/// Both encodings score the four compass directions out of an intersection (docs/POLICY_FORMAT.md):
+/// a network with two outgoing links in one direction somewhere is refused naming it.
+fn fits_compass(path: &Path, net: &Network) -> Result<(), LoadError> {
+    net.compass()
+        .map(|_| ())
+        .map_err(|e| LoadError::Network {
+            path: path.display().to_string(),
+            source: e.clone(),
+        })
 }

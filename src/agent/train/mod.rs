@@ -79,6 +79,12 @@ impl Trainer {
                 scenario: env.scenario().name.clone(),
             });
         }
+        if let Err(e) = env.network().compass() {
+            return Err(crate::sim::ScenarioError::NoCompass {
+                scenario: env.scenario().name.clone(),
+                source: e.clone(),
+            });
+        }
         let (obs_dim, act_dim) = cfg.encoding.dims(&env);
         assert_eq!(
             (agent.obs_dim(), agent.act_dim()),

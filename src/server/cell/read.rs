@@ -109,10 +109,9 @@ impl CellHandle {
         let net = self.network();
         Ok((0..net.num_roads())
             .map(|r| {
-                RoadId::from_index(r)
-                    .links()
-                    .into_iter()
-                    .map(|l| c.bs.link_aoi_slots(l))
+                net.road_links(RoadId::from_index(r))
+                    .iter()
+                    .map(|&l| c.bs.link_aoi_slots(l))
                     .sum::<f64>()
             })
             .collect())

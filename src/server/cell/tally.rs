@@ -85,13 +85,16 @@ impl CellHandle {
             for (r, aoi) in road_aoi.iter().enumerate() {
                 let name = net.road_name(RoadId::from_index(r));
                 m.road_aoi.with_label_values(&[name]).set(*aoi);
-                if let (Some(ef), Some(er)) = (est.get(2 * r), est.get(2 * r + 1)) {
+                let links = net.road_links(RoadId::from_index(r));
+                let ests: Vec<_> = links.iter().filter_map(|l| est.get(l.index())).collect();
+                if ests.len() == links.len() {
+                    let n = ests.len().max(1) as f64;
                     m.road_flow
                         .with_label_values(&[name])
-                        .set(ef.flow + er.flow);
+                        .set(ests.iter().map(|e| e.flow).sum());
                     m.road_travel_time
                         .with_label_values(&[name])
-                        .set((ef.travel_time_s + er.travel_time_s) / 2.0);
+                        .set(ests.iter().map(|e| e.travel_time_s).sum::<f64>() / n);
                 }
             }
         }

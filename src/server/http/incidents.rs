@@ -15,12 +15,12 @@ use utoipa::ToSchema;
 /// A road slowed now.
 #[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
 pub struct SlowedRoadView {
-    /// Road index (its links are `2·road` and `2·road + 1` in `/api/v1/network`).
+    /// Road index (`/api/v1/network`'s links name their road).
     pub road: u32,
     #[schema(example = "r1c1-r1c2")]
     pub name: String,
-    /// Its two links, `FROM->TO`.
-    pub links: [String; 2],
+    /// Its links, `FROM->TO`: two for a two-way road, one for a one-way road.
+    pub links: Vec<String>,
     pub since_slot: u64,
     /// When the BS first saw it slowed (ms since the Unix epoch).
     pub since_ms: i64,
@@ -67,11 +67,10 @@ pub struct IncidentsView {
 
 fn slowed(net: &Network, s: &SlowedRoad, slot: u64, now_ms: i64) -> SlowedRoadView {
     let r = s.road;
-    let [a, b] = r.links();
     SlowedRoadView {
         road: r.0,
         name: net.road_name(r).to_owned(),
-        links: [link_name(net, a), link_name(net, b)],
+        links: net.road_links(r).iter().map(|&l| link_name(net, l)).collect(),
         since_slot: s.since_slot,
         since_ms: s.since_ms,
         for_s: (now_ms - s.since_ms).max(0) as f64 / 1000.0,

@@ -267,7 +267,7 @@ fn road_view(net: &Network, l: LinkId, e: &LinkEstimate) -> RoadView {
     RoadView {
         id: l.index(),
         name: link_name(net, l),
-        road: net.road_name(l.road()).to_owned(),
+        road: net.road_name(net.road_of(l)).to_owned(),
         from: net.intersection(link.from).name.clone(),
         to: net.intersection(link.to).name.clone(),
         length_m: link.length_m,
@@ -333,7 +333,7 @@ impl CellHandle {
                     NetworkLink {
                         id,
                         name: link_name(net, lid),
-                        road: net.road_name(lid.road()).to_owned(),
+                        road: net.road_name(net.road_of(lid)).to_owned(),
                         from: l.from.index(),
                         to: l.to.index(),
                         length_m: l.length_m,

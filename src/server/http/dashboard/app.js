@@ -88,33 +88,51 @@
     roads.replaceChildren();
     nodes.replaceChildren();
     bs.replaceChildren();
-    // Sized by the shortest link, so a 20×20 city is drawn as finely as a 4×4 grid.
-    let shortest = Infinity;
+    // Sized by the short links (the 10th percentile, not the shortest: real cities have
+    // links of a few metres), so a 20×20 city is drawn as finely as a 4×4 grid.
+    const lengths = [];
     for (const l of net.links) {
       const a = net.intersections[l.from], b = net.intersections[l.to];
       const d = Math.hypot(p.x(b.x_m) - p.x(a.x_m), p.y(b.y_m) - p.y(a.y_m));
-      if (d > 0) shortest = Math.min(shortest, d);
+      if (d > 0) lengths.push(d);
     }
-    if (!Number.isFinite(shortest)) shortest = p.ext;
+    lengths.sort((a, b) => a - b);
+    const shortest = lengths.length ? lengths[Math.floor(lengths.length * 0.1)] : p.ext;
     state.unit = shortest;
-    const width = Math.max(Math.min(p.ext * 0.012, shortest * 0.05), 0.5);
+    const width = Math.max(Math.min(p.ext * 0.012, shortest * 0.05), p.ext * 0.0015);
     const side = width * 0.65;
     const r = width * 1.4;
+    // A road with one link is one-way: drawn on its centre line with an arrowhead.
+    const perRoad = {};
+    net.links.forEach((l) => { perRoad[l.road] = (perRoad[l.road] || 0) + 1; });
+    let defs = svg.querySelector("defs");
+    if (!defs) {
+      defs = el("defs", {}, null);
+      svg.insertBefore(defs, svg.firstChild);
+      const m = el("marker", {
+        id: "oneway", viewBox: "0 0 10 10", refX: 9, refY: 5,
+        markerWidth: 3, markerHeight: 3, orient: "auto-start-reverse",
+      }, defs);
+      el("path", { d: "M 0 0 L 10 5 L 0 10 z", class: "oneway-arrow" }, m);
+    }
     state.roadEls = net.links.map((l) => {
       const a = net.intersections[l.from];
       const b = net.intersections[l.to];
       const ax = p.x(a.x_m), ay = p.y(a.y_m), bx = p.x(b.x_m), by = p.y(b.y_m);
       const len = Math.hypot(bx - ax, by - ay) || 1;
       const dx = (bx - ax) / len, dy = (by - ay) / len;
-      // Each direction is drawn on its own side of the road (right-hand traffic).
-      const nx = -dy * side, ny = dx * side;
+      const oneway = perRoad[l.road] === 1;
+      // Each direction of a two-way road is drawn on its own side (right-hand traffic).
+      const nx = oneway ? 0 : -dy * side, ny = oneway ? 0 : dx * side;
       const trim = Math.min(r * 1.2, len / 4);
-      const line = el("line", {
+      const attrs = {
         x1: ax + dx * trim + nx, y1: ay + dy * trim + ny,
         x2: bx - dx * trim + nx, y2: by - dy * trim + ny,
-        class: "road", "stroke-width": width, stroke: "#9aa5b1",
+        class: oneway ? "road oneway" : "road", "stroke-width": width, stroke: "#9aa5b1",
         "data-link": l.id,
-      }, roads);
+      };
+      if (oneway) attrs["marker-end"] = "url(#oneway)";
+      const line = el("line", attrs, roads);
       line.addEventListener("mousemove", (ev) => showTip(ev, l.id));
       line.addEventListener("mouseleave", hideTip);
       return line;
