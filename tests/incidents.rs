@@ -63,7 +63,10 @@ fn a_scripted_incident_slows_the_road_it_blocks_and_only_the_truth_knows_at_once
     let p = env.scenario().policy.router_params();
     let mut policy = analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
     let mut action = agdrp::policy::Action::default();
-    let links = env.network().road_links(RoadId::from_index(busiest)).to_vec();
+    let links = env
+        .network()
+        .road_links(RoadId::from_index(busiest))
+        .to_vec();
     let mut seen = false;
     while !env.is_done() && !seen {
         policy.act_into(&env.observation(), &mut action).unwrap();
@@ -159,7 +162,10 @@ fn with_the_probe_estimator_the_bs_sees_a_blocked_road_from_its_vehicles_reports
         let mut policy =
             analytic("shortest-free-flow", "round-robin", env.network(), p, 7).unwrap();
         let mut action = agdrp::policy::Action::default();
-        let links = env.network().road_links(RoadId::from_index(busiest)).to_vec();
+        let links = env
+            .network()
+            .road_links(RoadId::from_index(busiest))
+            .to_vec();
         // The largest ratio of the BS's estimate to the BPR-on-reports one over the episode.
         let mut most = 1.0f64;
         while !env.is_done() {

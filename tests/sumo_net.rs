@@ -1,7 +1,8 @@
-//! SUMO networks in (issue #26 §2, the part the model holds today): networks made by SUMO's
-//! own `netgenerate` are read natively, `agdrp network import` writes them as JSON, and a
-//! scenario runs on either the same way; networks the model cannot hold yet (junctions of
-//! more than four arms, two roads in one compass direction) are refused naming the junction.
+//! SUMO networks in (issue #26 §2): networks made by SUMO's own `netgenerate` (grid, spider,
+//! random) and the real city networks SUMO ships are read natively, `agdrp network import`
+//! writes them as JSON, and a scenario runs on either the same way; one-way streets and
+//! junctions of any degree are held, and a learned policy whose 4-way action cannot act on
+//! such a network refuses it naming the junction.
 
 mod common;
 
@@ -77,7 +78,7 @@ fn a_netgenerate_grid_imports_and_runs_the_same_from_xml_gzip_and_json() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(
-        log.contains("16 intersections, 24 roads (48 SUMO edges)"),
+        log.contains("16 intersections, 24 roads (0 one-way) from 48 SUMO edges"),
         "{log}"
     );
 
@@ -111,8 +112,57 @@ fn a_netgenerate_grid_imports_and_runs_the_same_from_xml_gzip_and_json() {
     }
 }
 
+/// Imports `net` as JSON, checking the import's summary line; the JSON's path and the log.
+fn import(net: &Path, dir: &Path, name: &str) -> (PathBuf, String) {
+    let out = dir.join(format!("{name}.json"));
+    let o = agdrp(&[
+        "network",
+        "import",
+        net.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{name}: {log}");
+    assert!(log.contains(" intersections, "), "{name}: {log}");
+    (out, log)
+}
+
+/// The scenario runs on the network and on its JSON import alike, every trip arriving, and
+/// the shipped learned policy refuses it if its junctions do not fit the 4-way action.
+fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> serde_json::Value {
+    let (json, log) = import(net, dir, name);
+    let a = simulate(&scenario(dir, name, net));
+    let b = simulate(&scenario(dir, &format!("{name}-json"), &json));
+    assert_eq!(a["arrived"], 30, "{name}: {a}");
+    for k in ["steps", "mean_vehicle_travel_time_s", "mean_aoi_slots"] {
+        assert_eq!(a[k], b[k], "{name} {k}: xml against its JSON import");
+    }
+    let policy = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("policies/sac-agdrp-per-vehicle-paper.safetensors");
+    let o = agdrp(&[
+        "simulate",
+        "--scenario",
+        scenario(dir, name, net).to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--json",
+    ]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    if log.contains("4-way action cannot act") {
+        assert!(!o.status.success(), "{name}: the learned policy ran");
+        assert!(
+            e.contains("intersection \"") && e.contains("compass direction"),
+            "{name}: {e}"
+        );
+    } else {
+        assert!(o.status.success(), "{name}: {e}");
+    }
+    a
+}
+
 #[test]
-fn networks_the_model_cannot_hold_yet_are_refused_naming_the_junction() {
+fn spider_and_random_networks_run_with_their_junctions_of_any_degree() {
     let sumo = common::sumo::sumo();
     let dir = tempfile::tempdir().unwrap();
     for (name, args) in [
@@ -124,34 +174,15 @@ fn networks_the_model_cannot_hold_yet_are_refused_naming_the_junction() {
     ] {
         let net = dir.path().join(format!("{name}.net.xml"));
         sumo.netgenerate(&net, &args);
-        let out = dir.path().join(format!("{name}.json"));
-        let o = agdrp(&[
-            "network",
-            "import",
-            net.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(!o.status.success(), "{name} imported");
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            e.contains("intersection \"") && e.contains("compass direction"),
-            "{name}: {e}"
-        );
-        assert!(!out.exists(), "{name}: a file was written");
-        // A scenario naming it says the same, naming the file.
-        let o = agdrp(&[
-            "simulate",
-            "--scenario",
-            scenario(dir.path(), name, &net).to_str().unwrap(),
-        ]);
-        assert!(!o.status.success());
-        let e = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            e.contains(&format!("{name}.net.xml")) && e.contains("compass direction"),
-            "{name}: {e}"
-        );
+        runs_from_xml_and_json(dir.path(), name, &net);
     }
+    // The spider's centre has six arms: the 4-way action cannot act there.
+    let (_, log) = import(
+        &dir.path().join("spider.net.xml"),
+        dir.path(),
+        "spider-again",
+    );
+    assert!(log.contains("4-way action cannot act"), "{log}");
     // Not a network at all.
     let bad = dir.path().join("bad.net.xml");
     std::fs::write(&bad, "<routes/>").unwrap();
@@ -164,4 +195,35 @@ fn networks_the_model_cannot_hold_yet_are_refused_naming_the_junction() {
     ]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("<routes>"), "{e}");
+}
+
+#[test]
+fn the_real_city_networks_sumo_ships_import_with_their_one_way_streets_and_run() {
+    let sumo = common::sumo::sumo();
+    let dir = tempfile::tempdir().unwrap();
+    let game = sumo.home.join("tools/game");
+    let mut one_way = 0;
+    // OpenStreetMap conversions (DRT: 365 intersections after the import) and hand-built ones.
+    for (name, file) in [
+        ("drt", "DRT/osm.net.xml"),
+        ("a10kw", "A10KW/osm.net.xml"),
+        ("bs3d", "bs3d/bs.net.xml"),
+        ("ingolstadt", "fkk_in/ingolstadt.net.xml.gz"),
+    ] {
+        let net = game.join(file);
+        assert!(net.exists(), "SUMO's package lacks {}", net.display());
+        let (json, log) = import(&net, dir.path(), name);
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let roads = doc["roads"].as_array().unwrap();
+        let n = roads.iter().filter(|r| r["oneway"] == true).count();
+        assert!(log.contains(&format!("({n} one-way)")), "{name}: {log}");
+        one_way += n;
+        let run = runs_from_xml_and_json(dir.path(), name, &net);
+        assert!(
+            run["mean_vehicle_travel_time_s"].as_f64().unwrap() > 0.0,
+            "{name}: {run}"
+        );
+    }
+    assert!(one_way > 100, "one-way streets: {one_way}");
 }

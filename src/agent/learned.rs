@@ -34,11 +34,10 @@ pub enum LoadError {
     Weights { path: String, reason: String },
     #[error("{path}: cannot load TorchScript module: {error}")]
     Script { path: String, error: String },
-    #[error("{path}: its action scores the four compass directions, and the network has no such table: {source}")]
+    #[error("{path}: its action scores the four compass directions, and the network has no such table: {clash}")]
     Network {
         path: String,
-        #[source]
-        source: crate::model::NetworkError,
+        clash: Box<crate::model::NetworkError>,
     },
     #[error("{path}: TorchScript module does not follow the per-vehicle contract (input [n, {PER_VEHICLE_OBS_DIM}] → output [n, {PER_VEHICLE_ACT_DIM}]): {reason}")]
     Contract { path: String, reason: String },

@@ -68,7 +68,10 @@ fn import(a: ImportArgs) -> anyhow::Result<()> {
     );
     for (n, what) in [
         (import.edges_not_for_cars, "edges no car may use, left out"),
-        (import.loops, "loops (an edge back to its own junction), left out"),
+        (
+            import.loops,
+            "loops (an edge back to its own junction), left out",
+        ),
         (
             import.edges_merged,
             "edges merged into a parallel one (same junctions, same direction)",

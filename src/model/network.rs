@@ -85,7 +85,7 @@ pub enum NetworkError {
     },
     #[error("network is not connected: intersection {0:?} cannot be reached from {1:?}")]
     Disconnected(String, String),
-    #[error("network is not strongly connected: intersection {0:?} has no way back to {1:?} (one-way roads lead into it only)")]
+    #[error("network is not strongly connected: intersection {0:?} has no way back to {1:?} (one-way roads lead there and not back)")]
     NoWayBack(String, String),
     #[error("grid needs at least 1x2 intersections and positive block sizes, got {rows}x{cols}")]
     BadGrid { rows: usize, cols: usize },
@@ -460,7 +460,6 @@ impl Network {
         )
     }
 }
-
 
 /// The compass table, or the first intersection with two outgoing links in one compass
 /// direction.

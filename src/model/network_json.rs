@@ -146,6 +146,32 @@ mod tests {
     }
 
     #[test]
+    fn a_one_way_road_has_one_link_and_round_trips_through_the_file() {
+        let text = r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"B","x_m":250,"y_m":0},
+                {"id":"C","x_m":250,"y_m":250}],
+               "roads":[{"id":"AB","from":"A","to":"B","length_m":250,"oneway":true},
+                        {"id":"BC","from":"B","to":"C","length_m":250},
+                        {"id":"CA","from":"C","to":"A","length_m":354,"oneway":true}]}"#;
+        let net = parse_network_json(text, D).unwrap();
+        assert_eq!(net.num_links(), 4);
+        let file: FileNetwork = serde_json::from_str(text).unwrap();
+        let again: FileNetwork =
+            serde_json::from_str(&serde_json::to_string(&file).unwrap()).unwrap();
+        assert_eq!(file, again);
+        assert!(!serde_json::to_string(&file.roads[1])
+            .unwrap()
+            .contains("oneway"));
+        // Without CA, nothing leads back to A.
+        let dead_end = text.replace(
+            r#",
+                        {"id":"CA","from":"C","to":"A","length_m":354,"oneway":true}"#,
+            "",
+        );
+        let e = parse_network_json(&dead_end, D).unwrap_err().to_string();
+        assert!(e.contains("\"A\"") && e.contains("no way back"), "{e}");
+    }
+
+    #[test]
     fn file_errors_name_the_offending_element() {
         let cases = [
             (r#"{"intersections":[],"roads":[]}"#, "no intersections"),
@@ -199,9 +225,13 @@ mod tests {
             number(),
             proptest::option::of(number()),
             proptest::option::of(number()),
+            proptest::option::of(any::<bool>()),
         )
-            .prop_map(|(id, from, to, l, ff, cap)| {
+            .prop_map(|(id, from, to, l, ff, cap, oneway)| {
                 let mut r = json!({"id": id, "from": from, "to": to, "length_m": l});
+                if let Some(o) = oneway {
+                    r["oneway"] = json!(o);
+                }
                 if let Some(ff) = ff {
                     r["free_flow_s"] = json!(ff);
                 }
@@ -241,6 +271,13 @@ mod tests {
                         prop_assert!(l.free_flow_s.is_finite() && l.free_flow_s > 0.0, "{text}");
                         prop_assert!(l.capacity.is_finite() && l.capacity > 0.0, "{text}");
                         prop_assert_ne!(l.from, l.to);
+                    }
+                    // Strongly connected: every intersection reaches every other.
+                    let ft: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
+                    let mut d = crate::model::routing::Dijkstra::default();
+                    for m in 0..net.num_intersections() {
+                        let to = d.costs_to(&net, IntersectionId::from_index(m), &ft);
+                        prop_assert!(to.iter().all(|c| c.is_finite()), "{text}");
                     }
                 }
                 Err(e) => prop_assert!(!e.to_string().is_empty()),

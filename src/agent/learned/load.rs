@@ -246,10 +246,8 @@ fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
 /// Both encodings score the four compass directions out of an intersection (docs/POLICY_FORMAT.md):
 /// a network with two outgoing links in one direction somewhere is refused naming it.
 fn fits_compass(path: &Path, net: &Network) -> Result<(), LoadError> {
-    net.compass()
-        .map(|_| ())
-        .map_err(|e| LoadError::Network {
-            path: path.display().to_string(),
-            source: e.clone(),
-        })
+    net.compass().map(|_| ()).map_err(|e| LoadError::Network {
+        path: path.display().to_string(),
+        clash: Box::new(e.clone()),
+    })
 }

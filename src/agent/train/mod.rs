@@ -82,7 +82,7 @@ impl Trainer {
         if let Err(e) = env.network().compass() {
             return Err(crate::sim::ScenarioError::NoCompass {
                 scenario: env.scenario().name.clone(),
-                source: e.clone(),
+                clash: Box::new(e.clone()),
             });
         }
         let (obs_dim, act_dim) = cfg.encoding.dims(&env);

@@ -26,7 +26,11 @@ fn grid_links_point_the_right_way_and_reverse_pairs_match() {
         let id = LinkId::from_index(i);
         let rev = net.link(net.reverse(id).unwrap());
         assert_eq!(net.road_of(id), net.road_of(net.reverse(id).unwrap()));
-        assert_eq!(net.road_links(net.road_of(id))[i % 2], id, "road r owns 2r and 2r + 1");
+        assert_eq!(
+            net.road_links(net.road_of(id))[i % 2],
+            id,
+            "road r owns 2r and 2r + 1"
+        );
         assert_eq!((l.from, l.to), (rev.to, rev.from));
     }
 }
@@ -210,5 +214,8 @@ fn the_grid_has_a_compass_table() {
     let net = Network::grid(GridSpec::default()).unwrap();
     let t = net.compass().unwrap();
     assert_eq!(t.len(), 16);
-    assert_eq!(t[0][Direction::East.index()], net.outgoing_in(IntersectionId(0), Direction::East));
+    assert_eq!(
+        t[0][Direction::East.index()],
+        net.outgoing_in(IntersectionId(0), Direction::East)
+    );
 }

@@ -121,8 +121,14 @@ fn one_way_edges_become_one_way_roads() {
     ]
     .join("\n");
     let text = net("", &edges)
-        .replace(r#"<connection from="AB" to="BC" fromLane="0" toLane="0"/>"#, "")
-        .replace(r#"<connection from="CB" to="BA" fromLane="0" toLane="0"/>"#, "");
+        .replace(
+            r#"<connection from="AB" to="BC" fromLane="0" toLane="0"/>"#,
+            "",
+        )
+        .replace(
+            r#"<connection from="CB" to="BA" fromLane="0" toLane="0"/>"#,
+            "",
+        );
     let i = read_sumo_net(text.as_bytes(), 4.0).unwrap();
     assert_eq!(i.one_way_roads, 3);
     assert_eq!(i.edges_unreachable, 0);
@@ -152,16 +158,15 @@ fn edges_cars_may_not_use_are_left_out_and_lanes_count_only_for_cars() {
     let i = read_sumo_net(net("", &bus).as_bytes(), 4.0).unwrap();
     let ab = &i.network.roads[0];
     assert_eq!(ab.capacity, Some(6.0), "(1 + 2 lanes) / 2 × 4");
-    assert!((ab.free_flow_s.unwrap() - 10.0).abs() < 1e-9, "the bus lane's 12 m/s is not the road's");
+    assert!(
+        (ab.free_flow_s.unwrap() - 10.0).abs() < 1e-9,
+        "the bus lane's 12 m/s is not the road's"
+    );
 }
 
 #[test]
 fn parallel_edges_merge_into_one_link_with_both_edges_lanes() {
-    let edges = [
-        EDGES.to_owned(),
-        edge("AB2", "A", "B", 50.0, ""),
-    ]
-    .join("\n");
+    let edges = [EDGES.to_owned(), edge("AB2", "A", "B", 50.0, "")].join("\n");
     let i = read_sumo_net(net("", &edges).as_bytes(), 4.0).unwrap();
     assert_eq!(i.edges_merged, 1);
     let ab = &i.network.roads[0];
@@ -182,8 +187,16 @@ fn only_the_largest_strongly_connected_part_is_kept() {
     .join("\n");
     let extra = r#"<junction id="D" type="dead_end" x="100" y="250"/>"#;
     let i = read_sumo_net(net(extra, &edges).as_bytes(), 4.0).unwrap();
-    assert_eq!((i.edges_unreachable, i.junctions_unreachable, i.loops), (1, 1, 1));
-    let ids: Vec<&str> = i.network.intersections.iter().map(|n| n.id.as_str()).collect();
+    assert_eq!(
+        (i.edges_unreachable, i.junctions_unreachable, i.loops),
+        (1, 1, 1)
+    );
+    let ids: Vec<&str> = i
+        .network
+        .intersections
+        .iter()
+        .map(|n| n.id.as_str())
+        .collect();
     assert_eq!(ids, ["A", "B", "C"]);
     assert_eq!(built(&i).num_links(), 4);
 }

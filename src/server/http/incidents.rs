@@ -70,7 +70,11 @@ fn slowed(net: &Network, s: &SlowedRoad, slot: u64, now_ms: i64) -> SlowedRoadVi
     SlowedRoadView {
         road: r.0,
         name: net.road_name(r).to_owned(),
-        links: net.road_links(r).iter().map(|&l| link_name(net, l)).collect(),
+        links: net
+            .road_links(r)
+            .iter()
+            .map(|&l| link_name(net, l))
+            .collect(),
         since_slot: s.since_slot,
         since_ms: s.since_ms,
         for_s: (now_ms - s.since_ms).max(0) as f64 / 1000.0,

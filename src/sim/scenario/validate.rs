@@ -50,11 +50,10 @@ pub enum ScenarioError {
         value: f64,
         allowed: &'static str,
     },
-    #[error("scenario {scenario:?}: the learned policies' action scores the four compass directions, and the network has no such table: {source}")]
+    #[error("scenario {scenario:?}: the learned policies' action scores the four compass directions, and the network has no such table: {clash}")]
     NoCompass {
         scenario: String,
-        #[source]
-        source: crate::model::NetworkError,
+        clash: Box<crate::model::NetworkError>,
     },
     #[error("the central encoding needs a fixed fleet; scenario {scenario:?} has continuous demand ([demand] per_hour > 0 or trips): use the per-vehicle encoding")]
     CentralWithDemand { scenario: String },

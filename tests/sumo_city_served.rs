@@ -1,0 +1,56 @@
+//! A real city served (issue #26 §2): the server plays the BS on the OpenStreetMap network SUMO
+//! ships (`tools/game/DRT/osm.net.xml`: 365 intersections, 420 roads of which 138 one-way,
+//! junctions with two roads in one compass direction) and the load generator's fleet, driven
+//! through the real API, arrives; the network view shows the one-way streets as one link.
+
+mod common;
+
+use agdrp::cli::load_scenario;
+use agdrp::loadgen::LoadgenConfig;
+use common::server::Server;
+use std::time::Duration;
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_streets() {
+    let sumo = common::sumo::sumo();
+    let dir = tempfile::tempdir().unwrap();
+    let net = sumo.home.join("tools/game/DRT/osm.net.xml");
+    let path = dir.path().join("drt.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"drt\"\nseed = 5\n[network]\nfile = \"{}\"\n[fleet]\nvehicles = 20\n[radio]\nrbs = 6\n",
+            net.display()
+        ),
+    )
+    .unwrap();
+    let scenario = load_scenario(path.to_str().unwrap()).unwrap();
+    let mut cfg = common::server::tiny();
+    cfg.scenario = scenario.clone();
+    cfg.time_scale = 20.0;
+    let server = Server::start_with(cfg).await;
+
+    let view = common::http::get_json(server.http, "/api/v1/network").await;
+    let links = view["links"].as_array().unwrap();
+    let mut per_road = std::collections::HashMap::new();
+    for l in links {
+        *per_road
+            .entry(l["road"].as_str().unwrap().to_owned())
+            .or_insert(0) += 1;
+    }
+    let one_way = per_road.values().filter(|&&n| n == 1).count();
+    assert_eq!(per_road.len(), 420, "roads");
+    assert_eq!(one_way, 138, "one-way roads");
+    assert_eq!(links.len(), 2 * 420 - 138);
+
+    let mut lg = LoadgenConfig::new(server.url(), scenario);
+    lg.duration = Some(Duration::from_secs(90));
+    let r = tokio::time::timeout(Duration::from_secs(120), agdrp::loadgen::run(lg))
+        .await
+        .expect("loadgen finished within 120 s")
+        .unwrap();
+    server.shutdown().await;
+    assert_eq!(r.arrived, 20, "{r:#?}");
+    assert_eq!(r.errors, 0, "{:?}", r.errors_by_status);
+    assert!(r.next_hop_requests >= 20, "{r:#?}");
+}
