@@ -1,7 +1,7 @@
 //! The dashboard in a real browser: Debian's headless Chromium, driven by
 //! `scripts/dashboard-check` (playwright-core; both installed by `scripts/install-browser-deps`),
 //! against the real server in-process, fed by the load generator (`agdrp::loadgen`) on the
-//! `paper` scenario (4×4 grid).
+//! `paper` scenario (4×4 grid), and on a real city with one-way streets (SUMO's DRT network).
 //!
 //! Checks: the page loads without console errors, page errors, failed or external requests;
 //! the SVG map has every link and the BS; live frames put the vehicles on it (counter and
@@ -10,6 +10,8 @@
 //!
 //! Without Chromium or playwright-core the test is skipped with a loud message — unless
 //! `CI=true`, where it fails.
+
+mod common;
 
 use agdrp::cli::load_scenario;
 use agdrp::loadgen::{run as loadgen, LoadgenConfig};
@@ -65,18 +67,19 @@ fn browser_ready() -> bool {
     true
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
-    if !browser_ready() {
-        return;
-    }
-    let scenario = load_scenario("paper").unwrap();
+/// The dashboard's checks on `scenario` under a load generator of `vehicles` (at least half
+/// of them must be shown), the screenshot at `target/{shot}`; the script's JSON.
+async fn check(
+    scenario: agdrp::sim::Scenario,
+    vehicles: usize,
+    shot: &str,
+) -> Option<serde_json::Value> {
     let mut cfg = ServerConfig::new(scenario.clone());
     cfg.time_scale = 5.0;
     cfg.grant_grace_slots = 20;
     cfg.shutdown_grace = Duration::from_secs(1);
     // One load generator drives a fleet larger than the scenario's from one address.
-    cfg.limits.max_vehicles_per_peer = Some(VEHICLES);
+    cfg.limits.max_vehicles_per_peer = Some(vehicles);
     let any: SocketAddr = "127.0.0.1:0".parse().unwrap();
     let listeners = Listeners::bind_with_http(any, any).await.unwrap();
     let grpc = listeners.grpc_addr().unwrap();
@@ -87,12 +90,14 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     }));
 
     let mut lg = LoadgenConfig::new(format!("http://{grpc}"), scenario);
-    lg.vehicles = Some(VEHICLES);
+    lg.vehicles = Some(vehicles);
     lg.duration = Some(Duration::from_secs(90));
     lg.detach_at_end = true;
     let fleet = tokio::spawn(loadgen(lg));
 
-    let shot = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/dashboard.png");
+    let shot = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("target")
+        .join(shot);
     let _ = std::fs::remove_file(&shot);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/dashboard-check");
     let url = format!("http://{http}/");
@@ -102,7 +107,7 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
             .arg(script)
             .arg(&url)
             .arg(&shot_arg)
-            .args(["--min-vehicles", &(VEHICLES / 2).to_string()])
+            .args(["--min-vehicles", &(vehicles / 2).to_string()])
             .args(["--min-frames", "40"])
             .args(["--timeout-ms", "45000"])
             .output()
@@ -124,7 +129,7 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
 
     if out.status.code() == Some(2) {
         missing(&format!("the browser could not start: {stderr}"));
-        return;
+        return None;
     }
     let r: serde_json::Value = serde_json::from_str(stdout.trim())
         .unwrap_or_else(|e| panic!("dashboard-check printed no JSON ({e}): {stdout}\n{stderr}"));
@@ -141,18 +146,37 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     ] {
         assert_eq!(r[k].as_array().map(Vec::len), Some(0), "{k}: {}", r[k]);
     }
-    // The paper grid: 4×4 intersections, 24 roads, 48 links.
-    assert_eq!(r["roads"], 48, "{r}");
-    assert_eq!(r["nodes"], 16, "{r}");
     assert_eq!(r["bs"], 1, "{r}");
     assert!(
-        r["vehicles"].as_u64().unwrap() >= (VEHICLES / 2) as u64,
+        r["vehicles"].as_u64().unwrap() >= (vehicles / 2) as u64,
         "{r}"
     );
-    assert!(r["dots"].as_u64().unwrap() >= (VEHICLES / 2) as u64, "{r}");
-    assert_eq!(r["mode"], "svg", "{VEHICLES} dots are drawn as SVG: {r}");
+    assert!(r["dots"].as_u64().unwrap() >= (vehicles / 2) as u64, "{r}");
     assert!(r["frames"].as_u64().unwrap() >= 3, "{r}");
     assert_eq!(r["toggled"], true, "{r}");
+    let png = std::fs::read(&shot).expect("a screenshot");
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{} bytes",
+        png.len()
+    );
+    eprintln!("screenshot: {}", shot.display());
+    Some(r)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
+    if !browser_ready() {
+        return;
+    }
+    let Some(r) = check(load_scenario("paper").unwrap(), VEHICLES, "dashboard.png").await else {
+        return;
+    };
+    // The paper grid: 4×4 intersections, 24 roads, 48 links, all two-way.
+    assert_eq!(r["roads"], 48, "{r}");
+    assert_eq!(r["oneway"], 0, "{r}");
+    assert_eq!(r["nodes"], 16, "{r}");
+    assert_eq!(r["mode"], "svg", "{VEHICLES} dots are drawn as SVG: {r}");
     assert_eq!(r["policy"], "aoi-aware", "{r}");
     // The incidents panel answered (no incident on `paper`: nothing drawn slowed is not
     // required, the panel must show the server's count).
@@ -163,11 +187,36 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
             .contains("slowed now"),
         "{r}"
     );
-    let png = std::fs::read(&shot).expect("a screenshot");
-    assert!(
-        png.starts_with(b"\x89PNG") && png.len() > 10_000,
-        "{} bytes",
-        png.len()
-    );
-    eprintln!("screenshot: {}", shot.display());
+}
+
+/// A real city (SUMO's DRT OpenStreetMap network: 365 intersections, 420 roads, 138 one-way):
+/// every link drawn, the one-way ones with an arrowhead (`target/dashboard-city.png`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_dashboard_draws_a_real_city_with_its_one_way_streets() {
+    if !browser_ready() {
+        return;
+    }
+    let sumo = common::sumo::sumo();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("drt.toml");
+    std::fs::write(
+        &path,
+        format!(
+            "name = \"drt\"\nseed = 2\n[network]\nfile = \"{}\"\n[fleet]\nvehicles = 60\n[radio]\nrbs = 12\n",
+            sumo.home.join("tools/game/DRT/osm.net.xml").display()
+        ),
+    )
+    .unwrap();
+    let Some(r) = check(
+        load_scenario(path.to_str().unwrap()).unwrap(),
+        60,
+        "dashboard-city.png",
+    )
+    .await
+    else {
+        return;
+    };
+    assert_eq!(r["roads"], 2 * 420 - 138, "{r}");
+    assert_eq!(r["oneway"], 138, "{r}");
+    assert_eq!(r["nodes"], 365, "{r}");
 }

@@ -98,11 +98,16 @@ class Bridge:
         a, b = self.edge_ends(edge_id)
         return f"{a}->{b}"
 
-    def edge_between(self, a, b):
-        for e in self.net.getNode(a).getOutgoing():
-            if e.getToNode().getID() == b and e.getFunction() == "":
-                return e.getID()
-        return None
+    def edge_between(self, a, b, after=None):
+        """A normal edge from junction a to b that cars may use; of several (a split
+        carriageway, which agdrp's import merges into one link), one SUMO connects from the
+        edge `after`."""
+        edges = [e for e in self.net.getNode(a).getOutgoing()
+                 if e.getToNode().getID() == b and e.getFunction() == "" and e.allows("passenger")]
+        if after is not None and len(edges) > 1:
+            connected = self.net.getEdge(after).getOutgoing()
+            edges.sort(key=lambda e: e not in connected)
+        return edges[0].getID() if edges else None
 
     def position(self, vid):
         road = traci.vehicle.getRoadID(vid)
@@ -183,7 +188,7 @@ class Bridge:
             return
         self.counts["next_hops"] += 1
         v.asked_on = road
-        nxt = self.edge_between(end, r.next_intersection)
+        nxt = self.edge_between(end, r.next_intersection, after=road)
         if nxt is None:
             print(f"agdrp_sumo: {v.vid}: no edge {end} -> {r.next_intersection}", file=sys.stderr)
             return

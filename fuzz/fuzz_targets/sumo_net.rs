@@ -1,8 +1,8 @@
 //! Fuzz target `sumo_net`: arbitrary bytes as a SUMO network (`.net.xml` or gzip;
 //! `agdrp::model::sumo_net::read_sumo_net`, docs/SUMO.md).
 //! Invariants: nothing panics; an accepted net names only junctions it keeps, every road has
-//! a positive finite length, free-flow time and capacity, and it either builds into a network
-//! or is refused by the network's rules (never a panic there either).
+//! a positive finite length, free-flow time and capacity, every edge read is a link or counted
+//! as left out, and it builds into a network (strongly connected) unless an edge id repeats.
 #![no_main]
 
 use agdrp::model::network_json::{build_network, NetworkDefaults};
@@ -26,6 +26,15 @@ fuzz_target!(|data: &[u8]| {
         assert!(r.free_flow_s.is_some_and(|t| t.is_finite() && t > 0.0));
         assert!(r.capacity.is_some_and(|c| c.is_finite() && c > 0.0));
     }
-    assert_eq!(import.edges, 2 * n.roads.len());
-    let _ = build_network(n, DEFAULTS);
+    // Every normal edge read is a link or counted as left out.
+    let links: usize = n.roads.iter().map(|r| if r.oneway { 1 } else { 2 }).sum();
+    let left_out = import.edges_not_for_cars + import.loops + import.edges_unreachable;
+    assert_eq!(import.edges, links + left_out + import.edges_merged);
+    assert_eq!(import.one_way_roads, n.roads.iter().filter(|r| r.oneway).count());
+    // The import keeps a strongly connected part with no loops or parallel links: only a
+    // duplicated edge id can make the network's rules refuse it.
+    if let Err(e) = build_network(n, DEFAULTS) {
+        let msg = e.to_string();
+        assert!(msg.contains("duplicate road id"), "{msg}");
+    }
 });
