@@ -11,6 +11,17 @@ use std::process::Command;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
+    cosim("hop").await;
+}
+
+/// The same with the route past each next hop SUMO's fastest path (`--route-ahead sumo`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_sumos_route_ahead_the_vehicles_still_follow_the_bs_and_arrive() {
+    cosim("sumo").await;
+}
+
+/// One short co-simulation under the bridge's `--route-ahead` mode `ahead`, checked.
+async fn cosim(ahead: &str) {
     let sumo = common::sumo::sumo();
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
@@ -86,6 +97,8 @@ async fn sumo_vehicles_attach_report_follow_next_hops_and_arrive_at_the_bs() {
         "300",
         "--stats",
         stats.to_str().unwrap(),
+        "--route-ahead",
+        ahead,
     ];
     let o = tokio::task::spawn_blocking({
         let (py, home) = (sumo.python.clone(), sumo.home.clone());

@@ -10,7 +10,9 @@ vehicle the bridge is that vehicle's client, with its own credential:
   and the lane position as the offset; on a junction's internal lane, that junction) and speed,
   and only then: a vehicle the BS gives no RB stays stale to it;
 - a few seconds before each junction (`--lookahead-s`, at least `--lookahead-m`) it asks
-  `NextHop` there and follows the answer in SUMO (`vehicle.setRoute` to its edge and the next);
+  `NextHop` there and follows the answer in SUMO (`vehicle.setRoute` to its edge and the next,
+  and with `--route-ahead sumo` SUMO's fastest path on from there, which the next answer
+  replaces);
   the BS answers only where it can believe the vehicle stands (it has reported on the edge, or
   the BS sent it there), so until then the bridge asks again each step, and a vehicle that
   reaches the junction unanswered keeps SUMO's own route for that hop (counted);
@@ -67,11 +69,12 @@ def junction_of_internal(edge_id):
 class Vehicle:
     """One SUMO vehicle's agdrp session."""
 
-    def __init__(self, vid, agdrp_id, token, destination):
+    def __init__(self, vid, agdrp_id, token, destination, last_edge=None):
         self.vid = vid  # SUMO's id
         self.id = agdrp_id  # the BS's
         self.meta = (("authorization", f"Bearer {token}"),)
         self.destination = destination
+        self.last_edge = last_edge  # its route's last edge at departure (into the destination)
         self.seq = 0
         self.asked_on = None  # the edge whose end junction's next hop is answered
         self.call = None  # its Grants stream
@@ -134,7 +137,7 @@ class Bridge:
             self.counts["attach_refused"] += 1
             print(f"agdrp_sumo: Attach {vid}: {e.code().name}: {e.details()}", file=sys.stderr)
             return
-        v = Vehicle(vid, self.args.id_prefix + vid, r.session_token, destination)
+        v = Vehicle(vid, self.args.id_prefix + vid, r.session_token, destination, route[-1])
         self.vehicles[vid] = v
         self.counts["attached"] += 1
         v.call = self.stub.Grants(self.pb.GrantsRequest(vehicle_id=v.id), metadata=v.meta)
@@ -193,13 +196,38 @@ class Bridge:
             print(f"agdrp_sumo: {v.vid}: no edge {end} -> {r.next_intersection}", file=sys.stderr)
             return
         try:
-            traci.vehicle.setRoute(v.vid, [road, nxt])
+            traci.vehicle.setRoute(v.vid, [road, nxt] + self.ahead(v, nxt))
         except traci.TraCIException:
             # The model allows a turn SUMO's network has no connection for (a U-turn where
             # netconvert built no turnaround; docs/SUMO.md): SUMO's own route takes this hop.
             self.counts["not_a_connection"] += 1
             return
         self.counts["followed"] += 1
+
+    def ahead(self, v, nxt):
+        """The route past the BS's next hop, which the BS's next answer replaces: none under
+        `--route-ahead hop` (the vehicle's route ends one edge ahead); SUMO's fastest path from
+        `nxt` to the route's last edge under `sumo`, so the vehicle always knows a way on —
+        SUMO vehicles choose lanes and approach junctions by the route ahead, and a route ending
+        at the next junction makes them commit to their turn only when the bridge extends it."""
+        if (self.args.route_ahead == "hop" or v.last_edge is None
+                or self.edge_ends(nxt)[1] == v.destination):
+            return []
+        try:
+            rest = traci.simulation.findRoute(nxt, v.last_edge).edges
+        except traci.TraCIException:
+            return []
+        if not rest or rest[0] != nxt:
+            return []
+        # Up to the first edge into the destination: a path to the junction, not through it
+        # (SUMO's path to that one last edge may cross the destination first, and the BS
+        # ends the trip there).
+        ahead = []
+        for e in rest[1:]:
+            ahead.append(e)
+            if self.edge_ends(e)[1] == v.destination:
+                break
+        return ahead
 
     def finish(self, vid, at_destination):
         v = self.vehicles.pop(vid, None)
@@ -315,6 +343,9 @@ def main():
     p.add_argument("--lookahead-s", type=float, default=3.0)
     p.add_argument("--lookahead-m", type=float, default=20.0)
     p.add_argument("--stats", help="also write the counts here (JSON)")
+    p.add_argument("--route-ahead", choices=("hop", "sumo"), default="hop",
+                   help="what a vehicle's SUMO route holds past the BS's next hop: nothing "
+                        "(hop), or SUMO's fastest path to its destination (sumo)")
     p.add_argument("--grant-grace-slots", type=int, default=1,
                    help="the server's --grant-grace-slots: older grants are not reported on")
     p.add_argument("--id-prefix", default="sumo-", help="the BS's vehicle id is this + SUMO's")

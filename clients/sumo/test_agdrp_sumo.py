@@ -37,6 +37,13 @@ class Names(unittest.TestCase):
         self.assertEqual(self.bridge.edge_between("A1", "A0"), "A1A0")
         self.assertIsNone(self.bridge.edge_between("A0", "C2"))
 
+    def test_under_route_ahead_hop_nothing_follows_the_next_hop(self):
+        v = agdrp_sumo.Vehicle("0", "sumo-0", "t", "C2", last_edge="B2C2")
+        self.bridge.args.route_ahead = "hop"
+        self.assertEqual(self.bridge.ahead(v, "A0A1"), [])
+        self.bridge.args.route_ahead = "sumo"
+        self.assertEqual(self.bridge.ahead(v, "B2C2"), [], "the next hop reaches the destination")
+
     def test_the_stubs_carry_the_calls_the_bridge_makes(self):
         pb = self.bridge.pb
         r = pb.ReportRequest(on_link=pb.OnLink(link_id="A0->A1", offset_m=12.5))
