@@ -132,6 +132,11 @@ async fn cosim(ahead: &str) {
         n("arrived") * 10 >= n("attached") * 9,
         "most arrive where they were going: {s}"
     );
+    assert_eq!(
+        n("arrived_elsewhere"),
+        0,
+        "none taken out short of its destination: {s}"
+    );
     assert!(
         n("followed") > 0 && n("followed") * 10 >= n("next_hops") * 9,
         "{s}"

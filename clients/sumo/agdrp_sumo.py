@@ -75,6 +75,7 @@ class Vehicle:
         self.meta = (("authorization", f"Bearer {token}"),)
         self.destination = destination
         self.last_edge = last_edge  # its route's last edge at departure (into the destination)
+        self.route_end = last_edge  # its SUMO route's last edge now: where SUMO will take it out
         self.seq = 0
         self.asked_on = None  # the edge whose end junction's next hop is answered
         self.call = None  # its Grants stream
@@ -90,7 +91,8 @@ class Bridge:
         self.grants = queue.Queue()
         self.counts = dict(attached=0, attach_refused=0, reports=0, reports_refused=0, next_hops=0,
                            followed=0, not_a_connection=0, round_trips_skipped=0, unanswered_hops=0, arrived=0, detached_elsewhere=0,
-                           arrived_unconfirmed=0, end_failed=0, grants_missed=0, slots=0, late_slots=0)
+                           arrived_unconfirmed=0, arrived_elsewhere=0, end_failed=0, grants_missed=0, slots=0,
+                           late_slots=0)
 
     # --- mapping between SUMO and agdrp names --------------------------------------------
     def edge_ends(self, edge_id):
@@ -195,23 +197,29 @@ class Bridge:
         if nxt is None:
             print(f"agdrp_sumo: {v.vid}: no edge {end} -> {r.next_intersection}", file=sys.stderr)
             return
+        new_route = [road, nxt] + self.ahead(v, nxt)
         try:
-            traci.vehicle.setRoute(v.vid, [road, nxt] + self.ahead(v, nxt))
+            traci.vehicle.setRoute(v.vid, new_route)
         except traci.TraCIException:
             # The model allows a turn SUMO's network has no connection for (a U-turn where
             # netconvert built no turnaround; docs/SUMO.md): SUMO's own route takes this hop.
             self.counts["not_a_connection"] += 1
             return
         self.counts["followed"] += 1
+        v.route_end = new_route[-1]
 
     def ahead(self, v, nxt):
-        """The route past the BS's next hop, which the BS's next answer replaces: none under
-        `--route-ahead hop` (the vehicle's route ends one edge ahead); SUMO's fastest path from
-        `nxt` to the route's last edge under `sumo`, so the vehicle always knows a way on —
-        SUMO vehicles choose lanes and approach junctions by the route ahead, and a route ending
-        at the next junction makes them commit to their turn only when the bridge extends it."""
-        if (self.args.route_ahead == "hop" or v.last_edge is None
-                or self.edge_ends(nxt)[1] == v.destination):
+        """The route past the BS's next hop, which the BS's next answer replaces.
+
+        `--route-ahead hop`: nothing, unless `nxt` is shorter than `--lookahead-m` — then SUMO's
+        path on until an edge at least that long (or the destination). A vehicle crosses an edge
+        of a few metres (OpenStreetMap networks have many) within a step or two, before the
+        bridge can ask the next hop at its end, and SUMO takes a vehicle out where its route ends.
+        `sumo`: SUMO's fastest path from `nxt` to the destination junction, so the vehicle always
+        knows a way on — SUMO vehicles choose lanes and approach junctions by the route ahead."""
+        if v.last_edge is None or self.edge_ends(nxt)[1] == v.destination:
+            return []
+        if self.args.route_ahead == "hop" and self.net.getEdge(nxt).getLength() >= self.args.lookahead_m:
             return []
         try:
             rest = traci.simulation.findRoute(nxt, v.last_edge).edges
@@ -227,6 +235,8 @@ class Bridge:
             ahead.append(e)
             if self.edge_ends(e)[1] == v.destination:
                 break
+            if self.args.route_ahead == "hop" and self.net.getEdge(e).getLength() >= self.args.lookahead_m:
+                break
         return ahead
 
     def finish(self, vid, at_destination):
@@ -234,6 +244,13 @@ class Bridge:
         if v is None:
             return
         try:
+            if (at_destination and v.route_end is not None
+                    and self.edge_ends(v.route_end)[1] != v.destination):
+                # SUMO took it out where its route ended, short of its destination (a hop the
+                # bridge could not ask in time): not an arrival.
+                self.stub.Detach(self.pb.DetachRequest(vehicle_id=v.id), metadata=v.meta)
+                self.counts["arrived_elsewhere"] += 1
+                return
             if at_destination:
                 try:
                     r = self.stub.NextHop(self.pb.NextHopRequest(vehicle_id=v.id, at=v.destination),

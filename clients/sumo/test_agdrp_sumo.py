@@ -23,7 +23,7 @@ class Names(unittest.TestCase):
                         "--grid.number", "3", "--grid.length", "200", "-o", cls.net],
                        check=True, capture_output=True)
         pb, pbg = agdrp_sumo.load_stubs(os.path.join(agdrp_sumo.ROOT, "proto"))
-        args = types.SimpleNamespace(target="127.0.0.1:9", net=cls.net)
+        args = types.SimpleNamespace(target="127.0.0.1:9", net=cls.net, lookahead_m=20.0)
         cls.bridge = agdrp_sumo.Bridge(args, pb, pbg)  # the channel connects lazily: none here
 
     def test_an_internal_edge_names_the_junction_it_crosses(self):
