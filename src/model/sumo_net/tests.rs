@@ -24,17 +24,27 @@ const EDGES: &str = r#"<edge id="AB" from="A" to="B"><lane id="AB_0" index="0" s
   <edge id="BC" from="B" to="C"><lane id="BC_0" index="0" speed="10" length="200"/></edge>
   <edge id="CB" from="C" to="B"><lane id="CB_0" index="0" speed="10" length="200"/></edge>"#;
 
-#[test]
-fn a_small_two_way_net_becomes_roads_with_lanes_speeds_and_lengths() {
-    // (also: nothing left out)
-    let i = read_sumo_net(net("", EDGES).as_bytes(), 4.0).unwrap();
-    assert_eq!(i.edges, 4);
-    let ids: Vec<&str> = i
-        .network
+/// The ids of the junctions an import kept, in its order.
+fn junction_ids(i: &SumoImport) -> Vec<&str> {
+    i.network
         .intersections
         .iter()
         .map(|n| n.id.as_str())
-        .collect();
+        .collect()
+}
+
+#[test]
+fn a_small_two_way_net_becomes_roads_with_lanes_speeds_and_lengths() {
+    let i = read_sumo_net(net("", EDGES).as_bytes(), 4.0).unwrap();
+    assert_eq!(i.edges, 4);
+    let left_out = (
+        i.edges_not_for_cars,
+        i.edges_merged,
+        i.loops,
+        i.edges_unreachable,
+    );
+    assert_eq!(left_out, (0, 0, 0, 0), "nothing left out");
+    let ids = junction_ids(&i);
     assert_eq!(ids, ["A", "B", "C"], "internal junctions dropped");
     assert_eq!(i.network.roads.len(), 2);
     let ab = &i.network.roads[0];
@@ -191,12 +201,7 @@ fn only_the_largest_strongly_connected_part_is_kept() {
         (i.edges_unreachable, i.junctions_unreachable, i.loops),
         (1, 1, 1)
     );
-    let ids: Vec<&str> = i
-        .network
-        .intersections
-        .iter()
-        .map(|n| n.id.as_str())
-        .collect();
+    let ids = junction_ids(&i);
     assert_eq!(ids, ["A", "B", "C"]);
     assert_eq!(built(&i).num_links(), 4);
 }
