@@ -67,16 +67,7 @@ fn a_netgenerate_grid_imports_and_runs_the_same_from_xml_gzip_and_json() {
             "2",
         ],
     );
-    let json = dir.path().join("grid.json");
-    let o = agdrp(&[
-        "network",
-        "import",
-        xml.to_str().unwrap(),
-        "--out",
-        json.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let log = String::from_utf8_lossy(&o.stderr);
+    let (json, log) = import(&xml, dir.path(), "grid");
     assert!(
         log.contains("16 intersections, 24 roads (0 one-way) from 48 SUMO edges"),
         "{log}"
@@ -130,9 +121,10 @@ fn import(net: &Path, dir: &Path, name: &str) -> (PathBuf, String) {
 
 /// The scenario runs on the network and on its JSON import alike, every trip arriving, and
 /// the shipped learned policy refuses it if its junctions do not fit the 4-way action.
-fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> serde_json::Value {
+fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> (serde_json::Value, String) {
     let (json, log) = import(net, dir, name);
-    let a = simulate(&scenario(dir, name, net));
+    let sc = scenario(dir, name, net);
+    let a = simulate(&sc);
     let b = simulate(&scenario(dir, &format!("{name}-json"), &json));
     assert_eq!(a["arrived"], 30, "{name}: {a}");
     for k in ["steps", "mean_vehicle_travel_time_s", "mean_aoi_slots"] {
@@ -143,7 +135,7 @@ fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> serde_json::Val
     let o = agdrp(&[
         "simulate",
         "--scenario",
-        scenario(dir, name, net).to_str().unwrap(),
+        sc.to_str().unwrap(),
         "--policy",
         policy.to_str().unwrap(),
         "--json",
@@ -158,7 +150,7 @@ fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> serde_json::Val
     } else {
         assert!(o.status.success(), "{name}: {e}");
     }
-    a
+    (a, log)
 }
 
 #[test]
@@ -174,15 +166,12 @@ fn spider_and_random_networks_run_with_their_junctions_of_any_degree() {
     ] {
         let net = dir.path().join(format!("{name}.net.xml"));
         sumo.netgenerate(&net, &args);
-        runs_from_xml_and_json(dir.path(), name, &net);
+        let (_, log) = runs_from_xml_and_json(dir.path(), name, &net);
+        if name == "spider" {
+            // Its centre has six arms: the 4-way action cannot act there.
+            assert!(log.contains("4-way action cannot act"), "{log}");
+        }
     }
-    // The spider's centre has six arms: the 4-way action cannot act there.
-    let (_, log) = import(
-        &dir.path().join("spider.net.xml"),
-        dir.path(),
-        "spider-again",
-    );
-    assert!(log.contains("4-way action cannot act"), "{log}");
     // Not a network at all.
     let bad = dir.path().join("bad.net.xml");
     std::fs::write(&bad, "<routes/>").unwrap();
@@ -219,7 +208,7 @@ fn the_real_city_networks_sumo_ships_import_with_their_one_way_streets_and_run()
         let n = roads.iter().filter(|r| r["oneway"] == true).count();
         assert!(log.contains(&format!("({n} one-way)")), "{name}: {log}");
         one_way += n;
-        let run = runs_from_xml_and_json(dir.path(), name, &net);
+        let (run, _) = runs_from_xml_and_json(dir.path(), name, &net);
         assert!(
             run["mean_vehicle_travel_time_s"].as_f64().unwrap() > 0.0,
             "{name}: {run}"

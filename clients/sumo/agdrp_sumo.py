@@ -361,8 +361,9 @@ def main():
     p.add_argument("--lookahead-m", type=float, default=20.0)
     p.add_argument("--stats", help="also write the counts here (JSON)")
     p.add_argument("--route-ahead", choices=("hop", "sumo"), default="hop",
-                   help="what a vehicle's SUMO route holds past the BS's next hop: nothing "
-                        "(hop), or SUMO's fastest path to its destination (sumo)")
+                   help="what a vehicle's SUMO route holds past the BS's next hop: nothing, "
+                        "or SUMO's path on to an edge of at least --lookahead-m if the hop's "
+                        "edge is shorter (hop); SUMO's fastest path to its destination (sumo)")
     p.add_argument("--grant-grace-slots", type=int, default=1,
                    help="the server's --grant-grace-slots: older grants are not reported on")
     p.add_argument("--id-prefix", default="sumo-", help="the BS's vehicle id is this + SUMO's")

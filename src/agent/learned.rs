@@ -34,7 +34,7 @@ pub enum LoadError {
     Weights { path: String, reason: String },
     #[error("{path}: cannot load TorchScript module: {error}")]
     Script { path: String, error: String },
-    #[error("{path}: its action scores the four compass directions, and the network has no such table: {clash}")]
+    #[error("{path}: this policy cannot act on the network: {clash}")]
     Network {
         path: String,
         clash: Box<crate::model::NetworkError>,

@@ -101,9 +101,8 @@ pub struct Network {
     intersections: Vec<Intersection>,
     links: Vec<Link>,
     road_names: Vec<String>,
-    /// Per link: its road, and the other direction of that road (two-way roads).
+    /// Per link: its road.
     road_of: Vec<RoadId>,
-    reverse: Vec<Option<LinkId>>,
     /// Road `r` owns links `road_first[r]..road_first[r + 1]`.
     road_first: Vec<u32>,
     /// `0..num_links` as ids, so [`Network::road_links`] can hand out slices.
@@ -140,7 +139,7 @@ impl Network {
         let mut pair_seen = std::collections::HashMap::new();
         let n = intersections.len();
         let mut links = Vec::with_capacity(roads.len() * 2);
-        let (mut road_of, mut reverse) = (Vec::new(), Vec::new());
+        let mut road_of = Vec::with_capacity(roads.len() * 2);
         let mut road_first = Vec::with_capacity(roads.len() + 1);
         for (ri, r) in roads.iter().enumerate() {
             if !road_seen.insert(r.name.as_str()) {
@@ -176,7 +175,6 @@ impl Network {
                 &[(r.a, r.b), (r.b, r.a)]
             };
             road_first.push(links.len() as u32);
-            let first = links.len();
             for &(from, to) in dirs {
                 if let Some(prev) = pair_seen.insert((from, to), r.name.clone()) {
                     return Err(NetworkError::ParallelRoads(
@@ -199,11 +197,6 @@ impl Network {
                 });
                 road_of.push(RoadId::from_index(ri));
             }
-            let two_way = links.len() - first == 2;
-            reverse.push(two_way.then(|| LinkId::from_index(first + 1)));
-            if two_way {
-                reverse.push(Some(LinkId::from_index(first)));
-            }
         }
         road_first.push(links.len() as u32);
         let mut out_list: Vec<Vec<LinkId>> = vec![Vec::new(); n];
@@ -215,9 +208,10 @@ impl Network {
         for out in &mut out_list {
             out.sort_by(|&a, &b| {
                 let (a, b) = (&links[a.index()], &links[b.index()]);
-                (a.direction.index(), a.heading_deg)
-                    .partial_cmp(&(b.direction.index(), b.heading_deg))
-                    .unwrap_or(std::cmp::Ordering::Equal)
+                a.direction
+                    .index()
+                    .cmp(&b.direction.index())
+                    .then(a.heading_deg.total_cmp(&b.heading_deg))
             });
         }
         let compass = compass_table(&intersections, &links, &road_of, &roads, &out_list);
@@ -233,7 +227,6 @@ impl Network {
             links,
             road_names: roads.into_iter().map(|r| r.name).collect(),
             road_of,
-            reverse,
             road_first,
             compass,
             out_list,
@@ -332,7 +325,10 @@ impl Network {
     /// The other direction of `l`'s road; `None` for a one-way road.
     #[inline]
     pub fn reverse(&self, l: LinkId) -> Option<LinkId> {
-        self.reverse[l.index()]
+        match *self.road_links(self.road_of(l)) {
+            [a, b] => Some(if a == l { b } else { a }),
+            _ => None,
+        }
     }
     /// The links of road `r`: `[from → to]` for a one-way road, `[from → to, to → from]`.
     #[inline]

@@ -391,8 +391,8 @@ impl Environment {
             changed.clear();
             self.capacities.advance(&self.incidents, t, &mut changed);
             for r in &changed {
-                for i in 0..self.net.road_links(*r).len() {
-                    let l = self.net.road_links(*r)[i];
+                let net = Arc::clone(&self.net);
+                for &l in net.road_links(*r) {
                     self.set_flow(l, 0);
                 }
             }

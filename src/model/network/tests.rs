@@ -210,12 +210,22 @@ fn a_junction_may_have_any_number_of_roads_and_then_has_no_compass_table() {
 }
 
 #[test]
-fn the_grid_has_a_compass_table() {
+fn the_grid_has_a_compass_table_holding_each_outgoing_link_under_its_direction() {
     let net = Network::grid(GridSpec::default()).unwrap();
     let t = net.compass().unwrap();
     assert_eq!(t.len(), 16);
-    assert_eq!(
-        t[0][Direction::East.index()],
-        net.outgoing_in(IntersectionId(0), Direction::East)
-    );
+    for (m, dirs) in t.iter().enumerate() {
+        let held: Vec<LinkId> = dirs.iter().flatten().copied().collect();
+        assert_eq!(
+            held,
+            net.outgoing(IntersectionId::from_index(m)),
+            "N, E, S, W order"
+        );
+        for (d, l) in Direction::ALL.iter().zip(dirs) {
+            if let Some(l) = l {
+                assert_eq!(net.link(*l).direction, *d);
+                assert_eq!(net.link(*l).from.index(), m);
+            }
+        }
+    }
 }

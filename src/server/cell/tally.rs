@@ -86,15 +86,15 @@ impl CellHandle {
                 let name = net.road_name(RoadId::from_index(r));
                 m.road_aoi.with_label_values(&[name]).set(*aoi);
                 let links = net.road_links(RoadId::from_index(r));
-                let ests: Vec<_> = links.iter().filter_map(|l| est.get(l.index())).collect();
-                if ests.len() == links.len() {
-                    let n = ests.len().max(1) as f64;
-                    m.road_flow
-                        .with_label_values(&[name])
-                        .set(ests.iter().map(|e| e.flow).sum());
+                let (mut flow, mut tt, mut n) = (0.0, 0.0, 0);
+                for e in links.iter().filter_map(|l| est.get(l.index())) {
+                    (flow, tt, n) = (flow + e.flow, tt + e.travel_time_s, n + 1);
+                }
+                if n == links.len() {
+                    m.road_flow.with_label_values(&[name]).set(flow);
                     m.road_travel_time
                         .with_label_values(&[name])
-                        .set(ests.iter().map(|e| e.travel_time_s).sum::<f64>() / n);
+                        .set(tt / n as f64);
                 }
             }
         }

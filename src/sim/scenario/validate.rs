@@ -50,7 +50,7 @@ pub enum ScenarioError {
         value: f64,
         allowed: &'static str,
     },
-    #[error("scenario {scenario:?}: the learned policies' action scores the four compass directions, and the network has no such table: {clash}")]
+    #[error("scenario {scenario:?}: a learned policy cannot act on its network: {clash}")]
     NoCompass {
         scenario: String,
         clash: Box<crate::model::NetworkError>,

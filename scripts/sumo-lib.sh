@@ -1,0 +1,38 @@
+# Shared by scripts/sumo-compare and scripts/sumo-vs-model (sourced, not run): the network and
+# the trips both drive. Expects ROOT, AGDRP, PY, SUMO_HOME; GRID, LENGTH, LANES, END; NET and
+# SUMMARY_ONLY as the scripts document them; runs in the output directory.
+
+# NETFILE: NET copied here, or a GRID × GRID netgenerate grid (LENGTH m blocks, LANES lanes,
+# turnarounds everywhere: the model allows U-turns); net.json its agdrp import, import.log the
+# import's notes. Under SUMMARY_ONLY only NETFILE is set.
+sumo_network() {
+  if [[ -n "${NET:-}" ]]; then
+    NETFILE="net.net.xml"; [[ "$NET" == *.gz ]] && NETFILE="net.net.xml.gz"
+  else
+    NETFILE="grid.net.xml"
+  fi
+  [[ -n "${SUMMARY_ONLY:-}" ]] && return
+  if [[ -n "${NET:-}" ]]; then
+    cp "$NET" "$NETFILE"
+  else
+    "$SUMO_HOME/bin/netgenerate" --grid --grid.number "$GRID" --grid.length "$LENGTH" \
+      --default.lanenumber "$LANES" --no-turnarounds.geometry false -o "$NETFILE" >/dev/null
+  fi
+  "$AGDRP" network import "$NETFILE" --out net.json 2>import.log
+}
+
+# sumo_trips DIR PERIOD SEED: DIR/trips.xml, randomTrips' trips between junctions (agdrp's
+# CVs go junction to junction; over car edges on a NET), a departure every PERIOD s for END s,
+# kept where agdrp's import holds both junctions (all of them on a grid; DIR/trips-all.xml has
+# every one).
+sumo_trips() {
+  "$PY" "$SUMO_HOME/tools/randomTrips.py" -n "$NETFILE" -e "$END" -p "$2" --seed "$3" \
+    --junction-taz ${NET:+--vclass passenger} -o "$1/trips-all.xml" >/dev/null
+  "$PY" "$ROOT/scripts/sumo_keep_held.py" "$1/trips-all.xml" net.json "$1/trips.xml" 2>/dev/null
+}
+
+# sumo_duarouter DIR: DIR/routes.rou.xml, static shortest paths for DIR/trips.xml.
+sumo_duarouter() {
+  "$SUMO_HOME/bin/duarouter" -n "$NETFILE" --route-files "$1/trips.xml" -o "$1/routes.rou.xml" \
+    --junction-taz --ignore-errors --no-step-log >/dev/null 2>&1
+}
