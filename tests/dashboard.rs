@@ -189,7 +189,7 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     );
 }
 
-/// A real city (SUMO's DRT OpenStreetMap network: 365 intersections, 420 roads, 138 one-way):
+/// A real city (SUMO's DRT OpenStreetMap network: 363 intersections, 418 roads, 140 one-way):
 /// every link drawn, the one-way ones with an arrowhead (`target/dashboard-city.png`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_dashboard_draws_a_real_city_with_its_one_way_streets() {
@@ -216,7 +216,7 @@ async fn the_dashboard_draws_a_real_city_with_its_one_way_streets() {
     else {
         return;
     };
-    assert_eq!(r["roads"], 2 * 420 - 138, "{r}");
-    assert_eq!(r["oneway"], 138, "{r}");
-    assert_eq!(r["nodes"], 365, "{r}");
+    assert_eq!(r["roads"], 2 * 418 - 140, "{r}");
+    assert_eq!(r["oneway"], 140, "{r}");
+    assert_eq!(r["nodes"], 363, "{r}");
 }

@@ -333,3 +333,73 @@ fn the_paper_code_estimator_runs_every_router_and_changes_the_estimates() {
         net.link(busy).capacity - e.bs().flow(busy) as f64
     );
 }
+
+#[test]
+fn a_banned_turn_is_refused_and_every_router_brings_the_fleet_home_around_it() {
+    // A — B — C and a detour B — D — C; from A at B straight on to C is banned.
+    let dir = tempfile::tempdir().unwrap();
+    let net = dir.path().join("net.json");
+    std::fs::write(
+        &net,
+        r#"{"intersections": [{"id": "A", "x_m": 0, "y_m": 0}, {"id": "B", "x_m": 200, "y_m": 0},
+             {"id": "C", "x_m": 400, "y_m": 0}, {"id": "D", "x_m": 300, "y_m": 150}],
+           "roads": [{"id": "AB", "from": "A", "to": "B", "length_m": 200},
+             {"id": "BC", "from": "B", "to": "C", "length_m": 200},
+             {"id": "BD", "from": "B", "to": "D", "length_m": 180},
+             {"id": "DC", "from": "D", "to": "C", "length_m": 180}],
+           "banned_turns": [{"from": "A", "via": "B", "to": "C"}]}"#,
+    )
+    .unwrap();
+    let toml = format!(
+        "name = \"turns\"\nseed = 3\n[network]\nfile = \"{}\"\n[fleet]\nvehicles = 40\n[radio]\nrbs = 4\n",
+        net.display()
+    );
+    let scenario = Scenario::from_toml(&toml, dir.path()).unwrap();
+    for router in ROUTERS {
+        let mut e = Environment::new(scenario.clone()).unwrap();
+        let id = |n: &str| e.network().intersection_by_name(n).unwrap();
+        let (a, b, c) = (id("A"), id("B"), id("C"));
+        let mut p = policy(&e, router, "round-robin", 3);
+        e.set_expose_truth(p.needs_truth());
+        e.reset(3);
+        p.reset(3);
+        let (mut refused, mut act) = (0, Action::default());
+        while !e.is_done() {
+            let obs = e.observation();
+            let from_a: Vec<_> = obs
+                .decisions
+                .iter()
+                .filter(|d| d.at == b && d.came.is_some_and(|l| e.network().link(l).from == a))
+                .map(|d| d.vehicle)
+                .collect();
+            for v in from_a {
+                let banned = Action {
+                    next_hops: vec![NextHop {
+                        vehicle: v,
+                        next: c,
+                    }],
+                    grants: vec![],
+                };
+                let Err(err) = e.step(&banned) else {
+                    panic!("{router}: the banned turn was taken")
+                };
+                assert_eq!(
+                    err,
+                    ActionError::BannedTurn {
+                        vehicle: v,
+                        from: a,
+                        at: b,
+                        next: c
+                    }
+                );
+                assert!(err.to_string().contains("banned"), "{err}");
+                refused += 1;
+            }
+            p.act_into(&e.observation(), &mut act).unwrap();
+            e.step(&act).unwrap();
+        }
+        let m = e.metrics();
+        assert_eq!(m.arrived, 40, "{router}: {m:?}");
+        assert!(refused > 0, "{router}: some vehicle came from A to B");
+    }
+}

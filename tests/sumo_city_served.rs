@@ -1,5 +1,5 @@
 //! A real city served (issue #26 §2): the server plays the BS on the OpenStreetMap network SUMO
-//! ships (`tools/game/DRT/osm.net.xml`: 365 intersections, 420 roads of which 138 one-way,
+//! ships (`tools/game/DRT/osm.net.xml`: 363 intersections, 418 roads of which 140 one-way,
 //! junctions with two roads in one compass direction) and the load generator's fleet, driven
 //! through the real API, arrives; the network view shows the one-way streets as one link.
 
@@ -39,9 +39,9 @@ async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_street
             .or_insert(0) += 1;
     }
     let one_way = per_road.values().filter(|&&n| n == 1).count();
-    assert_eq!(per_road.len(), 420, "roads");
-    assert_eq!(one_way, 138, "one-way roads");
-    assert_eq!(links.len(), 2 * 420 - 138);
+    assert_eq!(per_road.len(), 418, "roads");
+    assert_eq!(one_way, 140, "one-way roads");
+    assert_eq!(links.len(), 2 * 418 - 140);
 
     let mut lg = LoadgenConfig::new(server.url(), scenario);
     lg.duration = Some(Duration::from_secs(90));

@@ -141,6 +141,8 @@ async fn cosim(ahead: &str) {
         n("followed") > 0 && n("followed") * 10 >= n("next_hops") * 9,
         "{s}"
     );
+    // The BS only answers turns SUMO has a connection for (banned_turns).
+    assert_eq!(n("not_a_connection"), 0, "{s}");
     assert!(n("reports") > 10 * n("attached"), "{s}");
     assert!(n("reports_refused") * 20 <= n("reports"), "{s}");
     assert!(

@@ -191,8 +191,8 @@ fn the_real_city_networks_sumo_ships_import_with_their_one_way_streets_and_run()
     let sumo = common::sumo::sumo();
     let dir = tempfile::tempdir().unwrap();
     let game = sumo.home.join("tools/game");
-    let mut one_way = 0;
-    // OpenStreetMap conversions (DRT: 365 intersections after the import) and hand-built ones.
+    let (mut one_way, mut banned) = (0, 0);
+    // OpenStreetMap conversions (DRT: 363 intersections after the import) and hand-built ones.
     for (name, file) in [
         ("drt", "DRT/osm.net.xml"),
         ("a10kw", "A10KW/osm.net.xml"),
@@ -208,6 +208,9 @@ fn the_real_city_networks_sumo_ships_import_with_their_one_way_streets_and_run()
         let n = roads.iter().filter(|r| r["oneway"] == true).count();
         assert!(log.contains(&format!("({n} one-way)")), "{name}: {log}");
         one_way += n;
+        // Turns SUMO has no connection for are banned; the simulator refuses a banned turn, so
+        // a run that completes never took one.
+        banned += doc["banned_turns"].as_array().map_or(0, Vec::len);
         let (run, _) = runs_from_xml_and_json(dir.path(), name, &net);
         assert!(
             run["mean_vehicle_travel_time_s"].as_f64().unwrap() > 0.0,
@@ -215,4 +218,5 @@ fn the_real_city_networks_sumo_ships_import_with_their_one_way_streets_and_run()
         );
     }
     assert!(one_way > 100, "one-way streets: {one_way}");
+    assert!(banned > 10, "banned turns: {banned}");
 }

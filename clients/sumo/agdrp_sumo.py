@@ -201,8 +201,9 @@ class Bridge:
         try:
             traci.vehicle.setRoute(v.vid, new_route)
         except traci.TraCIException:
-            # The model allows a turn SUMO's network has no connection for (a U-turn where
-            # netconvert built no turnaround; docs/SUMO.md): SUMO's own route takes this hop.
+            # A turn SUMO cannot drive: the import bans every turn without a connection, so only
+            # a network imported without them (or an edited one) gets here; SUMO's own route
+            # takes this hop.
             self.counts["not_a_connection"] += 1
             return
         self.counts["followed"] += 1

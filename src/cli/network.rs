@@ -78,21 +78,21 @@ fn import(a: ImportArgs) -> anyhow::Result<()> {
         ),
         (
             import.edges_unreachable,
-            "car edges outside the largest strongly connected part, left out",
+            "car edges outside the largest part every edge of which reaches every other by SUMO's connections, left out",
         ),
         (
             import.junctions_unreachable,
-            "junctions outside the largest strongly connected part, left out",
+            "junctions outside that part, left out",
         ),
     ] {
         if n > 0 {
             eprintln!("note: {n} {what}");
         }
     }
-    if import.turns_without_connection > 0 {
+    if import.turns_banned > 0 {
         eprintln!(
-            "note: {} turns (mostly U-turns) have no SUMO connection; the model allows them until turn restrictions land (issue #26 §1)",
-            import.turns_without_connection
+            "note: {} turns have no SUMO connection for cars and are banned (\"banned_turns\")",
+            import.turns_banned
         );
     }
     if let Err(e) = net.compass() {

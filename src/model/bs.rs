@@ -34,6 +34,27 @@ pub struct BsVehicle {
     pub active: bool,
     /// The next intersection the BS last told this CV to take.
     pub next_hop: Option<IntersectionId>,
+    /// The link of that hop.
+    pub hop_link: Option<LinkId>,
+    /// The link it had arrived by when it was told that hop (its turns then).
+    pub hop_came: Option<LinkId>,
+}
+
+impl BsVehicle {
+    /// The link this CV arrived at `at` by, as far as the BS knows: the last hop it was told
+    /// if that ends at `at`; if that hop leaves `at` (it asks again before driving it), what it
+    /// had arrived by then; else the link of its last report if that ends at `at`; `None` (it
+    /// may take any out-link) otherwise — at its origin, or after a handover or resume that
+    /// placed it at an intersection.
+    pub fn came_into(&self, net: &Network, at: IntersectionId) -> Option<LinkId> {
+        let ends = |l: LinkId| net.link(l).to == at;
+        match (self.hop_link, self.reported) {
+            (Some(l), _) if ends(l) => Some(l),
+            (Some(l), _) if net.link(l).from == at => self.hop_came,
+            (_, Position::On { link, .. }) if ends(link) => Some(link),
+            _ => None,
+        }
+    }
 }
 
 /// Static parameters of the BS estimator.
@@ -164,6 +185,8 @@ impl BsView {
             since,
             active: true,
             next_hop: None,
+            hop_link: None,
+            hop_came: None,
         }
     }
 
@@ -232,9 +255,13 @@ impl BsView {
         }
     }
 
-    /// Records the next hop the BS told `v`.
-    pub fn set_next_hop(&mut self, v: VehicleId, m: IntersectionId) {
-        self.vehicles[v.index()].next_hop = Some(m);
+    /// Records the next hop (a link out of where `v` stands, which it had arrived at by
+    /// `came`) the BS told `v`.
+    pub fn set_next_hop(&mut self, net: &Network, v: VehicleId, came: Option<LinkId>, l: LinkId) {
+        let veh = &mut self.vehicles[v.index()];
+        veh.next_hop = Some(net.link(l).to);
+        veh.hop_link = Some(l);
+        veh.hop_came = came;
     }
 
     /// Whether a CV whose age counts from `since` reported in the current slot.
@@ -369,6 +396,38 @@ impl BsView {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_link_a_cv_came_by_is_its_last_hop_then_its_report_then_none() {
+        let (net, mut bs) = view();
+        let (a, b) = (IntersectionId(0), IntersectionId(1));
+        let v = bs.attach(a, IntersectionId(5), 0);
+        assert_eq!(bs.vehicle(v).came_into(&net, a), None, "at its origin");
+        let ab = net.link_between(a, b).unwrap();
+        bs.set_next_hop(&net, v, None, ab);
+        assert_eq!(
+            bs.vehicle(v).came_into(&net, b),
+            Some(ab),
+            "the hop it drove"
+        );
+        let north = net.link_between(b, IntersectionId(5)).unwrap();
+        bs.set_next_hop(&net, v, Some(ab), north);
+        // Asked again at b (it reported there) before driving on: still came by a → b.
+        bs.report(v, Position::At(b));
+        assert_eq!(bs.vehicle(v).came_into(&net, b), Some(ab));
+        // Elsewhere, only a report on a link into it says how it came.
+        let (c, d) = (IntersectionId(2), IntersectionId(3));
+        let cd = net.link_between(c, d).unwrap();
+        assert_eq!(bs.vehicle(v).came_into(&net, d), None);
+        bs.report(
+            v,
+            Position::On {
+                link: cd,
+                offset_m: 5.0,
+            },
+        );
+        assert_eq!(bs.vehicle(v).came_into(&net, d), Some(cd));
+    }
     use crate::model::network::GridSpec;
 
     fn view() -> (Network, BsView) {

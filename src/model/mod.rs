@@ -22,6 +22,6 @@ pub mod watch;
 
 pub use bs::{BsConfig, BsVehicle, BsView, Position};
 pub use ids::{Direction, IntersectionId, LinkId, RbId, RoadId, VehicleId};
-pub use network::{GridSpec, Network, NetworkError};
+pub use network::{BannedTurn, GridSpec, Network, NetworkError};
 pub use radio::{Grant, GrantError};
 pub use traffic::{Bpr, Estimator, LinkEstimate};

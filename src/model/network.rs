@@ -9,7 +9,7 @@
 //! every other, so no trip is ever stranded). An intersection may have any number of
 //! outgoing links (issue #26 §1); the compass table the 4-way action encoding of the learned
 //! policies reads exists only when each intersection has at most one outgoing link per compass
-//! direction ([`Network::compass`]).
+//! direction ([`Network::compass`]). A network may ban turns ([`BannedTurn`], see `turns`).
 
 use super::ids::{Direction, IntersectionId, LinkId, RoadId};
 use thiserror::Error;
@@ -87,6 +87,18 @@ pub enum NetworkError {
     Disconnected(String, String),
     #[error("network is not strongly connected: intersection {0:?} has no way back to {1:?} (one-way roads lead there and not back)")]
     NoWayBack(String, String),
+    #[error("banned turn {turn}: {problem}")]
+    UnknownTurn {
+        /// `"FROM" → "VIA" → "TO"`, as the file names them.
+        turn: String,
+        problem: String,
+    },
+    #[error("every turn out of link {0} is banned: a vehicle arriving on it could not go on")]
+    TurnDeadEnd(String),
+    #[error(
+        "with its banned turns, link {from} cannot reach link {to}: some vehicle would be stranded"
+    )]
+    TurnsStrand { from: String, to: String },
     #[error("grid needs at least 1x2 intersections and positive block sizes, got {rows}x{cols}")]
     BadGrid { rows: usize, cols: usize },
 }
@@ -115,6 +127,8 @@ pub struct Network {
     in_list: Vec<Vec<LinkId>>,
     /// Intersection ids by external name (the server resolves names on every report).
     by_name: std::collections::HashMap<String, IntersectionId>,
+    /// The allowed turns, if some are banned ([`Network::with_banned_turns`]).
+    turns: Option<turns::Turns>,
 }
 
 impl Network {
@@ -231,6 +245,7 @@ impl Network {
             compass,
             out_list,
             in_list,
+            turns: None,
         };
         net.check_strongly_connected()?;
         Ok(net)
@@ -412,5 +427,9 @@ fn compass_table(
 mod grid;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod turn_tests;
+mod turns;
 
 pub use grid::GridSpec;
+pub use turns::BannedTurn;

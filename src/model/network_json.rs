@@ -7,12 +7,14 @@
 //!               "free_flow_s": 18.0, "capacity": 4} ]
 //! }
 //! ```
-//! A road is two-way (two directed links) unless `"oneway": true`. `free_flow_s` defaults to
+//! A road is two-way (two directed links) unless `"oneway": true`. Optional
+//! `"banned_turns": [{"from": "A", "via": "B", "to": "C"}]` forbids turns (arriving from A at
+//! B, leaving for C; `network::turns`). `free_flow_s` defaults to
 //! `length_m / free_flow_mps` and `capacity` to the scenario's default capacity. Unknown fields
 //! are rejected, and every error names the offending element (see `docs/NETWORK_FORMAT.md`).
 
 use super::ids::IntersectionId;
-use super::network::{Intersection, Network, NetworkError, RoadSpec};
+use super::network::{BannedTurn, Intersection, Network, NetworkError, RoadSpec};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use thiserror::Error;
@@ -24,6 +26,19 @@ use thiserror::Error;
 pub struct FileNetwork {
     pub intersections: Vec<FileIntersection>,
     pub roads: Vec<FileRoad>,
+    /// Turns a vehicle may not take (default: none, every turn allowed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub banned_turns: Vec<FileTurn>,
+}
+
+/// A banned turn of a [`FileNetwork`]: arriving from `from` at `via`, a vehicle may not leave
+/// for `to` (intersection ids).
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FileTurn {
+    pub from: String,
+    pub via: String,
+    pub to: String,
 }
 
 /// One intersection of a [`FileNetwork`].
@@ -118,7 +133,24 @@ pub fn build_network(
             oneway: r.oneway,
         });
     }
-    Network::new(nodes, roads)
+    let mut banned = Vec::with_capacity(file.banned_turns.len());
+    for t in &file.banned_turns {
+        let end = |name: &str| {
+            index
+                .get(name)
+                .copied()
+                .ok_or_else(|| NetworkError::UnknownTurn {
+                    turn: format!("{:?} → {:?} → {:?}", t.from, t.via, t.to),
+                    problem: format!("there is no intersection {name:?}"),
+                })
+        };
+        banned.push(BannedTurn {
+            from: end(&t.from)?,
+            via: end(&t.via)?,
+            to: end(&t.to)?,
+        });
+    }
+    Network::new(nodes, roads)?.with_banned_turns(&banned)
 }
 
 #[cfg(test)]
@@ -169,6 +201,46 @@ mod tests {
         );
         let e = parse_network_json(&dead_end, D).unwrap_err().to_string();
         assert!(e.contains("\"A\"") && e.contains("no way back"), "{e}");
+    }
+
+    #[test]
+    fn banned_turns_load_round_trip_and_name_what_they_lack() {
+        let text = r#"{"intersections":[{"id":"A","x_m":0,"y_m":0},{"id":"B","x_m":250,"y_m":0},
+                {"id":"C","x_m":250,"y_m":250}],
+               "roads":[{"id":"AB","from":"A","to":"B","length_m":250},
+                        {"id":"BC","from":"B","to":"C","length_m":250},
+                        {"id":"CA","from":"C","to":"A","length_m":354,"oneway":true}],
+               "banned_turns":[{"from":"A","via":"B","to":"A"}]}"#;
+        let net = parse_network_json(text, D).unwrap();
+        assert_eq!(net.banned_turns().len(), 1);
+        let (came, next) = net.banned_turns()[0];
+        assert_eq!(
+            (net.link_name(came), net.link_name(next)),
+            ("A->B".into(), "B->A".into())
+        );
+        let file: FileNetwork = serde_json::from_str(text).unwrap();
+        let again: FileNetwork =
+            serde_json::from_str(&serde_json::to_string(&file).unwrap()).unwrap();
+        assert_eq!(file, again);
+        let plain = FileNetwork {
+            banned_turns: vec![],
+            ..file
+        };
+        assert!(!serde_json::to_string(&plain)
+            .unwrap()
+            .contains("banned_turns"));
+        for (bad, needle) in [
+            (
+                r#"{"from":"A","via":"B","to":"Z"}"#,
+                "no intersection \"Z\"",
+            ),
+            (r#"{"from":"A","via":"C","to":"B"}"#, "no link A->C"),
+            (r#"{"from":"A","via":"B","to":"C","x":1}"#, "unknown field"),
+        ] {
+            let t = text.replace(r#"{"from":"A","via":"B","to":"A"}"#, bad);
+            let e = parse_network_json(&t, D).unwrap_err().to_string();
+            assert!(e.contains(needle), "{needle}: {e}");
+        }
     }
 
     #[test]

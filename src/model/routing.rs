@@ -2,9 +2,16 @@
 //!
 //! Routers re-plan at every intersection, so what they need is "the cost to the destination from
 //! every intersection" for a given link-cost vector: one reverse Dijkstra from the destination
-//! (roads are bidirectional, so the links into `m` are the reverses of the links out of `m`).
-//! The next hop is then the out-link minimising `cost(l) + dist(to(l))`, ties broken in N, E, S,
-//! W order so decisions are deterministic. Buffers are reused across calls.
+//! over the links into each intersection. The next hop is then the out-link minimising
+//! `cost(l) + rest(l)`, ties broken in [`Network::outgoing`]'s order (N, E, S, W, then heading)
+//! so decisions are deterministic. Buffers are reused across calls.
+//!
+//! On a network with banned turns (`network::turns`) the cost to go depends on the link a
+//! vehicle arrives by, so the reverse Dijkstra runs over links: `rest(l)` is the cost from the
+//! end of `l` on, by allowed turns, and the candidates are the links the vehicle's turn allows
+//! ([`Network::next_links`]). The cost from an intersection is then that of a vehicle standing
+//! there (any out-link): what features, potentials and cost-to-go answers read. Without banned
+//! turns both are the plain intersection Dijkstra, so every earlier figure is unchanged.
 
 use super::ids::{IntersectionId, LinkId};
 use super::network::Network;
@@ -25,18 +32,64 @@ impl PartialOrd for Entry {
     }
 }
 
+/// The costs to one destination: from every intersection (a vehicle standing there) and, on a
+/// network with banned turns, from the end of every link.
+#[derive(Clone, Copy, Debug)]
+pub struct ToDest<'a> {
+    /// Per intersection.
+    pub node: &'a [f64],
+    /// Per link, the cost from its end on; empty without banned turns (then `node[to(l)]`).
+    link: &'a [f64],
+}
+
+impl ToDest<'_> {
+    /// The cost to the destination from the end of `l`, arriving by `l`.
+    #[inline]
+    pub fn rest_after(&self, net: &Network, l: LinkId) -> f64 {
+        if self.link.is_empty() {
+            self.node[net.link(l).to.index()]
+        } else {
+            self.link[l.index()]
+        }
+    }
+    /// The cost to the destination of leaving by `l`: `cost[l]` and the rest after it.
+    #[inline]
+    pub fn via(&self, net: &Network, cost: &[f64], l: LinkId) -> f64 {
+        cost[l.index()] + self.rest_after(net, l)
+    }
+}
+
 /// Reusable Dijkstra state.
 #[derive(Clone, Debug, Default)]
 pub struct Dijkstra {
     heap: BinaryHeap<Entry>,
     dist: Vec<f64>,
+    link_dist: Vec<f64>,
 }
 
 impl Dijkstra {
     /// Fills and returns the cost from every intersection to `dest` under `cost[link]`
     /// (non-negative). Unreachable intersections get `f64::INFINITY`.
     pub fn costs_to(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> &[f64] {
+        self.to_dest(net, dest, cost).node
+    }
+
+    /// The costs to `dest` from every intersection and (banned turns) from every link's end.
+    pub fn to_dest(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> ToDest<'_> {
         debug_assert_eq!(cost.len(), net.num_links());
+        if net.has_turn_restrictions() {
+            self.by_links(net, dest, cost);
+        } else {
+            self.link_dist.clear();
+            self.by_intersections(net, dest, cost);
+        }
+        ToDest {
+            node: &self.dist,
+            link: &self.link_dist,
+        }
+    }
+
+    fn by_intersections(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) {
         self.dist.clear();
         self.dist.resize(net.num_intersections(), f64::INFINITY);
         self.heap.clear();
@@ -55,7 +108,44 @@ impl Dijkstra {
                 }
             }
         }
-        &self.dist
+    }
+
+    /// `link_dist[l]` = the cheapest cost from the end of `l` to `dest` by allowed turns (0
+    /// for links into `dest`); `dist[m]` = the best `cost[l] + link_dist[l]` over `m`'s
+    /// outgoing links (0 at `dest`).
+    fn by_links(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) {
+        let h = &mut self.link_dist;
+        h.clear();
+        h.resize(net.num_links(), f64::INFINITY);
+        self.heap.clear();
+        for &l in net.incoming(dest) {
+            h[l.index()] = 0.0;
+            self.heap.push(Entry(0.0, l.0));
+        }
+        while let Some(Entry(d, l)) = self.heap.pop() {
+            let l = LinkId(l);
+            if d > h[l.index()] {
+                continue;
+            }
+            let through = d + cost[l.index()];
+            for &before in net.turns_into(l) {
+                if through < h[before.index()] {
+                    h[before.index()] = through;
+                    self.heap.push(Entry(through, before.0));
+                }
+            }
+        }
+        self.dist.clear();
+        self.dist.extend((0..net.num_intersections()).map(|m| {
+            let m = IntersectionId::from_index(m);
+            if m == dest {
+                return 0.0;
+            }
+            net.outgoing(m)
+                .iter()
+                .map(|&l| cost[l.index()] + h[l.index()])
+                .fold(f64::INFINITY, f64::min)
+        }));
     }
 }
 
@@ -64,7 +154,8 @@ impl Dijkstra {
 #[derive(Clone, Debug, Default)]
 pub struct DistCache {
     sp: Dijkstra,
-    entries: Vec<(IntersectionId, Vec<f64>)>,
+    /// (destination, per intersection, per link — empty without banned turns).
+    entries: Vec<(IntersectionId, Vec<f64>, Vec<f64>)>,
     used: usize,
 }
 
@@ -77,38 +168,49 @@ impl DistCache {
     /// The cost from every intersection to `dest` under `cost` (the same `cost` since the last
     /// reset).
     pub fn to(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> &[f64] {
+        self.to_dest(net, dest, cost).node
+    }
+
+    /// The costs to `dest` under `cost` (the same `cost` since the last reset), per
+    /// intersection and per link.
+    pub fn to_dest(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> ToDest<'_> {
         let pos = match self.entries[..self.used]
             .iter()
-            .position(|(d, _)| *d == dest)
+            .position(|(d, _, _)| *d == dest)
         {
             Some(p) => p,
             None => {
-                let dist = self.sp.costs_to(net, dest, cost);
+                let to = self.sp.to_dest(net, dest, cost);
                 if self.used == self.entries.len() {
-                    self.entries.push((dest, Vec::new()));
+                    self.entries.push((dest, Vec::new(), Vec::new()));
                 }
                 let slot = &mut self.entries[self.used];
                 slot.0 = dest;
                 slot.1.clear();
-                slot.1.extend_from_slice(dist);
+                slot.1.extend_from_slice(to.node);
+                slot.2.clear();
+                slot.2.extend_from_slice(to.link);
                 self.used += 1;
                 self.used - 1
             }
         };
-        &self.entries[pos].1
+        let (_, node, link) = &self.entries[pos];
+        ToDest { node, link }
     }
 }
 
-/// The best out-link of `at` given costs-to-destination `dist` and link costs.
+/// The best link out of `at` for a vehicle that came by `came` (None: standing there) given
+/// the link costs and the costs to its destination; `None` if it has no way on.
 pub fn best_next_link(
     net: &Network,
     at: IntersectionId,
+    came: Option<LinkId>,
     cost: &[f64],
-    dist: &[f64],
+    to: ToDest<'_>,
 ) -> Option<LinkId> {
     let mut best: Option<(f64, LinkId)> = None;
-    for &l in net.outgoing(at) {
-        let c = cost[l.index()] + dist[net.link(l).to.index()];
+    for &l in net.next_links(at, came) {
+        let c = to.via(net, cost, l);
         if best.is_none_or(|(b, _)| c < b) {
             best = Some((c, l));
         }
@@ -116,16 +218,57 @@ pub fn best_next_link(
     best.map(|(_, l)| l)
 }
 
-/// All-pairs free-flow time to each destination, `table[dest * M + from]` (static routing data).
+/// All-pairs free-flow time to each destination, `table[dest * M + from]` (static routing data;
+/// with banned turns, a vehicle standing at `from`).
 pub fn free_flow_table(net: &Network) -> Vec<f64> {
-    let cost: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
-    let mut d = Dijkstra::default();
-    let m = net.num_intersections();
-    let mut table = Vec::with_capacity(m * m);
-    for dest in 0..m {
-        table.extend_from_slice(d.costs_to(net, IntersectionId::from_index(dest), &cost));
+    FreeFlowRoutes::new(net).node
+}
+
+/// The free-flow costs to every destination, computed once: the static routing data of
+/// `shortest-free-flow`, per intersection and (banned turns) per link.
+#[derive(Clone, Debug)]
+pub struct FreeFlowRoutes {
+    /// Free-flow time per link.
+    pub cost: Vec<f64>,
+    /// `node[dest * M + m]`.
+    node: Vec<f64>,
+    /// `link[dest * L + l]`; empty without banned turns.
+    link: Vec<f64>,
+    m: usize,
+}
+
+impl FreeFlowRoutes {
+    /// One Dijkstra per destination.
+    pub fn new(net: &Network) -> Self {
+        let cost: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
+        let mut d = Dijkstra::default();
+        let m = net.num_intersections();
+        let (mut node, mut link) = (Vec::with_capacity(m * m), Vec::new());
+        for dest in 0..m {
+            let to = d.to_dest(net, IntersectionId::from_index(dest), &cost);
+            node.extend_from_slice(to.node);
+            link.extend_from_slice(to.link);
+        }
+        FreeFlowRoutes {
+            cost,
+            node,
+            link,
+            m,
+        }
     }
-    table
+    /// The free-flow costs to `dest`.
+    pub fn to(&self, dest: IntersectionId) -> ToDest<'_> {
+        let m = self.m;
+        let l = if self.link.is_empty() {
+            0
+        } else {
+            self.cost.len()
+        };
+        ToDest {
+            node: &self.node[dest.index() * m..][..m],
+            link: &self.link[dest.index() * l..][..l],
+        }
+    }
 }
 
 #[cfg(test)]
@@ -182,7 +325,8 @@ mod tests {
                     let bf = brute_force(&net, from, dest, &cost);
                     prop_assert!((dist[from.index()] - bf).abs() < 1e-9, "{} vs {}", dist[from.index()], bf);
                     if from != dest {
-                        let l = best_next_link(&net, from, &cost, &dist).unwrap();
+                        let to = ToDest { node: &dist, link: &[] };
+                        let l = best_next_link(&net, from, None, &cost, to).unwrap();
                         let via = cost[l.index()] + dist[net.link(l).to.index()];
                         prop_assert!((via - bf).abs() < 1e-9);
                     }

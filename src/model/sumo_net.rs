@@ -15,17 +15,18 @@
 //!   grids are built); an edge with no edge back becomes a one-way road. Two edges between the
 //!   same junctions in one direction (a split carriageway) become one link: the faster one's
 //!   length and time, the lanes of both.
-//! - Only the largest strongly connected part is kept (every kept junction reaches every
-//!   other), so no trip is stranded: OpenStreetMap extracts end in one-way stubs at their
-//!   border. What was dropped is counted ([`SumoImport`]).
-//! - Connections say which turns exist. The model lets a vehicle leave an intersection by any
-//!   link (turn restrictions are #26 §1's), so the import counts the turns SUMO does not have
-//!   ([`SumoImport::turns_without_connection`]) instead of enforcing them; a connection naming
-//!   an edge the file lacks is refused.
+//! - Connections say which turns exist: a turn from one kept edge onto the next is allowed if
+//!   some connection joins a car lane of the one to a car lane of the other (of any edge
+//!   merged into either), and banned otherwise ([`FileNetwork::banned_turns`]), so a next hop
+//!   is only ever a real connection. A connection naming an edge the file lacks is refused.
+//! - Only the largest strongly connected part of the *turn* graph is kept (every kept edge
+//!   reaches every other by allowed turns), so no trip is stranded: OpenStreetMap extracts end
+//!   in one-way stubs at their border, and a dead end without a turnaround traps whoever
+//!   enters it. What was dropped is counted ([`SumoImport`]).
 //!
 //! Pure: bytes in, a description out (gzip is recognised by its magic bytes).
 
-use super::network_json::{FileIntersection, FileNetwork, FileRoad};
+use super::network_json::{FileIntersection, FileNetwork, FileRoad, FileTurn};
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Read;
@@ -75,14 +76,15 @@ pub struct SumoImport {
     pub edges_merged: usize,
     /// Loops (an edge from a junction to itself), left out.
     pub loops: usize,
-    /// Junctions and car edges outside the largest strongly connected part, left out.
+    /// Junctions and car edges (after merging) outside the largest strongly connected part
+    /// of the turn graph, left out.
     pub junctions_unreachable: usize,
     pub edges_unreachable: usize,
     /// Roads that are one-way (an edge with none back).
     pub one_way_roads: usize,
-    /// (incoming, outgoing) link pairs at a junction that SUMO has no connection for: turns
-    /// the model allows and SUMO does not (U-turns, mostly), until #26 §1 restricts them.
-    pub turns_without_connection: usize,
+    /// Turns (an incoming and an outgoing kept link at a junction) that SUMO has no car
+    /// connection for, banned in the network ([`FileNetwork::banned_turns`]).
+    pub turns_banned: usize,
 }
 
 struct Edge {
@@ -92,6 +94,8 @@ struct Edge {
     length_m: f64,
     speed_mps: f64,
     lanes: usize,
+    /// The `index` of each lane that admits cars.
+    car_lanes: Vec<String>,
 }
 
 fn number(
@@ -177,6 +181,7 @@ fn read_edge(node: roxmltree::Node, id: String) -> Result<Option<Edge>, SumoNetE
     let from = attr(node, "edge", &id, "from")?.to_owned();
     let to = attr(node, "edge", &id, "to")?.to_owned();
     let (mut length_m, mut speed_mps, mut lanes, mut any) = (None, 0f64, 0usize, false);
+    let mut car_lanes = Vec::new();
     for lane in node.children().filter(|n| n.has_tag_name("lane")) {
         any = true;
         let lid = lane.attribute("id").unwrap_or("?").to_owned();
@@ -198,6 +203,7 @@ fn read_edge(node: roxmltree::Node, id: String) -> Result<Option<Edge>, SumoNetE
         length_m.get_or_insert(len);
         speed_mps = speed_mps.max(speed);
         lanes += 1;
+        car_lanes.push(lane.attribute("index").unwrap_or("").to_owned());
     }
     if !any {
         return Err(SumoNetError::NoLanes(id));
@@ -209,6 +215,7 @@ fn read_edge(node: roxmltree::Node, id: String) -> Result<Option<Edge>, SumoNetE
         length_m,
         speed_mps,
         lanes,
+        car_lanes,
     }))
 }
 
@@ -224,7 +231,8 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
     let mut junctions: BTreeMap<String, (f64, f64)> = BTreeMap::new();
     let mut edges: Vec<Edge> = Vec::new();
     let mut all_edges: HashSet<String> = HashSet::new();
-    let mut connections: Vec<(String, String)> = Vec::new();
+    // (from edge, to edge, fromLane, toLane).
+    let mut connections: Vec<(String, String, Option<String>, Option<String>)> = Vec::new();
     let (mut normal, mut not_for_cars) = (0, 0);
     for node in root.children().filter(|n| n.is_element()) {
         match node.tag_name().name() {
@@ -252,7 +260,8 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
             "connection" => {
                 let from = attr(node, "connection", "?", "from")?.to_owned();
                 let to = attr(node, "connection", &from, "to")?.to_owned();
-                connections.push((from, to));
+                let lane = |a| node.attribute(a).map(str::to_owned);
+                connections.push((from, to, lane("fromLane"), lane("toLane")));
             }
             _ => {}
         }
@@ -271,7 +280,7 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
             }
         }
     }
-    for (from, to) in &connections {
+    for (from, to, _, _) in &connections {
         for e in [from, to] {
             if !all_edges.contains(e) {
                 return Err(SumoNetError::DanglingConnection {
@@ -284,24 +293,47 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
     }
     let loops = edges.iter().filter(|e| e.from == e.to).count();
     edges.retain(|e| e.from != e.to);
-    let keep = largest_strongly_connected(&edges);
-    let touched: HashSet<&str> = edges
+    let touched: HashSet<String> = edges
+        .iter()
+        .flat_map(|e| [e.from.clone(), e.to.clone()])
+        .collect();
+    let car_turns = car_turns(&edges, &connections);
+    let (mut links, edges_merged, merged_into) = merge_parallel(edges);
+    // Allowed turns between merged links.
+    let turns: HashSet<(usize, usize)> = car_turns
+        .iter()
+        .map(|(a, b)| (merged_into[a.as_str()], merged_into[b.as_str()]))
+        .collect();
+    let keep = largest_strongly_connected(links.len(), &turns);
+    let edges_unreachable = keep.iter().filter(|k| !**k).count();
+    let mut index = Vec::with_capacity(links.len());
+    let mut kept = 0;
+    for &k in &keep {
+        index.push(if k { Some(kept) } else { None });
+        kept += k as usize;
+    }
+    let turns: HashSet<(usize, usize)> = turns
+        .iter()
+        .filter_map(|&(a, b)| Some((index[a]?, index[b]?)))
+        .collect();
+    let mut k = keep.iter();
+    links.retain(|_| *k.next().unwrap_or(&false));
+    let kept_junctions: HashSet<&str> = links
         .iter()
         .flat_map(|e| [e.from.as_str(), e.to.as_str()])
         .collect();
-    let junctions_unreachable = touched.iter().filter(|j| !keep.contains(**j)).count();
-    let car_edges = edges.len();
-    edges.retain(|e| keep.contains(&e.from) && keep.contains(&e.to));
-    let edges_unreachable = car_edges - edges.len();
-    let turns_without_connection = turns_without_connection(&edges, &connections);
-    let (links, edges_merged) = merge_parallel(edges);
+    let junctions_unreachable = touched
+        .iter()
+        .filter(|j| !kept_junctions.contains(j.as_str()))
+        .count();
+    let banned_turns = banned_turns(&links, &turns);
     let roads = pair_roads(&links, capacity_per_lane);
     if roads.is_empty() {
         return Err(SumoNetError::NoEdges);
     }
     let intersections = junctions
         .iter()
-        .filter(|(id, _)| keep.contains(id.as_str()))
+        .filter(|(id, _)| kept_junctions.contains(id.as_str()))
         .map(|(id, &(x_m, y_m))| FileIntersection {
             id: id.clone(),
             x_m,
@@ -310,9 +342,11 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
         .collect();
     Ok(SumoImport {
         one_way_roads: roads.iter().filter(|r| r.oneway).count(),
+        turns_banned: banned_turns.len(),
         network: FileNetwork {
             intersections,
             roads,
+            banned_turns,
         },
         edges: normal,
         edges_not_for_cars: not_for_cars,
@@ -320,44 +354,67 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
         loops,
         junctions_unreachable,
         edges_unreachable,
-        turns_without_connection,
     })
 }
 
-/// At each junction, the (incoming, outgoing) edge pairs SUMO has no connection for.
-fn turns_without_connection(edges: &[Edge], connections: &[(String, String)]) -> usize {
-    let have: HashSet<(&str, &str)> = connections
+/// The (from, to) car edges some connection joins by a car lane of each (a connection without
+/// lane attributes counts).
+fn car_turns(
+    edges: &[Edge],
+    connections: &[(String, String, Option<String>, Option<String>)],
+) -> HashSet<(String, String)> {
+    let lanes: HashMap<&str, &[String]> = edges
         .iter()
-        .map(|(a, b)| (a.as_str(), b.as_str()))
+        .map(|e| (e.id.as_str(), e.car_lanes.as_slice()))
         .collect();
-    let mut leaving: HashMap<&str, Vec<&Edge>> = HashMap::new();
-    for e in edges {
-        leaving.entry(e.from.as_str()).or_default().push(e);
-    }
-    edges
+    let car = |edge: &str, lane: &Option<String>| {
+        lanes
+            .get(edge)
+            .is_some_and(|l| lane.as_ref().is_none_or(|x| l.contains(x)))
+    };
+    connections
         .iter()
-        .flat_map(|inc| {
-            leaving
-                .get(inc.to.as_str())
-                .into_iter()
-                .flatten()
-                .map(move |out| (inc, out))
-        })
-        .filter(|(inc, out)| !have.contains(&(inc.id.as_str(), out.id.as_str())))
-        .count()
+        .filter(|(a, b, la, lb)| car(a, la) && car(b, lb))
+        .map(|(a, b, _, _)| (a.clone(), b.clone()))
+        .collect()
+}
+
+/// The turns between kept links (indices into `links`) that `turns` does not allow, as the
+/// file names them (from, via, to junctions), sorted.
+fn banned_turns(links: &[Edge], turns: &HashSet<(usize, usize)>) -> Vec<FileTurn> {
+    let mut leaving: HashMap<&str, Vec<usize>> = HashMap::new();
+    for (i, e) in links.iter().enumerate() {
+        leaving.entry(e.from.as_str()).or_default().push(i);
+    }
+    let mut banned = Vec::new();
+    for (a, inc) in links.iter().enumerate() {
+        for &b in leaving.get(inc.to.as_str()).into_iter().flatten() {
+            if !turns.contains(&(a, b)) {
+                banned.push(FileTurn {
+                    from: inc.from.clone(),
+                    via: inc.to.clone(),
+                    to: links[b].to.clone(),
+                });
+            }
+        }
+    }
+    banned.sort();
+    banned
 }
 
 /// One edge per ordered pair of junctions, in edge-id order: parallel edges merge into the
 /// smallest id, with the faster one's length and speed and the lanes of all. Returns the
-/// edges and how many were merged away.
-fn merge_parallel(mut edges: Vec<Edge>) -> (Vec<Edge>, usize) {
+/// edges, how many were merged away, and the index each edge id went into.
+fn merge_parallel(mut edges: Vec<Edge>) -> (Vec<Edge>, usize, HashMap<String, usize>) {
     edges.sort_by(|a, b| a.id.cmp(&b.id));
     let n = edges.len();
     let mut at: HashMap<(String, String), usize> = HashMap::new();
     let mut out: Vec<Edge> = Vec::with_capacity(n);
+    let mut into = HashMap::with_capacity(n);
     for e in edges {
         match at.get(&(e.from.clone(), e.to.clone())) {
             Some(&i) => {
+                into.insert(e.id.clone(), i);
                 let m = &mut out[i];
                 if e.length_m / e.speed_mps < m.length_m / m.speed_mps {
                     (m.length_m, m.speed_mps) = (e.length_m, e.speed_mps);
@@ -366,32 +423,26 @@ fn merge_parallel(mut edges: Vec<Edge>) -> (Vec<Edge>, usize) {
             }
             None => {
                 at.insert((e.from.clone(), e.to.clone()), out.len());
+                into.insert(e.id.clone(), out.len());
                 out.push(e);
             }
         }
     }
     let merged = n - out.len();
-    (out, merged)
+    (out, merged, into)
 }
 
-/// The junctions of the largest strongly connected part of the edges' graph (Kosaraju; ties
-/// go to the part found first in junction-id order).
-fn largest_strongly_connected(edges: &[Edge]) -> HashSet<String> {
-    let mut names: Vec<&str> = edges
-        .iter()
-        .flat_map(|e| [e.from.as_str(), e.to.as_str()])
-        .collect();
-    names.sort_unstable();
-    names.dedup();
-    let index: HashMap<&str, usize> = names.iter().enumerate().map(|(i, &n)| (n, i)).collect();
-    let n = names.len();
+/// Which of `n` nodes belong to the largest strongly connected part of the graph with `arcs`
+/// (Kosaraju; ties go to the part found first in node order).
+fn largest_strongly_connected(n: usize, arcs: &HashSet<(usize, usize)>) -> Vec<bool> {
     let (mut fwd, mut back) = (vec![Vec::new(); n], vec![Vec::new(); n]);
-    for e in edges {
-        let (a, b) = (index[e.from.as_str()], index[e.to.as_str()]);
+    let mut sorted: Vec<_> = arcs.iter().copied().collect();
+    sorted.sort_unstable();
+    for (a, b) in sorted {
         fwd[a].push(b);
         back[b].push(a);
     }
-    // Pass 1: finishing order of a depth-first search on the edges.
+    // Pass 1: finishing order of a depth-first search along the arcs.
     let mut order = Vec::with_capacity(n);
     let mut seen = vec![false; n];
     for s in 0..n {
@@ -412,7 +463,7 @@ fn largest_strongly_connected(edges: &[Edge]) -> HashSet<String> {
             }
         }
     }
-    // Pass 2: against the edges, latest finisher first; each search is one part.
+    // Pass 2: against the arcs, latest finisher first; each search is one part.
     let mut part = vec![usize::MAX; n];
     let mut sizes = Vec::new();
     for &s in order.iter().rev() {
@@ -434,13 +485,11 @@ fn largest_strongly_connected(edges: &[Edge]) -> HashSet<String> {
         }
         sizes.push(size);
     }
+    // A part of one node has no way on (a link never turns onto itself): never the one kept.
     let best = (0..sizes.len())
-        .max_by_key(|&p| (sizes[p], std::cmp::Reverse(p)))
-        .unwrap_or(0);
-    (0..n)
-        .filter(|&v| part[v] == best)
-        .map(|v| names[v].to_owned())
-        .collect()
+        .filter(|&p| sizes[p] > 1)
+        .max_by_key(|&p| (sizes[p], std::cmp::Reverse(p)));
+    (0..n).map(|v| Some(part[v]) == best).collect()
 }
 
 /// Roads from one-edge-per-pair links: an edge and its reverse make a two-way road named

@@ -25,6 +25,10 @@ pub struct Decision {
     pub vehicle: VehicleId,
     pub at: IntersectionId,
     pub destination: IntersectionId,
+    /// The link it arrived on; `None` at its origin. On a network with banned turns it says
+    /// which out-links it may take ([`Network::next_links`]).
+    #[serde(default)]
+    pub came: Option<LinkId>,
 }
 
 /// "Go from your intersection to `next`" (must be adjacent).

@@ -11,23 +11,19 @@
 //! - `oracle`: Dijkstra on the true T_l, the full-information reference (simulator only).
 
 use super::{NextHop, Observation, PolicyError, Router};
-use crate::model::routing::{best_next_link, free_flow_table, DistCache};
+use crate::model::routing::{best_next_link, DistCache, FreeFlowRoutes};
 use crate::model::{LinkEstimate, Network};
 
 /// Static shortest free-flow path.
 #[derive(Clone, Debug)]
 pub struct ShortestFreeFlow {
-    table: Vec<f64>,
-    cost: Vec<f64>,
-    m: usize,
+    routes: FreeFlowRoutes,
 }
 
 impl ShortestFreeFlow {
     pub fn new(network: &Network) -> Self {
         ShortestFreeFlow {
-            table: free_flow_table(network),
-            cost: network.links().iter().map(|l| l.free_flow_s).collect(),
-            m: network.num_intersections(),
+            routes: FreeFlowRoutes::new(network),
         }
     }
 }
@@ -38,8 +34,8 @@ impl Router for ShortestFreeFlow {
     }
     fn route(&mut self, obs: &Observation<'_>, out: &mut Vec<NextHop>) -> Result<(), PolicyError> {
         for d in obs.decisions {
-            let dist = &self.table[d.destination.index() * self.m..][..self.m];
-            if let Some(l) = best_next_link(obs.network, d.at, &self.cost, dist) {
+            let to = self.routes.to(d.destination);
+            if let Some(l) = best_next_link(obs.network, d.at, d.came, &self.routes.cost, to) {
                 out.push(NextHop {
                     vehicle: d.vehicle,
                     next: obs.network.link(l).to,
@@ -154,8 +150,8 @@ impl Router for Dijkstra {
         let net = obs.network;
         self.dist.reset();
         for d in obs.decisions {
-            let dist = self.dist.to(net, d.destination, &self.cost);
-            if let Some(l) = best_next_link(net, d.at, &self.cost, dist) {
+            let to = self.dist.to_dest(net, d.destination, &self.cost);
+            if let Some(l) = best_next_link(net, d.at, d.came, &self.cost, to) {
                 out.push(NextHop {
                     vehicle: d.vehicle,
                     next: net.link(l).to,

@@ -44,6 +44,13 @@ pub enum ActionError {
         at: IntersectionId,
         next: IntersectionId,
     },
+    #[error("vehicle {vehicle} came from {from} to {at}; the turn on to {next} is banned")]
+    BannedTurn {
+        vehicle: VehicleId,
+        from: IntersectionId,
+        at: IntersectionId,
+        next: IntersectionId,
+    },
     #[error("vehicle {0} was given two next hops in one slot")]
     DuplicateHop(VehicleId),
     #[error("the episode is over; call reset")]
@@ -53,6 +60,8 @@ pub enum ActionError {
 #[derive(Clone, Debug)]
 struct TrueVehicle {
     pos: Position,
+    /// The link it last arrived by (None until it has driven one): its turns.
+    came: Option<LinkId>,
     destination: IntersectionId,
     cruise_mps: f64,
     entered: u64,
@@ -248,6 +257,7 @@ impl Environment {
             let v = self.bs.attach(origin, destination, f.initial_aoi_slots);
             self.veh.push(TrueVehicle {
                 pos: Position::At(origin),
+                came: None,
                 destination,
                 cruise_mps,
                 entered: 0,
@@ -260,6 +270,7 @@ impl Environment {
                 vehicle: v,
                 at: origin,
                 destination,
+                came: None,
             });
         }
         self.moving.clear();
@@ -329,17 +340,26 @@ impl Environment {
         self.stamp += 1;
         for h in &action.next_hops {
             let i = h.vehicle.index();
-            let at = match veh.get(i) {
+            let (at, came) = match veh.get(i) {
                 Some(TrueVehicle {
                     pos: Position::At(at),
                     active: true,
+                    came,
                     ..
-                }) => *at,
+                }) => (*at, *came),
                 _ => return Err(ActionError::NotWaiting(h.vehicle)),
             };
-            if self.net.link_between(at, h.next).is_none() {
+            let Some(l) = self.net.link_between(at, h.next) else {
                 return Err(ActionError::NotAdjacent {
                     vehicle: h.vehicle,
+                    at,
+                    next: h.next,
+                });
+            };
+            if let Some(c) = came.filter(|&c| !self.net.turn_allowed(c, l)) {
+                return Err(ActionError::BannedTurn {
+                    vehicle: h.vehicle,
+                    from: self.net.link(c).from,
                     at,
                     next: h.next,
                 });
@@ -407,6 +427,7 @@ impl Environment {
             };
             let l = self.net.link_between(at, h.next).expect("validated");
             let tv = &mut self.veh[v.index()];
+            let came = tv.came;
             tv.pos = Position::On {
                 link: l,
                 offset_m: 0.0,
@@ -418,7 +439,7 @@ impl Environment {
             self.moving.push(v.0);
             self.on_link += 1;
             self.on_link_since_sum += self.bs.vehicle(v).since;
-            self.bs.set_next_hop(v, h.next);
+            self.bs.set_next_hop(&self.net, v, came, l);
             self.set_flow(l, 1);
             if self.capacities.blocked(self.net.road_of(l)) {
                 self.metrics.incident_entry();
@@ -460,6 +481,7 @@ impl Environment {
             );
             let tv = &mut self.veh[vi];
             tv.pos = Position::At(to);
+            tv.came = Some(link);
             tv.log.stand(t + 1);
             if to == tv.destination {
                 tv.active = false;
@@ -488,6 +510,7 @@ impl Environment {
                     vehicle: v,
                     at: to,
                     destination: tv.destination,
+                    came: Some(link),
                 });
             }
         }
@@ -593,6 +616,7 @@ impl Environment {
         for e in &entries {
             let mut fresh = TrueVehicle {
                 pos: Position::At(e.origin),
+                came: None,
                 destination: e.destination,
                 cruise_mps: e.cruise_mps,
                 entered: t,
@@ -621,6 +645,7 @@ impl Environment {
                 vehicle: v,
                 at: e.origin,
                 destination: e.destination,
+                came: None,
             });
         }
         self.vehicles_total += entries.len();

@@ -3,8 +3,17 @@
 use super::*;
 
 /// Three junctions in an L, two-way edges, one lane each but two on A-B, every turn but
-/// the U-turns connected.
+/// the U-turns at B connected (the dead ends have their turnarounds, as netconvert builds them).
 fn net(extra: &str, edges: &str) -> String {
+    net_with(extra, edges, L_CONNECTIONS)
+}
+const L_CONNECTIONS: &str = r#"<connection from="AB" to="BC" fromLane="0" toLane="0"/>
+  <connection from="CB" to="BA" fromLane="0" toLane="0"/>
+  <connection from="BA" to="AB" fromLane="0" toLane="0"/>
+  <connection from="BC" to="CB" fromLane="0" toLane="0"/>"#;
+
+/// [`net`] with other connections.
+fn net_with(extra: &str, edges: &str, connections: &str) -> String {
     format!(
         r#"<?xml version="1.0"?><net version="1.20">
   <edge id=":B_0" function="internal"><lane id=":B_0_0" index="0" speed="5" length="3"/></edge>
@@ -13,8 +22,7 @@ fn net(extra: &str, edges: &str) -> String {
   <junction id="B" type="priority" x="100" y="0"/>
   <junction id="C" type="dead_end" x="100" y="200"/>
   <junction id=":B_0_0" type="internal" x="100" y="0"/>
-  <connection from="AB" to="BC" fromLane="0" toLane="0"/>
-  <connection from="CB" to="BA" fromLane="0" toLane="0"/>
+  {connections}
   {extra}
 </net>"#
     )
@@ -55,9 +63,15 @@ fn a_small_two_way_net_becomes_roads_with_lanes_speeds_and_lengths() {
     assert_eq!(ab.capacity, Some(8.0), "two lanes × 4");
     // 100 m at the fastest lane's 12 m/s one way, 10 m/s back: the mean.
     assert!((ab.free_flow_s.unwrap() - (100.0 / 12.0 + 10.0) / 2.0).abs() < 1e-9);
-    // Turns: at B, AB→BA and CB→BC (U-turns) have no connection; at the dead ends, BA→AB
-    // and BC→CB neither.
-    assert_eq!(i.turns_without_connection, 4);
+    // Turns: at B, AB→BA and CB→BC (U-turns) have no connection, so they are banned.
+    assert_eq!(i.turns_banned, 2);
+    let banned: Vec<_> = i
+        .network
+        .banned_turns
+        .iter()
+        .map(|t| [t.from.as_str(), t.via.as_str(), t.to.as_str()])
+        .collect();
+    assert_eq!(banned, [["A", "B", "A"], ["C", "B", "C"]]);
     let d = super::super::network_json::NetworkDefaults {
         free_flow_mps: 13.9,
         capacity: 4.0,
@@ -130,15 +144,9 @@ fn one_way_edges_become_one_way_roads() {
         edge("CA", "C", "A", 220.0, ""),
     ]
     .join("\n");
-    let text = net("", &edges)
-        .replace(
-            r#"<connection from="AB" to="BC" fromLane="0" toLane="0"/>"#,
-            "",
-        )
-        .replace(
-            r#"<connection from="CB" to="BA" fromLane="0" toLane="0"/>"#,
-            "",
-        );
+    let ring = r#"<connection from="AB" to="BC"/><connection from="BC" to="CA"/>
+        <connection from="CA" to="AB"/>"#;
+    let text = net_with("", &edges, ring);
     let i = read_sumo_net(text.as_bytes(), 4.0).unwrap();
     assert_eq!(i.one_way_roads, 3);
     assert_eq!(i.edges_unreachable, 0);
@@ -204,6 +212,43 @@ fn only_the_largest_strongly_connected_part_is_kept() {
     let ids = junction_ids(&i);
     assert_eq!(ids, ["A", "B", "C"]);
     assert_eq!(built(&i).num_links(), 4);
+}
+
+#[test]
+fn a_dead_end_without_a_turnaround_is_left_out_with_the_road_into_it() {
+    // The L without the turnaround at C, and with the U-turn at B: whoever drove B → C could
+    // not go on, so B-C goes; A-B stays, its U-turn at B allowed and at A too.
+    let turns = L_CONNECTIONS.replace(
+        r#"<connection from="BC" to="CB" fromLane="0" toLane="0"/>"#,
+        r#"<connection from="AB" to="BA" fromLane="0" toLane="0"/>"#,
+    );
+    let i = read_sumo_net(net_with("", EDGES, &turns).as_bytes(), 4.0).unwrap();
+    assert_eq!((i.edges_unreachable, i.junctions_unreachable), (2, 1));
+    assert_eq!(junction_ids(&i), ["A", "B"]);
+    assert_eq!(i.turns_banned, 0, "both U-turns are connected");
+    assert_eq!(built(&i).num_links(), 2);
+}
+
+#[test]
+fn a_turn_only_a_bus_lane_connects_is_banned_for_cars() {
+    // B → C gets a second lane for buses; the turn A-B → B-C is connected only into it.
+    let edges = EDGES.replace(
+        r#"<lane id="BC_0" index="0" speed="10" length="200"/>"#,
+        r#"<lane id="BC_0" index="0" speed="10" length="200"/><lane id="BC_1" index="1" speed="10" length="200" allow="bus"/>"#,
+    );
+    let turns = L_CONNECTIONS
+        .replace(
+            r#"<connection from="AB" to="BC" fromLane="0" toLane="0"/>"#,
+            r#"<connection from="AB" to="BC" fromLane="0" toLane="1"/>"#,
+        )
+        // Keep the rest connected: U-turns at B.
+        .to_owned()
+        + r#"<connection from="AB" to="BA" fromLane="0" toLane="0"/><connection from="CB" to="BC" fromLane="0" toLane="0"/>"#;
+    let i = read_sumo_net(net_with("", &edges, &turns).as_bytes(), 4.0).unwrap();
+    assert_eq!(
+        i.edges_unreachable, 2,
+        "B-C cannot be entered by car from A-B: {i:?}"
+    );
 }
 
 proptest::proptest! {

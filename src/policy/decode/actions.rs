@@ -73,7 +73,8 @@ pub fn decode_per_vehicle(
         let o = &out[i * PER_VEHICLE_ACT_DIM..(i + 1) * PER_VEHICLE_ACT_DIM];
         let veh = obs.bs.vehicle(v);
         if let Some(at) = *w {
-            let prepared = dec.slot.prepare(net, dec.route, at, veh.destination);
+            let came = veh.came_into(net, at);
+            let prepared = dec.slot.prepare(net, dec.route, at, came, veh.destination);
             if let Some(next) = prepared.pick(net, &o[..4], dec.guard) {
                 action.next_hops.push(NextHop { vehicle: v, next });
             }
@@ -101,7 +102,7 @@ pub fn decode_central(obs: &Observation<'_>, out: &[f32], action: &mut Action) {
     action.clear();
     for d in obs.decisions {
         let o = &out[d.vehicle.index() * per..][..4];
-        if let Some(next) = super::masked_argmax(obs.network, d.at, o) {
+        if let Some(next) = super::masked_argmax(obs.network, d.at, d.came, o) {
             action.next_hops.push(NextHop {
                 vehicle: d.vehicle,
                 next,

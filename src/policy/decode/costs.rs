@@ -6,38 +6,41 @@
 //! [`DirectionCosts`] is all a residual pick needs from the BS's picture of the roads, so it is
 //! what the server carries from under its cell lock to the pick it makes off it. Pure.
 
-use crate::model::{Direction, IntersectionId, Network};
+use crate::model::routing::ToDest;
+use crate::model::{Direction, IntersectionId, LinkId, Network};
 
 /// What a residual pick at one intersection needs: per direction (N, E, S, W) the route cost
 /// through it and the base router's cost-to-go from its end, and the cost-to-go from the
 /// intersection itself (for the `RouteGuard`). Small and `Copy`, so it can leave the lock.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DirectionCosts {
-    /// `link_cost[l] + dist[to(l)]`; infinite where there is no link.
+    /// `link_cost[l] + rest`; infinite where there is no link (or the turn is banned).
     pub through: [f64; 4],
-    /// `dist[to(l)]`; infinite where there is no link.
+    /// The cost to go after `l` (`dist[to(l)]` without banned turns); infinite where there is
+    /// no link (or the turn is banned).
     pub rest: [f64; 4],
-    /// `dist[at]`.
+    /// The cost to go from `at` for this CV (`dist[at]` without banned turns).
     pub here: f64,
 }
 
 impl DirectionCosts {
-    /// The route costs out of `at` on `link_cost` (the decoding's base costs), with `dist` the
-    /// `link_cost`-shortest cost from every intersection to the destination.
+    /// The route costs out of `at` for a CV that came by `came`, on `link_cost` (the
+    /// decoding's base costs), with `to` the `link_cost`-shortest costs to the destination.
     pub fn out_of(
         net: &Network,
         at: IntersectionId,
+        came: Option<LinkId>,
         link_cost: &[f64],
-        dist: &[f64],
+        to: ToDest<'_>,
     ) -> DirectionCosts {
         let mut c = DirectionCosts {
             through: [f64::INFINITY; 4],
             rest: [f64::INFINITY; 4],
-            here: dist[at.index()],
+            here: came.map_or(to.node[at.index()], |l| to.rest_after(net, l)),
         };
         for d in Direction::ALL {
-            if let Some(l) = net.outgoing_in(at, d) {
-                c.rest[d.index()] = dist[net.link(l).to.index()];
+            if let Some(l) = net.outgoing_allowed(at, d, came) {
+                c.rest[d.index()] = to.rest_after(net, l);
                 c.through[d.index()] = link_cost[l.index()] + c.rest[d.index()];
             }
         }

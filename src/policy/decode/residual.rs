@@ -24,7 +24,7 @@ use super::costs::DirectionCosts;
 use super::guard::RouteGuard;
 use super::route::RouteDecoding;
 use crate::model::routing::DistCache;
-use crate::model::{Direction, IntersectionId, LinkEstimate, Network};
+use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network};
 
 /// The residual pick at `at`: the feasible direction `guard` admits minimising
 /// `through[d]·e^{−o_d}` (NaN scores rank lowest; ties go N, E, S, W). Needs only the costs,
@@ -32,6 +32,7 @@ use crate::model::{Direction, IntersectionId, LinkEstimate, Network};
 pub fn residual_pick(
     net: &Network,
     at: IntersectionId,
+    came: Option<LinkId>,
     costs: &DirectionCosts,
     scores: &[f32],
     guard: RouteGuard,
@@ -40,7 +41,7 @@ pub fn residual_pick(
     let admitted = guard.admitted(costs);
     let mut best: Option<(f64, IntersectionId)> = None;
     for d in Direction::ALL {
-        let Some(l) = net.outgoing_in(at, d) else {
+        let Some(l) = net.outgoing_allowed(at, d, came) else {
             continue;
         };
         if !admitted[d.index()] {
@@ -105,16 +106,18 @@ impl ResidualBase {
         );
     }
 
-    /// The route cost through each direction out of `at` for a CV bound for `dest`.
+    /// The route cost through each direction out of `at` for a CV that came by `came`, bound
+    /// for `dest`.
     pub(super) fn direction_costs(
         &mut self,
         net: &Network,
         at: IntersectionId,
+        came: Option<LinkId>,
         dest: IntersectionId,
     ) -> DirectionCosts {
         self.assert_begun(net);
-        let dist = self.dist.to(net, dest, &self.cost);
-        DirectionCosts::out_of(net, at, &self.cost, dist)
+        let to = self.dist.to_dest(net, dest, &self.cost);
+        DirectionCosts::out_of(net, at, came, &self.cost, to)
     }
 }
 
@@ -141,10 +144,10 @@ mod tests {
             let mut dec = SlotDecoder::default();
             dec.begin_slot(&net, &est, 0.1);
             let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
-            let got = dec.prepare(&net, RESIDUAL, at, dest).pick(&net, &[0.0; 4], RouteGuard::None);
+            let got = dec.prepare(&net, RESIDUAL, at, None, dest).pick(&net, &[0.0; 4], RouteGuard::None);
             let mut sp = Dijkstra::default();
-            let dist = sp.costs_to(&net, dest, &t).to_vec();
-            let want = best_next_link(&net, at, &t, &dist).map(|l| net.link(l).to);
+            let to = sp.to_dest(&net, dest, &t);
+            let want = best_next_link(&net, at, None, &t, to).map(|l| net.link(l).to);
             prop_assert_eq!(got, want);
         }
 
@@ -161,7 +164,7 @@ mod tests {
             dec.begin_slot(&net, &estimates(&net, &t), 0.1);
             let at = IntersectionId::from_index(at);
             let next = dec
-                .prepare(&net, RESIDUAL, at, IntersectionId::from_index(dest))
+                .prepare(&net, RESIDUAL, at, None, IntersectionId::from_index(dest))
                 .pick(&net, &o, RouteGuard::None)
                 .expect("every grid intersection has an out-link");
             prop_assert!(net.outgoing(at).iter().any(|&l| net.link(l).to == next));
@@ -180,7 +183,7 @@ mod tests {
             let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
             let mut dec = SlotDecoder::default();
             dec.begin_slot(&net, &est, 0.1);
-            let p = dec.prepare(&net, RESIDUAL, at, dest);
+            let p = dec.prepare(&net, RESIDUAL, at, None, dest);
             let next = p.pick(&net, &o, RouteGuard::Downhill).expect("a hop");
             let dist = Dijkstra::default().costs_to(&net, dest, &t).to_vec();
             prop_assert!(dist[next.index()] < dist[at.index()]);
@@ -204,7 +207,7 @@ mod tests {
         dec.begin_slot(&net, &estimates(&net, &vec![10.0; net.num_links()]), 0.1);
         let to = |d: Direction| net.link(net.outgoing_in(at, d).expect("link")).to;
         let away = [1.0, -1.0, 0.0, 0.0];
-        let p = dec.prepare(&net, RESIDUAL, at, dest);
+        let p = dec.prepare(&net, RESIDUAL, at, None, dest);
         assert_eq!(
             p.pick(&net, &away, RouteGuard::None),
             Some(to(Direction::North))
@@ -229,7 +232,7 @@ mod tests {
             .link(net.outgoing_in(at, Direction::North).expect("north"))
             .to;
         let mut hop = |o: [f32; 4]| {
-            dec.prepare(&net, RESIDUAL, at, dest)
+            dec.prepare(&net, RESIDUAL, at, None, dest)
                 .pick(&net, &o, RouteGuard::None)
         };
         assert_eq!(hop([0.0; 4]), Some(east));

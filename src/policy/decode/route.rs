@@ -146,15 +146,17 @@ impl std::str::FromStr for RouteDecoding {
     }
 }
 
-/// The feasible direction with the highest score at `at` (NaN scores rank lowest; ties go
-/// N, E, S, W). `None` only if `at` has no outgoing link.
+/// The feasible direction with the highest score at `at` for a CV that came by `came` (NaN
+/// scores rank lowest; ties go N, E, S, W; a banned turn is not feasible). `None` only if it
+/// has no way on.
 pub fn masked_argmax(
     network: &Network,
     at: IntersectionId,
+    came: Option<LinkId>,
     scores: &[f32],
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
-    min_direction(network, at, |d| {
+    min_direction(network, at, came, |d| {
         let s = scores[d.index()];
         if s.is_nan() {
             f64::INFINITY
@@ -166,15 +168,16 @@ pub fn masked_argmax(
 
 /// The feasible direction out of `at` with the lowest `key` (ties go N, E, S, W): the loop
 /// behind [`masked_argmax`], public so that any key ranks directions by the same tie rule.
-/// `None` only if `at` has no outgoing link.
+/// `None` only if a CV that came by `came` has no way on.
 pub fn min_direction(
     network: &Network,
     at: IntersectionId,
+    came: Option<LinkId>,
     mut key: impl FnMut(Direction) -> f64,
 ) -> Option<IntersectionId> {
     let mut best: Option<(f64, LinkId)> = None;
     for d in Direction::ALL {
-        if let Some(l) = network.outgoing_in(at, d) {
+        if let Some(l) = network.outgoing_allowed(at, d, came) {
             let k = key(d);
             if best.is_none_or(|(b, _)| k < b) {
                 best = Some((k, l));
@@ -195,12 +198,12 @@ mod tests {
         let net = e.network();
         // Intersection 0 is the south-west corner: only North and East exist.
         let at = IntersectionId(0);
-        let pick = masked_argmax(net, at, &[0.0, 0.1, 9.0, 9.0]).unwrap();
+        let pick = masked_argmax(net, at, None, &[0.0, 0.1, 9.0, 9.0]).unwrap();
         assert_eq!(
             pick,
             net.link(net.outgoing_in(at, Direction::East).unwrap()).to
         );
-        let pick = masked_argmax(net, at, &[f32::NAN, f32::NAN, 9.0, 9.0]).unwrap();
+        let pick = masked_argmax(net, at, None, &[f32::NAN, f32::NAN, 9.0, 9.0]).unwrap();
         assert!(net.link_between(at, pick).is_some());
     }
 

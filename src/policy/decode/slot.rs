@@ -18,7 +18,7 @@ use super::costs::DirectionCosts;
 use super::guard::RouteGuard;
 use super::residual::{residual_pick, ResidualBase};
 use super::route::{masked_argmax, RouteDecoding};
-use crate::model::{IntersectionId, LinkEstimate, Network};
+use crate::model::{IntersectionId, LinkEstimate, LinkId, Network};
 
 /// The per-slot state of next-hop decoding, kept by its owner (a `PerVehicleDecoding` in the
 /// simulator, the cell in the server) and begun afresh every slot.
@@ -53,28 +53,29 @@ impl SlotDecoder {
         self.other_fresh = false;
     }
 
-    /// Everything `route`'s pick for a CV at `at` bound for `dest` needs from this slot's
-    /// estimates (under the server's lock). Needs [`SlotDecoder::begin_slot`] for a residual
-    /// decoding; the paper's argmax needs nothing.
+    /// Everything `route`'s pick for a CV at `at` (arrived by `came`) bound for `dest` needs
+    /// from this slot's estimates (under the server's lock). Needs
+    /// [`SlotDecoder::begin_slot`] for a residual decoding; the paper's argmax needs nothing.
     pub fn prepare(
         &mut self,
         net: &Network,
         route: RouteDecoding,
         at: IntersectionId,
+        came: Option<LinkId>,
         dest: IntersectionId,
     ) -> PreparedDecision {
         let costs = match route {
             RouteDecoding::Argmax => None,
-            RouteDecoding::Residual => Some(self.travel_time.direction_costs(net, at, dest)),
+            RouteDecoding::Residual => Some(self.travel_time.direction_costs(net, at, came, dest)),
             RouteDecoding::ResidualAoiAware(_) => {
                 if !self.other_fresh || self.other.kind() != route {
                     self.other.begin(route, net, &self.estimates, self.slot_s);
                     self.other_fresh = true;
                 }
-                Some(self.other.direction_costs(net, at, dest))
+                Some(self.other.direction_costs(net, at, came, dest))
             }
         };
-        PreparedDecision { at, costs }
+        PreparedDecision { at, came, costs }
     }
 
     /// The T̂ shortest-path time from `from` to `dest` on this slot's estimates (negative T̂
@@ -96,6 +97,8 @@ impl SlotDecoder {
 pub struct PreparedDecision {
     /// The intersection the CV decides at.
     pub at: IntersectionId,
+    /// The link it arrived by (its turns); `None` at its origin.
+    pub came: Option<LinkId>,
     /// The residual decoding's base-router costs out of `at`; `None` under the paper's argmax.
     pub costs: Option<DirectionCosts>,
 }
@@ -107,8 +110,8 @@ impl PreparedDecision {
     /// `None` only if `at` has no outgoing link.
     pub fn pick(&self, net: &Network, scores: &[f32], guard: RouteGuard) -> Option<IntersectionId> {
         match &self.costs {
-            Some(c) => residual_pick(net, self.at, c, scores, guard),
-            None => masked_argmax(net, self.at, scores),
+            Some(c) => residual_pick(net, self.at, self.came, c, scores, guard),
+            None => masked_argmax(net, self.at, self.came, scores),
         }
     }
 }
@@ -128,12 +131,13 @@ mod tests {
             &net,
             RouteDecoding::Argmax,
             at,
+            None,
             IntersectionId::from_index(0),
         );
         assert_eq!(p.costs, None);
         assert_eq!(
             p.pick(&net, &s, RouteGuard::Downhill),
-            masked_argmax(&net, at, &s)
+            masked_argmax(&net, at, None, &s)
         );
     }
 
@@ -151,15 +155,15 @@ mod tests {
         let aoi = |l| RouteDecoding::ResidualAoiAware(AoiPenalty::new(l).unwrap());
         let mut dec = SlotDecoder::default();
         dec.begin_slot(&net, &est, 0.1);
-        let plain = dec.prepare(&net, aoi(2.0), at, dest);
+        let plain = dec.prepare(&net, aoi(2.0), at, None, dest);
         est[east.index()].aoi_sum_slots = 500.0;
         dec.begin_slot(&net, &est, 0.1);
-        let stale = dec.prepare(&net, aoi(2.0), at, dest);
+        let stale = dec.prepare(&net, aoi(2.0), at, None, dest);
         assert!(stale.costs.unwrap().through[1] > plain.costs.unwrap().through[1]);
-        let dearer = dec.prepare(&net, aoi(4.0), at, dest);
+        let dearer = dec.prepare(&net, aoi(4.0), at, None, dest);
         assert!(dearer.costs.unwrap().through[1] > stale.costs.unwrap().through[1]);
         // The T̂ base is untouched by either.
-        let tt = dec.prepare(&net, RouteDecoding::Residual, at, dest);
+        let tt = dec.prepare(&net, RouteDecoding::Residual, at, None, dest);
         assert_eq!(tt.costs.unwrap().through[1], 20.0);
         assert_eq!(dec.travel_time_to_go(&net, at, dest), 20.0);
     }

@@ -93,7 +93,7 @@ impl CellHandle {
         };
         let learned = self.learned();
         // 1. Under the cell lock: check, and encode the decision for a learned policy.
-        let features = {
+        let (features, came) = {
             let mut guard = self.cell()?;
             let c = &mut *guard;
             let veh = c.bs.vehicle(index);
@@ -135,9 +135,11 @@ impl CellHandle {
                     trip_travel_time_s,
                 });
             }
+            // The link it arrived by: its turns.
+            let came = veh.came_into(net, at);
             // Before the first slot: estimate now.
             c.ensure_estimates(net);
-            learned.as_ref().map(|w| {
+            let features = learned.as_ref().map(|w| {
                 let mut x = [0f32; PER_VEHICLE_OBS_DIM];
                 let obs = Observation {
                     network: net,
@@ -149,9 +151,12 @@ impl CellHandle {
                 };
                 c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
                 // What the pick needs of this slot's estimates (a residual base's costs).
-                let prepared = c.decoder.prepare(net, w.route_decoding(), at, destination);
+                let prepared = c
+                    .decoder
+                    .prepare(net, w.route_decoding(), at, came, destination);
                 (x, prepared)
-            })
+            });
+            (features, came)
         };
         // 2. Off the lock: the learned policy's choice, if there is one.
         let mut fallback = None;
@@ -186,6 +191,7 @@ impl CellHandle {
                     vehicle: index,
                     at,
                     destination,
+                    came,
                 }];
                 let obs = Observation {
                     network: net,
@@ -215,7 +221,14 @@ impl CellHandle {
         })?;
         let est = c.estimates[link.index()];
         let remaining = c.cost_to_go(net, next, destination);
-        c.bs.set_next_hop(index, next);
+        if let Some(c) = came.filter(|&c| !net.turn_allowed(c, link)) {
+            return Err(CellError::Internal(format!(
+                "policy {policy} chose the banned turn {} -> {}",
+                net.link_name(c),
+                net.link_name(link)
+            )));
+        }
+        c.bs.set_next_hop(net, index, came, link);
         let slot = c.bs.slot();
         entry.hops += 1;
         // Onto another cell's road: that cell is to serve it from now on (`handover`).
