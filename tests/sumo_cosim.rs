@@ -191,5 +191,5 @@ fn the_bridges_own_python_tests_pass() {
         .expect("run python -m unittest");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
-    assert!(err.contains("Ran 4 tests") && err.contains("OK"), "{err}");
+    assert!(err.contains("Ran 5 tests") && err.contains("OK"), "{err}");
 }

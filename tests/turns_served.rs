@@ -66,7 +66,8 @@ async fn a_vehicle_that_came_from_a_is_never_sent_on_the_banned_turn_and_one_sta
         .await
         .unwrap();
     }
-    assert_eq!(hop(&mut c, "car-a", "A").await.next_intersection, "B");
+    let first = hop(&mut c, "car-a", "A").await;
+    assert_eq!(first.next_intersection, "B");
     // At B, having come from A: straight on is banned, the detour through D is the way.
     let h = hop(&mut c, "car-a", "B").await;
     assert_eq!(
@@ -89,7 +90,15 @@ async fn a_vehicle_that_came_from_a_is_never_sent_on_the_banned_turn_and_one_sta
     }))
     .await
     .unwrap();
-    assert_eq!(hop(&mut c, "car-a", "A").await.next_intersection, "B");
+    let open_first = hop(&mut c, "car-a", "A").await;
+    assert_eq!(open_first.next_intersection, "B");
     assert_eq!(hop(&mut c, "car-a", "B").await.next_intersection, "C");
     server.shutdown().await;
+    // The rest-of-route estimate after A → B counts the detour the ban forces (360 m on from B
+    // against 200 m straight on).
+    let (banned, open) = (
+        first.estimated_remaining_travel_time_s,
+        open_first.estimated_remaining_travel_time_s,
+    );
+    assert!(banned > 1.5 * open, "{banned} vs {open}");
 }

@@ -89,7 +89,8 @@ class Bridge:
         self.net = sumolib.net.readNet(args.net)
         self.vehicles = {}
         self.grants = queue.Queue()
-        self.counts = dict(attached=0, attach_refused=0, reports=0, reports_refused=0, next_hops=0,
+        self.counts = dict(attached=0, attach_refused=0, reports=0, reports_refused=0,
+                           reports_teleporting=0, next_hops=0,
                            followed=0, not_a_connection=0, round_trips_skipped=0, unanswered_hops=0, arrived=0, detached_elsewhere=0,
                            arrived_unconfirmed=0, arrived_elsewhere=0, end_failed=0, grants_missed=0, slots=0,
                            late_slots=0)
@@ -115,7 +116,11 @@ class Bridge:
         return edges[0].getID() if edges else None
 
     def position(self, vid):
+        """Where SUMO has the vehicle, as a report; None while SUMO teleports it out of a jam
+        (it is on no road then: nothing true to report)."""
         road = traci.vehicle.getRoadID(vid)
+        if road == "":
+            return None
         if road.startswith(":"):  # an internal lane: the vehicle is crossing that junction
             junction = junction_of_internal(road)
             return self.pb.ReportRequest(at_intersection=self.pb.AtIntersection(name=junction))
@@ -156,6 +161,9 @@ class Bridge:
 
     def report(self, v, slot, rb):
         req = self.position(v.vid)
+        if req is None:
+            self.counts["reports_teleporting"] += 1
+            return False
         req.vehicle_id = v.id
         v.seq += 1
         req.speed_mps = max(traci.vehicle.getSpeed(v.vid), 0.0)

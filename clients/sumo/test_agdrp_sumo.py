@@ -44,6 +44,17 @@ class Names(unittest.TestCase):
         self.bridge.args.route_ahead = "sumo"
         self.assertEqual(self.bridge.ahead(v, "B2C2"), [], "the next hop reaches the destination")
 
+    def test_a_vehicle_sumo_teleports_out_of_a_jam_has_no_position_to_report(self):
+        real = agdrp_sumo.traci
+        try:
+            agdrp_sumo.traci = types.SimpleNamespace(vehicle=types.SimpleNamespace(
+                getRoadID=lambda vid: "", getLanePosition=lambda vid: 0.0))
+            self.assertIsNone(self.bridge.position("7"))
+            agdrp_sumo.traci.vehicle.getRoadID = lambda vid: "A0A1"
+            self.assertEqual(self.bridge.position("7").on_link.link_id, "A0->A1")
+        finally:
+            agdrp_sumo.traci = real
+
     def test_the_stubs_carry_the_calls_the_bridge_makes(self):
         pb = self.bridge.pb
         r = pb.ReportRequest(on_link=pb.OnLink(link_id="A0->A1", offset_m=12.5))

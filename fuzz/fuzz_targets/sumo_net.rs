@@ -31,8 +31,10 @@ fuzz_target!(|data: &[u8]| {
     let left_out = import.edges_not_for_cars + import.loops + import.edges_unreachable;
     assert_eq!(import.edges, links + left_out + import.edges_merged);
     assert_eq!(import.one_way_roads, n.roads.iter().filter(|r| r.oneway).count());
-    // The import keeps a strongly connected part with no loops or parallel links: only a
-    // duplicated edge id can make the network's rules refuse it.
+    assert_eq!(import.turns_banned, n.banned_turns.len());
+    // The import keeps the largest part of the turn graph that is strongly connected, with no
+    // loops or parallel links: only a duplicated edge id can make the network's rules (banned
+    // turns included) refuse it.
     if let Err(e) = build_network(n, DEFAULTS) {
         let msg = e.to_string();
         assert!(msg.contains("duplicate road id"), "{msg}");

@@ -92,10 +92,18 @@ impl ResidualBase {
         self.dist.reset();
     }
 
-    /// The base cost from every intersection to `dest` this slot.
-    pub(super) fn cost_to(&mut self, net: &Network, dest: IntersectionId) -> &[f64] {
+    /// The base cost to `dest` this slot from `from`, for a CV that arrived there by `came`
+    /// (its turns bind) or stands there (`None`).
+    pub(super) fn cost_after(
+        &mut self,
+        net: &Network,
+        from: IntersectionId,
+        came: Option<LinkId>,
+        dest: IntersectionId,
+    ) -> f64 {
         self.assert_begun(net);
-        self.dist.to(net, dest, &self.cost)
+        let to = self.dist.to_dest(net, dest, &self.cost);
+        came.map_or(to.node[from.index()], |l| to.rest_after(net, l))
     }
 
     fn assert_begun(&self, net: &Network) {

@@ -78,16 +78,18 @@ impl SlotDecoder {
         PreparedDecision { at, came, costs }
     }
 
-    /// The T̂ shortest-path time from `from` to `dest` on this slot's estimates (negative T̂
-    /// counting as 0): the rest-of-route estimate a server answers with a hop, sharing its
-    /// Dijkstra with plain `residual`. Needs [`SlotDecoder::begin_slot`].
+    /// The T̂ shortest-path time from `from` (arrived at by `came`, whose turns then bind) to
+    /// `dest` on this slot's estimates (negative T̂ counting as 0): the rest-of-route estimate
+    /// a server answers with a hop, sharing its Dijkstra with plain `residual`. Needs
+    /// [`SlotDecoder::begin_slot`].
     pub fn travel_time_to_go(
         &mut self,
         net: &Network,
         from: IntersectionId,
+        came: Option<LinkId>,
         dest: IntersectionId,
     ) -> f64 {
-        self.travel_time.cost_to(net, dest)[from.index()]
+        self.travel_time.cost_after(net, from, came, dest)
     }
 }
 
@@ -165,6 +167,6 @@ mod tests {
         // The T̂ base is untouched by either.
         let tt = dec.prepare(&net, RouteDecoding::Residual, at, None, dest);
         assert_eq!(tt.costs.unwrap().through[1], 20.0);
-        assert_eq!(dec.travel_time_to_go(&net, at, dest), 20.0);
+        assert_eq!(dec.travel_time_to_go(&net, at, None, dest), 20.0);
     }
 }

@@ -246,13 +246,13 @@ impl CellHandle {
                 None => c.bs.report(index, e.at),
             }
         }
-        let start = match e.at {
-            Position::At(m) => m,
-            Position::On { link, .. } => net.link(link).to,
+        let (start, came) = match e.at {
+            Position::At(m) => (m, None),
+            Position::On { link, .. } => (net.link(link).to, Some(link)),
         };
         // A resumed trip's estimate is the time already driven plus the cost to go from here,
         // comparable with its realised travel time, which counts the same credit.
-        let estimated_s = c.cost_to_go(net, start, destination)
+        let estimated_s = c.cost_to_go(net, start, came, destination)
             + e.credit_slots as f64 * self.0.cfg.slot_ms / 1000.0;
         let vehicle: Arc<str> = e.id.into();
         slot.insert(VehicleEntry {

@@ -220,7 +220,7 @@ impl CellHandle {
             CellError::Internal(format!("policy {policy} chose a non-adjacent intersection"))
         })?;
         let est = c.estimates[link.index()];
-        let remaining = c.cost_to_go(net, next, destination);
+        let remaining = c.cost_to_go(net, next, Some(link), destination);
         if let Some(c) = came.filter(|&c| !net.turn_allowed(c, link)) {
             return Err(CellError::Internal(format!(
                 "policy {policy} chose the banned turn {} -> {}",

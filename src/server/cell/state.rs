@@ -8,7 +8,9 @@
 //! outside `server::cell` sees these types.
 
 use crate::model::radio::GrantChecker;
-use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, Network, Position, VehicleId};
+use crate::model::{
+    BsView, Grant, IntersectionId, LinkEstimate, LinkId, Network, Position, VehicleId,
+};
 use crate::policy::decode::SlotDecoder;
 use crate::policy::encoding::Encoder;
 use crate::policy::{NextHop, Router, Scheduler};
@@ -161,10 +163,16 @@ impl Cell {
         }
     }
 
-    /// T̂ shortest-path cost from `from` to `to` on this slot's estimates (s).
-    pub fn cost_to_go(&mut self, net: &Network, from: IntersectionId, to: IntersectionId) -> f64 {
+    /// T̂ shortest-path cost from `from` (arrived at by `came`) to `to` on this slot's estimates (s).
+    pub fn cost_to_go(
+        &mut self,
+        net: &Network,
+        from: IntersectionId,
+        came: Option<LinkId>,
+        to: IntersectionId,
+    ) -> f64 {
         self.ensure_estimates(net);
-        self.decoder.travel_time_to_go(net, from, to)
+        self.decoder.travel_time_to_go(net, from, came, to)
     }
 }
 
