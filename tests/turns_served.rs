@@ -35,6 +35,16 @@ async fn hop(c: &mut Vehicles, id: &str, at: &str) -> pb::NextHopResponse {
     .into_inner()
 }
 
+async fn attach(c: &mut Vehicles, id: &str, origin: &str) {
+    within(c.attach(pb::AttachRequest {
+        vehicle_id: id.into(),
+        origin: origin.into(),
+        destination: "C".into(),
+    }))
+    .await
+    .unwrap();
+}
+
 async fn server_on(net: &str, dir: &std::path::Path) -> Server {
     let file = dir.join("net.json");
     std::fs::write(&file, net).unwrap();
@@ -57,15 +67,8 @@ async fn a_vehicle_that_came_from_a_is_never_sent_on_the_banned_turn_and_one_sta
     let dir = tempfile::tempdir().unwrap();
     let server = server_on(NETWORK, dir.path()).await;
     let mut c = server.client().await;
-    for (id, origin) in [("car-a", "A"), ("car-b", "B")] {
-        within(c.attach(pb::AttachRequest {
-            vehicle_id: id.into(),
-            origin: origin.into(),
-            destination: "C".into(),
-        }))
-        .await
-        .unwrap();
-    }
+    attach(&mut c, "car-a", "A").await;
+    attach(&mut c, "car-b", "B").await;
     let first = hop(&mut c, "car-a", "A").await;
     assert_eq!(first.next_intersection, "B");
     // At B, having come from A: straight on is banned, the detour through D is the way.
@@ -83,13 +86,7 @@ async fn a_vehicle_that_came_from_a_is_never_sent_on_the_banned_turn_and_one_sta
     let dir = tempfile::tempdir().unwrap();
     let server = server_on(&open, dir.path()).await;
     let mut c = server.client().await;
-    within(c.attach(pb::AttachRequest {
-        vehicle_id: "car-a".into(),
-        origin: "A".into(),
-        destination: "C".into(),
-    }))
-    .await
-    .unwrap();
+    attach(&mut c, "car-a", "A").await;
     let open_first = hop(&mut c, "car-a", "A").await;
     assert_eq!(open_first.next_intersection, "B");
     assert_eq!(hop(&mut c, "car-a", "B").await.next_intersection, "C");

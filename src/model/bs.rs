@@ -38,21 +38,31 @@ pub struct BsVehicle {
     pub hop_link: Option<LinkId>,
     /// The link it had arrived by when it was told that hop (its turns then).
     pub hop_came: Option<LinkId>,
+    /// The slot that hop was told in.
+    pub hop_slot: u64,
 }
 
 impl BsVehicle {
-    /// The link this CV arrived at `at` by, as far as the BS knows: the last hop it was told
-    /// if that ends at `at`; if that hop leaves `at` (it asks again before driving it), what it
-    /// had arrived by then; else the link of its last report if that ends at `at`; `None` (it
-    /// may take any out-link) otherwise — at its origin, or after a handover or resume that
-    /// placed it at an intersection.
+    /// The link this CV arrived at `at` by, as far as the BS knows: of its last report on a
+    /// link into `at` and the last hop it was told, the later one (a vehicle need not drive the
+    /// hop it was told — a SUMO vehicle whose answer came too late took SUMO's way — and its
+    /// own report then says how it came); if that hop leaves `at` (it asks again before driving
+    /// it), what it had arrived by then; `None` (it may take any out-link) otherwise — at its
+    /// origin, or after a handover or resume that placed it at an intersection.
     pub fn came_into(&self, net: &Network, at: IntersectionId) -> Option<LinkId> {
-        let ends = |l: LinkId| net.link(l).to == at;
-        match (self.hop_link, self.reported) {
-            (Some(l), _) if ends(l) => Some(l),
-            (Some(l), _) if net.link(l).from == at => self.hop_came,
-            (_, Position::On { link, .. }) if ends(link) => Some(link),
+        let reported = match self.reported {
+            Position::On { link, .. } if net.link(link).to == at => Some(link),
             _ => None,
+        };
+        // A report in slot t counts from t + 1 (`aoi::since_after_grant`): later than a hop
+        // told in slot t or before.
+        let report_is_later = self.since > self.hop_slot as i64;
+        match (reported, self.hop_link) {
+            (Some(l), None) => Some(l),
+            (Some(l), Some(_)) if report_is_later => Some(l),
+            (_, Some(h)) if net.link(h).to == at => Some(h),
+            (_, Some(h)) if net.link(h).from == at => self.hop_came,
+            (r, _) => r,
         }
     }
 }
@@ -187,6 +197,7 @@ impl BsView {
             next_hop: None,
             hop_link: None,
             hop_came: None,
+            hop_slot: 0,
         }
     }
 
@@ -262,6 +273,7 @@ impl BsView {
         veh.next_hop = Some(net.link(l).to);
         veh.hop_link = Some(l);
         veh.hop_came = came;
+        veh.hop_slot = self.slot;
     }
 
     /// Whether a CV whose age counts from `since` reported in the current slot.
@@ -427,6 +439,22 @@ mod tests {
             },
         );
         assert_eq!(bs.vehicle(v).came_into(&net, d), Some(cd));
+        // Told a → b, it reports on c → b instead: its report says how it came.
+        let c_b = net.link_between(c, b).unwrap();
+        bs.set_next_hop(&net, v, None, ab);
+        bs.report(
+            v,
+            Position::On {
+                link: c_b,
+                offset_m: 5.0,
+            },
+        );
+        assert_eq!(bs.vehicle(v).came_into(&net, b), Some(c_b));
+        // Told a → b two slots after that report: the hop is the later word.
+        bs.advance();
+        bs.advance();
+        bs.set_next_hop(&net, v, None, ab);
+        assert_eq!(bs.vehicle(v).came_into(&net, b), Some(ab));
     }
     use crate::model::network::GridSpec;
 
