@@ -56,6 +56,12 @@ pub enum SumoNetError {
     },
     #[error("edge {0:?} has no lanes")]
     NoLanes(String),
+    #[error("connection from {from:?} to {to:?}: the edges do not meet (they end and start at junctions {junctions})")]
+    ConnectionApart {
+        from: String,
+        to: String,
+        junctions: String,
+    },
     #[error("connection from {from:?} to {to:?}: edge {missing:?} is not in the file")]
     DanglingConnection {
         from: String,
@@ -297,7 +303,7 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
         .iter()
         .flat_map(|e| [e.from.clone(), e.to.clone()])
         .collect();
-    let car_turns = car_turns(&edges, &connections);
+    let car_turns = car_turns(&edges, &connections)?;
     let (mut links, edges_merged, merged_into) = merge_parallel(edges);
     // Allowed turns between merged links.
     let turns: HashSet<(usize, usize)> = car_turns
@@ -358,25 +364,34 @@ pub fn read_sumo_net(bytes: &[u8], capacity_per_lane: f64) -> Result<SumoImport,
 }
 
 /// The (from, to) car edges some connection joins by a car lane of each (a connection without
-/// lane attributes counts).
+/// lane attributes counts). A connection between two car edges that do not meet at a junction
+/// is refused.
 fn car_turns(
     edges: &[Edge],
     connections: &[(String, String, Option<String>, Option<String>)],
-) -> HashSet<(String, String)> {
-    let lanes: HashMap<&str, &[String]> = edges
-        .iter()
-        .map(|e| (e.id.as_str(), e.car_lanes.as_slice()))
-        .collect();
+) -> Result<HashSet<(String, String)>, SumoNetError> {
+    let by_id: HashMap<&str, &Edge> = edges.iter().map(|e| (e.id.as_str(), e)).collect();
     let car = |edge: &str, lane: &Option<String>| {
-        lanes
+        by_id
             .get(edge)
-            .is_some_and(|l| lane.as_ref().is_none_or(|x| l.contains(x)))
+            .is_some_and(|e| lane.as_ref().is_none_or(|x| e.car_lanes.contains(x)))
     };
-    connections
-        .iter()
-        .filter(|(a, b, la, lb)| car(a, la) && car(b, lb))
-        .map(|(a, b, _, _)| (a.clone(), b.clone()))
-        .collect()
+    let mut turns = HashSet::new();
+    for (a, b, la, lb) in connections {
+        if !(car(a, la) && car(b, lb)) {
+            continue;
+        }
+        let (ea, eb) = (by_id[a.as_str()], by_id[b.as_str()]);
+        if ea.to != eb.from {
+            return Err(SumoNetError::ConnectionApart {
+                from: a.clone(),
+                to: b.clone(),
+                junctions: format!("{} and {}", ea.to, eb.from),
+            });
+        }
+        turns.insert((a.clone(), b.clone()));
+    }
+    Ok(turns)
 }
 
 /// The turns between kept links (indices into `links`) that `turns` does not allow, as the

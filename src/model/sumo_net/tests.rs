@@ -112,6 +112,11 @@ fn bad_nets_are_refused_naming_the_element() {
             net(r#"<connection from="AB" to="XY"/>"#, EDGES).into_bytes(),
             "\"XY\"",
         ),
+        (
+            // A → B does not meet C → B: no junction joins them.
+            net(r#"<connection from="AB" to="CB"/>"#, EDGES).into_bytes(),
+            "do not meet",
+        ),
         (vec![0x1f, 0x8b, 0, 1, 2], "gzip"),
     ];
     for (bytes, needle) in cases {
