@@ -52,6 +52,12 @@ impl ToDest<'_> {
             self.link[l.index()]
         }
     }
+    /// The cost to the destination of a vehicle at `at` that arrived by `came` (its turns
+    /// bind), or stands there (`None`).
+    #[inline]
+    pub fn from(&self, net: &Network, at: IntersectionId, came: Option<LinkId>) -> f64 {
+        came.map_or(self.node[at.index()], |l| self.rest_after(net, l))
+    }
     /// The cost to the destination of leaving by `l`: `cost[l]` and the rest after it.
     #[inline]
     pub fn via(&self, net: &Network, cost: &[f64], l: LinkId) -> f64 {

@@ -36,7 +36,7 @@ impl DirectionCosts {
         let mut c = DirectionCosts {
             through: [f64::INFINITY; 4],
             rest: [f64::INFINITY; 4],
-            here: came.map_or(to.node[at.index()], |l| to.rest_after(net, l)),
+            here: to.from(net, at, came),
         };
         for d in Direction::ALL {
             if let Some(l) = net.outgoing_allowed(at, d, came) {

@@ -103,7 +103,7 @@ impl ResidualBase {
     ) -> f64 {
         self.assert_begun(net);
         let to = self.dist.to_dest(net, dest, &self.cost);
-        came.map_or(to.node[from.index()], |l| to.rest_after(net, l))
+        to.from(net, from, came)
     }
 
     fn assert_begun(&self, net: &Network) {
