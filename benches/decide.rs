@@ -97,7 +97,14 @@ fn decide(c: &mut Criterion) {
             encoder.per_vehicle(&obs, v, Some(at), &mut x);
             let y = policy.forward(&x, 1).expect("forward");
             decoder.begin_slot(net, encoder.estimates(), slot_s);
-            let prepared = decoder.prepare(net, route, at, None, veh.destination);
+            let prepared = decoder.prepare(
+                net,
+                route,
+                at,
+                None,
+                veh.destination,
+                agdrp::policy::slots::SlotLayout::Compass,
+            );
             black_box(prepared.pick(net, &y[..4], guard))
         })
     });

@@ -15,7 +15,7 @@ use std::str::FromStr;
 
 mod heads;
 
-pub use heads::{ActionMask, ActionPrior, RouteCritic};
+pub use heads::{ActionMask, ActionPrior, ActorShape, RouteCritic};
 
 /// Which learning algorithm (paper §III).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -155,6 +155,9 @@ pub struct AgentConfig {
     /// reward without its AoI terms ([`RouteCritic`]); `None`: one critic pair for every
     /// component (the paper's, and every run before it).
     pub route_critic: Option<RouteCritic>,
+    /// How the actor reads a row ([`ActorShape`]); dense unless the `per-link` encoding set it.
+    #[serde(skip_serializing_if = "ActorShape::is_dense")]
+    pub actor_shape: ActorShape,
 }
 
 impl Default for AgentConfig {
@@ -186,6 +189,7 @@ impl Default for AgentConfig {
             action_mask: None,
             action_prior: None,
             route_critic: None,
+            actor_shape: ActorShape::Dense,
         }
     }
 }

@@ -19,9 +19,11 @@ use crate::policy::decode::{
     decode_central, decode_per_vehicle, PerVehicleDecoding, RouteDecoding, RouteGuard,
 };
 use crate::policy::encoding::{active_rows, Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::slots::SlotLayout;
 use crate::policy::{Action, Observation, Policy, PolicyError};
 use crate::sim::Scenario;
-use agdrp_mlp::{Kernel, NativeActor};
+use agdrp_mlp::Kernel;
+use native::NativeNet;
 use tch::{nn, CModule, Device, Kind, Tensor};
 use thiserror::Error;
 
@@ -55,8 +57,10 @@ pub struct LearnedPolicy {
     encoding: EncodingKind,
     obs_dim: usize,
     net: Net,
+    /// Values per output row (`act_dim`: 5 per-vehicle; slots + 1 per-link).
+    act_dim: usize,
     /// The same actor in plain Rust, used instead of `net` when set (policy files on CPU).
-    native: Option<NativeActor>,
+    native: Option<NativeNet>,
     _vs: Option<nn::VarStore>,
     device: Device,
     encoder: Encoder,
@@ -88,12 +92,29 @@ impl LearnedPolicy {
         }
     }
 
-    /// [`NativeActor::relu_zero_fractions`] on encoded rows, when the actor runs natively.
+    /// [`agdrp_mlp::NativeActor::relu_zero_fractions`] on encoded rows, when a dense actor
+    /// runs natively.
     pub fn relu_zero_fractions(&self, obs: &[f32], n: usize) -> Option<Vec<f64>> {
         self.native
             .as_ref()
             .filter(|_| obs.len() == n * self.obs_dim)
-            .map(|a| a.relu_zero_fractions(obs, n))
+            .and_then(|a| a.relu_zero_fractions(obs, n))
+    }
+
+    /// Features per encoded row ([`Self::forward`]'s input width).
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Values per output row.
+    pub fn act_dim(&self) -> usize {
+        self.act_dim
+    }
+
+    /// Which candidate out-link each direction score is (`per-link`: the network's layout;
+    /// else the compass).
+    pub fn layout(&self) -> SlotLayout {
+        self.decoding.layout
     }
 
     /// Which encoding the actor reads.
@@ -115,13 +136,13 @@ impl LearnedPolicy {
     /// needs no retraining, since the base router's hop is always admitted. Refused for a
     /// policy without a residual per-vehicle decoding, where it would mean nothing.
     pub fn set_route_guard(&mut self, guard: RouteGuard) -> Result<(), String> {
-        if self.encoding != EncodingKind::PerVehicle || !self.route_decoding().is_residual() {
+        if !self.encoding.is_per_cv() || !self.route_decoding().is_residual() {
             return Err(format!(
                 "--route-guard {guard}: {} decodes its next hops by {} (a route guard needs a residual per-vehicle decoding)",
                 self.name,
                 match self.encoding {
-                    EncodingKind::PerVehicle => self.route_decoding().to_string(),
                     EncodingKind::Central => "the central encoding".to_owned(),
+                    _ => self.route_decoding().to_string(),
                 }
             ));
         }
@@ -181,23 +202,31 @@ impl Policy for LearnedPolicy {
     fn act_into(&mut self, obs: &Observation<'_>, action: &mut Action) -> Result<(), PolicyError> {
         self.encoder.refresh(obs);
         match self.encoding {
-            EncodingKind::PerVehicle => {
+            EncodingKind::PerVehicle | EncodingKind::PerLink => {
                 let (rows, waiting) = active_rows(obs);
                 if rows.is_empty() {
                     action.clear();
                     return Ok(());
                 }
-                let mut x = vec![0f32; rows.len() * PER_VEHICLE_OBS_DIM];
+                let od = self.obs_dim;
+                let mut x = vec![0f32; rows.len() * od];
+                let mut slots = Vec::new();
                 for (i, (v, w)) in rows.iter().zip(&waiting).enumerate() {
-                    self.encoder.per_vehicle(
-                        obs,
-                        *v,
-                        *w,
-                        &mut x[i * PER_VEHICLE_OBS_DIM..(i + 1) * PER_VEHICLE_OBS_DIM],
-                    );
+                    let row = &mut x[i * od..(i + 1) * od];
+                    match self.encoding {
+                        EncodingKind::PerLink => self.encoder.per_link(
+                            obs,
+                            *v,
+                            *w,
+                            self.decoding.layout,
+                            &mut slots,
+                            row,
+                        ),
+                        _ => self.encoder.per_vehicle(obs, *v, *w, row),
+                    }
                 }
                 let y = self.forward(&x, rows.len())?;
-                if y.len() != rows.len() * PER_VEHICLE_ACT_DIM {
+                if y.len() != rows.len() * self.act_dim {
                     return Err(PolicyError::Failed {
                         policy: self.name.clone(),
                         reason: format!(
@@ -229,6 +258,7 @@ impl Policy for LearnedPolicy {
 }
 
 mod load;
+mod native;
 
 #[cfg(test)]
 mod tests;

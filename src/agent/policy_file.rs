@@ -256,15 +256,35 @@ impl PolicyFile {
 /// and `check_shapes` requires the file to hold exactly.
 fn declared_tensors(m: &PolicyMeta) -> Vec<(String, Vec<usize>)> {
     let mut out = Vec::new();
-    let mut layer = |name: String, inputs: usize, outputs: usize| {
-        out.push((format!("{name}.weight"), vec![outputs, inputs]));
-        out.push((format!("{name}.bias"), vec![outputs]));
+    match m.encoding {
+        // Two heads, `[own, one link]` → 1 each, whatever the training network's width.
+        EncodingKind::PerLink => {
+            let head_in = crate::policy::encoding::PER_LINK_HEAD_IN;
+            head_tensors(m, "link.", head_in, 1, &mut out);
+            head_tensors(m, "rb.", head_in, 1, &mut out);
+        }
+        _ => head_tensors(m, "", m.obs_dim, m.act_dim, &mut out),
+    }
+    out
+}
+
+/// The tensors of one MLP of `m.actor`'s kind, `inputs → hidden… → outputs`, named `prefix…`.
+fn head_tensors(
+    m: &PolicyMeta,
+    prefix: &str,
+    inputs: usize,
+    outputs: usize,
+    out: &mut Vec<(String, Vec<usize>)>,
+) {
+    let mut layer = |name: String, i: usize, o: usize| {
+        out.push((format!("{prefix}{name}.weight"), vec![o, i]));
+        out.push((format!("{prefix}{name}.bias"), vec![o]));
     };
-    let mut dims = vec![m.obs_dim];
+    let mut dims = vec![inputs];
     dims.extend_from_slice(&m.hidden);
     match m.actor {
         ActorKind::Deterministic => {
-            dims.push(m.act_dim);
+            dims.push(outputs);
             for (i, w) in dims.windows(2).enumerate() {
                 layer(format!("l{i}"), w[0], w[1]);
             }
@@ -273,12 +293,11 @@ fn declared_tensors(m: &PolicyMeta) -> Vec<(String, Vec<usize>)> {
             for (i, w) in dims.windows(2).enumerate() {
                 layer(format!("trunk.l{i}"), w[0], w[1]);
             }
-            let h = dims.last().copied().unwrap_or(m.obs_dim);
-            layer("mean".into(), h, m.act_dim);
-            layer("log_std".into(), h, m.act_dim);
+            let h = dims.last().copied().unwrap_or(inputs);
+            layer("mean".into(), h, outputs);
+            layer("log_std".into(), h, outputs);
         }
     }
-    out
 }
 
 /// SHA-256 (hex) of a scenario's canonical JSON form: identifies a training scenario whatever

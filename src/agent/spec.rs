@@ -6,21 +6,29 @@
 //! [`super::policy_file`], [`super::learned`] and [`super::select`] each depend on this module
 //! instead of on one another.
 
+use super::config::ActorShape;
 use super::config::AgentConfig;
 use crate::policy::decode::RbDecoding;
 use crate::policy::decode::RouteDecoding;
 use crate::policy::decode::RouteGuard;
-use crate::policy::encoding::{Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::encoding::{
+    per_link_act_dim, per_link_obs_dim, Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
+    PER_VEHICLE_OWN, PER_VEHICLE_PER_DIR,
+};
 use crate::policy::potential::ProgressPotential;
+use crate::policy::slots::SlotLayout;
 use crate::sim::{Environment, Scenario};
 use serde::{Deserialize, Serialize};
 
-/// The two observation encodings (DESIGN.md §2).
+/// The observation encodings (DESIGN.md §2): the paper's `central`; `per-vehicle`, one
+/// shared actor per CV scoring the four compass directions; `per-link`, the same features
+/// scored by one head per candidate out-link, so one policy acts on any network (issue #26).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum EncodingKind {
     Central,
     PerVehicle,
+    PerLink,
 }
 
 /// AGDRP (w′ > 0) or the paper's travel-time-only baseline (w′ = 0).
@@ -36,12 +44,35 @@ impl EncodingKind {
         match self {
             EncodingKind::Central => "central",
             EncodingKind::PerVehicle => "per-vehicle",
+            EncodingKind::PerLink => "per-link",
+        }
+    }
+
+    /// Whether the actor answers one CV at a time (`per-vehicle`, `per-link`): what the
+    /// server can serve and what the per-CV training terms (progress, AoI credit) apply to.
+    pub fn is_per_cv(self) -> bool {
+        self != EncodingKind::Central
+    }
+
+    /// The actor shape the encoding trains on `net` (`per-link`'s shared head; dense else).
+    pub fn actor_shape(self, net: &crate::model::Network) -> ActorShape {
+        match self {
+            EncodingKind::PerLink => ActorShape::PerLink {
+                own: PER_VEHICLE_OWN,
+                per_link: PER_VEHICLE_PER_DIR,
+                width: SlotLayout::for_network(net).width(),
+            },
+            _ => ActorShape::Dense,
         }
     }
     /// (obs_dim, act_dim) for a scenario.
     pub fn dims(self, env: &Environment) -> (usize, usize) {
         match self {
             EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
+            EncodingKind::PerLink => {
+                let w = SlotLayout::for_network(env.network()).width();
+                (per_link_obs_dim(w), per_link_act_dim(w))
+            }
             EncodingKind::Central => {
                 let s = env.scenario();
                 (
@@ -133,6 +164,32 @@ fn default_idle() -> Option<usize> {
 
 impl TrainConfig {
     /// The scenario as trained: `travel-time` zeroes w′.
+    /// The agent to build for this run on `net`: [`TrainConfig::agent`] with the encoding's
+    /// actor shape, and under `per-link` every head that names the four direction scores
+    /// (`action_mask`, `action_prior`, `route_critic`: components 0–3) widened to the
+    /// network's slots. Derived, not saved, so a resumed run builds the same agent.
+    pub fn agent_for(&self, net: &crate::model::Network) -> AgentConfig {
+        let mut a = self.agent.clone();
+        a.actor_shape = self.encoding.actor_shape(net);
+        if let ActorShape::PerLink { width, .. } = a.actor_shape {
+            let widen = |c: &mut Vec<usize>| {
+                if *c == [0, 1, 2, 3] {
+                    *c = (0..width).collect();
+                }
+            };
+            if let Some(m) = &mut a.action_mask {
+                widen(&mut m.components);
+            }
+            if let Some(p) = &mut a.action_prior {
+                widen(&mut p.components);
+            }
+            if let Some(r) = &mut a.route_critic {
+                widen(&mut r.components);
+            }
+        }
+        a
+    }
+
     pub fn effective_scenario(&self) -> Scenario {
         let mut s = self.scenario.clone();
         if self.objective == Objective::TravelTime {

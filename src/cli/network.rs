@@ -96,7 +96,7 @@ fn import(a: ImportArgs) -> anyhow::Result<()> {
         );
     }
     if let Err(e) = net.compass() {
-        eprintln!("note: the learned policies' 4-way action cannot act on this network ({e}); the analytic routers can");
+        eprintln!("note: the per-vehicle learned policies' 4-way action cannot act on this network ({e}); per-link policies and the analytic routers can");
     }
     Ok(())
 }

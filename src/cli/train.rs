@@ -146,8 +146,8 @@ impl Knobs {
         encoding: EncodingKind,
     ) -> anyhow::Result<AgentConfig> {
         if self.mask_idle_directions {
-            if encoding != EncodingKind::PerVehicle {
-                bail!("--mask-idle-directions needs --encoding per-vehicle");
+            if !encoding.is_per_cv() {
+                bail!("--mask-idle-directions needs --encoding per-vehicle or per-link");
             }
             agent.action_mask = Some(ActionMask::per_vehicle_directions());
         }
@@ -180,8 +180,8 @@ impl Knobs {
         if !self.route_critic {
             return Ok(None);
         }
-        if encoding != EncodingKind::PerVehicle {
-            bail!("--route-critic needs --encoding per-vehicle");
+        if !encoding.is_per_cv() {
+            bail!("--route-critic needs --encoding per-vehicle or per-link");
         }
         if refuse_elsewhere {
             if algo != Algo::Sac {
@@ -213,8 +213,8 @@ impl Knobs {
     /// Refuses `flag` unless the run is per-vehicle with a residual `--route-decoding`; `why`
     /// says what the flag would miss under the run's decoding.
     fn needs_residual(&self, flag: &str, encoding: EncodingKind, why: &str) -> anyhow::Result<()> {
-        if encoding != EncodingKind::PerVehicle {
-            bail!("{flag} needs --encoding per-vehicle");
+        if !encoding.is_per_cv() {
+            bail!("{flag} needs --encoding per-vehicle or per-link");
         }
         if !self.route_decoding.is_residual() {
             bail!(
@@ -330,9 +330,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
             }
             // One set through --agent-config or --set must fit the run as the flag's does.
             if agent.route_critic.is_some()
-                && (args.encoding != EncodingKind::PerVehicle || args.objective != Objective::Agdrp)
+                && (!args.encoding.is_per_cv() || args.objective != Objective::Agdrp)
             {
-                bail!("route_critic needs --encoding per-vehicle and --objective agdrp (the route reward is a per-vehicle reward without its AoI terms)");
+                bail!("route_critic needs --encoding per-vehicle or per-link and --objective agdrp (the route reward is a per-vehicle reward without its AoI terms)");
             }
             let (progress_shaping, idle_transitions_per_step) = args.knobs.per_vehicle()?;
             if args.objective == Objective::Agdrp && scenario.reward.w_aoi <= 0.0 {
@@ -366,8 +366,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
     };
     let env = crate::sim::Environment::new(cfg.effective_scenario())?;
     let (obs_dim, act_dim) = cfg.encoding.dims(&env);
+    let agent_cfg = cfg.agent_for(env.network());
     drop(env);
-    let agent = build_agent(&cfg.agent, obs_dim, act_dim, device)?;
+    let agent = build_agent(&agent_cfg, obs_dim, act_dim, device)?;
     let mut t = Trainer::new(cfg.clone(), agent)?;
     if resume {
         run_dir::restore(&dir, &mut t).with_context(|| format!("restoring {}", dir.display()))?;

@@ -76,7 +76,7 @@ pub enum NetworkError {
     },
     #[error("intersection {0:?} has a non-finite coordinate")]
     BadCoordinate(String),
-    #[error("intersection {intersection:?} has two outgoing roads heading {direction:?} ({a:?}, {b:?}); the learned policies' 4-way action needs at most one per compass direction")]
+    #[error("intersection {intersection:?} has two outgoing roads heading {direction:?} ({a:?}, {b:?}); the per-vehicle learned policies' 4-way action needs at most one per compass direction (a per-link policy acts on any junction)")]
     DirectionClash {
         intersection: String,
         direction: Direction,

@@ -137,6 +137,24 @@ impl Encoder {
         out: &mut [f32],
     ) {
         assert_eq!(out.len(), PER_VEHICLE_OBS_DIM, "per-vehicle feature buffer");
+        let (point, _) = self.own(obs, v, waiting_at, &mut out[..PER_VEHICLE_OWN]);
+        let dest = obs.bs.vehicle(v).destination;
+        for d in Direction::ALL {
+            let base = PER_VEHICLE_OWN + d.index() * PER_VEHICLE_PER_DIR;
+            let slot = &mut out[base..base + PER_VEHICLE_PER_DIR];
+            self.link_slot(obs, obs.network.outgoing_in(point, d), dest, slot);
+        }
+    }
+
+    /// The six own-state features of `v` into `out`; returns its decision point and the link
+    /// it reaches that point by (`None`: it stands there). Checks the slot was refreshed.
+    pub(crate) fn own(
+        &self,
+        obs: &Observation<'_>,
+        v: VehicleId,
+        waiting_at: Option<IntersectionId>,
+        out: &mut [f32],
+    ) -> (IntersectionId, Option<LinkId>) {
         assert_eq!(
             self.estimates.len(),
             obs.network.num_links(),
@@ -145,8 +163,11 @@ impl Encoder {
         let net = obs.network;
         let bs = obs.bs;
         let veh = bs.vehicle(v);
-        let ts = self.time_scale_s;
-        let (point, to_point_s, _) = Self::decision_point(obs, v, waiting_at);
+        let (point, to_point_s, by) = Self::decision_point(obs, v, waiting_at);
+        let came = match waiting_at {
+            Some(at) => veh.came_into(net, at),
+            None => by,
+        };
         let offset_frac = match veh.reported {
             Position::On { link, offset_m } => offset_m / net.link(link).length_m,
             Position::At(_) => 0.0,
@@ -155,35 +176,43 @@ impl Encoder {
             bs.aoi(v) as f64 / self.aoi_scale_slots,
             waiting_at.is_some() as u8 as f64,
             offset_frac,
-            (to_point_s + self.ff(point, veh.destination)) / ts,
+            (to_point_s + self.ff(point, veh.destination)) / self.time_scale_s,
             bs.active_count() as f64 / obs.rbs.max(1) as f64 / self.aoi_scale_slots,
             bs.mean_aoi_slots() / self.aoi_scale_slots,
         ];
         for (o, x) in out.iter_mut().zip(own) {
             *o = feature(x);
         }
-        for d in Direction::ALL {
-            let base = PER_VEHICLE_OWN + d.index() * PER_VEHICLE_PER_DIR;
-            let slot = &mut out[base..base + PER_VEHICLE_PER_DIR];
-            match net.outgoing_in(point, d) {
-                None => slot.fill(0.0),
-                Some(l) => {
-                    let e = &self.estimates[l.index()];
-                    let link = net.link(l);
-                    // T̂, F̂/Ĉ and sd(T̂) are heavy-tailed (BPR's 4th power): log-compressed.
-                    let f = [
-                        1.0,
-                        (e.travel_time_s / ts).ln_1p(),
-                        (e.flow / e.capacity.max(1e-9)).ln_1p(),
-                        e.aoi_sum_slots * bs.config().slot_s / link.free_flow_s,
-                        self.ff(link.to, veh.destination) / ts,
-                        (e.travel_time_std_s / ts).ln_1p(),
-                    ];
-                    for (o, x) in slot.iter_mut().zip(f) {
-                        *o = feature(x);
-                    }
-                }
-            }
+        (point, came)
+    }
+
+    /// The six features of one candidate link `l` for a CV heading to `dest` (zeros where
+    /// there is no candidate).
+    pub(crate) fn link_slot(
+        &self,
+        obs: &Observation<'_>,
+        l: Option<LinkId>,
+        dest: IntersectionId,
+        slot: &mut [f32],
+    ) {
+        let Some(l) = l else {
+            slot.fill(0.0);
+            return;
+        };
+        let ts = self.time_scale_s;
+        let e = &self.estimates[l.index()];
+        let link = obs.network.link(l);
+        // T̂, F̂/Ĉ and sd(T̂) are heavy-tailed (BPR's 4th power): log-compressed.
+        let f = [
+            1.0,
+            (e.travel_time_s / ts).ln_1p(),
+            (e.flow / e.capacity.max(1e-9)).ln_1p(),
+            e.aoi_sum_slots * obs.bs.config().slot_s / link.free_flow_s,
+            self.ff(link.to, dest) / ts,
+            (e.travel_time_std_s / ts).ln_1p(),
+        ];
+        for (o, x) in slot.iter_mut().zip(f) {
+            *o = feature(x);
         }
     }
 
@@ -377,3 +406,6 @@ mod tests {
         assert_eq!(Encoder::central_act_dim(40, 10), 560);
     }
 }
+
+mod per_link;
+pub use per_link::{per_link_act_dim, per_link_obs_dim, PER_LINK_HEAD_IN};

@@ -14,6 +14,7 @@ pub mod guaranteed;
 pub mod potential;
 pub mod routers;
 pub mod schedulers;
+pub mod slots;
 
 use crate::model::{BsView, Grant, IntersectionId, LinkEstimate, LinkId, Network, VehicleId};
 use serde::{Deserialize, Serialize};

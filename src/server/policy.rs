@@ -17,7 +17,7 @@
 use crate::agent::learned::LearnedPolicy;
 use crate::agent::spec::EncodingKind;
 use crate::policy::decode::{RouteDecoding, RouteGuard};
-use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::slots::SlotLayout;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -116,19 +116,24 @@ impl Default for WorkerConfig {
     }
 }
 
-type Features = [f32; PER_VEHICLE_OBS_DIM];
-type Scores = [f32; PER_VEHICLE_ACT_DIM];
+/// One encoded decision ([`LearnedWorker::obs_dim`] features).
+type Features = Vec<f32>;
+/// The actor's outputs for it: a score per slot, then the RB output.
+type Scores = Vec<f32>;
 
 struct Job {
     x: Features,
     reply: oneshot::Sender<Result<Scores, String>>,
 }
 
-/// A learned per-vehicle actor on its own thread.
+/// A learned per-vehicle (or `per-link`) actor on its own thread.
 pub struct LearnedWorker {
     tx: mpsc::Sender<Job>,
     pub info: PolicyInfo,
     budget: Duration,
+    encoding: EncodingKind,
+    layout: SlotLayout,
+    obs_dim: usize,
     /// Forward passes and rows run (for the batching figures).
     pub stats: Arc<WorkerStats>,
 }
@@ -166,6 +171,21 @@ impl LearnedWorker {
         self.info.route_guard.unwrap_or_default()
     }
 
+    /// Which encoding a decision is encoded in for [`LearnedWorker::infer`].
+    pub fn encoding(&self) -> EncodingKind {
+        self.encoding
+    }
+
+    /// Which candidate out-link each score is (`per-link`: the network's slots).
+    pub fn layout(&self) -> SlotLayout {
+        self.layout
+    }
+
+    /// Features per encoded decision.
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
     /// Starts the thread that owns `policy` (which must use the per-vehicle encoding: a
     /// central actor is sized for one fleet and cannot answer one vehicle). `info`'s
     /// `route_decoding`, `route_guard` and `backend` are set from the policy.
@@ -174,9 +194,9 @@ impl LearnedWorker {
         info: PolicyInfo,
         cfg: WorkerConfig,
     ) -> Result<Self, String> {
-        if policy.encoding() != EncodingKind::PerVehicle {
+        if !policy.encoding().is_per_cv() {
             return Err(format!(
-                "{} uses the {} encoding; the server needs a per-vehicle policy",
+                "{} uses the {} encoding; the server needs a per-vehicle or per-link policy",
                 info.name,
                 policy.encoding().name()
             ));
@@ -191,6 +211,7 @@ impl LearnedWorker {
             backend: Some(policy.backend()),
             ..info
         };
+        let (encoding, layout, obs_dim) = (policy.encoding(), policy.layout(), policy.obs_dim());
         let (tx, rx) = mpsc::channel(cfg.queue.max(1));
         let stats = Arc::new(WorkerStats::default());
         let st = stats.clone();
@@ -203,11 +224,15 @@ impl LearnedWorker {
             tx,
             info,
             budget: cfg.budget,
+            encoding,
+            layout,
+            obs_dim,
             stats,
         })
     }
 
-    /// The actor's 5 scores for one encoded decision, within the budget.
+    /// The actor's outputs for one encoded decision (5 per-vehicle; a score per slot and the
+    /// RB output per-link), within the budget.
     pub async fn infer(&self, x: Features) -> Result<Scores, Fallback> {
         let (reply, rx) = oneshot::channel();
         self.tx
@@ -236,7 +261,8 @@ fn serve(
 ) {
     use std::sync::atomic::Ordering::Relaxed;
     let mut batch: Vec<Job> = Vec::with_capacity(max_batch);
-    let mut x: Vec<f32> = Vec::with_capacity(max_batch * PER_VEHICLE_OBS_DIM);
+    let (od, ad) = (policy.obs_dim(), policy.act_dim());
+    let mut x: Vec<f32> = Vec::with_capacity(max_batch * od);
     while let Some(job) = rx.blocking_recv() {
         batch.push(job);
         let until = Instant::now() + window;
@@ -255,8 +281,16 @@ fn serve(
             continue;
         }
         x.clear();
-        for j in &batch {
-            x.extend_from_slice(&j.x);
+        // A job of the wrong size (a caller's bug) is refused alone, not the batch.
+        batch.retain_mut(|j| {
+            let fits = j.x.len() == od;
+            if fits {
+                x.extend_from_slice(&j.x);
+            }
+            fits
+        });
+        if batch.is_empty() {
+            continue;
         }
         let begun = Instant::now();
         let y = policy.forward(&x, batch.len());
@@ -264,11 +298,9 @@ fn serve(
         st.rows.fetch_add(batch.len() as u64, Relaxed);
         tracing::trace!(rows = batch.len(), took = ?begun.elapsed(), "policy batch");
         match y {
-            Ok(y) if y.len() == batch.len() * PER_VEHICLE_ACT_DIM => {
-                for (j, out) in batch.drain(..).zip(y.chunks_exact(PER_VEHICLE_ACT_DIM)) {
-                    let mut s = [0f32; PER_VEHICLE_ACT_DIM];
-                    s.copy_from_slice(out);
-                    let _ = j.reply.send(Ok(s));
+            Ok(y) if y.len() == batch.len() * ad => {
+                for (j, out) in batch.drain(..).zip(y.chunks_exact(ad)) {
+                    let _ = j.reply.send(Ok(out.to_vec()));
                 }
             }
             Ok(y) => {

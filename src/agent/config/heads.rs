@@ -111,3 +111,55 @@ impl ActionMask {
         check_some_not_all("action_mask.components", &self.components, act_dim)
     }
 }
+
+/// How the actor reads a row (issue #26 §1). `Dense`: one MLP on the whole row (the paper's,
+/// and every run before this existed). `PerLink`: the row is `own` features then `width`
+/// blocks of `per_link` features, one per candidate out-link; one head shared by every block
+/// scores each from `[own, block]`, a second head gives the last output (the RB priority) from
+/// `[own, mean of the filled blocks]` (a block is filled when its first feature is 1). The
+/// weights do not depend on `width`, so the actor acts on a junction of any out-degree.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActorShape {
+    #[default]
+    Dense,
+    PerLink {
+        own: usize,
+        per_link: usize,
+        width: usize,
+    },
+}
+
+impl ActorShape {
+    /// Whether it is the dense MLP (left out of saved configs).
+    pub fn is_dense(&self) -> bool {
+        *self == ActorShape::Dense
+    }
+
+    /// Checks a `PerLink` shape against the agent's sizes: `obs_dim = own + width·per_link`,
+    /// `act_dim = width + 1`.
+    pub fn validate(&self, obs_dim: usize, act_dim: usize) -> Result<(), AgentError> {
+        match *self {
+            ActorShape::Dense => Ok(()),
+            ActorShape::PerLink {
+                own,
+                per_link,
+                width,
+            } => {
+                if own == 0 || per_link == 0 || width == 0 {
+                    return Err(AgentError::Config(format!(
+                        "actor_shape per-link {{own: {own}, per_link: {per_link}, width: {width}}}: each must be >= 1"
+                    )));
+                }
+                if obs_dim != own + width * per_link || act_dim != width + 1 {
+                    return Err(AgentError::Config(format!(
+                        "actor_shape per-link {{own: {own}, per_link: {per_link}, width: {width}}} needs obs_dim {} and act_dim {}, the agent has {obs_dim} and {act_dim}",
+                        own + width * per_link,
+                        width + 1
+                    )));
+                }
+                Ok(())
+            }
+        }
+    }
+}

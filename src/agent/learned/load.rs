@@ -1,14 +1,20 @@
 //! Building a [`LearnedPolicy`]: from a policy file (its actor rebuilt for libtorch and, on
 //! CPU, in plain Rust) or from a TorchScript module checked against the per-vehicle contract.
 
+use super::native::NativeNet;
 use super::{encoder_for, LearnedPolicy, LoadError, Net};
+use crate::agent::config::ActorShape;
 use crate::agent::policy_file::{scenario_sha256, ActorKind, PolicyFile};
 use crate::agent::spec::EncodingKind;
 use crate::agent::torch::nets::{DeterministicActor, GaussianActor};
 use crate::model::rng::Rng;
 use crate::model::Network;
 use crate::policy::decode::{PerVehicleDecoding, RbDecoding, RouteDecoding};
-use crate::policy::encoding::{Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
+use crate::policy::encoding::{
+    per_link_act_dim, per_link_obs_dim, Encoder, PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM,
+    PER_VEHICLE_OWN, PER_VEHICLE_PER_DIR,
+};
+use crate::policy::slots::SlotLayout;
 use crate::sim::Scenario;
 use agdrp_mlp::NativeActor;
 use std::path::Path;
@@ -72,10 +78,20 @@ impl LearnedPolicy {
         net: &Network,
         device: Device,
     ) -> Result<Self, LoadError> {
-        fits_compass(path, net)?;
         let m = &file.meta;
+        if m.encoding != EncodingKind::PerLink {
+            fits_compass(path, net)?;
+        }
+        let layout = match m.encoding {
+            EncodingKind::PerLink => SlotLayout::for_network(net),
+            _ => SlotLayout::Compass,
+        };
         let (od, ad) = match m.encoding {
             EncodingKind::PerVehicle => (PER_VEHICLE_OBS_DIM, PER_VEHICLE_ACT_DIM),
+            EncodingKind::PerLink => (
+                per_link_obs_dim(layout.width()),
+                per_link_act_dim(layout.width()),
+            ),
             EncodingKind::Central => (
                 Encoder::central_obs_dim(scenario.fleet.vehicles, net),
                 Encoder::central_act_dim(scenario.fleet.vehicles, scenario.radio.rbs),
@@ -85,7 +101,17 @@ impl LearnedPolicy {
             path: path.display().to_string(),
             reason,
         };
-        if (m.obs_dim, m.act_dim) != (od, ad) {
+        // A per-link file declares the sizes it was trained at (its training network's
+        // slots); its heads fit any width.
+        let declared_fit = match m.encoding {
+            EncodingKind::PerLink => {
+                m.obs_dim > PER_VEHICLE_OWN
+                    && (m.obs_dim - PER_VEHICLE_OWN) % PER_VEHICLE_PER_DIR == 0
+                    && m.act_dim == (m.obs_dim - PER_VEHICLE_OWN) / PER_VEHICLE_PER_DIR + 1
+            }
+            _ => (m.obs_dim, m.act_dim) == (od, ad),
+        };
+        if !declared_fit {
             return Err(bad(format!(
                 "declares obs/act dims {}/{}, the {} encoding needs {od}/{ad}",
                 m.obs_dim,
@@ -95,18 +121,32 @@ impl LearnedPolicy {
         }
         let vs = nn::VarStore::new(device);
         let mut rng = Rng::new(0, 0);
+        let shape = match m.encoding {
+            EncodingKind::PerLink => ActorShape::PerLink {
+                own: PER_VEHICLE_OWN,
+                per_link: PER_VEHICLE_PER_DIR,
+                width: layout.width(),
+            },
+            _ => ActorShape::Dense,
+        };
         let netw = match m.actor {
-            ActorKind::Deterministic => Net::Det(DeterministicActor::new(
+            ActorKind::Deterministic => Net::Det(DeterministicActor::with_shape(
                 &vs.root(),
+                shape,
                 od,
                 &m.hidden,
                 ad,
                 None,
                 &mut rng,
             )),
-            ActorKind::SquashedGaussian => {
-                Net::Gauss(GaussianActor::new(&vs.root(), od, &m.hidden, ad, &mut rng))
-            }
+            ActorKind::SquashedGaussian => Net::Gauss(GaussianActor::with_shape(
+                &vs.root(),
+                shape,
+                od,
+                &m.hidden,
+                ad,
+                &mut rng,
+            )),
         };
         let vars = vs.variables();
         if vars.len() != file.arrays.len() {
@@ -148,13 +188,15 @@ impl LearnedPolicy {
             name,
             encoding: m.encoding,
             obs_dim: od,
+            act_dim: ad,
             net: netw,
             native,
             _vs: Some(vs),
             device,
             encoder: encoder_for(scenario, net),
             decoding: PerVehicleDecoding::new(m.rb_decoding, m.route_decoding)
-                .with_route_guard(m.route_guard),
+                .with_route_guard(m.route_guard)
+                .with_layout(layout),
             meta: Some(file.meta.clone()),
             note: None,
         })
@@ -204,6 +246,7 @@ impl LearnedPolicy {
             ),
             encoding: EncodingKind::PerVehicle,
             obs_dim: PER_VEHICLE_OBS_DIM,
+            act_dim: PER_VEHICLE_ACT_DIM,
             net: Net::Script(m),
             native: None,
             _vs: None,
@@ -216,16 +259,31 @@ impl LearnedPolicy {
     }
 }
 
-/// The file's actor as a [`NativeActor`]: its linear layers in forward order (DDPG `l0…lk`;
-/// SAC `trunk.l0…` then `mean`, the log σ head being unused by the deterministic action).
-fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
+/// The file's actor in plain Rust: its linear layers in forward order (DDPG `l0…lk`; SAC
+/// `trunk.l0…` then `mean`, the log σ head being unused by the deterministic action), for a
+/// `per-link` file once under `link.` and once under `rb.`.
+fn native_actor(file: &PolicyFile) -> Result<NativeNet, String> {
+    let m = &file.meta;
+    match m.encoding {
+        EncodingKind::PerLink => Ok(NativeNet::PerLink {
+            link: native_head(file, "link.")?,
+            rb: native_head(file, "rb.")?,
+            own: PER_VEHICLE_OWN,
+            per_link: PER_VEHICLE_PER_DIR,
+        }),
+        _ => native_head(file, "").map(NativeNet::Dense),
+    }
+}
+
+/// One MLP of the file (its tensors `actor.PREFIX…`) as a [`NativeActor`].
+fn native_head(file: &PolicyFile, prefix: &str) -> Result<NativeActor, String> {
     let m = &file.meta;
     let hidden = m.hidden.len();
     let names: Vec<String> = match m.actor {
-        ActorKind::Deterministic => (0..=hidden).map(|i| format!("l{i}")).collect(),
+        ActorKind::Deterministic => (0..=hidden).map(|i| format!("{prefix}l{i}")).collect(),
         ActorKind::SquashedGaussian => (0..hidden)
-            .map(|i| format!("trunk.l{i}"))
-            .chain(["mean".to_owned()])
+            .map(|i| format!("{prefix}trunk.l{i}"))
+            .chain([format!("{prefix}mean")])
             .collect(),
     };
     let array = |name: String| {
@@ -243,8 +301,9 @@ fn native_actor(file: &PolicyFile) -> Result<NativeActor, String> {
     NativeActor::new(&layers)
 }
 
-/// Both encodings score the four compass directions out of an intersection (docs/POLICY_FORMAT.md):
-/// a network with two outgoing links in one direction somewhere is refused naming it.
+/// The `per-vehicle` and `central` encodings score the four compass directions out of an
+/// intersection (docs/POLICY_FORMAT.md): a network with two outgoing links in one direction
+/// somewhere is refused naming it (a `per-link` policy acts on any network).
 fn fits_compass(path: &Path, net: &Network) -> Result<(), LoadError> {
     net.compass().map(|_| ()).map_err(|e| LoadError::Network {
         path: path.display().to_string(),

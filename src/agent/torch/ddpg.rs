@@ -55,8 +55,9 @@ impl Ddpg {
     ) -> Result<Self, AgentError> {
         let actor_net = |vs: &VarStore| {
             let mut rng = Rng::new(cfg.seed, STREAM_ACTOR);
-            DeterministicActor::new(
+            DeterministicActor::with_shape(
                 &vs.root(),
+                cfg.actor_shape,
                 obs_dim,
                 &cfg.ddpg_actor_hidden,
                 act_dim,

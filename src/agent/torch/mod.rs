@@ -28,6 +28,7 @@ pub mod adam;
 pub mod ddpg;
 mod mask;
 pub mod nets;
+pub mod per_link;
 pub mod sac;
 mod sac_critics;
 
@@ -56,6 +57,7 @@ pub fn build_agent(
             "obs_dim = {obs_dim}, act_dim = {act_dim}: both must be >= 1"
         )));
     }
+    cfg.actor_shape.validate(obs_dim, act_dim)?;
     if let Some(m) = &cfg.action_mask {
         m.validate(obs_dim, act_dim)?;
     }

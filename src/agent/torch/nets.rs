@@ -10,6 +10,8 @@
 //! build agents concurrently. `final_init = Some(b)` draws the output layer from U(−b, b)
 //! instead (DDPG: b = 3·10⁻³, Lillicrap et al. 2016 §7).
 
+use super::per_link;
+use crate::agent::config::ActorShape;
 use crate::model::rng::Rng;
 use tch::{nn, Tensor};
 
@@ -112,10 +114,12 @@ impl Mlp {
     }
 }
 
-/// DDPG actor μ(s) = tanh(MLP(s)) ∈ [−1, 1]^act_dim.
+/// DDPG actor μ(s) = tanh(MLP(s)) ∈ [−1, 1]^act_dim; under a `per-link` shape `mlp` is the
+/// shared link head and `rb` the RB head (`super::per_link`).
 #[derive(Debug)]
 pub struct DeterministicActor {
     mlp: Mlp,
+    rb: Option<(Mlp, (i64, i64, i64))>,
 }
 
 impl DeterministicActor {
@@ -129,11 +133,44 @@ impl DeterministicActor {
     ) -> Self {
         DeterministicActor {
             mlp: Mlp::new(p, obs_dim, hidden, act_dim, final_init, rng),
+            rb: None,
         }
     }
+
+    /// The actor of `shape`: [`DeterministicActor::new`] when dense; else a link head
+    /// (`link.l0…`) and an RB head (`rb.l0…`), each `own + per_link → hidden… → 1`.
+    pub fn with_shape(
+        p: &nn::Path,
+        shape: ActorShape,
+        obs_dim: usize,
+        hidden: &[usize],
+        act_dim: usize,
+        final_init: Option<f64>,
+        rng: &mut Rng,
+    ) -> Self {
+        match per_link::parts(shape) {
+            None => Self::new(p, obs_dim, hidden, act_dim, final_init, rng),
+            Some(parts) => {
+                let head_in = (parts.0 + parts.1) as usize;
+                let link = Mlp::new(&(p / "link"), head_in, hidden, 1, final_init, rng);
+                let rb = Mlp::new(&(p / "rb"), head_in, hidden, 1, final_init, rng);
+                DeterministicActor {
+                    mlp: link,
+                    rb: Some((rb, parts)),
+                }
+            }
+        }
+    }
+
     /// `[n, obs_dim] → [n, act_dim]`.
     pub fn forward(&self, obs: &Tensor) -> Tensor {
-        self.mlp.forward(obs).tanh()
+        match &self.rb {
+            None => self.mlp.forward(obs).tanh(),
+            Some((rb, parts)) => {
+                let (l, r) = per_link::split(obs, *parts);
+                per_link::join(&self.mlp.forward(&l), &rb.forward(&r), parts.2).tanh()
+            }
+        }
     }
 }
 
@@ -195,13 +232,16 @@ impl ValueNet {
     }
 }
 
-/// The SAC actor: a = tanh(u), u ~ N(μ(s), σ(s)²), log σ clamped to [−20, 2].
+/// The SAC actor: a = tanh(u), u ~ N(μ(s), σ(s)²), log σ clamped to [−20, 2]. Under a
+/// `per-link` shape `trunk`/`mean`/`log_std` are the shared link head's and `rb` is the RB
+/// head (`super::per_link`): μ and log σ are put together from both.
 #[derive(Debug)]
 pub struct GaussianActor {
     trunk: Mlp,
     mean: nn::Linear,
     log_std: nn::Linear,
     act_dim: usize,
+    rb: Option<(Box<GaussianActor>, (i64, i64, i64))>,
 }
 
 impl GaussianActor {
@@ -221,12 +261,38 @@ impl GaussianActor {
             mean,
             log_std,
             act_dim,
+            rb: None,
         }
     }
 
-    /// (μ, log σ), each `[n, act_dim]`.
-    pub fn dist(&self, obs: &Tensor) -> (Tensor, Tensor) {
-        let h = self.trunk.forward(obs);
+    /// The actor of `shape`: [`GaussianActor::new`] when dense; else a link head
+    /// (`link.trunk.l0…`, `link.mean`, `link.log_std`) and an RB head (`rb.…`), each
+    /// `own + per_link → hidden… → 1`.
+    pub fn with_shape(
+        p: &nn::Path,
+        shape: ActorShape,
+        obs_dim: usize,
+        hidden: &[usize],
+        act_dim: usize,
+        rng: &mut Rng,
+    ) -> Self {
+        match per_link::parts(shape) {
+            None => Self::new(p, obs_dim, hidden, act_dim, rng),
+            Some(parts) => {
+                let head_in = (parts.0 + parts.1) as usize;
+                let link = GaussianActor::new(&(p / "link"), head_in, hidden, 1, rng);
+                let rb = GaussianActor::new(&(p / "rb"), head_in, hidden, 1, rng);
+                GaussianActor {
+                    act_dim: parts.2 as usize + 1,
+                    rb: Some((Box::new(rb), parts)),
+                    ..link
+                }
+            }
+        }
+    }
+
+    fn head_dist(&self, x: &Tensor) -> (Tensor, Tensor) {
+        let h = self.trunk.forward(x);
         let mu = h.linear(&self.mean.ws, self.mean.bs.as_ref());
         let log_std = h
             .linear(&self.log_std.ws, self.log_std.bs.as_ref())
@@ -234,11 +300,37 @@ impl GaussianActor {
         (mu, log_std)
     }
 
+    fn head_mean(&self, x: &Tensor) -> Tensor {
+        let h = self.trunk.forward(x);
+        h.linear(&self.mean.ws, self.mean.bs.as_ref())
+    }
+
+    /// (μ, log σ), each `[n, act_dim]`.
+    pub fn dist(&self, obs: &Tensor) -> (Tensor, Tensor) {
+        match &self.rb {
+            None => self.head_dist(obs),
+            Some((rb, parts)) => {
+                let (l, r) = per_link::split(obs, *parts);
+                let (ml, sl) = self.head_dist(&l);
+                let (mr, sr) = rb.head_dist(&r);
+                (
+                    per_link::join(&ml, &mr, parts.2),
+                    per_link::join(&sl, &sr, parts.2),
+                )
+            }
+        }
+    }
+
     /// The deterministic action tanh(μ(s)) (the log σ head is not computed: a policy acting
     /// in the server or an evaluation runs only this).
     pub fn deterministic(&self, obs: &Tensor) -> Tensor {
-        let h = self.trunk.forward(obs);
-        h.linear(&self.mean.ws, self.mean.bs.as_ref()).tanh()
+        match &self.rb {
+            None => self.head_mean(obs).tanh(),
+            Some((rb, parts)) => {
+                let (l, r) = per_link::split(obs, *parts);
+                per_link::join(&self.head_mean(&l), &rb.head_mean(&r), parts.2).tanh()
+            }
+        }
     }
 
     /// A reparameterised sample a = tanh(μ + σ·ε) for standard-normal `eps` `[n, act_dim]`,

@@ -100,8 +100,9 @@ impl Sac {
         device: Device,
     ) -> Result<Self, AgentError> {
         let actor_vs = VarStore::new(device);
-        let actor = GaussianActor::new(
+        let actor = GaussianActor::with_shape(
             &actor_vs.root(),
+            cfg.actor_shape,
             obs_dim,
             &cfg.sac_actor_hidden,
             act_dim,

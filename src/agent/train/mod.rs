@@ -17,8 +17,9 @@ use super::spec::{EncodingKind, EpisodeLog, TrainConfig};
 use super::{Agent, UpdateStats};
 use crate::model::rng::Rng;
 use crate::policy::decode::{decode_central, decode_per_vehicle, PerVehicleDecoding};
-use crate::policy::encoding::{active_rows, Encoder, PER_VEHICLE_OBS_DIM};
+use crate::policy::encoding::{active_rows, Encoder};
 use crate::policy::potential::{Potential, ProgressPotential};
+use crate::policy::slots::SlotLayout;
 use crate::policy::Action;
 use crate::sim::Environment;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,6 +36,8 @@ pub struct Trainer {
     prev_potential: Potential,
     /// The per-vehicle decoding (derived from `cfg`; its Dijkstra cache is per slot).
     decoding: PerVehicleDecoding,
+    /// A decision's slots (`per-link` encoding), reused.
+    slots: Vec<Option<crate::model::LinkId>>,
     pub agent: Box<dyn Agent>,
     pub replay: ReplayBuffer,
     pub noise: NoiseProcess,
@@ -79,7 +82,10 @@ impl Trainer {
                 scenario: env.scenario().name.clone(),
             });
         }
-        if let Err(e) = env.network().compass() {
+        if let (false, Err(e)) = (
+            cfg.encoding == EncodingKind::PerLink,
+            env.network().compass(),
+        ) {
             return Err(crate::sim::ScenarioError::NoCompass {
                 scenario: env.scenario().name.clone(),
                 clash: Box::new(e.clone()),
@@ -96,7 +102,12 @@ impl Trainer {
         let potential = Potential::new(env.network(), cfg.progress_potential, scales.time_s);
         Ok(Trainer {
             decoding: PerVehicleDecoding::new(cfg.rb_decoding, cfg.route_decoding)
-                .with_route_guard(cfg.route_guard),
+                .with_route_guard(cfg.route_guard)
+                .with_layout(match cfg.encoding {
+                    EncodingKind::PerLink => SlotLayout::for_network(env.network()),
+                    _ => SlotLayout::Compass,
+                }),
+            slots: Vec::new(),
             prev_potential: potential.clone(),
             potential,
             replay: {
@@ -137,23 +148,30 @@ impl Trainer {
         phi_out.clear();
         phi_prev_out.clear();
         match self.cfg.encoding {
-            EncodingKind::PerVehicle => {
+            EncodingKind::PerVehicle | EncodingKind::PerLink => {
                 let (rows, waiting) = active_rows(&obs);
-                obs_out.resize(rows.len() * PER_VEHICLE_OBS_DIM, 0.0);
+                let od = self.agent.obs_dim();
+                obs_out.resize(rows.len() * od, 0.0);
                 std::mem::swap(&mut self.potential, &mut self.prev_potential);
                 self.potential
                     .refresh(obs.network, self.encoder.estimates());
                 for (i, (v, w)) in rows.iter().zip(&waiting).enumerate() {
-                    self.encoder.per_vehicle(
-                        &obs,
-                        *v,
-                        *w,
-                        &mut obs_out[i * PER_VEHICLE_OBS_DIM..(i + 1) * PER_VEHICLE_OBS_DIM],
-                    );
+                    let row = &mut obs_out[i * od..(i + 1) * od];
+                    match self.cfg.encoding {
+                        EncodingKind::PerLink => self.encoder.per_link(
+                            &obs,
+                            *v,
+                            *w,
+                            self.decoding.layout,
+                            &mut self.slots,
+                            row,
+                        ),
+                        _ => self.encoder.per_vehicle(&obs, *v, *w, row),
+                    }
                     // Free-flow Φ is feature 3 (a test holds them equal): not computed twice.
                     let (phi, phi_prev) = match self.potential.kind() {
                         ProgressPotential::FreeFlow => {
-                            let f = obs_out[i * PER_VEHICLE_OBS_DIM + 3];
+                            let f = obs_out[i * od + 3];
                             (f, f)
                         }
                         ProgressPotential::Estimated => {
@@ -191,7 +209,7 @@ impl Trainer {
     fn complete(&mut self, p: &Pending, next: &Encoded) {
         let (next_rows, next_obs) = (&next.rows[..], &next.obs[..]);
         let (od, ad) = (self.agent.obs_dim(), self.agent.act_dim());
-        let per_vehicle = self.cfg.encoding == EncodingKind::PerVehicle;
+        let per_vehicle = self.cfg.encoding.is_per_cv();
         let shaping = if per_vehicle {
             self.cfg.progress_shaping as f32
         } else {
@@ -297,7 +315,7 @@ impl Trainer {
             act.truncate(n * ad);
             let o = self.env.observation();
             match self.cfg.encoding {
-                EncodingKind::PerVehicle => {
+                EncodingKind::PerVehicle | EncodingKind::PerLink => {
                     let vids: Vec<_> = rows
                         .iter()
                         .map(|&i| crate::model::VehicleId::from_index(i))

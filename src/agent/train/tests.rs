@@ -7,7 +7,7 @@ use crate::agent::{AgentError, Batch, NamedArray};
 use crate::policy::decode::RbDecoding;
 use crate::policy::decode::RouteDecoding;
 use crate::policy::decode::RouteGuard;
-use crate::policy::encoding::PER_VEHICLE_ACT_DIM;
+use crate::policy::encoding::{PER_VEHICLE_ACT_DIM, PER_VEHICLE_OBS_DIM};
 use crate::sim::Scenario;
 
 /// A backend-free stand-in agent: constant actions, counts updates.

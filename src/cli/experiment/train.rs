@@ -195,8 +195,9 @@ fn train_run(
     }
     let env = Environment::new(cfg.effective_scenario())?;
     let (obs_dim, act_dim) = cfg.encoding.dims(&env);
+    let agent_cfg = cfg.agent_for(env.network());
     drop(env);
-    let agent = build_agent(&cfg.agent, obs_dim, act_dim, device)?;
+    let agent = build_agent(&agent_cfg, obs_dim, act_dim, device)?;
     let mut t = Trainer::new(cfg.clone(), agent)?;
     if resume {
         run_dir::restore(dir, &mut t).with_context(|| format!("restoring {}", dir.display()))?;

@@ -10,7 +10,7 @@
 use super::{RbDecoding, RouteDecoding, RouteGuard, SlotDecoder};
 use crate::model::radio::{greedy_by_priority, greedy_matching};
 use crate::model::{IntersectionId, LinkEstimate, VehicleId};
-use crate::policy::encoding::PER_VEHICLE_ACT_DIM;
+use crate::policy::slots::SlotLayout;
 use crate::policy::{Action, NextHop, Observation};
 
 /// How per-vehicle actor outputs become an action: the RB ranking, the next-hop decoding and
@@ -22,6 +22,9 @@ pub struct PerVehicleDecoding {
     pub route: RouteDecoding,
     /// The guard a residual decoding applies (`none` unless set; ignored under `argmax`).
     pub guard: RouteGuard,
+    /// Which candidate out-link each score is (compass unless set: the `per-vehicle`
+    /// encoding's; a `per-link` policy's is its network's, `SlotLayout::for_network`).
+    pub layout: SlotLayout,
     slot: SlotDecoder,
 }
 
@@ -40,10 +43,22 @@ impl PerVehicleDecoding {
         self.guard = guard;
         self
     }
+
+    /// The same with the scores' slot layout set.
+    pub fn with_layout(mut self, layout: SlotLayout) -> Self {
+        self.layout = layout;
+        self
+    }
+
+    /// Values per row of actor output: a score per slot, then the RB output.
+    pub fn row_len(&self) -> usize {
+        self.layout.width() + 1
+    }
 }
 
-/// Decodes per-vehicle actor outputs into an action. `rows[i]` is the vehicle whose output is
-/// `out[i·5..]`; `waiting[i]` its waiting intersection, if any; `estimates` the slot's link
+/// Decodes per-vehicle (or `per-link`) actor outputs into an action. `rows[i]` is the vehicle
+/// whose output is `out[i·r..]`, `r` = [`PerVehicleDecoding::row_len`] (5 under the compass
+/// layout); `waiting[i]` its waiting intersection, if any; `estimates` the slot's link
 /// estimates (the encoding's, `Encoder::estimates`); `dec` how outputs 1–4 pick a next hop
 /// and output 5 ranks CVs.
 pub fn decode_per_vehicle(
@@ -55,11 +70,8 @@ pub fn decode_per_vehicle(
     dec: &mut PerVehicleDecoding,
     action: &mut Action,
 ) {
-    assert_eq!(
-        out.len(),
-        rows.len() * PER_VEHICLE_ACT_DIM,
-        "per-vehicle actor output"
-    );
+    let r = dec.row_len();
+    assert_eq!(out.len(), rows.len() * r, "per-vehicle actor output");
     action.clear();
     let net = obs.network;
     if dec.route.is_residual() && waiting.iter().any(Option::is_some) {
@@ -70,17 +82,19 @@ pub fn decode_per_vehicle(
     let mut staleness = vec![0.0; n];
     let mut eligible = vec![false; n];
     for (i, (&v, w)) in rows.iter().zip(waiting).enumerate() {
-        let o = &out[i * PER_VEHICLE_ACT_DIM..(i + 1) * PER_VEHICLE_ACT_DIM];
+        let o = &out[i * r..(i + 1) * r];
         let veh = obs.bs.vehicle(v);
         if let Some(at) = *w {
             let came = veh.came_into(net, at);
-            let prepared = dec.slot.prepare(net, dec.route, at, came, veh.destination);
-            if let Some(next) = prepared.pick(net, &o[..4], dec.guard) {
+            let prepared = dec
+                .slot
+                .prepare(net, dec.route, at, came, veh.destination, dec.layout);
+            if let Some(next) = prepared.pick(net, &o[..r - 1], dec.guard) {
                 action.next_hops.push(NextHop { vehicle: v, next });
             }
         }
         let aoi = obs.bs.aoi(v);
-        priority[v.index()] = dec.rb.priority(o[4], aoi);
+        priority[v.index()] = dec.rb.priority(o[r - 1], aoi);
         staleness[v.index()] = aoi as f64;
         eligible[v.index()] = veh.active;
     }
@@ -122,7 +136,7 @@ mod tests {
     use super::super::test_grid::env;
     use super::*;
     use crate::model::radio::GrantChecker;
-    use crate::policy::encoding::{active_rows, Encoder};
+    use crate::policy::encoding::{active_rows, Encoder, PER_VEHICLE_ACT_DIM};
     use proptest::prelude::*;
 
     proptest! {

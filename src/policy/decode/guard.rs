@@ -20,7 +20,6 @@
 //! Pure: no I/O.
 
 use super::costs::DirectionCosts;
-use crate::model::Direction;
 use serde::{Deserialize, Serialize};
 
 /// The guard a residual decoding applies (saved in the policy file; `none` for files written
@@ -51,16 +50,21 @@ impl RouteGuard {
 
     /// Which directions (N, E, S, W) may be picked, given the costs out of the decision
     /// point; a direction without a link is left to the caller, who never picks it.
-    pub fn admitted(self, c: &DirectionCosts) -> [bool; 4] {
+    pub fn admitted(self, c: &DirectionCosts) -> Vec<bool> {
+        let all = vec![true; c.through.len()];
         match self {
-            RouteGuard::None => [true; 4],
+            RouteGuard::None => all,
             RouteGuard::Downhill => {
-                let downhill = Direction::ALL
-                    .map(|d| c.through[d.index()].is_finite() && c.rest[d.index()] < c.here);
+                let downhill: Vec<bool> = c
+                    .through
+                    .iter()
+                    .zip(&c.rest)
+                    .map(|(t, r)| t.is_finite() && *r < c.here)
+                    .collect();
                 if downhill.contains(&true) {
                     downhill
                 } else {
-                    [true; 4]
+                    all
                 }
             }
         }
@@ -92,8 +96,8 @@ mod tests {
 
     fn costs(through: [f64; 4], rest: [f64; 4], here: f64) -> DirectionCosts {
         DirectionCosts {
-            through,
-            rest,
+            through: through.to_vec(),
+            rest: rest.to_vec(),
             here,
         }
     }
@@ -106,16 +110,16 @@ mod tests {
         let c = costs([40.0, 10.0, inf, inf], [30.0, 0.0, inf, inf], 10.0);
         assert_eq!(
             RouteGuard::Downhill.admitted(&c),
-            [false, true, false, false]
+            [false, true, false, false].to_vec()
         );
-        assert_eq!(RouteGuard::None.admitted(&c), [true; 4]);
+        assert_eq!(RouteGuard::None.admitted(&c), [true; 4].to_vec());
     }
 
     #[test]
     fn downhill_admits_every_direction_where_none_is_nearer() {
         let inf = f64::INFINITY;
         let c = costs([inf, 20.0, 30.0, inf], [inf, inf, inf, inf], inf);
-        assert_eq!(RouteGuard::Downhill.admitted(&c), [true; 4]);
+        assert_eq!(RouteGuard::Downhill.admitted(&c), [true; 4].to_vec());
     }
 
     #[test]

@@ -24,46 +24,44 @@ use super::costs::DirectionCosts;
 use super::guard::RouteGuard;
 use super::route::RouteDecoding;
 use crate::model::routing::DistCache;
-use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network};
+use crate::model::{IntersectionId, LinkEstimate, LinkId, Network};
 
-/// The residual pick at `at`: the feasible direction `guard` admits minimising
-/// `through[d]·e^{−o_d}` (NaN scores rank lowest; ties go N, E, S, W). Needs only the costs,
-/// not the BS state, so the server makes it off its cell lock.
+/// The residual pick among a decision's `slots` (its candidate out-links, `policy::slots`;
+/// `scores[k]` is slot `k`'s): the filled slot `guard` admits minimising
+/// `through[k]·e^{−o_k}` (NaN scores rank lowest; ties go to the earlier slot — N, E, S, W
+/// under the compass layout). Needs only the costs, so the server can pick off its cell lock.
+/// `None` only if every slot is empty.
 pub fn residual_pick(
     net: &Network,
-    at: IntersectionId,
-    came: Option<LinkId>,
+    slots: &[Option<LinkId>],
     costs: &DirectionCosts,
     scores: &[f32],
     guard: RouteGuard,
 ) -> Option<IntersectionId> {
-    assert!(scores.len() >= 4, "four direction scores");
+    assert!(scores.len() >= slots.len(), "a score per slot");
     let admitted = guard.admitted(costs);
     let mut best: Option<(f64, IntersectionId)> = None;
-    for d in Direction::ALL {
-        let Some(l) = net.outgoing_allowed(at, d, came) else {
+    for (k, l) in slots.iter().enumerate() {
+        let Some(l) = *l else {
             continue;
         };
-        if !admitted[d.index()] {
+        if !admitted[k] {
             continue;
         }
-        let o = scores[d.index()];
+        let o = scores[k];
         let scale = if o.is_nan() {
             f64::INFINITY
         } else {
             (-f64::from(o)).exp()
         };
-        let k = costs.through[d.index()] * scale;
-        if best.is_none_or(|(b, _)| k < b) {
-            best = Some((k, net.link(l).to));
+        let key = costs.through[k] * scale;
+        if best.is_none_or(|(b, _)| key < b) {
+            best = Some((key, net.link(l).to));
         }
     }
     best.map(|(_, to)| to)
 }
 
-/// One residual decoding's base router for one slot: its link costs on the slot's estimates
-/// and the cost-to-go to each destination asked for, so a slot runs one Dijkstra per
-/// destination however many CVs decide.
 #[derive(Clone, Debug, Default)]
 pub(super) struct ResidualBase {
     kind: RouteDecoding,
@@ -121,11 +119,12 @@ impl ResidualBase {
         net: &Network,
         at: IntersectionId,
         came: Option<LinkId>,
+        slots: &[Option<LinkId>],
         dest: IntersectionId,
     ) -> DirectionCosts {
         self.assert_begun(net);
         let to = self.dist.to_dest(net, dest, &self.cost);
-        DirectionCosts::out_of(net, at, came, &self.cost, to)
+        DirectionCosts::out_of(net, at, came, slots, &self.cost, to)
     }
 }
 
@@ -135,6 +134,8 @@ mod tests {
     use super::super::SlotDecoder;
     use super::*;
     use crate::model::routing::{best_next_link, Dijkstra};
+    use crate::model::Direction;
+    use crate::policy::slots::SlotLayout;
     use proptest::prelude::*;
 
     const RESIDUAL: RouteDecoding = RouteDecoding::Residual;
@@ -152,7 +153,7 @@ mod tests {
             let mut dec = SlotDecoder::default();
             dec.begin_slot(&net, &est, 0.1);
             let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
-            let got = dec.prepare(&net, RESIDUAL, at, None, dest).pick(&net, &[0.0; 4], RouteGuard::None);
+            let got = dec.prepare(&net, RESIDUAL, at, None, dest, SlotLayout::Compass).pick(&net, &[0.0; 4], RouteGuard::None);
             let mut sp = Dijkstra::default();
             let to = sp.to_dest(&net, dest, &t);
             let want = best_next_link(&net, at, None, &t, to).map(|l| net.link(l).to);
@@ -172,7 +173,7 @@ mod tests {
             dec.begin_slot(&net, &estimates(&net, &t), 0.1);
             let at = IntersectionId::from_index(at);
             let next = dec
-                .prepare(&net, RESIDUAL, at, None, IntersectionId::from_index(dest))
+                .prepare(&net, RESIDUAL, at, None, IntersectionId::from_index(dest), SlotLayout::Compass)
                 .pick(&net, &o, RouteGuard::None)
                 .expect("every grid intersection has an out-link");
             prop_assert!(net.outgoing(at).iter().any(|&l| net.link(l).to == next));
@@ -191,7 +192,7 @@ mod tests {
             let (at, dest) = (IntersectionId::from_index(at), IntersectionId::from_index(dest));
             let mut dec = SlotDecoder::default();
             dec.begin_slot(&net, &est, 0.1);
-            let p = dec.prepare(&net, RESIDUAL, at, None, dest);
+            let p = dec.prepare(&net, RESIDUAL, at, None, dest, SlotLayout::Compass);
             let next = p.pick(&net, &o, RouteGuard::Downhill).expect("a hop");
             let dist = Dijkstra::default().costs_to(&net, dest, &t).to_vec();
             prop_assert!(dist[next.index()] < dist[at.index()]);
@@ -215,7 +216,7 @@ mod tests {
         dec.begin_slot(&net, &estimates(&net, &vec![10.0; net.num_links()]), 0.1);
         let to = |d: Direction| net.link(net.outgoing_in(at, d).expect("link")).to;
         let away = [1.0, -1.0, 0.0, 0.0];
-        let p = dec.prepare(&net, RESIDUAL, at, None, dest);
+        let p = dec.prepare(&net, RESIDUAL, at, None, dest, SlotLayout::Compass);
         assert_eq!(
             p.pick(&net, &away, RouteGuard::None),
             Some(to(Direction::North))
@@ -240,7 +241,7 @@ mod tests {
             .link(net.outgoing_in(at, Direction::North).expect("north"))
             .to;
         let mut hop = |o: [f32; 4]| {
-            dec.prepare(&net, RESIDUAL, at, None, dest)
+            dec.prepare(&net, RESIDUAL, at, None, dest, SlotLayout::Compass)
                 .pick(&net, &o, RouteGuard::None)
         };
         assert_eq!(hop([0.0; 4]), Some(east));

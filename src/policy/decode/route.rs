@@ -8,6 +8,7 @@
 //! Pure: no I/O, no tch.
 
 use crate::model::{Direction, IntersectionId, LinkEstimate, LinkId, Network};
+use crate::policy::slots::SlotLayout;
 use serde::{Deserialize, Serialize};
 
 /// The `aoi-aware` penalty λ of a `residual-aoi-aware` decoding: finite and > 0 (λ = 0 is
@@ -148,7 +149,7 @@ impl std::str::FromStr for RouteDecoding {
 
 /// The feasible direction with the highest score at `at` for a CV that came by `came` (NaN
 /// scores rank lowest; ties go N, E, S, W; a banned turn is not feasible). `None` only if it
-/// has no way on.
+/// has no way on. The compass layout's [`argmax_slots`].
 pub fn masked_argmax(
     network: &Network,
     at: IntersectionId,
@@ -156,8 +157,23 @@ pub fn masked_argmax(
     scores: &[f32],
 ) -> Option<IntersectionId> {
     assert!(scores.len() >= 4, "four direction scores");
-    min_direction(network, at, came, |d| {
-        let s = scores[d.index()];
+    argmax_slots(
+        network,
+        &SlotLayout::Compass.slots(network, at, came),
+        scores,
+    )
+}
+
+/// The filled slot with the highest score (NaN ranks lowest; ties go to the earlier slot):
+/// the paper's masked argmax over any decision's candidate out-links (`policy::slots`).
+pub fn argmax_slots(
+    network: &Network,
+    slots: &[Option<LinkId>],
+    scores: &[f32],
+) -> Option<IntersectionId> {
+    assert!(scores.len() >= slots.len(), "a score per slot");
+    min_slot(network, slots, |k| {
+        let s = scores[k];
         if s.is_nan() {
             f64::INFINITY
         } else {
@@ -175,12 +191,23 @@ pub fn min_direction(
     came: Option<LinkId>,
     mut key: impl FnMut(Direction) -> f64,
 ) -> Option<IntersectionId> {
+    let slots = SlotLayout::Compass.slots(network, at, came);
+    min_slot(network, &slots, |k| key(Direction::ALL[k]))
+}
+
+/// The filled slot with the lowest `key(k)` (ties go to the earlier slot), as the
+/// intersection it leads to.
+pub fn min_slot(
+    network: &Network,
+    slots: &[Option<LinkId>],
+    mut key: impl FnMut(usize) -> f64,
+) -> Option<IntersectionId> {
     let mut best: Option<(f64, LinkId)> = None;
-    for d in Direction::ALL {
-        if let Some(l) = network.outgoing_allowed(at, d, came) {
-            let k = key(d);
-            if best.is_none_or(|(b, _)| k < b) {
-                best = Some((k, l));
+    for (k, l) in slots.iter().enumerate() {
+        if let Some(l) = *l {
+            let v = key(k);
+            if best.is_none_or(|(b, _)| v < b) {
+                best = Some((v, l));
             }
         }
     }

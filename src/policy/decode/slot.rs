@@ -17,8 +17,9 @@
 use super::costs::DirectionCosts;
 use super::guard::RouteGuard;
 use super::residual::{residual_pick, ResidualBase};
-use super::route::{masked_argmax, RouteDecoding};
+use super::route::{argmax_slots, RouteDecoding};
 use crate::model::{IntersectionId, LinkEstimate, LinkId, Network};
+use crate::policy::slots::SlotLayout;
 
 /// The per-slot state of next-hop decoding, kept by its owner (a `PerVehicleDecoding` in the
 /// simulator, the cell in the server) and begun afresh every slot.
@@ -63,19 +64,29 @@ impl SlotDecoder {
         at: IntersectionId,
         came: Option<LinkId>,
         dest: IntersectionId,
+        layout: SlotLayout,
     ) -> PreparedDecision {
+        let slots = layout.slots(net, at, came);
         let costs = match route {
             RouteDecoding::Argmax => None,
-            RouteDecoding::Residual => Some(self.travel_time.direction_costs(net, at, came, dest)),
+            RouteDecoding::Residual => Some(
+                self.travel_time
+                    .direction_costs(net, at, came, &slots, dest),
+            ),
             RouteDecoding::ResidualAoiAware(_) => {
                 if !self.other_fresh || self.other.kind() != route {
                     self.other.begin(route, net, &self.estimates, self.slot_s);
                     self.other_fresh = true;
                 }
-                Some(self.other.direction_costs(net, at, came, dest))
+                Some(self.other.direction_costs(net, at, came, &slots, dest))
             }
         };
-        PreparedDecision { at, came, costs }
+        PreparedDecision {
+            at,
+            came,
+            slots,
+            costs,
+        }
     }
 
     /// The T̂ shortest-path time from `from` (arrived at by `came`, whose turns then bind) to
@@ -95,25 +106,28 @@ impl SlotDecoder {
 
 /// One next-hop decision, prepared: owned, small and free of BS state, so it can wait for the
 /// actor off the server's lock.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct PreparedDecision {
     /// The intersection the CV decides at.
     pub at: IntersectionId,
     /// The link it arrived by (its turns); `None` at its origin.
     pub came: Option<LinkId>,
+    /// Its candidate out-links, one per score (`policy::slots`; empty slots are `None`).
+    pub slots: Vec<Option<LinkId>>,
     /// The residual decoding's base-router costs out of `at`; `None` under the paper's argmax.
     pub costs: Option<DirectionCosts>,
 }
 
 impl PreparedDecision {
-    /// The next intersection for direction scores `scores[..4]` (N, E, S, W): the residual
-    /// pick admitted by `guard` (`decode::residual`), or the masked argmax when there are no
-    /// costs (the guard means nothing there). NaN scores rank lowest; ties go N, E, S, W.
-    /// `None` only if `at` has no outgoing link.
+    /// The next intersection for the scores of its slots (`scores[k]` for `slots[k]`; N, E,
+    /// S, W under the compass layout): the residual pick admitted by `guard`
+    /// (`decode::residual`), or the masked argmax when there are no costs (the guard means
+    /// nothing there). NaN scores rank lowest; ties go to the earlier slot. `None` only if
+    /// every slot is empty.
     pub fn pick(&self, net: &Network, scores: &[f32], guard: RouteGuard) -> Option<IntersectionId> {
         match &self.costs {
-            Some(c) => residual_pick(net, self.at, self.came, c, scores, guard),
-            None => masked_argmax(net, self.at, self.came, scores),
+            Some(c) => residual_pick(net, &self.slots, c, scores, guard),
+            None => argmax_slots(net, &self.slots, scores),
         }
     }
 }
@@ -122,7 +136,7 @@ impl PreparedDecision {
 mod tests {
     use super::super::test_grid::{estimates, grid};
     use super::*;
-    use crate::policy::decode::AoiPenalty;
+    use crate::policy::decode::{masked_argmax, AoiPenalty};
 
     #[test]
     fn argmax_is_the_papers_masked_argmax() {
@@ -135,6 +149,7 @@ mod tests {
             at,
             None,
             IntersectionId::from_index(0),
+            SlotLayout::Compass,
         );
         assert_eq!(p.costs, None);
         assert_eq!(
@@ -157,15 +172,22 @@ mod tests {
         let aoi = |l| RouteDecoding::ResidualAoiAware(AoiPenalty::new(l).unwrap());
         let mut dec = SlotDecoder::default();
         dec.begin_slot(&net, &est, 0.1);
-        let plain = dec.prepare(&net, aoi(2.0), at, None, dest);
+        let plain = dec.prepare(&net, aoi(2.0), at, None, dest, SlotLayout::Compass);
         est[east.index()].aoi_sum_slots = 500.0;
         dec.begin_slot(&net, &est, 0.1);
-        let stale = dec.prepare(&net, aoi(2.0), at, None, dest);
-        assert!(stale.costs.unwrap().through[1] > plain.costs.unwrap().through[1]);
-        let dearer = dec.prepare(&net, aoi(4.0), at, None, dest);
+        let stale = dec.prepare(&net, aoi(2.0), at, None, dest, SlotLayout::Compass);
+        assert!(stale.costs.as_ref().unwrap().through[1] > plain.costs.unwrap().through[1]);
+        let dearer = dec.prepare(&net, aoi(4.0), at, None, dest, SlotLayout::Compass);
         assert!(dearer.costs.unwrap().through[1] > stale.costs.unwrap().through[1]);
         // The T̂ base is untouched by either.
-        let tt = dec.prepare(&net, RouteDecoding::Residual, at, None, dest);
+        let tt = dec.prepare(
+            &net,
+            RouteDecoding::Residual,
+            at,
+            None,
+            dest,
+            SlotLayout::Compass,
+        );
         assert_eq!(tt.costs.unwrap().through[1], 20.0);
         assert_eq!(dec.travel_time_to_go(&net, at, None, dest), 20.0);
     }

@@ -11,9 +11,9 @@
 
 use super::events::{CellEvent, HopDecided, Room};
 use super::{describe, CellHandle};
+use crate::agent::spec::EncodingKind;
 use crate::api::convert;
 use crate::model::{BsVehicle, IntersectionId, LinkId, Network, Position};
-use crate::policy::encoding::PER_VEHICLE_OBS_DIM;
 use crate::policy::{Decision, Observation};
 use crate::server::config::CellError;
 use crate::server::identity::Caller;
@@ -140,7 +140,7 @@ impl CellHandle {
             // Before the first slot: estimate now.
             c.ensure_estimates(net);
             let features = learned.as_ref().map(|w| {
-                let mut x = [0f32; PER_VEHICLE_OBS_DIM];
+                let mut x = vec![0f32; w.obs_dim()];
                 let obs = Observation {
                     network: net,
                     bs: &c.bs,
@@ -149,11 +149,18 @@ impl CellHandle {
                     truth: None,
                     estimates: Some(&c.estimates),
                 };
-                c.encoder.per_vehicle(&obs, index, Some(at), &mut x);
+                match w.encoding() {
+                    EncodingKind::PerLink => {
+                        let mut slots = Vec::new();
+                        c.encoder
+                            .per_link(&obs, index, Some(at), w.layout(), &mut slots, &mut x);
+                    }
+                    _ => c.encoder.per_vehicle(&obs, index, Some(at), &mut x),
+                }
                 // What the pick needs of this slot's estimates (a residual base's costs).
-                let prepared = c
-                    .decoder
-                    .prepare(net, w.route_decoding(), at, came, destination);
+                let prepared =
+                    c.decoder
+                        .prepare(net, w.route_decoding(), at, came, destination, w.layout());
                 (x, prepared)
             });
             (features, came)
@@ -163,7 +170,7 @@ impl CellHandle {
         let mut chosen = None;
         if let (Some(w), Some((x, prepared))) = (&learned, features) {
             match w.infer(x).await {
-                Ok(y) => match prepared.pick(net, &y[..4], w.route_guard()) {
+                Ok(y) => match prepared.pick(net, &y[..w.layout().width()], w.route_guard()) {
                     Some(next) => chosen = Some((next, w.info.name.clone())),
                     None => fallback = Some(Fallback::Error),
                 },
