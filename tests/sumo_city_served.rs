@@ -10,12 +10,11 @@ use agdrp::loadgen::LoadgenConfig;
 use common::server::Server;
 use std::time::Duration;
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_streets() {
+/// SUMO's DRT city as a 20-CV scenario in `dir`.
+fn drt(dir: &std::path::Path) -> agdrp::sim::Scenario {
     let sumo = common::sumo::sumo();
-    let dir = tempfile::tempdir().unwrap();
     let net = sumo.home.join("tools/game/DRT/osm.net.xml");
-    let path = dir.path().join("drt.toml");
+    let path = dir.join("drt.toml");
     std::fs::write(
         &path,
         format!(
@@ -24,7 +23,13 @@ async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_street
         ),
     )
     .unwrap();
-    let scenario = load_scenario(path.to_str().unwrap()).unwrap();
+    load_scenario(path.to_str().unwrap()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_streets() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = drt(dir.path());
     let mut cfg = common::server::tiny();
     cfg.scenario = scenario.clone();
     cfg.time_scale = 20.0;
@@ -53,4 +58,43 @@ async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_street
     assert_eq!(r.arrived, 20, "{r:#?}");
     assert_eq!(r.errors, 0, "{:?}", r.errors_by_status);
     assert!(r.next_hop_requests >= 20, "{r:#?}");
+}
+
+/// The shipped per-link policy serves the city (issue #26 §1): a junction with two roads in one
+/// compass direction, one-way streets and banned turns, and every hop is the policy's own.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_shipped_per_link_policy_routes_the_fleet_home_through_the_server_on_a_real_city() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = drt(dir.path());
+    let mut cfg = common::server::tiny();
+    cfg.scenario = scenario.clone();
+    cfg.time_scale = 20.0;
+    cfg.policy = Some(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("policies/sac-agdrp-per-link-paper.safetensors"),
+    );
+    let server = Server::start_with(cfg).await;
+    let mut lg = LoadgenConfig::new(server.url(), scenario);
+    lg.duration = Some(Duration::from_secs(90));
+    let r = tokio::time::timeout(Duration::from_secs(120), agdrp::loadgen::run(lg))
+        .await
+        .expect("loadgen finished within 120 s")
+        .unwrap();
+    let scrape = server.cell.render_metrics();
+    server.shutdown().await;
+    assert_eq!(r.arrived, 20, "{r:#?}");
+    assert_eq!(r.errors, 0, "{:?}", r.errors_by_status);
+    let count = |prefix: &str| -> f64 {
+        scrape
+            .lines()
+            .filter(|l| l.starts_with(prefix))
+            .map(|l| l.rsplit_once(' ').unwrap().1.parse::<f64>().unwrap())
+            .sum()
+    };
+    let learned = count(r#"agdrp_decisions_total{policy="sac-agdrp-per-link"}"#);
+    assert!(
+        learned >= r.next_hop_requests as f64 - 20.0,
+        "{learned} of {r:#?}"
+    );
+    assert_eq!(count("agdrp_policy_fallbacks_total"), 0.0, "{scrape}");
 }

@@ -119,8 +119,9 @@ fn import(net: &Path, dir: &Path, name: &str) -> (PathBuf, String) {
     (out, log)
 }
 
-/// The scenario runs on the network and on its JSON import alike, every trip arriving, and
-/// the shipped learned policy refuses it if its junctions do not fit the 4-way action.
+/// The scenario runs on the network and on its JSON import alike, every trip arriving; the
+/// shipped per-vehicle policy refuses it if its junctions do not fit the 4-way action, and the
+/// shipped per-link policy brings every trip home on it.
 fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> (serde_json::Value, String) {
     let (json, log) = import(net, dir, name);
     let sc = scenario(dir, name, net);
@@ -150,6 +151,24 @@ fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> (serde_json::Va
     } else {
         assert!(o.status.success(), "{name}: {e}");
     }
+    // The per-link policy acts on any junction (issue #26 §1): every trip arrives.
+    let policy =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/sac-agdrp-per-link-paper.safetensors");
+    let o = agdrp(&[
+        "simulate",
+        "--scenario",
+        sc.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        o.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let l: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(l["arrived"], 30, "{name}: the per-link policy: {l}");
     (a, log)
 }
 

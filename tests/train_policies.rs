@@ -285,3 +285,97 @@ fn the_route_audit_counts_departures_from_dijkstra_and_changes_nothing_else() {
         "{a}"
     );
 }
+
+/// A wheel network (a hub with six spokes, the rim a ring: no compass table) and a 12-CV
+/// scenario on it, in `dir`; returns the scenario file.
+fn wheel(dir: &Path) -> std::path::PathBuf {
+    let mut nodes = vec![r#"{"id": "hub", "x_m": 0, "y_m": 0}"#.to_owned()];
+    let mut roads = Vec::new();
+    for k in 0..6 {
+        let a = (k as f64 * 60.0 + 10.0).to_radians();
+        nodes.push(format!(
+            r#"{{"id": "rim{k}", "x_m": {:.1}, "y_m": {:.1}}}"#,
+            400.0 * a.sin(),
+            400.0 * a.cos()
+        ));
+        roads.push(format!(
+            r#"{{"id": "spoke{k}", "from": "hub", "to": "rim{k}", "length_m": 400}}"#
+        ));
+        roads.push(format!(
+            r#"{{"id": "ring{k}", "from": "rim{k}", "to": "rim{}", "length_m": 400, "oneway": true}}"#,
+            (k + 1) % 6
+        ));
+    }
+    let json = format!(
+        r#"{{"intersections": [{}], "roads": [{}]}}"#,
+        nodes.join(", "),
+        roads.join(", ")
+    );
+    std::fs::write(dir.join("wheel.json"), json).unwrap();
+    let sc = dir.join("wheel.toml");
+    std::fs::write(
+        &sc,
+        "name = \"wheel\"\n[network]\nfile = \"wheel.json\"\n[fleet]\nvehicles = 12\n[radio]\nrbs = 3\n",
+    )
+    .unwrap();
+    sc
+}
+
+#[test]
+fn a_per_link_policy_trains_on_a_grid_or_a_six_road_junction_and_brings_every_cv_home_on_both() {
+    let tmp = tempfile::tempdir().unwrap();
+    let wheel = wheel(tmp.path());
+    let on_grid = tmp.path().join("grid");
+    train(
+        &on_grid,
+        "sac",
+        "per-link",
+        "1",
+        &["--route-decoding", "residual"],
+    );
+    let on_wheel = tmp.path().join("wheel-run");
+    let mut args = vec![
+        "train",
+        "--algo",
+        "ddpg",
+        "--encoding",
+        "per-link",
+        "--scenario",
+        wheel.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--steps-per-episode",
+        "200",
+        "--route-decoding",
+        "residual",
+        "--mask-idle-directions",
+        "--quiet",
+        "--device",
+        "cpu",
+        "--out",
+        on_wheel.to_str().unwrap(),
+    ];
+    args.extend_from_slice(&common::train::SMALL);
+    ok(agdrp(&args));
+    let cfg = common::train::config_json(&on_wheel);
+    assert_eq!(cfg["encoding"], "per-link");
+    for policy in [&on_grid, &on_wheel] {
+        let policy = policy.join("policy.safetensors");
+        for sc in ["tiny", wheel.to_str().unwrap()] {
+            let out = ok(agdrp(&[
+                "evaluate",
+                "--policy",
+                policy.to_str().unwrap(),
+                "--scenario",
+                sc,
+                "--seeds",
+                "1..2",
+                "--route-guard",
+                "downhill",
+                "--json",
+            ]));
+            let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+            assert_eq!(v["arrival_rate"], 1.0, "{} on {sc}: {v}", policy.display());
+        }
+    }
+}

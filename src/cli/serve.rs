@@ -32,8 +32,9 @@ pub struct ServeArgs {
     /// Run the slot clock K× faster than real time (physics unchanged).
     #[arg(long, env = "AGDRP_TIME_SCALE", default_value_t = 1.0)]
     pub time_scale: f64,
-    /// Next-hop policy: a per-vehicle policy file (`.safetensors`, TorchScript `.pt`), an
-    /// analytic router name, or `auto` (the shipped policy if present, else `aoi-aware`).
+    /// Next-hop policy: a per-vehicle or per-link policy file (`.safetensors`, TorchScript
+    /// `.pt`), an analytic router name, or `auto` (the shipped policy if present — the
+    /// per-link one on a network without a compass table — else `aoi-aware`).
     #[arg(long, env = "AGDRP_POLICY", default_value = "auto")]
     pub policy: String,
     /// The analytic router that stands in when a learned policy errors or misses its budget
@@ -204,6 +205,19 @@ impl GuardArgs {
 /// The policy shipped with the repository, used by `--policy auto` when present.
 pub const SHIPPED_POLICY: &str = "policies/sac-agdrp-per-vehicle-paper.safetensors";
 
+/// The per-link policy shipped with the repository: `--policy auto` on a network the
+/// per-vehicle one cannot act on (a junction with two roads in one compass direction).
+pub const SHIPPED_PER_LINK_POLICY: &str = "policies/sac-agdrp-per-link-paper.safetensors";
+
+/// The shipped policy `--policy auto` serves on `scenario`'s network: the per-vehicle one where
+/// the network has a compass table (the published figures' policy), else the per-link one.
+fn shipped_for(scenario: &crate::sim::Scenario) -> &'static str {
+    match scenario.build_network() {
+        Ok(net) if net.compass().is_err() => SHIPPED_PER_LINK_POLICY,
+        _ => SHIPPED_POLICY,
+    }
+}
+
 fn seconds(name: &str, s: f64) -> anyhow::Result<Duration> {
     Duration::try_from_secs_f64(s).map_err(|_| anyhow::anyhow!("--{name} = {s} is out of range"))
 }
@@ -224,9 +238,10 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
         }
         (p, _) => p.to_owned(),
     };
+    let shipped = shipped_for(&cfg.scenario);
     match chosen.as_str() {
-        "auto" if std::path::Path::new(SHIPPED_POLICY).exists() => {
-            cfg.policy = Some(SHIPPED_POLICY.into());
+        "auto" if std::path::Path::new(shipped).exists() => {
+            cfg.policy = Some(shipped.into());
             cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into());
         }
         "auto" => cfg.router = fallback.unwrap_or_else(|| "aoi-aware".into()),
@@ -417,4 +432,32 @@ pub fn run(args: ServeArgs) -> anyhow::Result<()> {
         crate::server::run_cell(cell, listeners, shutdown_signal()).await?;
         anyhow::Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policy_auto_picks_the_per_link_policy_where_a_junction_has_two_roads_one_way() {
+        let grid = load_scenario("paper").expect("built-in");
+        assert_eq!(shipped_for(&grid), SHIPPED_POLICY);
+        let dir = tempfile::tempdir().expect("temp dir");
+        // Both of the hub's roads head north.
+        std::fs::write(
+            dir.path().join("fork.json"),
+            r#"{"intersections": [{"id": "hub", "x_m": 0, "y_m": 0},
+                {"id": "a", "x_m": 100, "y_m": 600}, {"id": "b", "x_m": 500, "y_m": 600}],
+               "roads": [{"id": "ha", "from": "hub", "to": "a", "length_m": 610},
+                {"id": "hb", "from": "hub", "to": "b", "length_m": 790},
+                {"id": "ab", "from": "a", "to": "b", "length_m": 400}]}"#,
+        )
+        .expect("network file");
+        let fork = crate::sim::Scenario::from_toml(
+            "name = \"fork\"\n[network]\nfile = \"fork.json\"\n",
+            dir.path(),
+        )
+        .expect("scenario");
+        assert_eq!(shipped_for(&fork), SHIPPED_PER_LINK_POLICY);
+    }
 }

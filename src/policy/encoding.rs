@@ -1,9 +1,13 @@
 //! Observation encodings for learned policies (DESIGN.md §2; paper §III-A, the state).
 //!
-//! - **per-vehicle** (scales to any fleet and any network): one actor shared by all CVs. Each
-//!   CV's input ([`PER_VEHICLE_OBS_DIM`] = 30 floats) is its own state and the BS's estimates of
-//!   the up-to-four candidate links out of the intersection where it decides next; its output
+//! - **per-vehicle** (scales to any fleet; grids, networks with a compass table): one actor
+//!   shared by all CVs. Each CV's input ([`PER_VEHICLE_OBS_DIM`] = 30 floats) is its own state
+//!   and the BS's estimates of the up-to-four candidate links out of the intersection where it
+//!   decides next; its output
 //!   ([`PER_VEHICLE_ACT_DIM`] = 5) is 4 direction scores (N, E, S, W) and one RB priority.
+//! - **per-link** (any junction; `per_link`): the same features with one block per candidate
+//!   out-link of the decision's slots (`policy::slots`) instead of per compass direction, read by
+//!   an actor with one head shared by every slot, so one policy file acts on any network.
 //! - **central** (the paper's): one vector for the whole cell — per CV its reported position,
 //!   destination, selected next intersection, AoI and arrival flag; per link its AoI, Ĉ and T̂
 //!   — for a fixed V and network; the output has 4 direction scores and N RB scores per CV.
