@@ -119,6 +119,19 @@ fn import(net: &Path, dir: &Path, name: &str) -> (PathBuf, String) {
     (out, log)
 }
 
+/// `agdrp simulate --json` of `scenario` with the shipped policy `policies/NAME.safetensors`.
+fn simulate_shipped(scenario: &Path, name: &str) -> std::process::Output {
+    let policy = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("policies/{name}.safetensors"));
+    agdrp(&[
+        "simulate",
+        "--scenario",
+        scenario.to_str().unwrap(),
+        "--policy",
+        policy.to_str().unwrap(),
+        "--json",
+    ])
+}
+
 /// The scenario runs on the network and on its JSON import alike, every trip arriving; the
 /// shipped per-vehicle policy refuses it if its junctions do not fit the 4-way action, and the
 /// shipped per-link policy brings every trip home on it.
@@ -131,16 +144,7 @@ fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> (serde_json::Va
     for k in ["steps", "mean_vehicle_travel_time_s", "mean_aoi_slots"] {
         assert_eq!(a[k], b[k], "{name} {k}: xml against its JSON import");
     }
-    let policy = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("policies/sac-agdrp-per-vehicle-paper.safetensors");
-    let o = agdrp(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--policy",
-        policy.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = simulate_shipped(&sc, "sac-agdrp-per-vehicle-paper");
     let e = String::from_utf8_lossy(&o.stderr);
     if log.contains("4-way action cannot act") {
         assert!(!o.status.success(), "{name}: the learned policy ran");
@@ -152,16 +156,7 @@ fn runs_from_xml_and_json(dir: &Path, name: &str, net: &Path) -> (serde_json::Va
         assert!(o.status.success(), "{name}: {e}");
     }
     // The per-link policy acts on any junction (issue #26 §1): every trip arrives.
-    let policy =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/sac-agdrp-per-link-paper.safetensors");
-    let o = agdrp(&[
-        "simulate",
-        "--scenario",
-        sc.to_str().unwrap(),
-        "--policy",
-        policy.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = simulate_shipped(&sc, "sac-agdrp-per-link-paper");
     assert!(
         o.status.success(),
         "{name}: {}",

@@ -43,9 +43,10 @@ impl NativeNet {
                 let head = own + per;
                 let mut li = Vec::with_capacity(n * w * head);
                 let mut ri = Vec::with_capacity(n * head);
+                let mut sum = vec![0f32; per];
                 for x in obs.chunks_exact(row) {
                     let (o, blocks) = x.split_at(own);
-                    let mut sum = vec![0f32; per];
+                    sum.fill(0.0);
                     let mut filled = 0f32;
                     for b in blocks.chunks_exact(per) {
                         li.extend_from_slice(o);
