@@ -330,6 +330,11 @@ class Bridge:
                "--end", str(self.args.end), "--seed", str(self.args.seed),
                # Trips may name junctions (randomTrips --junction-taz), as agdrp's do.
                "--junction-taz"]
+        if self.args.vehroute:
+            # Every vehicle's driven edges (SUMO keeps the passed edges in a replaced route), so a
+            # run's routes can be replayed in SUMO alone (scripts/sumo_replay.py).
+            cmd += ["--vehroute-output", self.args.vehroute, "--vehroute-output.last-route", "true",
+                    "--vehroute-output.write-unfinished", "true"]
         traci.start(cmd)
         self.tick = threading.Condition()
         self.server_slot, self.sumo_slot, self.clock_ended = first.slot, first.slot, False
@@ -369,6 +374,8 @@ def main():
     p.add_argument("--lookahead-s", type=float, default=3.0)
     p.add_argument("--lookahead-m", type=float, default=20.0)
     p.add_argument("--stats", help="also write the counts here (JSON)")
+    p.add_argument("--vehroute", help="also write SUMO's vehroute output (each vehicle's driven "
+                                      "route) here")
     p.add_argument("--route-ahead", choices=("hop", "sumo"), default="hop",
                    help="what a vehicle's SUMO route holds past the BS's next hop: nothing, "
                         "or SUMO's path on to an edge of at least --lookahead-m if the hop's "
