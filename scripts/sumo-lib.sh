@@ -36,3 +36,14 @@ sumo_duarouter() {
   "$SUMO_HOME/bin/duarouter" -n "$NETFILE" --route-files "$1/trips.xml" -o "$1/routes.rou.xml" \
     --junction-taz --ignore-errors --no-step-log >/dev/null 2>&1
 }
+
+# sumo_replay DIR LABEL SEED: SUMO alone on the routes the bridge's run LABEL drove
+# (DIR/vehroute-agdrp-LABEL.xml, scripts/sumo_replay.py), each vehicle holding its whole route
+# from departure; writes DIR/tripinfo-replay-agdrp-LABEL.xml. Set apart from that run's
+# tripinfo it is the bridge's own cost on those routes.
+sumo_replay() {
+  "$PY" "$ROOT/scripts/sumo_replay.py" "$1/vehroute-agdrp-$2.xml" "$1/trips.xml" \
+    "$1/replay-agdrp-$2.rou.xml" 2>/dev/null
+  "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$1/replay-agdrp-$2.rou.xml" --step-length 0.1 \
+    --tripinfo-output "$1/tripinfo-replay-agdrp-$2.xml" --no-step-log --seed "$3" >/dev/null 2>&1
+}
