@@ -47,3 +47,16 @@ sumo_replay() {
   "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$1/replay-agdrp-$2.rou.xml" --step-length 0.1 \
     --tripinfo-output "$1/tripinfo-replay-agdrp-$2.xml" --no-step-log --seed "$3" >/dev/null 2>&1
 }
+
+# sumo_spread DIR METHOD ROUTES SEED...: SUMO alone on the fixed routes ROUTES once per SUMO
+# seed, DIR/spread/tripinfo-METHOD-sSEED.xml each: how far SUMO's own randomness (departure
+# speeds, driver imperfection, who wins a junction) moves a mean trip time when no route changes.
+sumo_spread() {
+  local dir="$1" method="$2" routes="$3"; shift 3
+  mkdir -p "$dir/spread"
+  for s in "$@"; do
+    [[ -f "$dir/spread/tripinfo-$method-s$s.xml" ]] && continue
+    "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$routes" --step-length 0.1 --junction-taz \
+      --tripinfo-output "$dir/spread/tripinfo-$method-s$s.xml" --no-step-log --seed "$s" >/dev/null 2>&1
+  done
+}
