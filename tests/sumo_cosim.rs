@@ -81,6 +81,7 @@ async fn cosim(ahead: &str) {
         ],
     );
     let (tripinfo, stats) = (d.join("tripinfo.xml"), d.join("stats.json"));
+    let vehroute = d.join("vehroute.xml");
     let bridge = Path::new(env!("CARGO_MANIFEST_DIR")).join("clients/sumo/agdrp_sumo.py");
     let target = serve.grpc.to_string();
     let args = [
@@ -99,6 +100,8 @@ async fn cosim(ahead: &str) {
         stats.to_str().unwrap(),
         "--route-ahead",
         ahead,
+        "--vehroute",
+        vehroute.to_str().unwrap(),
     ];
     let o = tokio::task::spawn_blocking({
         let (py, home) = (sumo.python.clone(), sumo.home.clone());
@@ -177,6 +180,63 @@ async fn cosim(ahead: &str) {
     );
     assert!(durations.iter().all(|&d| d > 0.0));
     serve.stop();
+    replay_drives_the_same_routes(&sumo, d, &net, &trips, &vehroute, &tripinfo);
+}
+
+/// SUMO alone on the routes the bridge's vehicles drove (scripts/sumo_replay.py, as
+/// scripts/sumo-compare replays every agdrp run): every vehicle SUMO finished under the bridge
+/// finishes again, over a route of the same length.
+fn replay_drives_the_same_routes(
+    sumo: &common::sumo::Sumo,
+    d: &Path,
+    net: &Path,
+    trips: &Path,
+    vehroute: &Path,
+    tripinfo: &Path,
+) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let (routes, replayed) = (d.join("replay.rou.xml"), d.join("tripinfo-replay.xml"));
+    let o = Command::new(&sumo.python)
+        .arg(root.join("scripts/sumo_replay.py"))
+        .args([vehroute, trips, &routes])
+        .output()
+        .expect("run sumo_replay.py");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let args: Vec<&std::ffi::OsStr> = vec![
+        "-n".as_ref(),
+        net.as_os_str(),
+        "-r".as_ref(),
+        routes.as_os_str(),
+        "--step-length".as_ref(),
+        "0.1".as_ref(),
+        "--tripinfo-output".as_ref(),
+        replayed.as_os_str(),
+        "--no-step-log".as_ref(),
+        "true".as_ref(),
+    ];
+    sumo.bin("sumo", &args);
+    let lengths = |f: &Path| -> std::collections::BTreeMap<String, f64> {
+        std::fs::read_to_string(f)
+            .unwrap()
+            .lines()
+            .filter(|l| l.trim_start().starts_with("<tripinfo "))
+            .map(|l| {
+                let a = common::sumo::attrs(l);
+                (a["id"].clone(), a["routeLength"].parse().unwrap())
+            })
+            .collect()
+    };
+    let (bridged, again) = (lengths(tripinfo), lengths(&replayed));
+    assert!(!bridged.is_empty());
+    for (id, len) in &bridged {
+        let l = again
+            .get(id)
+            .unwrap_or_else(|| panic!("vehicle {id} did not finish in the replay"));
+        assert!(
+            (l - len).abs() < 1.0,
+            "vehicle {id}: {len} m bridged, {l} m replayed"
+        );
+    }
 }
 
 #[test]
