@@ -51,12 +51,14 @@ sumo_replay() {
 # sumo_spread DIR METHOD ROUTES SEED...: SUMO alone on the fixed routes ROUTES once per SUMO
 # seed, DIR/spread/tripinfo-METHOD-sSEED.xml each: how far SUMO's own randomness (departure
 # speeds, driver imperfection, who wins a junction) moves a mean trip time when no route changes.
+# SPREAD_OPTS: more SUMO options (the rerouting device's, for its runs on the trips).
 sumo_spread() {
   local dir="$1" method="$2" routes="$3"; shift 3
   mkdir -p "$dir/spread"
   for s in "$@"; do
     [[ -f "$dir/spread/tripinfo-$method-s$s.xml" ]] && continue
-    "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$routes" --step-length 0.1 --junction-taz \
+    # shellcheck disable=SC2086  # SPREAD_OPTS is a list of options
+    "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$routes" --step-length 0.1 --junction-taz ${SPREAD_OPTS:-} \
       --tripinfo-output "$dir/spread/tripinfo-$method-s$s.xml" --no-step-log --seed "$s" >/dev/null 2>&1
   done
 }
