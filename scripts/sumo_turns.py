@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""How often the routes of a SUMO route file turn: the mean number of turns a route makes and
+its mean number of edges, so two route sets of the same lengths can be told apart by their
+shape (a SUMO vehicle slows for every turn and yields on many; free-flow link times do not
+see it, so a router's tie-breaks between equal paths show up in SUMO's trip times).
+
+    sumo_turns.py NET.net.xml ROUTES.xml [ROUTES.xml ...]
+
+A turn is a change of heading of more than 30° from the end of one edge to the start of the
+next (U-turns included). Reads `<vehicle>`s with a `<route>` (duarouter's output, a replay of
+scripts/sumo_replay.py, a vehroute output: the last route of a distribution); prints one line
+per file: vehicles, edges a route, turns a route."""
+import math
+import sys
+
+import sumolib
+
+TURN_DEG = 30.0
+
+
+def heading(a, b):
+    return math.degrees(math.atan2(b[1] - a[1], b[0] - a[0]))
+
+
+def turns(net, edges):
+    n = 0
+    for e, f in zip(edges, edges[1:]):
+        s, t = net.getEdge(e).getShape(), net.getEdge(f).getShape()
+        d = abs((heading(t[0], t[1]) - heading(s[-2], s[-1]) + 180.0) % 360.0 - 180.0)
+        n += d > TURN_DEG
+    return n
+
+
+def routes(path):
+    for v in sumolib.xml.parse(path, "vehicle"):
+        r = v.route[-1] if v.route else None
+        if r is None and v.routeDistribution:
+            r = v.routeDistribution[0].route[-1]
+        if r is not None:
+            yield r.edges.split()
+
+
+def main(net_file, files):
+    net = sumolib.net.readNet(net_file)
+    for f in files:
+        rs = list(routes(f))
+        if not rs:
+            print(f"{f}: no routes")
+            continue
+        edges = sum(len(r) for r in rs) / len(rs)
+        t = sum(turns(net, r) for r in rs) / len(rs)
+        print(f"{f}: {len(rs)} vehicles, {edges:.3f} edges a route, {t:.3f} turns a route")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        sys.exit("usage: sumo_turns.py NET.net.xml ROUTES.xml [ROUTES.xml ...]")
+    main(sys.argv[1], sys.argv[2:])
