@@ -7,15 +7,16 @@ see it, so a router's tie-breaks between equal paths show up in SUMO's trip time
     sumo_turns.py NET.net.xml ROUTES.xml [ROUTES.xml ...]
 
 A turn is a change of heading of more than 30° from the end of one edge to the start of the
-next (U-turns included). Reads `<vehicle>`s with a `<route>` (duarouter's output, a replay of
+next, a U-turn one of more than 150° (counted among the turns too). Reads `<vehicle>`s with a `<route>` (duarouter's output, a replay of
 scripts/sumo_replay.py, a vehroute output: the last route of a distribution); prints one line
-per file: vehicles, edges a route, turns a route."""
+per file: vehicles, edges a route, turns a route, U-turns a route."""
 import math
 import sys
 
 import sumolib
 
 TURN_DEG = 30.0
+UTURN_DEG = 150.0
 
 
 def heading(a, b):
@@ -23,12 +24,14 @@ def heading(a, b):
 
 
 def turns(net, edges):
-    n = 0
+    """(turns, U-turns) along a route: heading changes over TURN_DEG, and over UTURN_DEG."""
+    n = u = 0
     for e, f in zip(edges, edges[1:]):
         s, t = net.getEdge(e).getShape(), net.getEdge(f).getShape()
         d = abs((heading(t[0], t[1]) - heading(s[-2], s[-1]) + 180.0) % 360.0 - 180.0)
         n += d > TURN_DEG
-    return n
+        u += d > UTURN_DEG
+    return n, u
 
 
 def routes(path):
@@ -48,8 +51,10 @@ def main(net_file, files):
             print(f"{f}: no routes")
             continue
         edges = sum(len(r) for r in rs) / len(rs)
-        t = sum(turns(net, r) for r in rs) / len(rs)
-        print(f"{f}: {len(rs)} vehicles, {edges:.3f} edges a route, {t:.3f} turns a route")
+        tu = [turns(net, r) for r in rs]
+        t, u = (sum(x[i] for x in tu) / len(rs) for i in (0, 1))
+        print(f"{f}: {len(rs)} vehicles, {edges:.3f} edges a route, {t:.3f} turns a route, "
+              f"{u:.3f} U-turns a route")
 
 
 if __name__ == "__main__":
