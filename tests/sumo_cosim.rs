@@ -253,3 +253,38 @@ fn the_bridges_own_python_tests_pass() {
     assert!(o.status.success(), "{err}");
     assert!(err.contains("Ran 5 tests") && err.contains("OK"), "{err}");
 }
+
+/// scripts/sumo_turns.py counts a route's turns by heading on a netgenerate grid: straight on,
+/// one left turn, and a U-turn (a turn too) over three routes.
+#[test]
+fn turns_a_route_are_counted_by_heading() {
+    let sumo = common::sumo::sumo();
+    let dir = tempfile::tempdir().unwrap();
+    let net = dir.path().join("grid.net.xml");
+    sumo.netgenerate(
+        &net,
+        &["--grid", "--grid.number", "3", "--grid.length", "200"],
+    );
+    let routes = dir.path().join("routes.xml");
+    std::fs::write(
+        &routes,
+        r#"<routes>
+<vehicle id="straight" depart="0"><route edges="A0A1 A1A2"/></vehicle>
+<vehicle id="turn" depart="0"><route edges="A0A1 A1B1"/></vehicle>
+<vehicle id="back" depart="0"><route edges="A0A1 A1A0"/></vehicle>
+</routes>"#,
+    )
+    .unwrap();
+    let o = Command::new(&sumo.python)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/sumo_turns.py"))
+        .args([&net, &routes])
+        .env("SUMO_HOME", &sumo.home)
+        .output()
+        .expect("run sumo_turns.py");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        out.contains("3 vehicles, 2.000 edges a route, 0.667 turns a route, 0.333 U-turns a route"),
+        "{out}"
+    );
+}
