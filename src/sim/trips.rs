@@ -44,7 +44,18 @@ pub enum TripsError {
     UnknownJunction { trip: String, junction: String },
     #[error("trip {trip:?} starts and ends at junction {junction:?}")]
     SameEnds { trip: String, junction: String },
+    #[error("trip {trip:?} departs at {depart_s:e} s, past the last slot a run counts to ({max_s:e} s at {slot_s} s slots)")]
+    DepartsTooLate {
+        trip: String,
+        depart_s: f64,
+        slot_s: f64,
+        max_s: f64,
+    },
 }
+
+/// The last slot a departure may fall in: 2⁵³, past which a slot number is no longer exact
+/// as the `f64` it is computed from (and a `u64` cast would saturate).
+const MAX_SLOT: f64 = 9_007_199_254_740_992.0;
 
 /// One trip as the file gives it.
 #[derive(Clone, Debug, PartialEq)]
@@ -183,11 +194,20 @@ pub fn resolve(trips: &[Trip], net: &Network, slot_s: f64) -> Result<TripTable, 
                 junction,
             });
         }
+        // The first slot at or after the departure, as SUMO inserts at the first step at
+        // or after `depart`; the tolerance keeps 0.3 s at 0.1 s slots slot 3, not 4.
+        let slot = (t.depart_s / slot_s - 1e-9).ceil().max(0.0);
+        if slot.is_nan() || slot > MAX_SLOT {
+            return Err(TripsError::DepartsTooLate {
+                trip: t.id.clone(),
+                depart_s: t.depart_s,
+                slot_s,
+                max_s: MAX_SLOT * slot_s,
+            });
+        }
         table.ids.push(t.id.clone());
         table.schedule.push(ScheduledTrip {
-            // The first slot at or after the departure, as SUMO inserts at the first step at
-            // or after `depart`; the tolerance keeps 0.3 s at 0.1 s slots slot 3, not 4.
-            slot: (t.depart_s / slot_s - 1e-9).ceil().max(0.0) as u64,
+            slot: slot as u64,
             origin,
             destination,
             index: i as u32,

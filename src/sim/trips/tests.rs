@@ -101,6 +101,27 @@ fn trips_naming_junctions_the_network_lacks_or_going_nowhere_are_refused() {
         .contains("starts and ends at junction \"r0c1\""));
 }
 
+/// A departure no slot counter reaches (found by the `sumo_trips` fuzz target: 2.4 × 10¹¹⁸ s,
+/// whose slot saturated the cast) is refused, naming the trip; one within 2⁵³ slots is taken.
+#[test]
+fn a_departure_past_the_last_countable_slot_is_refused() {
+    let net = grid();
+    let t = |depart_s: f64| Trip {
+        id: "late".into(),
+        depart_s,
+        from: "r0c0".into(),
+        to: "r1c2".into(),
+    };
+    let e = resolve(&[t(2.4e118)], &net, 0.1).expect_err("too late");
+    let msg = e.to_string();
+    assert!(
+        msg.starts_with("trip \"late\" departs at 2.4e118 s, past the last slot"),
+        "{msg}"
+    );
+    let table = resolve(&[t(9.0e14)], &net, 0.1).expect("within 2^53 slots");
+    assert!(table.schedule()[0].slot as f64 * 0.1 >= 9.0e14 - 1.0);
+}
+
 proptest::proptest! {
     #[test]
     fn any_bytes_read_as_trips_or_an_error(bytes in proptest::collection::vec(proptest::num::u8::ANY, 0..300)) {
