@@ -37,6 +37,19 @@ sumo_duarouter() {
     --junction-taz --ignore-errors --no-step-log >/dev/null 2>&1
 }
 
+# SUMO's rerouting device as sumo-compare runs it: every vehicle reroutes every 10 s on fresh
+# edge travel times.
+REROUTING=(--device.rerouting.probability 1 --device.rerouting.period 10)
+
+# sumo_alone ROUTES TRIPINFO SEED [OPTION...]: SUMO alone (no bridge) on ROUTES (trips between
+# junctions or vehicles with routes), 100 ms steps, SUMO seed SEED, its tripinfo to TRIPINFO.
+# Every static run of sumo-compare is one: duarouter's, the rerouting device's, each replay.
+sumo_alone() {
+  local routes="$1" tripinfo="$2" seed="$3"; shift 3
+  "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$routes" --step-length 0.1 --junction-taz "$@" \
+    --tripinfo-output "$tripinfo" --no-step-log --seed "$seed" >/dev/null 2>&1
+}
+
 # sumo_replay DIR LABEL SEED: SUMO alone on the routes the bridge's run LABEL drove
 # (DIR/vehroute-agdrp-LABEL.xml, scripts/sumo_replay.py), each vehicle holding its whole route
 # from departure; writes DIR/tripinfo-replay-agdrp-LABEL.xml. Set apart from that run's
@@ -44,21 +57,19 @@ sumo_duarouter() {
 sumo_replay() {
   "$PY" "$ROOT/scripts/sumo_replay.py" "$1/vehroute-agdrp-$2.xml" "$1/trips.xml" \
     "$1/replay-agdrp-$2.rou.xml" 2>/dev/null
-  "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$1/replay-agdrp-$2.rou.xml" --step-length 0.1 \
-    --tripinfo-output "$1/tripinfo-replay-agdrp-$2.xml" --no-step-log --seed "$3" >/dev/null 2>&1
+  sumo_alone "$1/replay-agdrp-$2.rou.xml" "$1/tripinfo-replay-agdrp-$2.xml" "$3"
 }
 
-# sumo_spread DIR METHOD ROUTES SEED...: SUMO alone on the fixed routes ROUTES once per SUMO
-# seed, DIR/spread/tripinfo-METHOD-sSEED.xml each: how far SUMO's own randomness (departure
-# speeds, driver imperfection, who wins a junction) moves a mean trip time when no route changes.
-# SPREAD_OPTS: more SUMO options (the rerouting device's, for its runs on the trips).
+# sumo_spread DIR METHOD ROUTES "SEED..." [OPTION...]: SUMO alone on the fixed routes ROUTES
+# once per SUMO seed, DIR/spread/tripinfo-METHOD-sSEED.xml each (kept: a seed run once is not
+# run again): how far SUMO's own randomness (departure speeds, driver imperfection, who wins a
+# junction) moves a mean trip time when no route changes. OPTIONs go to SUMO (the rerouting
+# device's, for its runs on the trips).
 sumo_spread() {
-  local dir="$1" method="$2" routes="$3"; shift 3
+  local dir="$1" method="$2" routes="$3" seeds="$4"; shift 4
   mkdir -p "$dir/spread"
-  for s in "$@"; do
-    [[ -f "$dir/spread/tripinfo-$method-s$s.xml" ]] && continue
-    # shellcheck disable=SC2086  # SPREAD_OPTS is a list of options
-    "$SUMO_HOME/bin/sumo" -n "$NETFILE" -r "$routes" --step-length 0.1 --junction-taz ${SPREAD_OPTS:-} \
-      --tripinfo-output "$dir/spread/tripinfo-$method-s$s.xml" --no-step-log --seed "$s" >/dev/null 2>&1
+  for s in $seeds; do
+    [[ -f "$dir/spread/tripinfo-$method-s$s.xml" ]] ||
+      sumo_alone "$routes" "$dir/spread/tripinfo-$method-s$s.xml" "$s" "$@"
   done
 }

@@ -24,7 +24,8 @@ WHERE = ("from", "to", "via", "fromJunction", "toJunction", "fromTaz", "toTaz")
 
 
 def driven_routes(vehroute):
-    """SUMO vehicle id → the edges it drove, from a vehroute output."""
+    """SUMO vehicle id → its route's edges, from a vehroute output (the edges it drove) or any
+    route file of `<vehicle>`s with routes (duarouter's, a replay)."""
     routes = {}
     for v in ET.parse(vehroute).getroot().iter("vehicle"):
         r = v.find("route")

@@ -15,6 +15,8 @@ import sys
 
 import sumolib
 
+from sumo_replay import driven_routes
+
 TURN_DEG = 30.0
 UTURN_DEG = 150.0
 
@@ -34,19 +36,10 @@ def turns(net, edges):
     return n, u
 
 
-def routes(path):
-    for v in sumolib.xml.parse(path, "vehicle"):
-        r = v.route[-1] if v.route else None
-        if r is None and v.routeDistribution:
-            r = v.routeDistribution[0].route[-1]
-        if r is not None:
-            yield r.edges.split()
-
-
 def main(net_file, files):
     net = sumolib.net.readNet(net_file)
     for f in files:
-        rs = list(routes(f))
+        rs = list(driven_routes(f).values())
         if not rs:
             print(f"{f}: no routes")
             continue
