@@ -176,6 +176,7 @@ async fn the_dashboard_shows_the_live_cell_in_headless_chromium() {
     assert_eq!(r["roads"], 48, "{r}");
     assert_eq!(r["oneway"], 0, "{r}");
     assert_eq!(r["nodes"], 16, "{r}");
+    assert!(r["banned_tip"].is_null(), "the grid bans no turn: {r}");
     assert_eq!(r["mode"], "svg", "{VEHICLES} dots are drawn as SVG: {r}");
     assert_eq!(r["policy"], "aoi-aware", "{r}");
     // The incidents panel answered (no incident on `paper`: nothing drawn slowed is not
@@ -219,4 +220,5 @@ async fn the_dashboard_draws_a_real_city_with_its_one_way_streets() {
     assert_eq!(r["roads"], 2 * 418 - 140, "{r}");
     assert_eq!(r["oneway"], 140, "{r}");
     assert_eq!(r["nodes"], 363, "{r}");
+    assert_eq!(r["banned_tip"], "shown", "{r}");
 }

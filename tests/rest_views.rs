@@ -44,6 +44,11 @@ async fn summary_network_roads_and_policy_describe_the_live_cell() {
     assert_eq!(n["links"][0]["name"], "r0c0->r0c1");
     assert_eq!(n["bounds"], serde_json::json!([0.0, 0.0, 866.0, 250.0]));
     assert_eq!(n["base_station"]["x_m"], 433.0);
+    assert_eq!(
+        n["banned_turns"],
+        serde_json::json!([]),
+        "a grid bans no turn"
+    );
 
     let r = server.json("/api/v1/roads").await;
     let roads = r["roads"].as_array().unwrap();

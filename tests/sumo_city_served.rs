@@ -1,7 +1,8 @@
 //! A real city served (issue #26 §2): the server plays the BS on the OpenStreetMap network SUMO
 //! ships (`tools/game/DRT/osm.net.xml`: 363 intersections, 418 roads of which 140 one-way,
 //! junctions with two roads in one compass direction) and the load generator's fleet, driven
-//! through the real API, arrives; the network view shows the one-way streets as one link.
+//! through the real API, arrives; the network view shows the one-way streets as one link and
+//! lists the turns the city bans.
 
 mod common;
 
@@ -47,6 +48,19 @@ async fn the_fleet_arrives_through_the_server_on_a_real_city_with_one_way_street
     assert_eq!(per_road.len(), 418, "roads");
     assert_eq!(one_way, 140, "one-way roads");
     assert_eq!(links.len(), 2 * 418 - 140);
+    // The city's banned turns (SUMO junctions without that connection), each at a junction.
+    let banned = view["banned_turns"].as_array().unwrap();
+    assert_eq!(banned.len(), 16, "banned turns");
+    for t in banned {
+        let (from, to) = (
+            &links[t["from"].as_u64().unwrap() as usize],
+            &links[t["to"].as_u64().unwrap() as usize],
+        );
+        assert_eq!(
+            from["to"], to["from"],
+            "a banned turn {t} joins two links at one junction"
+        );
+    }
 
     let mut lg = LoadgenConfig::new(server.url(), scenario);
     lg.duration = Some(Duration::from_secs(90));

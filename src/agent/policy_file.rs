@@ -436,4 +436,23 @@ mod tests {
             prop_assert_eq!(r.is_ok(), hidden == real, "{:?}", r.err().map(|e| e.to_string()));
         }
     }
+
+    /// A scenario key added later must not move the hash of a scenario that does not use it,
+    /// or every shipped policy reads as trained elsewhere (evaluate's `note`).
+    #[test]
+    fn the_shipped_policies_hash_their_training_scenario_as_it_reads_today() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        for (policy, scenario) in [
+            ("sac-agdrp-per-vehicle-paper", "paper"),
+            ("sac-agdrp-per-vehicle-congested", "congested"),
+            ("sac-agdrp-per-link-paper", "paper"),
+        ] {
+            let file = root.join(format!("policies/{policy}.safetensors"));
+            let f = PolicyFile::load(&file).expect("a shipped policy loads");
+            let s = Scenario::load(&root.join(format!("scenarios/{scenario}.toml")))
+                .expect("a built-in scenario loads");
+            assert_eq!(f.meta.scenario, s.name, "{policy}");
+            assert_eq!(f.meta.scenario_sha256, scenario_sha256(&s), "{policy}");
+        }
+    }
 }

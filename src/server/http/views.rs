@@ -114,7 +114,7 @@ pub struct NetworkLink {
     pub id: usize,
     #[schema(example = "r0c0->r0c1")]
     pub name: String,
-    /// The undirected road the link belongs to (links `2r` and `2r + 1` are road `r`).
+    /// The road the link belongs to (a two-way road has two links, a one-way road one).
     pub road: String,
     /// Index of `from` in `intersections`.
     pub from: usize,
@@ -122,6 +122,16 @@ pub struct NetworkLink {
     pub length_m: f64,
     pub free_flow_s: f64,
     pub capacity: f64,
+}
+
+/// A turn the network forbids: a vehicle arriving on link `from` may not leave its end by
+/// link `to` (a SUMO junction without that connection). The BS never routes one.
+#[derive(Clone, Debug, PartialEq, Serialize, ToSchema)]
+pub struct BannedTurnView {
+    /// Link id (as in `links`) the vehicle arrives on.
+    pub from: usize,
+    /// Link id it may not take next.
+    pub to: usize,
 }
 
 /// Where the dashboard draws the base station.
@@ -140,6 +150,8 @@ pub struct NetworkView {
     pub scenario: String,
     pub intersections: Vec<IntersectionView>,
     pub links: Vec<NetworkLink>,
+    /// The turns the network bans, in link order (empty where every turn is allowed).
+    pub banned_turns: Vec<BannedTurnView>,
     /// `[min_x, min_y, max_x, max_y]` in metres.
     pub bounds: [f64; 4],
     pub base_station: BaseStationView,
@@ -340,6 +352,14 @@ impl CellHandle {
                         free_flow_s: l.free_flow_s,
                         capacity: l.capacity,
                     }
+                })
+                .collect(),
+            banned_turns: net
+                .banned_turns()
+                .iter()
+                .map(|&(from, to)| BannedTurnView {
+                    from: from.index(),
+                    to: to.index(),
                 })
                 .collect(),
             bounds: [x0, y0, x1, y1],

@@ -63,8 +63,15 @@ pub struct TrafficSection {
     /// halves every this many seconds. None (default): BPR alone.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub probe_half_life_s: Option<f64>,
-    /// n₀: the BPR prior counts as this many probe observations.
+    /// n₀: the BPR prior counts as this many probe observations. Not written at its default,
+    /// so a scenario without the probe estimator hashes as before the key existed (the
+    /// shipped policies' `scenario_sha256`).
+    #[serde(skip_serializing_if = "is_default_prior")]
     pub probe_prior_reports: f64,
+}
+
+fn is_default_prior(n0: &f64) -> bool {
+    *n0 == TrafficSection::default().probe_prior_reports
 }
 
 /// Estimator choice in a scenario file.

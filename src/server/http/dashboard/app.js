@@ -278,6 +278,10 @@
       lines.push("F̂ " + fmt(road.estimated_flow, 0) + "   T̂ " + fmt(road.estimated_travel_time_s, 1) + " s");
     }
     lines.push("free flow " + fmt(l.free_flow_s, 1) + " s   C " + fmt(l.capacity, 1));
+    const banned = (state.banned && state.banned[id]) || [];
+    if (banned.length) {
+      lines.push("no turn onto " + banned.map((t) => state.net.links[t].name).join(", "));
+    }
     tip.textContent = lines.join("\n");
     const box = $("map-wrap").getBoundingClientRect();
     tip.style.left = ev.clientX - box.left + 12 + "px";
@@ -576,6 +580,9 @@
         getJSON("/api/v1/summary"),
       ]);
       state.net = net;
+      // The turns banned out of each link, by arriving link id (for its tooltip).
+      state.banned = {};
+      for (const t of net.banned_turns || []) (state.banned[t.from] = state.banned[t.from] || []).push(t.to);
       state.roads = roads.roads;
       drawMap();
       showSummary(summary);
