@@ -353,6 +353,54 @@ async fn a_guarded_policy_is_swapped_in_shown_with_its_guard_and_routes_home() {
     server.shutdown().await;
 }
 
+/// `serve --route-guard downhill` puts the guard on the shipped (unguarded residual) policy:
+/// shown, and its hops bring a vehicle home; a swap to a policy it cannot apply to (an
+/// `argmax` decoding) is refused naming the flag and changes nothing; without a learned policy
+/// the flag is refused at start.
+#[tokio::test]
+async fn the_servers_route_guard_overrides_the_files_and_is_refused_where_it_means_nothing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let argmax = train_tiny_policy(&tmp.path().join("argmax"), "argmax");
+    let server = start(|cfg| {
+        cfg.route_guard = Some(agdrp::policy::decode::RouteGuard::Downhill);
+        cfg.policy_dir = Some(tmp.path().into());
+    })
+    .await;
+    let info = server.cell.policy_info();
+    assert_eq!(info.name, "sac-agdrp-per-vehicle");
+    assert_eq!(
+        info.route_guard,
+        Some(agdrp::policy::decode::RouteGuard::Downhill)
+    );
+    let mut c = server.client().await;
+    attach(&mut c, "car-12").await;
+    let (at, _, _) = drive_home(&mut c, "car-12", 30).await;
+    assert_eq!(at, "r1c2");
+    let mut a = server.admin().await;
+    let s = set_policy(&mut a, argmax.to_str().unwrap())
+        .await
+        .unwrap_err();
+    assert_eq!(s.code(), Code::InvalidArgument, "{s:?}");
+    assert!(s.message().contains("--route-guard downhill"), "{s:?}");
+    assert_eq!(server.cell.policy_info().name, "sac-agdrp-per-vehicle");
+    server.shutdown().await;
+
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_agdrp"))
+        .args(["serve", "--scenario", "tiny", "--policy", "aoi-aware"])
+        .args(["--route-guard", "downhill", "--grpc", "127.0.0.1:0"])
+        .args(["--http", "127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(
+            "--route-guard downhill: the server routes with the analytic router aoi-aware"
+        ),
+        "{err}"
+    );
+}
+
 #[tokio::test]
 async fn a_residual_aoi_aware_policy_is_swapped_in_shown_with_its_penalty_and_routes_home() {
     let tmp = tempfile::tempdir().unwrap();

@@ -138,7 +138,7 @@ impl LearnedPolicy {
     pub fn set_route_guard(&mut self, guard: RouteGuard) -> Result<(), String> {
         if !self.encoding.is_per_cv() || !self.route_decoding().is_residual() {
             return Err(format!(
-                "--route-guard {guard}: {} decodes its next hops by {} (a route guard needs a residual per-vehicle decoding)",
+                "--route-guard {guard}: {} decodes its next hops by {} (a route guard needs a residual per-vehicle or per-link decoding)",
                 self.name,
                 match self.encoding {
                     EncodingKind::Central => "the central encoding".to_owned(),

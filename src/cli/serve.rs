@@ -46,6 +46,11 @@ pub struct ServeArgs {
     /// cuda:N (libtorch).
     #[arg(long, env = "AGDRP_DEVICE", default_value = "cpu")]
     pub device: String,
+    /// Override the route guard of the learned policies this server loads (`none`,
+    /// `downhill`: only next hops nearer the destination under the decoding's base costs; as
+    /// `agdrp evaluate --route-guard`). Needs a residual policy; without it each file's own.
+    #[arg(long, env = "AGDRP_ROUTE_GUARD")]
+    pub route_guard: Option<crate::policy::decode::RouteGuard>,
     /// Latency budget of one learned decision, in ms; past it the fallback router answers.
     #[arg(long, env = "AGDRP_POLICY_BUDGET_MS", default_value_t = 20.0)]
     pub policy_budget_ms: f64,
@@ -264,6 +269,12 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
             }
         },
     }
+    if let (Some(g), None) = (args.route_guard, &cfg.policy) {
+        anyhow::bail!(
+            "--route-guard {g}: the server routes with the analytic router {} (a route guard needs a learned policy with a residual decoding)",
+            cfg.router
+        );
+    }
     cfg.policy_dir = match &args.policy_dir {
         Some(dir) => Some(dir.clone()),
         // The directory of the policy file it starts with (`.` for a bare file name).
@@ -304,6 +315,7 @@ pub fn config(args: &ServeArgs) -> anyhow::Result<ServerConfig> {
     };
     cfg.snap_tolerance_m = args.snap_tolerance_m;
     cfg.device = args.device.clone();
+    cfg.route_guard = args.route_guard;
     cfg.worker.budget = Duration::try_from_secs_f64(args.policy_budget_ms / 1000.0)
         .ok()
         .filter(|d| !d.is_zero())

@@ -47,6 +47,10 @@ pub struct ServerConfig {
     pub device: String,
     /// Queue, batch size and latency budget of the learned policy's thread.
     pub worker: super::policy::WorkerConfig,
+    /// Overrides the route guard of every learned policy the server loads (`--route-guard`,
+    /// as `agdrp evaluate --route-guard`); None: each file's own. A policy it cannot apply to
+    /// (not a residual decoding) is refused.
+    pub route_guard: Option<crate::policy::decode::RouteGuard>,
     /// Bearer token of the admin API (`AGDRP_ADMIN_TOKEN`, at least [`MIN_ADMIN_TOKEN_BYTES`]
     /// visible ASCII bytes); None: admin calls are refused. Never printed (`[redacted]`).
     pub admin_token: Option<Secret>,
@@ -169,6 +173,7 @@ impl ServerConfig {
             shutdown_grace: Duration::from_secs(5),
             policy: None,
             device: "cpu".into(),
+            route_guard: None,
             worker: super::policy::WorkerConfig::default(),
             admin_token: None,
             admin_guard: super::admin_guard::GuardConfig::default(),

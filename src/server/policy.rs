@@ -345,10 +345,17 @@ pub fn load_worker_from(
     let device = crate::agent::torch::parse_device(&cfg.device)
         .map_err(|e| Config(format!("policy {shown}: {e}")))?;
     let sha = sha256_hex(bytes);
-    let policy = LearnedPolicy::load_bytes(path, bytes, &cfg.scenario, network, device)
+    let mut policy = LearnedPolicy::load_bytes(path, bytes, &cfg.scenario, network, device)
         .map_err(|e| Config(format!("policy {shown}: {e}")))?;
     if let Some(note) = &policy.note {
         tracing::info!(policy = %shown, %note, "policy trained on another scenario");
+    }
+    if let Some(g) = cfg.route_guard {
+        let file = policy.route_guard();
+        policy
+            .set_route_guard(g)
+            .map_err(|e| Config(format!("policy {shown}: {e}")))?;
+        tracing::info!(policy = %shown, guard = %g, file = %file, "route guard set by --route-guard");
     }
     tracing::info!(policy = %shown, backend = policy.backend(), "policy loaded");
     let info = PolicyInfo {
