@@ -12,6 +12,14 @@
 //! ([`Network::next_links`]). The cost from an intersection is then that of a vehicle standing
 //! there (any out-link): what features, potentials and cost-to-go answers read. Without banned
 //! turns both are the plain intersection Dijkstra, so every earlier figure is unchanged.
+//!
+//! A [`TurnPenalty`] (the routers' `policy.turn_penalty_s`, off by default) adds seconds for
+//! every turn a route makes, counted by heading change as `scripts/sumo_turns.py` counts them
+//! (over 30°: one turn; over 150°: a U-turn, two). Free-flow times price no turn, so among
+//! equally long paths — every monotone path across a grid — the tie-break alone picks how often
+//! a route turns, and SUMO slows for every turn (docs/RESULTS.md, "The bridge's own cost,
+//! separated"). With a penalty the reverse Dijkstra runs over links (a turn is a pair of
+//! links), banned turns or not.
 
 use super::ids::{IntersectionId, LinkId};
 use super::network::Network;
@@ -32,6 +40,42 @@ impl PartialOrd for Entry {
     }
 }
 
+/// Seconds added to a route for each turn it makes (module docs); 0: off.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TurnPenalty(pub f64);
+
+impl TurnPenalty {
+    /// Whether it adds nothing (then routing is exactly as without it).
+    #[inline]
+    pub fn is_off(self) -> bool {
+        self.0 == 0.0
+    }
+
+    /// What leaving by `next` costs a vehicle that arrived by `came` (`None`: standing there,
+    /// no turn).
+    #[inline]
+    pub fn of(self, net: &Network, came: Option<LinkId>, next: LinkId) -> f64 {
+        match came {
+            Some(c) if !self.is_off() => self.0 * f64::from(turns_between(net, c, next)),
+            _ => 0.0,
+        }
+    }
+}
+
+/// The turns from link `a` onto link `b` by heading change: 0 up to 30°, 1 up to 150°, 2 past
+/// it (a U-turn), as `scripts/sumo_turns.py` counts a SUMO route's.
+pub fn turns_between(net: &Network, a: LinkId, b: LinkId) -> u32 {
+    let d = (net.link(b).heading_deg - net.link(a).heading_deg).rem_euclid(360.0);
+    let change = d.min(360.0 - d);
+    if change > 150.0 {
+        2
+    } else if change > 30.0 {
+        1
+    } else {
+        0
+    }
+}
+
 /// The costs to one destination: from every intersection (a vehicle standing there) and, on a
 /// network with banned turns, from the end of every link.
 #[derive(Clone, Copy, Debug)]
@@ -40,6 +84,8 @@ pub struct ToDest<'a> {
     pub node: &'a [f64],
     /// Per link, the cost from its end on; empty without banned turns (then `node[to(l)]`).
     link: &'a [f64],
+    /// The turn penalty the costs were computed with (added by [`best_next_link`]).
+    penalty: TurnPenalty,
 }
 
 impl ToDest<'_> {
@@ -71,9 +117,18 @@ pub struct Dijkstra {
     heap: BinaryHeap<Entry>,
     dist: Vec<f64>,
     link_dist: Vec<f64>,
+    penalty: TurnPenalty,
 }
 
 impl Dijkstra {
+    /// Routes that pay `penalty` for each turn (`Default`: none).
+    pub fn with_penalty(penalty: TurnPenalty) -> Self {
+        Dijkstra {
+            penalty,
+            ..Dijkstra::default()
+        }
+    }
+
     /// Fills and returns the cost from every intersection to `dest` under `cost[link]`
     /// (non-negative). Unreachable intersections get `f64::INFINITY`.
     pub fn costs_to(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> &[f64] {
@@ -83,7 +138,7 @@ impl Dijkstra {
     /// The costs to `dest` from every intersection and (banned turns) from every link's end.
     pub fn to_dest(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) -> ToDest<'_> {
         debug_assert_eq!(cost.len(), net.num_links());
-        if net.has_turn_restrictions() {
+        if net.has_turn_restrictions() || !self.penalty.is_off() {
             self.by_links(net, dest, cost);
         } else {
             self.link_dist.clear();
@@ -92,6 +147,7 @@ impl Dijkstra {
         ToDest {
             node: &self.dist,
             link: &self.link_dist,
+            penalty: self.penalty,
         }
     }
 
@@ -116,10 +172,11 @@ impl Dijkstra {
         }
     }
 
-    /// `link_dist[l]` = the cheapest cost from the end of `l` to `dest` by allowed turns (0
-    /// for links into `dest`); `dist[m]` = the best `cost[l] + link_dist[l]` over `m`'s
-    /// outgoing links (0 at `dest`).
+    /// `link_dist[l]` = the cheapest cost from the end of `l` to `dest` by allowed turns, each
+    /// turn paying the penalty (0 for links into `dest`); `dist[m]` = the best `cost[l] +
+    /// link_dist[l]` over `m`'s outgoing links (0 at `dest`; standing, a vehicle turns not).
     fn by_links(&mut self, net: &Network, dest: IntersectionId, cost: &[f64]) {
+        let penalty = self.penalty;
         let h = &mut self.link_dist;
         h.clear();
         h.resize(net.num_links(), f64::INFINITY);
@@ -135,9 +192,10 @@ impl Dijkstra {
             }
             let through = d + cost[l.index()];
             for &before in net.turns_into(l) {
-                if through < h[before.index()] {
-                    h[before.index()] = through;
-                    self.heap.push(Entry(through, before.0));
+                let c = through + penalty.of(net, Some(before), l);
+                if c < h[before.index()] {
+                    h[before.index()] = c;
+                    self.heap.push(Entry(c, before.0));
                 }
             }
         }
@@ -166,6 +224,14 @@ pub struct DistCache {
 }
 
 impl DistCache {
+    /// A cache whose routes pay `penalty` for each turn.
+    pub fn with_penalty(penalty: TurnPenalty) -> Self {
+        DistCache {
+            sp: Dijkstra::with_penalty(penalty),
+            ..DistCache::default()
+        }
+    }
+
     /// Forgets every destination (call when the link costs change).
     pub fn reset(&mut self) {
         self.used = 0;
@@ -201,12 +267,17 @@ impl DistCache {
             }
         };
         let (_, node, link) = &self.entries[pos];
-        ToDest { node, link }
+        ToDest {
+            node,
+            link,
+            penalty: self.sp.penalty,
+        }
     }
 }
 
 /// The best link out of `at` for a vehicle that came by `came` (None: standing there) given
-/// the link costs and the costs to its destination; `None` if it has no way on.
+/// the link costs and the costs to its destination (the turn onto it paying `to`'s penalty);
+/// `None` if it has no way on.
 pub fn best_next_link(
     net: &Network,
     at: IntersectionId,
@@ -216,7 +287,7 @@ pub fn best_next_link(
 ) -> Option<LinkId> {
     let mut best: Option<(f64, LinkId)> = None;
     for &l in net.next_links(at, came) {
-        let c = to.via(net, cost, l);
+        let c = to.via(net, cost, l) + to.penalty.of(net, came, l);
         if best.is_none_or(|(b, _)| c < b) {
             best = Some((c, l));
         }
@@ -238,16 +309,22 @@ pub struct FreeFlowRoutes {
     pub cost: Vec<f64>,
     /// `node[dest * M + m]`.
     node: Vec<f64>,
-    /// `link[dest * L + l]`; empty without banned turns.
+    /// `link[dest * L + l]`; empty without banned turns (and without a turn penalty).
     link: Vec<f64>,
     m: usize,
+    penalty: TurnPenalty,
 }
 
 impl FreeFlowRoutes {
     /// One Dijkstra per destination.
     pub fn new(net: &Network) -> Self {
+        Self::with_penalty(net, TurnPenalty::default())
+    }
+
+    /// One Dijkstra per destination, each turn paying `penalty`.
+    pub fn with_penalty(net: &Network, penalty: TurnPenalty) -> Self {
         let cost: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
-        let mut d = Dijkstra::default();
+        let mut d = Dijkstra::with_penalty(penalty);
         let m = net.num_intersections();
         let (mut node, mut link) = (Vec::with_capacity(m * m), Vec::new());
         for dest in 0..m {
@@ -260,6 +337,7 @@ impl FreeFlowRoutes {
             node,
             link,
             m,
+            penalty,
         }
     }
     /// The free-flow costs to `dest`.
@@ -273,9 +351,14 @@ impl FreeFlowRoutes {
         ToDest {
             node: &self.node[dest.index() * m..][..m],
             link: &self.link[dest.index() * l..][..l],
+            penalty: self.penalty,
         }
     }
 }
+
+#[cfg(test)]
+#[path = "routing_turn_tests.rs"]
+mod turn_tests;
 
 #[cfg(test)]
 mod tests {
@@ -331,7 +414,7 @@ mod tests {
                     let bf = brute_force(&net, from, dest, &cost);
                     prop_assert!((dist[from.index()] - bf).abs() < 1e-9, "{} vs {}", dist[from.index()], bf);
                     if from != dest {
-                        let to = ToDest { node: &dist, link: &[] };
+                        let to = ToDest { node: &dist, link: &[], penalty: TurnPenalty::default() };
                         let l = best_next_link(&net, from, None, &cost, to).unwrap();
                         let via = cost[l.index()] + dist[net.link(l).to.index()];
                         prop_assert!((via - bf).abs() < 1e-9);

@@ -175,6 +175,9 @@ pub struct RouterParams {
     pub aoi_penalty: f64,
     /// The AoI bound of `aoi-guaranteed` in slots (None: `2·⌈V/N⌉ − 1`, from the fleet now).
     pub aoi_guarantee_slots: Option<u64>,
+    /// Seconds every analytic router adds for each turn of a route (0: none;
+    /// `crate::model::routing::TurnPenalty`).
+    pub turn_penalty_s: f64,
 }
 
 impl Default for RouterParams {
@@ -183,6 +186,7 @@ impl Default for RouterParams {
         RouterParams {
             aoi_penalty: 0.5,
             aoi_guarantee_slots: None,
+            turn_penalty_s: 0.0,
         }
     }
 }
@@ -194,11 +198,12 @@ pub fn router_by_name(
     p: RouterParams,
 ) -> Result<Box<dyn Router>, UnknownName> {
     use routers::*;
+    let turns = crate::model::routing::TurnPenalty(p.turn_penalty_s);
     Ok(match name {
-        "shortest-free-flow" => Box::new(ShortestFreeFlow::new(network)),
-        "travel-time" => Box::new(Dijkstra::travel_time()),
-        "aoi-aware" => Box::new(Dijkstra::aoi_aware(p.aoi_penalty)),
-        "oracle" => Box::new(Dijkstra::oracle()),
+        "shortest-free-flow" => Box::new(ShortestFreeFlow::with_penalty(network, turns)),
+        "travel-time" => Box::new(Dijkstra::travel_time().with_turn_penalty(turns)),
+        "aoi-aware" => Box::new(Dijkstra::aoi_aware(p.aoi_penalty).with_turn_penalty(turns)),
+        "oracle" => Box::new(Dijkstra::oracle().with_turn_penalty(turns)),
         _ => {
             return Err(UnknownName {
                 kind: "router",

@@ -9,9 +9,13 @@
 //!   on fresh or empty links, grows linearly with link AoI, and is comparable across link lengths.
 //!   λ is `policy.aoi_penalty` in the scenario.
 //! - `oracle`: Dijkstra on the true T_l, the full-information reference (simulator only).
+//!
+//! Each prices turns if the scenario's `policy.turn_penalty_s` is above 0 (off by default,
+//! `crate::model::routing::TurnPenalty`): not in the paper, whose routes are shortest paths on
+//! link costs alone.
 
 use super::{NextHop, Observation, PolicyError, Router};
-use crate::model::routing::{best_next_link, DistCache, FreeFlowRoutes};
+use crate::model::routing::{best_next_link, DistCache, FreeFlowRoutes, TurnPenalty};
 use crate::model::{LinkEstimate, Network};
 
 /// Static shortest free-flow path.
@@ -22,8 +26,12 @@ pub struct ShortestFreeFlow {
 
 impl ShortestFreeFlow {
     pub fn new(network: &Network) -> Self {
+        Self::with_penalty(network, TurnPenalty::default())
+    }
+    /// Shortest free-flow paths paying `penalty` for each turn.
+    pub fn with_penalty(network: &Network, penalty: TurnPenalty) -> Self {
         ShortestFreeFlow {
-            routes: FreeFlowRoutes::new(network),
+            routes: FreeFlowRoutes::with_penalty(network, penalty),
         }
     }
 }
@@ -77,6 +85,13 @@ impl Dijkstra {
             estimates: Vec::new(),
             cost: Vec::new(),
             dist: DistCache::default(),
+        }
+    }
+    /// The same router paying `penalty` for each turn.
+    pub fn with_turn_penalty(self, penalty: TurnPenalty) -> Self {
+        Dijkstra {
+            dist: DistCache::with_penalty(penalty),
+            ..self
         }
     }
     /// Dijkstra on T̂.

@@ -318,7 +318,7 @@ mod tests {
     use proptest::prelude::*;
 
     /// Keys with a range of their own, and what a value of theirs looks like in TOML.
-    const RANGED: [(&str, &str); 15] = [
+    const RANGED: [(&str, &str); 16] = [
         ("", "slot_ms"),
         ("", "max_steps"),
         ("network", "rows"),
@@ -334,6 +334,7 @@ mod tests {
         ("traffic", "kappa"),
         ("reward", "w"),
         ("policy", "aoi_penalty"),
+        ("policy", "turn_penalty_s"),
     ];
 
     fn toml_value() -> impl Strategy<Value = String> {

@@ -121,6 +121,14 @@ pub struct PolicySection {
     /// (docs/RESULTS.md), so a server started on it serves what its results recommend.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub serve: Option<String>,
+    /// Seconds the analytic routers add for each turn of a route (a U-turn counts two; 0, the
+    /// default: none, as in the paper). Not written at 0, so scenarios hash as before it.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub turn_penalty_s: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl PolicySection {
@@ -130,6 +138,7 @@ impl PolicySection {
         crate::policy::RouterParams {
             aoi_penalty: self.aoi_penalty,
             aoi_guarantee_slots: self.aoi_guarantee_slots,
+            turn_penalty_s: self.turn_penalty_s,
         }
     }
 }
@@ -194,6 +203,7 @@ impl Default for PolicySection {
             aoi_penalty: 0.5,
             aoi_guarantee_slots: None,
             serve: None,
+            turn_penalty_s: 0.0,
         }
     }
 }

@@ -277,6 +277,12 @@ impl Scenario {
             self.policy.aoi_penalty,
             ">= 0",
         )?;
+        check(
+            nonneg(self.policy.turn_penalty_s),
+            "policy.turn_penalty_s",
+            self.policy.turn_penalty_s,
+            ">= 0",
+        )?;
         Ok(())
     }
 }
