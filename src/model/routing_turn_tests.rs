@@ -116,9 +116,17 @@ fn a_route_with_a_penalty_still_honours_banned_turns() {
             to: n,
         }])
         .unwrap();
-    let cost: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
+    // w → m → n a second cheaper than the other two-block way, so only the ban keeps a route
+    // off it.
+    let mut cost: Vec<f64> = net.links().iter().map(|l| l.free_flow_s).collect();
+    for (a, b) in [(w, m), (m, n)] {
+        cost[net.link_between(a, b).unwrap().index()] -= 0.5;
+    }
     let (route, _) = drive(&net, w, n, &cost, TurnPenalty(5.0));
-    assert!(route.windows(2).all(|p| net.turn_allowed(p[0], p[1])));
+    assert!(
+        route.windows(2).all(|p| net.turn_allowed(p[0], p[1])),
+        "{route:?}"
+    );
 }
 
 proptest! {

@@ -25,10 +25,8 @@ pub struct ShortestFreeFlow {
 }
 
 impl ShortestFreeFlow {
-    pub fn new(network: &Network) -> Self {
-        Self::with_penalty(network, TurnPenalty::default())
-    }
-    /// Shortest free-flow paths paying `penalty` for each turn.
+    /// Shortest free-flow paths paying `penalty` for each turn (`TurnPenalty::default()`:
+    /// none).
     pub fn with_penalty(network: &Network, penalty: TurnPenalty) -> Self {
         ShortestFreeFlow {
             routes: FreeFlowRoutes::with_penalty(network, penalty),

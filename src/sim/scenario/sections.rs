@@ -123,12 +123,8 @@ pub struct PolicySection {
     pub serve: Option<String>,
     /// Seconds the analytic routers add for each turn of a route (a U-turn counts two; 0, the
     /// default: none, as in the paper). Not written at 0, so scenarios hash as before it.
-    #[serde(skip_serializing_if = "is_zero")]
+    #[serde(skip_serializing_if = "super::is_default")]
     pub turn_penalty_s: f64,
-}
-
-fn is_zero(x: &f64) -> bool {
-    *x == 0.0
 }
 
 impl PolicySection {
